@@ -1,0 +1,100 @@
+"""Shared CLI plumbing: one-line errors, ``--debug`` tracebacks, logging, progress."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from collections.abc import Callable, Iterable, Iterator
+from typing import TypeVar
+
+from ..exceptions import BoltTensionError
+
+T = TypeVar("T")
+
+EXIT_OK = 0
+EXIT_FAILURE = 1
+EXIT_USAGE = 2
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse parser that raises instead of calling ``sys.exit`` on a usage error."""
+
+    def error(self, message: str):  # noqa: D401 - argparse API
+        raise UsageError(message)
+
+
+class UsageError(Exception):
+    """Bad command-line usage (exit code 2)."""
+
+
+def add_common_options(parser: argparse.ArgumentParser) -> None:
+    """Add ``--debug`` and ``--quiet`` to ``parser``."""
+    parser.add_argument("--debug", action="store_true",
+                        help="show full tracebacks and debug logging")
+    parser.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def configure_logging(debug: bool = False, quiet: bool = False) -> None:
+    """Route library logging to stderr: warnings by default, everything with ``--debug``."""
+    level = logging.DEBUG if debug else (logging.ERROR if quiet else logging.WARNING)
+    logging.basicConfig(level=level, format="%(levelname)s: %(message)s", stream=sys.stderr,
+                        force=True)
+
+
+def run_main(prog: str, body: Callable[[list[str] | None], int],
+             argv: list[str] | None) -> int:
+    """Run ``body(argv)`` and turn expected errors into one-line messages and exit codes.
+
+    A :class:`UsageError` exits 2; a :class:`BoltTensionError` or ``OSError`` exits 1 with
+    ``prog: error: message`` on stderr. With ``--debug`` in ``argv`` the traceback is re-raised.
+    """
+    args = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in args
+    try:
+        return int(body(args))
+    except UsageError as exc:
+        print(f"{prog}: usage error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except (BoltTensionError, OSError, ValueError) as exc:
+        if debug:
+            raise
+        print(f"{prog}: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_FAILURE
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
+
+
+def _one_line(exc: BaseException) -> str:
+    text = str(exc) or exc.__class__.__name__
+    if isinstance(exc, OSError) and exc.filename and str(exc.filename) not in text:
+        text = f"{exc.filename}: {text}"
+    return " ".join(text.split())
+
+
+def progress(items: Iterable[T], total: int | None = None, label: str = "",
+             enabled: bool = True, stream=None) -> Iterator[T]:
+    """Yield ``items`` while drawing a one-line text progress bar on stderr.
+
+    The bar is drawn only when ``enabled`` and the stream is a terminal or ``force`` via
+    ``enabled=True`` with a non-tty stream prints at most ~20 updates.
+    """
+    stream = sys.stderr if stream is None else stream
+    items = list(items) if total is None and not hasattr(items, "__len__") else items
+    n = len(items) if total is None else total  # type: ignore[arg-type]
+    if not enabled or n == 0:
+        yield from items
+        return
+    tty = getattr(stream, "isatty", lambda: False)()
+    every = 1 if tty else max(1, n // 20)
+    width = 30
+    for i, item in enumerate(items, 1):
+        yield item
+        if i % every == 0 or i == n:
+            filled = int(width * i / n)
+            bar = "#" * filled + "-" * (width - filled)
+            end = "\r" if tty and i < n else "\n"
+            if tty or i == n or i % every == 0:
+                stream.write(f"{label} [{bar}] {i}/{n}{end}")
+                stream.flush()
