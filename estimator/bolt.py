@@ -1,0 +1,334 @@
+"""The dimensional bolt: nondimensionalisation (Eq. 6), boundary laws (Eqs. 20, 21, 23).
+
+Pure functions convert between the physical bolt (tension in N, frequency in Hz) and the
+nondimensional beam of :mod:`estimator.beam`; :class:`BoltModel` bundles them with a
+validated config and a cached :class:`~estimator.surrogate.BoltSurrogate`.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import math
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from .beam import BeamModes, solve_modes, solve_modes_many
+from .config import BoltConfig, load_config
+from .exceptions import ModelError
+from .validation import as_finite_array, as_positive_int
+
+__all__ = [
+    "SectionProperties",
+    "section_properties",
+    "nondimensional_tension",
+    "normal_stiffness",
+    "boundary_coefficients",
+    "BoltModes",
+    "BoltModel",
+    "load_bolt",
+]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SectionProperties:
+    """Beam section of the bolt shank.
+
+    Attributes
+    ----------
+    bending_stiffness_nm2 : float
+        EI in N m^2.
+    mass_per_length_kg_m : float
+        rho A in kg/m.
+    length_m : float
+        Effective length l in m.
+    omega0_rad_s : float
+        Characteristic frequency w0 = sqrt(EI / (rho A l^4)) in rad/s (Eq. 6).
+    """
+
+    bending_stiffness_nm2: float
+    mass_per_length_kg_m: float
+    length_m: float
+    omega0_rad_s: float
+
+
+def section_properties(length_m: float, diameter_m: float, youngs_modulus_pa: float,
+                       density_kg_m3: float) -> SectionProperties:
+    """Section properties of a solid round shank.
+
+    Parameters
+    ----------
+    length_m : float
+        Effective bolt length l (m).
+    diameter_m : float
+        Shank diameter d (m); paper-notes: the nominal 12 mm, I = pi d^4/64, A = pi d^2/4.
+    youngs_modulus_pa : float
+        Young's modulus E (Pa).
+    density_kg_m3 : float
+        Density rho (kg/m^3).
+    """
+    inertia = math.pi * diameter_m**4 / 64.0
+    area = math.pi * diameter_m**2 / 4.0
+    ei = youngs_modulus_pa * inertia
+    rho_a = density_kg_m3 * area
+    omega0 = math.sqrt(ei / (rho_a * length_m**4))  # Eq. (6): w0 = sqrt(EI / (rho A l^4))
+    return SectionProperties(ei, rho_a, length_m, omega0)
+
+
+def nondimensional_tension(tension_n, length_m: float, bending_stiffness_nm2: float):
+    """p = N l^2 / EI (Eq. 6).
+
+    Parameters
+    ----------
+    tension_n : float or array_like
+        Axial tension N (N).
+    length_m : float
+        Effective length l (m).
+    bending_stiffness_nm2 : float
+        EI (N m^2).
+    """
+    return np.asarray(tension_n, dtype=float) * length_m**2 / bending_stiffness_nm2
+
+
+def normal_stiffness(p, c1: float, c2: float, c3: float, c4: float):
+    """Nondimensional normal boundary stiffness k_n(p), Eq. (20).
+
+    k_n = c1 tanh(c2 p) / (1 + c3 exp(-c4 p)); all arguments nondimensional
+    (paper-notes: c1..c4 act on the nondimensional p).
+    """
+    p = np.asarray(p, dtype=float)
+    return c1 * np.tanh(c2 * p) / (1.0 + c3 * np.exp(-c4 * p))  # Eq. (20)
+
+
+@dataclass(frozen=True)
+class BoundaryCoefficients:
+    """Nondimensional k_u, k_theta (Eq. 21) and d_u, d_theta (Eq. 23) at a tension p."""
+
+    k_u: np.ndarray
+    k_theta: np.ndarray
+    d_u: np.ndarray
+    d_theta: np.ndarray
+
+
+def boundary_coefficients(p, c1, c2, c3, c4, c_u=1.0, c_theta=1.0, cbar_u=0.0,
+                          cbar_theta=0.0) -> BoundaryCoefficients:
+    """End springs and dampers from the tension, Eqs. (20), (21) and (23).
+
+    Parameters
+    ----------
+    p : float or array_like
+        Nondimensional tension (Eq. 6).
+    c1, c2, c3, c4 : float
+        Coefficients of Eq. (20), nondimensional.
+    c_u, c_theta : float
+        Eq. (21): k_u = c_u k_n, k_theta = c_theta k_n (paper-notes default 1).
+    cbar_u, cbar_theta : float
+        Eq. (23): d_u = cbar_u k_u, d_theta = cbar_theta k_theta.
+    """
+    kn = normal_stiffness(p, c1, c2, c3, c4)
+    k_u = c_u * kn  # Eq. (21)
+    k_t = c_theta * kn
+    return BoundaryCoefficients(k_u, k_t, cbar_u * k_u, cbar_theta * k_t)  # Eq. (23)
+
+
+@dataclass(frozen=True)
+class BoltModes:
+    """Modal predictions of a bolt at a set of tensions.
+
+    Attributes
+    ----------
+    tension_N : ndarray, shape (n,)
+        Tensions (N).
+    frequency_hz : ndarray, shape (n_modes, n)
+        Natural frequencies f = w0 w / (2 pi) (Hz).
+    damping_ratio : ndarray, shape (n_modes, n)
+        Damping ratios from Eq. (19), dimensionless.
+    beam : dict of ndarray
+        The nondimensional solutions (fields of :class:`~estimator.beam.BeamModes`), each
+        of shape (n, n_modes).
+    """
+
+    tension_N: np.ndarray
+    frequency_hz: np.ndarray
+    damping_ratio: np.ndarray
+    beam: dict
+
+    def to_pandas(self):
+        """Long table: one row per tension and mode, tension in kN."""
+        import pandas as pd
+
+        n_modes, n = self.frequency_hz.shape
+        return pd.DataFrame({
+            "tension_kN": np.tile(self.tension_N / 1e3, n_modes),
+            "mode": np.repeat(np.arange(1, n_modes + 1), n),
+            "frequency_hz": self.frequency_hz.ravel(),
+            "damping_ratio": self.damping_ratio.ravel(),
+        })
+
+
+class BoltModel:
+    """A bolt type: config plus the forward model, in SI units.
+
+    Use :func:`load_bolt` to make one. Direct methods solve the beam at every tension
+    (about a millisecond each); :meth:`surrogate` gives a cached tabulation for
+    inversion and tracking.
+    """
+
+    def __init__(self, config: BoltConfig):
+        self.config = config
+        g, m = config.geometry, config.material
+        self.section = section_properties(g.length_m, g.diameter_m, m.youngs_modulus_pa,
+                                          m.density_kg_m3)
+        self._surrogates: dict[int, object] = {}
+        self._predictive = None
+
+    def __repr__(self) -> str:
+        return f"BoltModel({self.config.name!r})"
+
+    @property
+    def name(self) -> str:
+        return self.config.name
+
+    @property
+    def tension_range_N(self) -> tuple[float, float]:
+        """The config's calibrated tension range (N)."""
+        return self.config.tension_range_N
+
+    # -- nondimensional helpers -------------------------------------------------
+    def p(self, tension_N):
+        """Nondimensional tension p = N l^2/EI (Eq. 6) for ``tension_N`` in N."""
+        return nondimensional_tension(tension_N, self.section.length_m,
+                                      self.section.bending_stiffness_nm2)
+
+    def boundary(self, tension_N) -> BoundaryCoefficients:
+        """k_u, k_theta, d_u, d_theta at ``tension_N`` (N), Eqs. (20), (21), (23)."""
+        b, d = self.config.boundary, self.config.damping
+        return boundary_coefficients(self.p(tension_N), b.c1, b.c2, b.c3, b.c4, b.c_u,
+                                     b.c_theta, d.cbar_u, d.cbar_theta)
+
+    def solve(self, tension_N: float, n_modes: int | None = None) -> BeamModes:
+        """The nondimensional beam solution at one tension (N)."""
+        n_modes = self.config.n_modes if n_modes is None else n_modes
+        bc = self.boundary(tension_N)
+        d = self.config.damping
+        return solve_modes(float(self.p(tension_N)), float(bc.k_u), float(bc.k_theta),
+                           float(bc.d_u), float(bc.d_theta), d.d_e, d.d_i, n_modes)
+
+    # -- direct predictions -------------------------------------------------------
+    def modes(self, tension_N, n_modes: int | None = None) -> BoltModes:
+        """Frequencies (Hz) and damping ratios of the lowest ``n_modes`` at each tension.
+
+        Parameters
+        ----------
+        tension_N : float or array_like
+            Tension (N), >= 0.
+        n_modes : int, optional
+            Number of modes (default: the config's ``n_modes``).
+        """
+        t = as_finite_array(tension_N, "tension_N", nonnegative=True).ravel()
+        n_modes = as_positive_int(self.config.n_modes if n_modes is None else n_modes,
+                                  "n_modes")
+        bc = self.boundary(t)
+        d = self.config.damping
+        sols = solve_modes_many(self.p(t), bc.k_u, bc.k_theta, bc.d_u, bc.d_theta, d.d_e,
+                                d.d_i, n_modes)
+        scale = self.section.omega0_rad_s / (2 * math.pi)  # f = w0 w / 2 pi
+        return BoltModes(t, sols["omega"].T * scale, sols["zeta"].T, sols)
+
+    def _per_mode(self, tension_N, mode: int, attr: str):
+        mode = as_positive_int(mode, "mode")
+        arr = np.asarray(tension_N, dtype=float)
+        out = getattr(self.modes(arr.ravel(), max(mode, 1)), attr)[mode - 1]
+        return out.reshape(arr.shape) if arr.ndim else float(out[0])
+
+    def frequency_hz(self, tension_N, mode: int = 1):
+        """Natural frequency (Hz) of ``mode`` (1-based) at ``tension_N`` (N), direct solve."""
+        return self._per_mode(tension_N, mode, "frequency_hz")
+
+    def damping_ratio(self, tension_N, mode: int = 1):
+        """Damping ratio (Eq. 19) of ``mode`` at ``tension_N`` (N), direct solve."""
+        return self._per_mode(tension_N, mode, "damping_ratio")
+
+    # -- surrogate and uncertainty -------------------------------------------------
+    def surrogate(self, n_modes: int | None = None, *, cache: bool = True):
+        """The tabulated f(N), zeta(N) for ``n_modes`` modes (cached in memory and on disk)."""
+        from .surrogate import build_surrogate
+
+        n_modes = self.config.n_modes if n_modes is None else int(n_modes)
+        if n_modes not in self._surrogates:
+            self._surrogates[n_modes] = build_surrogate(self, n_modes, disk_cache=cache)
+        return self._surrogates[n_modes]
+
+    def frequency_band_hz(self, mode: int = 1, margin: float = 0.1) -> tuple[float, float]:
+        """Predicted frequency band (Hz) of ``mode`` over the tension range, widened by
+        ``margin`` (a fraction) on both sides. Tension 0 itself is excluded (free-free)."""
+        s = self.surrogate(max(mode, self.config.n_modes))
+        lo, hi = self.tension_range_N
+        grid = np.linspace(max(lo, 1e-3 * hi), hi, 512)
+        f = s.frequency_hz(grid, mode)
+        return float(f.min() * (1 - margin)), float(f.max() * (1 + margin))
+
+    def model_uncertainty(self, tension_N, mode: int = 1):
+        """Model-side uncertainty at ``tension_N`` (N): (sigma_f/f, sigma of ln zeta).
+
+        The config's discrepancy terms, plus, when the config has calibration posterior
+        predictive spreads, the calibration-parameter uncertainty in quadrature.
+        """
+        t = np.asarray(tension_N, dtype=float)
+        disc = self.config.discrepancy
+        f_rel = np.full(t.shape, disc.frequency_rel_std)
+        z_log = np.full(t.shape, disc.damping_log_std)
+        pred = self._posterior_predictive()
+        if pred is not None and mode - 1 < pred["frequency_rel_std"].shape[0]:
+            tn = pred["tension_N"]
+            f_rel = np.hypot(f_rel, np.interp(t, tn, pred["frequency_rel_std"][mode - 1]))
+            z_log = np.hypot(z_log, np.interp(t, tn, pred["damping_log_std"][mode - 1]))
+        return f_rel, z_log
+
+    def _posterior_predictive(self):
+        if self._predictive is None:
+            post = self.config.posterior or {}
+            name = post.get("predictive_file")
+            self._predictive = False
+            if name:
+                path = self.config.resolve(name)
+                try:
+                    with np.load(path) as data:
+                        self._predictive = {k: np.asarray(data[k]) for k in
+                                            ("tension_N", "frequency_rel_std",
+                                             "damping_log_std")}
+                except (OSError, KeyError, ValueError) as exc:
+                    raise ModelError(f"{path}: cannot read the calibration predictive "
+                                     f"spread ({exc})") from None
+        return self._predictive or None
+
+
+@functools.lru_cache(maxsize=16)
+def _load_cached(key: str) -> BoltModel:
+    return BoltModel(load_config(key))
+
+
+def load_bolt(name_or_path: str | os.PathLike | BoltConfig) -> BoltModel:
+    """Load a bolt model by shipped name (``"M12x260"``), YAML path, or :class:`BoltConfig`.
+
+    Models loaded by name or path are cached per process, so their surrogates are built
+    once.
+    """
+    if isinstance(name_or_path, BoltConfig):
+        return BoltModel(name_or_path)
+    key = os.fspath(name_or_path)
+    if os.path.exists(key):
+        key = os.path.abspath(key)
+        stat = os.stat(key)
+        return _load_cached_path(key, stat.st_mtime_ns, stat.st_size)
+    return _load_cached(key)
+
+
+@functools.lru_cache(maxsize=16)
+def _load_cached_path(path: str, mtime_ns: int, size: int) -> BoltModel:
+    # mtime and size are part of the key so that an edited config is reloaded.
+    return BoltModel(load_config(path))

@@ -1,0 +1,432 @@
+"""Bolt-type configs: one YAML file per bolt type, validated on load.
+
+Schema (all SI unless the key says otherwise)::
+
+    name: M12x260                         # bolt type; shipped configs resolve by name
+    description: free text                # optional
+    synthetic: true                       # optional: the coefficients come from synthetic data
+    geometry: {length_m: 0.2535, diameter_m: 0.012}           # effective length l, shank d
+    material: {youngs_modulus_pa: 207.0e9, density_kg_m3: 7850.0}
+    boundary: {c1: 2.0e5, c2: 0.35, c3: 20.0, c4: 0.8, c_u: 1.0, c_theta: 1.0}  # Eqs. (20)-(21)
+    damping: {cbar_u: 1.2e-3, cbar_theta: 1.2e-3, d_e: 5.0e-3, d_i: 0.0}       # Eqs. (19), (23)
+    tension_range_kN: [0.0, 45.0]         # calibrated range; the inversion's default prior
+    n_modes: 3                            # optional: bending modes the model covers
+    discrepancy:                          # optional: model discrepancy used by the inversion
+      frequency_rel_std: 1.0e-3           #   sigma_f / f (dimensionless)
+      damping_log_std: 0.10               #   sigma of ln(zeta)
+    calibration: {...}                    # optional: see CALIBRATION_KEYS
+    posterior: {samples_file: ..., predictive_file: ...}   # optional: written by calibrate-bolt
+    provenance: {...}                     # optional, free-form: written by calibrate-bolt
+
+Every coefficient is nondimensional as in Eq. (6) (paper-notes: c1..c4 act on p = N l^2/EI).
+A missing, negative, non-numeric or unknown field raises :class:`ConfigError` naming the
+field and the file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .atomic import write_text_atomic
+from .exceptions import ConfigError
+
+__all__ = [
+    "Geometry",
+    "Material",
+    "Boundary",
+    "Damping",
+    "Discrepancy",
+    "BoltConfig",
+    "load_config",
+    "parse_config",
+    "dump_config",
+    "shipped_bolts",
+    "shipped_config_path",
+    "PARAMETER_NAMES",
+]
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """Effective bolt length ``length_m`` (m) and shank diameter ``diameter_m`` (m)."""
+
+    length_m: float
+    diameter_m: float
+
+
+@dataclass(frozen=True)
+class Material:
+    """Young's modulus ``youngs_modulus_pa`` (Pa) and density ``density_kg_m3`` (kg/m^3)."""
+
+    youngs_modulus_pa: float
+    density_kg_m3: float
+
+
+@dataclass(frozen=True)
+class Boundary:
+    """Boundary-stiffness law, Eqs. (20)-(21); all nondimensional."""
+
+    c1: float
+    c2: float
+    c3: float
+    c4: float
+    c_u: float = 1.0  # paper-notes: c_u = c_theta = 1 (captions give none)
+    c_theta: float = 1.0
+
+
+@dataclass(frozen=True)
+class Damping:
+    """Damping: Eq. (23) proportionality ``cbar_u``, ``cbar_theta``; ``d_e``, ``d_i`` (Eq. 6)."""
+
+    cbar_u: float
+    cbar_theta: float
+    d_e: float
+    d_i: float = 0.0
+
+
+@dataclass(frozen=True)
+class Discrepancy:
+    """Model discrepancy: ``frequency_rel_std`` = sigma_f/f; ``damping_log_std`` = sigma(ln zeta)."""
+
+    frequency_rel_std: float = 1.0e-3
+    damping_log_std: float = 0.10
+
+
+_SECTIONS: dict[str, tuple[type, tuple[str, ...], dict[str, str]]] = {
+    # section: (class, required keys, {key: constraint}) with constraint ">0" or ">=0"
+    "geometry": (Geometry, ("length_m", "diameter_m"), {"length_m": ">0", "diameter_m": ">0"}),
+    "material": (Material, ("youngs_modulus_pa", "density_kg_m3"),
+                 {"youngs_modulus_pa": ">0", "density_kg_m3": ">0"}),
+    "boundary": (Boundary, ("c1", "c2", "c3", "c4"),
+                 {"c1": ">0", "c2": ">0", "c3": ">=0", "c4": ">=0", "c_u": ">=0",
+                  "c_theta": ">=0"}),
+    "damping": (Damping, ("cbar_u", "cbar_theta", "d_e"),
+                {"cbar_u": ">=0", "cbar_theta": ">=0", "d_e": ">=0", "d_i": ">=0"}),
+    "discrepancy": (Discrepancy, (), {"frequency_rel_std": ">0", "damping_log_std": ">0"}),
+}
+
+#: Names of the model coefficients that calibration may free, and the section of each.
+PARAMETER_NAMES: dict[str, str] = {
+    "c1": "boundary", "c2": "boundary", "c3": "boundary", "c4": "boundary",
+    "c_u": "boundary", "c_theta": "boundary",
+    "cbar_u": "damping", "cbar_theta": "damping", "d_e": "damping", "d_i": "damping",
+}
+
+#: Keys allowed in the ``calibration`` section.
+CALIBRATION_KEYS = {
+    "training_data": "path of the training CSV or folder, relative to the config file",
+    "free_parameters": "mapping name -> {initial: x, bounds: [lo, hi]}; names from "
+                       "PARAMETER_NAMES",
+    "loss": "least-squares loss: linear, soft_l1, huber or cauchy",
+    "multistart": "number of least-squares starts (int >= 1)",
+    "noise_model": "mapping {frequency: relative, damping: lognormal}",
+    "joint": "fit frequency and damping jointly (bool)",
+    "bayes": "mapping of emcee settings {walkers, steps, seed, ...}",
+    "seed": "random seed (int) for multistart and sampling",
+}
+
+_TOP_KEYS = {"name", "description", "synthetic", "geometry", "material", "boundary",
+             "damping", "tension_range_kN", "n_modes", "discrepancy", "calibration",
+             "posterior", "provenance"}
+_POSTERIOR_KEYS = {"samples_file", "predictive_file", "n_samples", "converged"}
+
+
+@dataclass(frozen=True)
+class BoltConfig:
+    """A validated bolt-type config. See the module docstring for the schema."""
+
+    name: str
+    geometry: Geometry
+    material: Material
+    boundary: Boundary
+    damping: Damping
+    tension_range_kN: tuple[float, float]
+    n_modes: int = 3
+    discrepancy: Discrepancy = field(default_factory=Discrepancy)
+    description: str = ""
+    synthetic: bool = False
+    calibration: dict | None = None
+    posterior: dict | None = None
+    provenance: dict | None = None
+    source: Path | None = field(default=None, compare=False)
+
+    @property
+    def tension_range_N(self) -> tuple[float, float]:
+        """The calibrated tension range in newtons."""
+        lo, hi = self.tension_range_kN
+        return lo * 1e3, hi * 1e3
+
+    def parameters(self) -> dict[str, float]:
+        """All model coefficients by name (see :data:`PARAMETER_NAMES`)."""
+        return {k: getattr(getattr(self, sec), k) for k, sec in PARAMETER_NAMES.items()}
+
+    def replace_parameters(self, **values: float) -> BoltConfig:
+        """Return a copy with boundary/damping coefficients replaced (validated)."""
+        sections: dict[str, dict[str, float]] = {}
+        for key, val in values.items():
+            if key not in PARAMETER_NAMES:
+                raise ConfigError(f"unknown model parameter {key!r}; expected one of "
+                                  f"{sorted(PARAMETER_NAMES)}")
+            sec = PARAMETER_NAMES[key]
+            sections.setdefault(sec, {})[key] = _number(val, f"{sec}.{key}",
+                                                        _SECTIONS[sec][2][key], self.source)
+        changes = {sec: dataclasses.replace(getattr(self, sec), **kv)
+                   for sec, kv in sections.items()}
+        return dataclasses.replace(self, **changes)
+
+    def resolve(self, relative: str | os.PathLike) -> Path:
+        """Resolve a path written in the config relative to the config's folder."""
+        rel = Path(relative)
+        if rel.is_absolute() or self.source is None:
+            return rel
+        return self.source.parent / rel
+
+    def to_dict(self) -> dict[str, Any]:
+        """The config as plain YAML-ready data (no ``source``)."""
+        out: dict[str, Any] = {"name": self.name}
+        if self.description:
+            out["description"] = self.description
+        out["synthetic"] = bool(self.synthetic)
+        for sec in ("geometry", "material", "boundary", "damping"):
+            out[sec] = {k: float(v) for k, v in dataclasses.asdict(getattr(self, sec)).items()}
+        out["tension_range_kN"] = [float(v) for v in self.tension_range_kN]
+        out["n_modes"] = int(self.n_modes)
+        out["discrepancy"] = {k: float(v) for k, v in
+                              dataclasses.asdict(self.discrepancy).items()}
+        for key in ("calibration", "posterior", "provenance"):
+            val = getattr(self, key)
+            if val is not None:
+                out[key] = val
+        return out
+
+
+def _where(source: Path | str | None) -> str:
+    return str(source) if source is not None else "<config>"
+
+
+def _number(value, field_name: str, constraint: str, source) -> float:
+    if isinstance(value, str):
+        # PyYAML (YAML 1.1) reads 207.0e9 (no exponent sign) as a string; accept numeric text.
+        try:
+            value = float(value)
+        except ValueError:
+            pass
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{_where(source)}: field '{field_name}' must be a number, "
+                          f"got {value!r}")
+    val = float(value)
+    if not math.isfinite(val):
+        raise ConfigError(f"{_where(source)}: field '{field_name}' must be finite, got {val!r}")
+    if constraint == ">0" and val <= 0:
+        raise ConfigError(f"{_where(source)}: field '{field_name}' must be > 0, got {val!r}")
+    if constraint == ">=0" and val < 0:
+        raise ConfigError(f"{_where(source)}: field '{field_name}' must be >= 0 "
+                          f"(negative values are not physical), got {val!r}")
+    return val
+
+
+def _section(data: dict, name: str, source, required: bool = True):
+    cls, req, constraints = _SECTIONS[name]
+    raw = data.get(name)
+    if raw is None:
+        if required:
+            raise ConfigError(f"{_where(source)}: missing field '{name}'")
+        return cls()
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{_where(source)}: field '{name}' must be a mapping, got {raw!r}")
+    unknown = set(raw) - set(constraints)
+    if unknown:
+        raise ConfigError(f"{_where(source)}: unknown field '{name}.{sorted(unknown)[0]}' "
+                          f"(allowed: {', '.join(sorted(constraints))})")
+    for key in req:
+        if key not in raw:
+            raise ConfigError(f"{_where(source)}: missing field '{name}.{key}'")
+    kwargs = {k: _number(v, f"{name}.{k}", constraints[k], source) for k, v in raw.items()}
+    return cls(**kwargs)
+
+
+def _validate_calibration(raw, source) -> dict | None:
+    if raw is None:
+        return None
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{_where(source)}: field 'calibration' must be a mapping")
+    unknown = set(raw) - set(CALIBRATION_KEYS)
+    if unknown:
+        raise ConfigError(f"{_where(source)}: unknown field 'calibration.{sorted(unknown)[0]}' "
+                          f"(allowed: {', '.join(sorted(CALIBRATION_KEYS))})")
+    free = raw.get("free_parameters")
+    if free is not None:
+        if not isinstance(free, dict):
+            raise ConfigError(f"{_where(source)}: field 'calibration.free_parameters' must be "
+                              "a mapping of parameter names")
+        for pname, spec in free.items():
+            where = f"calibration.free_parameters.{pname}"
+            if pname not in PARAMETER_NAMES:
+                raise ConfigError(f"{_where(source)}: unknown field '{where}' (allowed: "
+                                  f"{', '.join(sorted(PARAMETER_NAMES))})")
+            if spec is None:
+                continue
+            if not isinstance(spec, dict) or set(spec) - {"initial", "bounds"}:
+                raise ConfigError(f"{_where(source)}: field '{where}' must be a mapping with "
+                                  "'initial' and/or 'bounds'")
+            if "initial" in spec:
+                _number(spec["initial"], f"{where}.initial", ">=0", source)
+            if "bounds" in spec:
+                b = spec["bounds"]
+                if not isinstance(b, (list, tuple)) or len(b) != 2:
+                    raise ConfigError(f"{_where(source)}: field '{where}.bounds' must be "
+                                      "[low, high]")
+                lo = _number(b[0], f"{where}.bounds[0]", ">=0", source)
+                hi = _number(b[1], f"{where}.bounds[1]", ">0", source)
+                if not lo < hi:
+                    raise ConfigError(f"{_where(source)}: field '{where}.bounds' must have "
+                                      f"low < high, got {b!r}")
+    if "loss" in raw and raw["loss"] not in ("linear", "soft_l1", "huber", "cauchy"):
+        raise ConfigError(f"{_where(source)}: field 'calibration.loss' must be one of linear, "
+                          f"soft_l1, huber, cauchy; got {raw['loss']!r}")
+    for key in ("multistart", "seed"):
+        if key in raw and (isinstance(raw[key], bool) or not isinstance(raw[key], int)
+                           or raw[key] < (1 if key == "multistart" else 0)):
+            raise ConfigError(f"{_where(source)}: field 'calibration.{key}' must be a "
+                              f"non-negative integer, got {raw[key]!r}")
+    if "training_data" in raw and not isinstance(raw["training_data"], str):
+        raise ConfigError(f"{_where(source)}: field 'calibration.training_data' must be a path")
+    return dict(raw)
+
+
+def parse_config(data: Any, source: str | os.PathLike | None = None) -> BoltConfig:
+    """Validate already-parsed YAML ``data`` and return a :class:`BoltConfig`.
+
+    Parameters
+    ----------
+    data : mapping
+        The parsed YAML document.
+    source : path, optional
+        Where it came from; used in error messages and to resolve relative paths.
+    """
+    src = Path(source) if source is not None else None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{_where(src)}: a bolt config must be a YAML mapping, "
+                          f"got {type(data).__name__}")
+    unknown = set(data) - _TOP_KEYS
+    if unknown:
+        raise ConfigError(f"{_where(src)}: unknown field '{sorted(unknown)[0]}' "
+                          f"(allowed: {', '.join(sorted(_TOP_KEYS))})")
+    name = data.get("name")
+    if not isinstance(name, str) or not name.strip():
+        raise ConfigError(f"{_where(src)}: field 'name' must be a non-empty string")
+    rng = data.get("tension_range_kN")
+    if rng is None:
+        raise ConfigError(f"{_where(src)}: missing field 'tension_range_kN'")
+    if not isinstance(rng, (list, tuple)) or len(rng) != 2:
+        raise ConfigError(f"{_where(src)}: field 'tension_range_kN' must be [low, high]")
+    lo = _number(rng[0], "tension_range_kN[0]", ">=0", src)
+    hi = _number(rng[1], "tension_range_kN[1]", ">0", src)
+    if not lo < hi:
+        raise ConfigError(f"{_where(src)}: field 'tension_range_kN' must have low < high")
+    n_modes = data.get("n_modes", 3)
+    if isinstance(n_modes, bool) or not isinstance(n_modes, int) or not 1 <= n_modes <= 10:
+        raise ConfigError(f"{_where(src)}: field 'n_modes' must be an integer in 1..10, "
+                          f"got {n_modes!r}")
+    for key in ("description",):
+        if key in data and not isinstance(data[key], str):
+            raise ConfigError(f"{_where(src)}: field '{key}' must be a string")
+    if "synthetic" in data and not isinstance(data["synthetic"], bool):
+        raise ConfigError(f"{_where(src)}: field 'synthetic' must be true or false")
+    posterior = data.get("posterior")
+    if posterior is not None:
+        if not isinstance(posterior, dict) or set(posterior) - _POSTERIOR_KEYS:
+            bad = sorted(set(posterior) - _POSTERIOR_KEYS) if isinstance(posterior, dict) else []
+            raise ConfigError(f"{_where(src)}: field 'posterior"
+                              f"{'.' + bad[0] if bad else ''}' is not valid (allowed keys: "
+                              f"{', '.join(sorted(_POSTERIOR_KEYS))})")
+    provenance = data.get("provenance")
+    if provenance is not None and not isinstance(provenance, dict):
+        raise ConfigError(f"{_where(src)}: field 'provenance' must be a mapping")
+    return BoltConfig(
+        name=name.strip(),
+        geometry=_section(data, "geometry", src),
+        material=_section(data, "material", src),
+        boundary=_section(data, "boundary", src),
+        damping=_section(data, "damping", src),
+        tension_range_kN=(lo, hi),
+        n_modes=n_modes,
+        discrepancy=_section(data, "discrepancy", src, required=False),
+        description=data.get("description", ""),
+        synthetic=bool(data.get("synthetic", False)),
+        calibration=_validate_calibration(data.get("calibration"), src),
+        posterior=dict(posterior) if posterior is not None else None,
+        provenance=dict(provenance) if provenance is not None else None,
+        source=src,
+    )
+
+
+def _shipped_dir():
+    """The shipped configs: package data ``estimator._configs`` when installed from a wheel,
+    else (editable install or a plain checkout) the checkout's top-level ``configs/``."""
+    try:
+        return resources.files("estimator._configs")
+    except ModuleNotFoundError:
+        return Path(__file__).resolve().parent.parent / "configs"
+
+
+def shipped_bolts() -> list[str]:
+    """Names of the bolt configs shipped with the package."""
+    return sorted(p.name[:-5] for p in _shipped_dir().iterdir()
+                  if p.name.endswith(".yaml") and not p.name.startswith("."))
+
+
+def shipped_config_path(name: str) -> Path:
+    """Filesystem path of a shipped config by bolt name (``"M12x260"``)."""
+    candidate = _shipped_dir() / f"{name}.yaml"
+    if not candidate.is_file():
+        raise ConfigError(f"unknown bolt {name!r}: shipped bolts are "
+                          f"{', '.join(shipped_bolts())}; or give a path to a YAML config")
+    return Path(str(candidate))
+
+
+def load_config(name_or_path: str | os.PathLike | BoltConfig) -> BoltConfig:
+    """Load and validate a bolt config by shipped name or by YAML path.
+
+    Parameters
+    ----------
+    name_or_path : str, path or BoltConfig
+        A shipped bolt name (see :func:`shipped_bolts`), or the path of a YAML file.
+    """
+    if isinstance(name_or_path, BoltConfig):
+        return name_or_path
+    text_name = os.fspath(name_or_path)
+    path = Path(text_name)
+    looks_like_path = path.suffix.lower() in (".yaml", ".yml") or os.sep in text_name
+    if not looks_like_path:
+        path = shipped_config_path(text_name)
+    if not path.exists():
+        raise ConfigError(f"{path}: config file not found")
+    if not path.is_file():
+        raise ConfigError(f"{path}: not a file")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read config ({exc})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{path}: invalid YAML{where}") from None
+    return parse_config(data, path)
+
+
+def dump_config(config: BoltConfig, path: str | os.PathLike, *, header: str = "") -> Path:
+    """Write ``config`` as YAML to ``path`` atomically; ``header`` lines become comments."""
+    body = yaml.safe_dump(config.to_dict(), sort_keys=False, default_flow_style=None)
+    comment = "".join(f"# {line}\n" for line in header.splitlines()) if header else ""
+    return write_text_atomic(path, comment + body)
