@@ -10,9 +10,12 @@ Why the table is built the way it is
 - **Adaptive nodes.** Cubic splines on nodes that are bisected until the spline matches
   the direct solve at every interval midpoint to 2e-7 (f) and 2e-4 (zeta); the test
   suite checks 1e-6 and 1e-3 on fresh points.
-- At N = 0 exactly the boundary is free and the rigid-like mode has zero frequency (it
-  is no longer reported by the direct solve); the table gives the continuous limit
-  N -> 0+, which is what an inversion needs.
+- At N = 0 exactly the boundary is free and the rigid-like modes have zero frequency (the
+  direct solve then reports the free-free elastic modes instead); the table follows the
+  continuous branch N -> 0+, which is what an inversion needs. Its first node is at
+  N = 1e-8 x the table's upper end (below a millinewton for the shipped bolts); below
+  that node it holds the node's values, rather than extrapolating f towards zero where
+  zeta = (zeta f)/f would blow up.
 
 The table covers [0, 1.25 x the config's upper tension]; beyond it evaluation gives NaN
 (never a silent clamp). Tables are cached in memory per model and on disk, keyed by a hash
@@ -41,7 +44,7 @@ log = logging.getLogger(__name__)
 
 _VERSION = 1  # bump when the tabulation changes, to invalidate disk caches
 _TABLE_MARGIN = 1.25  # table extends to this multiple of the config's upper tension
-_U_MIN = 1e-4  # first node: N = 1e-8 N_table; below it the spline extrapolates to 0
+_U_MIN = 1e-4  # first node: N = 1e-8 N_table; below it the table holds the node's values
 _TOL_F = 2e-7
 _TOL_Z = 2e-4
 _MAX_ROUNDS = 14
@@ -97,7 +100,7 @@ class BoltSurrogate:
         t = np.asarray(tension_N, dtype=float)
         inside = (t >= 0) & (t <= self.table_max_N)
         u = np.sqrt(np.where(inside, t, 0.0) / self.table_max_N)
-        return t, u, inside
+        return t, np.maximum(u, self.u_nodes[0]), inside
 
     def evaluate(self, tension_N):
         """Frequencies (Hz) and damping ratios at ``tension_N`` (N).

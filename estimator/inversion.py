@@ -1,0 +1,760 @@
+"""Posterior of the bolt tension N given identified modal frequencies and damping ratios.
+
+The paper (Section 4) fits the tension by matching the lowest bending frequency; here the
+same forward model (:mod:`estimator.bolt`, evaluated through its tabulated surrogate) is
+inverted in a Bayesian way, with every source of uncertainty in the likelihood:
+
+- measurement: ``frequency_std_hz`` and ``damping_ratio_std`` from the identification;
+- model discrepancy and calibration-parameter uncertainty: ``bolt.model_uncertainty(N, mode)``
+  gives the relative frequency std and the std of ln zeta (the calibration posterior, when it
+  exists, is already propagated there);
+- prior: uniform over the config's tension range, or one the user gives, truncated to it.
+
+Likelihood per measured mode m (independent modes)::
+
+    f_meas ~ Normal(f_m(N), frequency_std_hz**2 + (sigma_f_rel(N) * f_m(N))**2)
+    ln zeta_meas ~ Normal(ln zeta_m(N), (damping_ratio_std / damping_ratio)**2
+                                        + sigma_lnzeta(N)**2)
+
+Both variances depend on N, so their log-determinant terms are kept. Higher modes enter the
+joint likelihood when they are identified and the config's model covers them (this goes
+beyond the paper, which uses the lowest mode only).
+
+Two methods share this posterior:
+
+- ``"grid"``: deterministic, a dense grid refined over the region holding the mass;
+- ``"emcee"``: :class:`emcee.EnsembleSampler` (``vectorize=True``) started in a small ball
+  around the grid MAP (polished with :func:`scipy.optimize.minimize_scalar`), run in chunks
+  until the kept chain is at least 50 integrated autocorrelation times long, as in emcee's
+  autocorrelation guide.
+
+For this 1-D problem the default stretch move accepts ~80 % of proposals (tau ~ 27 steps);
+the default move here is :class:`emcee.moves.DEMove` with ``gamma0=2.0``, which lands at an
+acceptance of ~0.38 with tau ~ 4-8 steps, inside the 0.2-0.5 target.
+
+Flags (never a silent clamp): posterior piled at a range edge, a frequency outside the model's
+reach, multimodal or flat posterior, and a sampler run that has not converged.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .exceptions import InversionError
+from .validation import as_float, as_nonnegative, as_positive, as_positive_int
+
+__all__ = [
+    "ModalMeasurement",
+    "TensionPosterior",
+    "estimate_tension",
+    "grid_posterior",
+    "log_posterior_function",
+]
+
+logger = logging.getLogger(__name__)
+
+#: Flag codes a :class:`TensionPosterior` may carry, with the meaning of each.
+FLAG_CODES = {
+    "edge": "posterior mass piled at an edge of the calibrated tension range",
+    "outside_range": "a measured frequency lies outside the model's frequencies over the range",
+    "unreachable": "a measured frequency is > 4 sigma outside what the model can reach",
+    "multimodal": "the posterior has separated modes with significant mass",
+    "flat": "the posterior is about as wide as the prior (uninformative measurement)",
+    "not_converged": "the MCMC chain did not reach 50 autocorrelation times",
+    "acceptance": "the MCMC acceptance fraction is outside 0.2-0.5",
+    "mode_ignored": "a measured mode is not covered by the model and was ignored",
+    "damping_model_invalid": "the model's damping ratio is invalid where the posterior lies",
+}
+
+_KN = 1e-3  # newtons to kilonewtons
+_UNREACHABLE_SIGMA = 4.0  # measured f this many sigma outside [min f, max f] is unreachable
+_EDGE_BAND = 0.005  # fraction of the range width counted as "at the edge"
+_EDGE_MASS = 0.05  # posterior mass inside the edge band that raises the edge flag
+_FLAT_RATIO = 0.5  # posterior std / prior std above which the posterior is "flat"
+_MODE_MASS = 0.05  # minimum mass of each mode for the multimodal flag
+_VALLEY_RATIO = 0.5  # valley / lower peak density below which two peaks are separated
+_ACCEPTANCE_RANGE = (0.2, 0.5)
+_N_UNCERTAINTY_NODES = 513  # nodes of the tabulated model_uncertainty (smooth in N)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ModalMeasurement:
+    """One identified mode of a tap test.
+
+    Parameters
+    ----------
+    frequency_hz : float
+        Identified natural frequency, Hz.
+    frequency_std_hz : float
+        Standard deviation of the identified frequency, Hz (>= 0).
+    damping_ratio : float, optional
+        Identified modal damping ratio, dimensionless (> 0). ``None`` if not identified.
+    damping_ratio_std : float, optional
+        Standard deviation of the damping ratio, dimensionless (>= 0). ``None`` counts as 0
+        (only the model's ln-zeta discrepancy then enters the likelihood).
+    mode : int
+        Bending-mode number, 1 for the lowest mode.
+    """
+
+    frequency_hz: float
+    frequency_std_hz: float
+    damping_ratio: float | None = None
+    damping_ratio_std: float | None = None
+    mode: int = 1
+
+    def __post_init__(self):
+        object.__setattr__(self, "frequency_hz",
+                           as_positive(self.frequency_hz, "frequency_hz", error=InversionError))
+        object.__setattr__(self, "frequency_std_hz", as_nonnegative(
+            self.frequency_std_hz, "frequency_std_hz", error=InversionError))
+        if self.damping_ratio is not None:
+            object.__setattr__(self, "damping_ratio", as_positive(
+                self.damping_ratio, "damping_ratio", error=InversionError))
+        if self.damping_ratio_std is not None:
+            object.__setattr__(self, "damping_ratio_std", as_nonnegative(
+                self.damping_ratio_std, "damping_ratio_std", error=InversionError))
+        object.__setattr__(self, "mode", as_positive_int(self.mode, "mode", error=InversionError))
+
+    def to_dict(self) -> dict:
+        """Plain-JSON dict of the measurement (SI units)."""
+        return {"mode": self.mode, "frequency_hz": self.frequency_hz,
+                "frequency_std_hz": self.frequency_std_hz, "damping_ratio": self.damping_ratio,
+                "damping_ratio_std": self.damping_ratio_std}
+
+
+@dataclass(frozen=True)
+class TensionPosterior:
+    """Summary of the posterior of the tension N.
+
+    All tensions are in newtons; :meth:`to_dict` and :meth:`to_pandas` convert to kN.
+
+    Attributes
+    ----------
+    median_N, mean_N, std_N, map_N : float
+        Posterior median, mean, standard deviation and maximum a posteriori, N.
+    ci68_N, ci90_N : tuple of float
+        Central 68 % and 90 % credible intervals (low, high), N.
+    samples_N : numpy.ndarray
+        Posterior samples, N. For ``method="grid"`` these are the deterministic quantiles at
+        probabilities (i + 0.5) / n (a stratified sample of the grid posterior).
+    method : str
+        ``"emcee"`` or ``"grid"``.
+    converged : bool
+        For emcee: chain >= 50 tau and acceptance in 0.2-0.5. Always True for the grid.
+    tau : float
+        Integrated autocorrelation time of the chain, steps (NaN for the grid).
+    acceptance : float
+        Mean acceptance fraction of the walkers (NaN for the grid).
+    chain_length : int
+        Steps per walker kept after burn-in (0 for the grid).
+    n_walkers : int
+        Number of walkers (0 for the grid).
+    flags : tuple of str
+        Short codes, see :data:`FLAG_CODES`.
+    warnings : tuple of str
+        One clear message per flag, same order.
+    tension_range_N : tuple of float
+        The calibrated range the prior was truncated to, N.
+    """
+
+    median_N: float
+    mean_N: float
+    std_N: float
+    ci68_N: tuple[float, float]
+    ci90_N: tuple[float, float]
+    map_N: float
+    samples_N: np.ndarray = field(repr=False)
+    method: str
+    converged: bool
+    tau: float = math.nan
+    acceptance: float = math.nan
+    chain_length: int = 0
+    n_walkers: int = 0
+    flags: tuple[str, ...] = ()
+    warnings: tuple[str, ...] = ()
+    tension_range_N: tuple[float, float] = (math.nan, math.nan)
+
+    def to_dict(self) -> dict:
+        """User-facing JSON-ready dict; tensions in kN under ``"tension_kN"``."""
+        return {
+            "tension_kN": {
+                "median": self.median_N * _KN,
+                "mean": self.mean_N * _KN,
+                "std": self.std_N * _KN,
+                "ci90": [self.ci90_N[0] * _KN, self.ci90_N[1] * _KN],
+                "ci68": [self.ci68_N[0] * _KN, self.ci68_N[1] * _KN],
+                "map": self.map_N * _KN,
+            },
+            "method": self.method,
+            "converged": bool(self.converged),
+            "tau": None if math.isnan(self.tau) else float(self.tau),
+            "acceptance": None if math.isnan(self.acceptance) else float(self.acceptance),
+            "chain_length": int(self.chain_length),
+            "n_walkers": int(self.n_walkers),
+            "n_samples": int(self.samples_N.size),
+            "flags": list(self.flags),
+            "warnings": list(self.warnings),
+        }
+
+    def to_pandas(self):
+        """One-row summary as a :class:`pandas.Series`, tensions in kN."""
+        import pandas as pd
+
+        return pd.Series({
+            "tension_kN_median": self.median_N * _KN,
+            "tension_kN_mean": self.mean_N * _KN,
+            "tension_kN_std": self.std_N * _KN,
+            "tension_kN_ci68_low": self.ci68_N[0] * _KN,
+            "tension_kN_ci68_high": self.ci68_N[1] * _KN,
+            "tension_kN_ci90_low": self.ci90_N[0] * _KN,
+            "tension_kN_ci90_high": self.ci90_N[1] * _KN,
+            "tension_kN_map": self.map_N * _KN,
+            "method": self.method,
+            "converged": bool(self.converged),
+            "tau": self.tau,
+            "acceptance": self.acceptance,
+            "chain_length": self.chain_length,
+            "flags": ";".join(self.flags),
+            "warnings": " | ".join(self.warnings),
+        })
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _as_measurements(measurements) -> tuple[ModalMeasurement, ...]:
+    if isinstance(measurements, ModalMeasurement):
+        measurements = (measurements,)
+    try:
+        items = tuple(measurements)
+    except TypeError:
+        raise InversionError(
+            "measurements must be a ModalMeasurement or a sequence of them, got "
+            f"{type(measurements).__name__}") from None
+    if not items:
+        raise InversionError("measurements must hold at least one ModalMeasurement")
+    for item in items:
+        if not isinstance(item, ModalMeasurement):
+            raise InversionError(
+                f"measurements must hold ModalMeasurement objects, got {type(item).__name__}")
+    modes = [m.mode for m in items]
+    if len(set(modes)) != len(modes):
+        raise InversionError(f"measurements has a repeated mode number: {modes}")
+    return items
+
+
+def _surrogate_of(bolt):
+    try:
+        surrogate = bolt.surrogate()
+        low, high = (float(v) for v in bolt.tension_range_N)
+    except AttributeError:
+        raise InversionError(
+            "bolt must be a BoltModel (with .surrogate() and .tension_range_N), got "
+            f"{type(bolt).__name__}") from None
+    return surrogate, (low, high)
+
+
+def _as_prior(prior, tension_range_N) -> Callable[[np.ndarray], np.ndarray] | None:
+    """Return a vectorised log-pdf (None for uniform); truncation is applied by the caller."""
+    if prior is None:
+        return None
+    if callable(prior):
+        def log_prior(tension_N):
+            out = np.asarray(prior(tension_N), dtype=float)
+            if out.shape != np.shape(tension_N):
+                out = np.array([float(prior(v)) for v in np.ravel(tension_N)])
+                out = out.reshape(np.shape(tension_N))
+            return np.where(np.isnan(out), -np.inf, out)
+
+        probe = log_prior(np.linspace(*tension_range_N, 5))
+        if not np.any(np.isfinite(probe)):
+            raise InversionError("prior log-pdf is -inf (or NaN) everywhere in the tension range")
+        return log_prior
+    try:
+        mean, std = prior
+    except (TypeError, ValueError):
+        raise InversionError(
+            "prior must be None, a callable log-pdf of tension_N, or a (mean_N, std_N) pair, got "
+            f"{prior!r}") from None
+    mean = as_float(mean, "prior mean_N", error=InversionError)
+    std = as_positive(std, "prior std_N", error=InversionError)
+    if not math.isfinite(mean):
+        raise InversionError(f"prior mean_N must be finite, got {mean!r}")
+
+    def gaussian(tension_N):
+        return -0.5 * ((np.asarray(tension_N, dtype=float) - mean) / std) ** 2
+
+    return gaussian
+
+
+class _Problem:
+    """The vectorised log posterior of N for one set of measurements."""
+
+    def __init__(self, bolt, measurements, prior, use_damping):
+        self.measurements_all = _as_measurements(measurements)
+        self.surrogate, self.tension_range_N = _surrogate_of(bolt)
+        low, high = self.tension_range_N
+        if not high > low:
+            raise InversionError(f"bolt.tension_range_N must be increasing, got {(low, high)}")
+        self.log_prior_fn = _as_prior(prior, self.tension_range_N)
+        self.use_damping = bool(use_damping)
+        self.flags: list[tuple[str, str]] = []
+
+        probe_f, _ = self.surrogate.evaluate(np.array([low, high]))
+        n_model_modes = int(np.shape(probe_f)[0])
+        used = []
+        for meas in self.measurements_all:
+            if meas.mode > n_model_modes:
+                self._flag("mode_ignored",
+                           f"mode {meas.mode} (f = {meas.frequency_hz:.2f} Hz) is not covered by "
+                           f"the bolt model ({n_model_modes} modes) and was ignored")
+            else:
+                used.append(meas)
+        if not used:
+            raise InversionError(
+                f"measurements: no mode is covered by the bolt model ({n_model_modes} modes)")
+        self.measurements = tuple(used)
+        self.rows = np.array([m.mode - 1 for m in used])
+        self.f_meas = np.array([m.frequency_hz for m in used])
+        self.var_f_meas = np.array([m.frequency_std_hz for m in used]) ** 2
+        self.damped = np.array([self.use_damping and m.damping_ratio is not None for m in used])
+        self.lnz_meas = np.array([math.log(m.damping_ratio) if d else 0.0
+                                  for m, d in zip(used, self.damped, strict=True)])
+        self.var_lnz_meas = np.array([
+            ((m.damping_ratio_std or 0.0) / m.damping_ratio) ** 2 if d else 0.0
+            for m, d in zip(used, self.damped, strict=True)])
+
+        # model_uncertainty is smooth in N: tabulate once, interpolate per call (speed).
+        self.nodes_N = np.linspace(low, high, _N_UNCERTAINTY_NODES)
+        rel, lnstd = [], []
+        for meas in used:
+            r, s = bolt.model_uncertainty(self.nodes_N, mode=meas.mode)
+            rel.append(np.broadcast_to(np.asarray(r, dtype=float), self.nodes_N.shape))
+            lnstd.append(np.broadcast_to(np.asarray(s, dtype=float), self.nodes_N.shape))
+        self.rel_table = np.array(rel)
+        self.lnstd_table = np.array(lnstd)
+
+    def _flag(self, code, message):
+        self.flags.append((code, message))
+
+    def model_sigmas(self, tension_N):
+        """(relative f std, ln-zeta std) per used mode, shape (n_used, n)."""
+        rel = np.array([np.interp(tension_N, self.nodes_N, t) for t in self.rel_table])
+        lnstd = np.array([np.interp(tension_N, self.nodes_N, t) for t in self.lnstd_table])
+        return rel, lnstd
+
+    def log_likelihood(self, tension_N):
+        """Log likelihood at tensions inside the range, shape (n,)."""
+        f_model, z_model = self.surrogate.evaluate(tension_N)
+        f_model = np.asarray(f_model)[self.rows]
+        rel, lnstd = self.model_sigmas(tension_N)
+        var_f = self.var_f_meas[:, None] + (rel * f_model) ** 2
+        out = -0.5 * np.sum((self.f_meas[:, None] - f_model) ** 2 / var_f + np.log(var_f), axis=0)
+        if np.any(self.damped):
+            d = self.damped
+            z_used = np.asarray(z_model, dtype=float)[self.rows][d]
+            valid = np.isfinite(z_used) & (z_used > 0)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                lnz_model = np.log(np.where(valid, z_used, 1.0))
+            var_lnz = self.var_lnz_meas[d, None] + lnstd[d] ** 2
+            term = (self.lnz_meas[d, None] - lnz_model) ** 2 / var_lnz + np.log(var_lnz)
+            # Where the model gives no valid damping ratio, the damping term is left out
+            # (frequency-only likelihood there); _check_damping_model flags it.
+            out -= 0.5 * np.sum(np.where(valid, term, 0.0), axis=0)
+        return out
+
+    def damping_invalid(self, tension_N):
+        """True where a used mode's model damping ratio is not a positive finite number."""
+        if not np.any(self.damped):
+            return np.zeros(np.shape(tension_N), dtype=bool)
+        _, z_model = self.surrogate.evaluate(tension_N)
+        z_used = np.asarray(z_model, dtype=float)[self.rows][self.damped]
+        return np.any(~(np.isfinite(z_used) & (z_used > 0)), axis=0)
+
+    def log_prior(self, tension_N):
+        if self.log_prior_fn is None:
+            return np.zeros_like(tension_N)
+        return self.log_prior_fn(tension_N)
+
+    def log_posterior(self, tension_N):
+        """Vectorised unnormalised log posterior; -inf outside the range (truncation)."""
+        tension_N = np.asarray(tension_N, dtype=float)
+        low, high = self.tension_range_N
+        out = np.full(tension_N.shape, -np.inf)
+        inside = (tension_N >= low) & (tension_N <= high)
+        if np.any(inside):
+            n_in = tension_N[inside]
+            out[inside] = self.log_likelihood(n_in) + self.log_prior(n_in)
+        return np.where(np.isnan(out), -np.inf, out)
+
+
+@dataclass
+class _Grid:
+    tension_N: np.ndarray
+    density: np.ndarray  # normalised, 1/N
+    cdf: np.ndarray
+    log_post: np.ndarray
+    map_N: float
+    mean_N: float
+    std_N: float
+
+    def quantile(self, q):
+        return np.interp(q, self.cdf, self.tension_N)
+
+
+def _trapezoid_cumulative(y, x):
+    out = np.zeros_like(y)
+    out[1:] = np.cumsum(0.5 * (y[1:] + y[:-1]) * np.diff(x))
+    return out
+
+
+def _grid(problem: _Problem, n_grid: int) -> _Grid:
+    from scipy.optimize import minimize_scalar
+
+    low, high = problem.tension_range_N
+    coarse = np.linspace(low, high, 2 * n_grid + 1)
+    lp = problem.log_posterior(coarse)
+    if not np.any(np.isfinite(lp)):
+        raise InversionError("the posterior is zero everywhere in the tension range "
+                             "(check the prior and the measurements)")
+    # Refine over the region holding the mass (log density within 50 of its maximum).
+    keep = np.flatnonzero(lp > np.max(lp) - 50.0)
+    i0, i1 = max(keep[0] - 1, 0), min(keep[-1] + 1, coarse.size - 1)
+    fine = np.linspace(coarse[i0], coarse[i1], n_grid)
+    lp = problem.log_posterior(fine)
+    dens = np.exp(lp - np.max(lp))
+    cdf = _trapezoid_cumulative(dens, fine)
+    total = cdf[-1]
+    dens, cdf = dens / total, cdf / total
+    mean = float(np.trapezoid(dens * fine, fine))
+    std = float(math.sqrt(max(np.trapezoid(dens * (fine - mean) ** 2, fine), 0.0)))
+
+    i = int(np.argmax(lp))
+    a, b = fine[max(i - 1, 0)], fine[min(i + 1, fine.size - 1)]
+    map_N = float(fine[i])
+    if b > a:
+        res = minimize_scalar(lambda n: -problem.log_posterior(np.array([n]))[0],
+                              bounds=(a, b), method="bounded",
+                              options={"xatol": 1e-6 * (b - a) + 1e-9})
+        if res.success and -res.fun >= lp[i]:
+            map_N = float(res.x)
+    return _Grid(fine, dens, cdf, lp, map_N, mean, std)
+
+
+def _modes_of(grid: _Grid) -> list[tuple[float, float]]:
+    """Separated modes of the grid density as (location_N, mass) pairs."""
+    p = grid.density
+    peak_floor = 1e-3 * p.max()
+    interior = np.flatnonzero((p[1:-1] > p[:-2]) & (p[1:-1] >= p[2:])) + 1
+    peaks = list(interior)
+    if p[0] > p[1]:
+        peaks.insert(0, 0)
+    if p[-1] > p[-2]:
+        peaks.append(p.size - 1)
+    peaks = [i for i in peaks if p[i] > peak_floor]
+    if len(peaks) < 2:
+        return [(float(grid.tension_N[int(np.argmax(p))]), 1.0)]
+    # Merge neighbours whose valley is not deep enough; keep the higher peak.
+    merged = [peaks[0]]
+    for i in peaks[1:]:
+        j = merged[-1]
+        valley = p[j:i + 1].min()
+        if valley > _VALLEY_RATIO * min(p[i], p[j]):
+            if p[i] > p[j]:
+                merged[-1] = i
+        else:
+            merged.append(i)
+    if len(merged) < 2:
+        return [(float(grid.tension_N[merged[0]]), 1.0)]
+    cuts = [0] + [j + int(np.argmin(p[j:i + 1])) for j, i in zip(merged[:-1], merged[1:],
+                                                                   strict=True)]
+    cuts.append(p.size - 1)
+    out = []
+    for k, i in enumerate(merged):
+        mass = grid.cdf[cuts[k + 1]] - grid.cdf[cuts[k]]
+        out.append((float(grid.tension_N[i]), float(mass)))
+    return out
+
+
+def _prior_std(problem: _Problem) -> float:
+    low, high = problem.tension_range_N
+    if problem.log_prior_fn is None:
+        return (high - low) / math.sqrt(12.0)
+    n = np.linspace(low, high, 4001)
+    lp = problem.log_prior(n)
+    w = np.exp(lp - np.max(lp))
+    w /= np.trapezoid(w, n)
+    m = np.trapezoid(w * n, n)
+    return float(math.sqrt(np.trapezoid(w * (n - m) ** 2, n)))
+
+
+def _check_reach(problem: _Problem):
+    """Flag measured frequencies outside (or far outside) the model's reach over the range."""
+    low, high = problem.tension_range_N
+    n = np.linspace(low, high, 2001)
+    f_model, _ = problem.surrogate.evaluate(n)
+    f_model = np.asarray(f_model)[problem.rows]
+    rel, _ = problem.model_sigmas(n)
+    for k, meas in enumerate(problem.measurements):
+        i_lo, i_hi = int(np.argmin(f_model[k])), int(np.argmax(f_model[k]))
+        f_lo, f_hi = f_model[k, i_lo], f_model[k, i_hi]
+        f = meas.frequency_hz
+        if f_lo <= f <= f_hi:
+            continue
+        edge = i_lo if f < f_lo else i_hi
+        f_edge = f_model[k, edge]
+        sigma = math.sqrt(meas.frequency_std_hz ** 2 + (rel[k, edge] * f_edge) ** 2)
+        n_sigma = abs(f - f_edge) / sigma if sigma > 0 else math.inf
+        side = "below" if f < f_lo else "above"
+        span = f"[{f_lo:.2f}, {f_hi:.2f}] Hz over {low * _KN:.1f}-{high * _KN:.1f} kN"
+        if n_sigma > _UNREACHABLE_SIGMA:
+            problem._flag("unreachable",
+                          f"mode {meas.mode}: measured f = {f:.2f} Hz is {n_sigma:.1f} sigma "
+                          f"{side} what the model can reach {span}; the tension estimate is "
+                          "bounded by the range, not by the data (wrong bolt type or wrong mode?)")
+        else:
+            problem._flag("outside_range",
+                          f"mode {meas.mode}: measured f = {f:.2f} Hz is {side} the model's "
+                          f"frequencies {span} ({n_sigma:.1f} sigma)")
+
+
+def _posterior_flags(problem: _Problem, grid: _Grid, median, std):
+    low, high = problem.tension_range_N
+    bad = problem.damping_invalid(grid.tension_N)
+    if np.any(bad & (grid.density > 1e-6 * grid.density.max())):
+        where = grid.tension_N[bad]
+        problem._flag("damping_model_invalid",
+                      "the model's damping ratio is not positive between "
+                      f"{where.min() * _KN:.2f} and {where.max() * _KN:.2f} kN, inside the "
+                      "posterior's support: the damping was left out of the likelihood there")
+    band = _EDGE_BAND * (high - low)
+    mass_low = float(np.interp(low + band, grid.tension_N, grid.cdf, left=0.0, right=1.0))
+    mass_high = 1.0 - float(np.interp(high - band, grid.tension_N, grid.cdf, left=0.0, right=1.0))
+    for mass, name, edge in ((mass_low, "lower", low), (mass_high, "upper", high)):
+        if mass > _EDGE_MASS:
+            problem._flag("edge",
+                          f"{100 * mass:.0f} % of the posterior lies within "
+                          f"{band * _KN:.2f} kN of the {name} edge of the calibrated range "
+                          f"({edge * _KN:.1f} kN): the tension may be outside the range; "
+                          "the estimate is bounded by the prior, not by the data")
+    modes = _modes_of(grid)
+    significant = [(loc, m) for loc, m in modes if m >= _MODE_MASS]
+    if len(significant) >= 2:
+        desc = ", ".join(f"{loc * _KN:.2f} kN ({100 * m:.0f} %)" for loc, m in significant)
+        problem._flag("multimodal",
+                      f"the posterior is multimodal with modes at {desc}: the measurement is "
+                      "explained by distinct tensions; median and intervals span the modes")
+    prior_std = _prior_std(problem)
+    # A separated bimodal posterior is wide too, but it is reported as multimodal, not flat.
+    if std > _FLAT_RATIO * prior_std and len(significant) < 2:
+        problem._flag("flat",
+                      f"the posterior is nearly flat (std {std * _KN:.2f} kN vs prior std "
+                      f"{prior_std * _KN:.2f} kN): the measurement hardly constrains the tension")
+
+
+def _summary(problem, grid, samples, method, median, mean, std, ci68, ci90, map_N, **extra):
+    _posterior_flags(problem, grid, median, std)
+    for code, message in problem.flags:
+        logger.warning("inversion flag %s: %s", code, message)
+    return TensionPosterior(
+        median_N=float(median), mean_N=float(mean), std_N=float(std),
+        ci68_N=(float(ci68[0]), float(ci68[1])), ci90_N=(float(ci90[0]), float(ci90[1])),
+        map_N=float(map_N), samples_N=np.asarray(samples, dtype=float), method=method,
+        flags=tuple(c for c, _ in problem.flags), warnings=tuple(m for _, m in problem.flags),
+        tension_range_N=problem.tension_range_N, **extra)
+
+
+# --------------------------------------------------------------------------- public API
+
+
+def log_posterior_function(bolt, measurements, *, prior=None, use_damping=True):
+    """Return the vectorised unnormalised log posterior of the tension.
+
+    Parameters
+    ----------
+    bolt : BoltModel
+        The forward model (its surrogate and ``model_uncertainty`` are used).
+    measurements : ModalMeasurement or sequence of ModalMeasurement
+        Identified modes (frequencies in Hz, damping ratios dimensionless).
+    prior : None, callable or (float, float), optional
+        None: uniform over ``bolt.tension_range_N``. A callable: log-pdf of the tension in N
+        (vectorised preferred). A pair: Gaussian (mean_N, std_N) in N. Always truncated to
+        the range.
+    use_damping : bool
+        Include the damping ratio in the likelihood.
+
+    Returns
+    -------
+    callable
+        ``log_post(tension_N) -> ndarray`` (tension in N; -inf outside the range).
+    """
+    return _Problem(bolt, measurements, prior, use_damping).log_posterior
+
+
+def grid_posterior(bolt, measurements, *, prior=None, use_damping=True, n_grid=2001,
+                   n_samples=2000) -> TensionPosterior:
+    """Deterministic grid posterior of the tension (the cross-check of the sampler).
+
+    The posterior is evaluated on ``2 * n_grid + 1`` points over the range, then on
+    ``n_grid`` points over the region where the log density is within 50 of its maximum.
+
+    Parameters
+    ----------
+    bolt : BoltModel
+        The forward model.
+    measurements : ModalMeasurement or sequence of ModalMeasurement
+        Identified modes (Hz, dimensionless damping).
+    prior : None, callable or (float, float), optional
+        See :func:`log_posterior_function`; tensions in N.
+    use_damping : bool
+        Include the damping ratio in the likelihood.
+    n_grid : int
+        Points of the refined grid (>= 101).
+    n_samples : int
+        Number of stratified quantile samples returned in ``samples_N``.
+
+    Returns
+    -------
+    TensionPosterior
+        With ``method="grid"``.
+    """
+    n_grid = as_positive_int(n_grid, "n_grid", error=InversionError)
+    if n_grid < 101:
+        raise InversionError(f"n_grid must be >= 101, got {n_grid}")
+    n_samples = as_positive_int(n_samples, "n_samples", error=InversionError)
+    problem = _Problem(bolt, measurements, prior, use_damping)
+    _check_reach(problem)
+    grid = _grid(problem, n_grid)
+    samples = grid.quantile((np.arange(n_samples) + 0.5) / n_samples)
+    return _summary(problem, grid, samples, "grid", grid.quantile(0.5), grid.mean_N, grid.std_N,
+                    grid.quantile([0.16, 0.84]), grid.quantile([0.05, 0.95]), grid.map_N,
+                    converged=True)
+
+
+def estimate_tension(bolt, measurements, *, rng=None, prior=None, method="emcee",
+                     use_damping=True, n_walkers=32, moves=None, chunk_steps=50,
+                     max_steps=5000, n_grid=2001, tau_factor=50.0) -> TensionPosterior:
+    """Posterior of the bolt tension from identified modes.
+
+    Parameters
+    ----------
+    bolt : BoltModel
+        The forward model (``estimator.load_bolt(...)``).
+    measurements : ModalMeasurement or sequence of ModalMeasurement
+        Identified modes: frequency in Hz, damping ratio dimensionless. Modes above those the
+        model covers are ignored with a ``mode_ignored`` flag.
+    rng : numpy.random.Generator
+        Random source of the sampler (required for ``method="emcee"``; unused by the grid).
+    prior : None, callable or (float, float), optional
+        None: uniform over ``bolt.tension_range_N``; a callable log-pdf of the tension in N;
+        or a Gaussian (mean_N, std_N) in N. Always truncated to the range.
+    method : {"emcee", "grid"}
+        Sampler, or the deterministic grid posterior (:func:`grid_posterior`).
+    use_damping : bool
+        Include the damping ratio in the likelihood.
+    n_walkers : int
+        Number of emcee walkers (>= 4, even).
+    moves : emcee move or list of (move, weight), optional
+        Default ``emcee.moves.DEMove(gamma0=2.0)`` (acceptance ~0.38 for this 1-D problem).
+    chunk_steps : int
+        Steps run between convergence checks.
+    max_steps : int
+        Cap on the steps per walker; a run that reaches it unconverged is flagged.
+    n_grid : int
+        Points of the grid used to find the MAP start and the flags.
+    tau_factor : float
+        Required kept chain length in autocorrelation times (50 per emcee's guide).
+
+    Returns
+    -------
+    TensionPosterior
+    """
+    if method not in ("emcee", "grid"):
+        raise InversionError(f"method must be 'emcee' or 'grid', got {method!r}")
+    if method == "grid":
+        return grid_posterior(bolt, measurements, prior=prior, use_damping=use_damping,
+                              n_grid=n_grid)
+    if not isinstance(rng, np.random.Generator):
+        raise InversionError(
+            f"rng must be a numpy.random.Generator for method='emcee', got {type(rng).__name__}")
+    n_walkers = as_positive_int(n_walkers, "n_walkers", error=InversionError)
+    if n_walkers < 4 or n_walkers % 2:
+        raise InversionError(f"n_walkers must be an even number >= 4, got {n_walkers}")
+    chunk_steps = as_positive_int(chunk_steps, "chunk_steps", error=InversionError)
+    max_steps = as_positive_int(max_steps, "max_steps", error=InversionError)
+    n_grid = as_positive_int(n_grid, "n_grid", error=InversionError)
+    if n_grid < 101:
+        raise InversionError(f"n_grid must be >= 101, got {n_grid}")
+    tau_factor = as_positive(tau_factor, "tau_factor", error=InversionError)
+
+    import emcee
+
+    problem = _Problem(bolt, measurements, prior, use_damping)
+    _check_reach(problem)
+    grid = _grid(problem, n_grid)
+    low, high = problem.tension_range_N
+
+    # Small ball around the MAP, clipped inside the prior range.
+    radius = max(0.1 * grid.std_N, 1e-6 * (high - low))
+    start = grid.map_N + radius * rng.standard_normal(n_walkers)
+    start = np.clip(start, low + 1e-9 * (high - low), high - 1e-9 * (high - low))
+    ok = np.isfinite(problem.log_posterior(start))
+    start[~ok] = grid.map_N
+
+    if moves is None:
+        moves = emcee.moves.DEMove(gamma0=2.0)
+
+    def log_prob(theta):
+        return problem.log_posterior(theta[:, 0])
+
+    sampler = emcee.EnsembleSampler(n_walkers, 1, log_prob, vectorize=True, moves=moves)
+    state = emcee.State(start[:, None],
+                        random_state=np.random.RandomState(
+                            int(rng.integers(2**32 - 1))).get_state())
+    tau, discard, converged = math.nan, 0, False
+    n_steps = 0
+    while n_steps < max_steps:
+        steps = min(chunk_steps, max_steps - n_steps)
+        state = sampler.run_mcmc(state, steps, progress=False)
+        n_steps += steps
+        with np.errstate(invalid="ignore", divide="ignore"):
+            # Burn-in: the ensemble expands from the ball within a few tau; drop 5 tau.
+            tau_all = float(sampler.get_autocorr_time(tol=0)[0])
+            if not math.isfinite(tau_all):
+                continue
+            discard = min(int(math.ceil(5 * tau_all)), n_steps // 2)
+            try:
+                tau = float(sampler.get_autocorr_time(discard=discard, tol=tau_factor)[0])
+            except emcee.autocorr.AutocorrError as err:
+                tau = float(np.atleast_1d(err.tau)[0])
+                continue
+        # emcee's check passes for a NaN tau (a constant chain): require a finite one too.
+        if math.isfinite(tau) and n_steps - discard >= tau_factor * tau:
+            converged = True
+            break
+    chain = sampler.get_chain(discard=discard)[:, :, 0]
+    samples = chain.ravel()
+    acceptance = float(np.mean(sampler.acceptance_fraction))
+    if not converged:
+        problem._flag("not_converged",
+                      f"the MCMC chain is {chain.shape[0]} steps, shorter than {tau_factor:g} "
+                      f"autocorrelation times (tau = {tau:.1f} steps) after {n_steps} steps; "
+                      "use the grid result or a longer run")
+    lo_acc, hi_acc = _ACCEPTANCE_RANGE
+    if not lo_acc <= acceptance <= hi_acc:
+        converged = False
+        problem._flag("acceptance",
+                      f"MCMC acceptance fraction {acceptance:.2f} is outside "
+                      f"{lo_acc}-{hi_acc}; choose another move")
+    logger.debug("emcee: %d steps, discard %d, tau %.2f, acceptance %.3f",
+                 n_steps, discard, tau, acceptance)
+    return _summary(problem, grid, samples, "emcee", np.median(samples), np.mean(samples),
+                    np.std(samples, ddof=1), np.quantile(samples, [0.16, 0.84]),
+                    np.quantile(samples, [0.05, 0.95]), grid.map_N, converged=converged,
+                    tau=tau, acceptance=acceptance, chain_length=int(chain.shape[0]),
+                    n_walkers=n_walkers)

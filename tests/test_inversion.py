@@ -1,0 +1,389 @@
+"""Tests of estimator.inversion: grid and emcee posteriors of the tension, flags, coverage."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from estimator.exceptions import InversionError
+from estimator.inversion import (
+    ModalMeasurement,
+    TensionPosterior,
+    estimate_tension,
+    grid_posterior,
+    log_posterior_function,
+)
+
+RANGE_N = (0.0, 45e3)
+F_STD_HZ = 0.2  # identification std of the synthetic frequencies
+ZETA_REL_STD = 0.05  # identification std of zeta, relative
+
+
+class FakeBolt:
+    """Analytic stand-in for BoltModel: f_m = f0 m^2 sqrt(1 + N/(N0 m^2)), zeta falls with N.
+
+    Test-only; implements the methods the inversion uses (surrogate().evaluate,
+    model_uncertainty, tension_range_N).
+    """
+
+    def __init__(self, f0=400.0, n0=60e3, zeta0=0.004, n1=20e3, rel=1e-3, lnstd=0.1,
+                 tension_range_N=RANGE_N, n_modes=3):
+        self.f0, self.n0, self.zeta0, self.n1 = f0, n0, zeta0, n1
+        self.rel, self.lnstd = rel, lnstd
+        self.tension_range_N = tension_range_N
+        self.n_modes = n_modes
+
+    def frequency_hz(self, tension_N, mode=1):
+        n = np.asarray(tension_N, dtype=float)
+        return self.f0 * mode ** 2 * np.sqrt(1 + n / (self.n0 * mode ** 2))
+
+    def dfrequency_dtension(self, tension_N, mode=1):
+        n = np.asarray(tension_N, dtype=float)
+        return self.f0 * mode ** 2 / (2 * self.n0 * mode ** 2) / np.sqrt(
+            1 + n / (self.n0 * mode ** 2))
+
+    def damping_ratio(self, tension_N, mode=1):
+        n = np.asarray(tension_N, dtype=float)
+        return self.zeta0 / mode / (1 + n / self.n1)
+
+    def evaluate(self, tension_N):
+        n = np.atleast_1d(np.asarray(tension_N, dtype=float))
+        m = np.arange(1, self.n_modes + 1)[:, None]
+        return self.frequency_hz(n[None, :], m), self.damping_ratio(n[None, :], m)
+
+    def surrogate(self, n_modes=None):
+        return self
+
+    def model_uncertainty(self, tension_N, mode=1):
+        n = np.asarray(tension_N, dtype=float)
+        return np.full(n.shape, self.rel), np.full(n.shape, self.lnstd)
+
+
+class BimodalBolt(FakeBolt):
+    """f(N) with a minimum at mid-range: two tensions give the same frequency."""
+
+    def frequency_hz(self, tension_N, mode=1):
+        n = np.asarray(tension_N, dtype=float)
+        return self.f0 * mode ** 2 * (1 + ((n - 22.5e3) / 30e3) ** 2)
+
+
+def exact_measurement(bolt, tension_N, mode=1, *, f_std=F_STD_HZ, damping=True):
+    zeta = float(bolt.damping_ratio(tension_N, mode))
+    return ModalMeasurement(
+        frequency_hz=float(bolt.frequency_hz(tension_N, mode)), frequency_std_hz=f_std,
+        damping_ratio=zeta if damping else None,
+        damping_ratio_std=ZETA_REL_STD * zeta if damping else None, mode=mode)
+
+
+def synthetic_measurement(bolt, tension_N, rng, mode=1):
+    """Draw f and zeta with the model discrepancy equal to the calibration scatter."""
+    e = rng.standard_normal(4)
+    f_model = float(bolt.frequency_hz(tension_N, mode))
+    f = f_model * (1 + bolt.rel * e[0]) + F_STD_HZ * e[1]
+    zeta = float(bolt.damping_ratio(tension_N, mode))
+    zeta_meas = zeta * math.exp(bolt.lnstd * e[2] + ZETA_REL_STD * e[3])
+    return ModalMeasurement(frequency_hz=f, frequency_std_hz=F_STD_HZ, damping_ratio=zeta_meas,
+                            damping_ratio_std=ZETA_REL_STD * zeta_meas, mode=mode)
+
+
+@pytest.fixture()
+def bolt():
+    return FakeBolt()
+
+
+class TestModalMeasurement:
+    def test_fields(self):
+        m = ModalMeasurement(frequency_hz=500, frequency_std_hz=0.1, mode=2)
+        assert (m.frequency_hz, m.frequency_std_hz, m.damping_ratio, m.mode) == (500.0, 0.1,
+                                                                                   None, 2)
+        assert m.to_dict()["frequency_hz"] == 500.0
+
+    @pytest.mark.parametrize("kwargs, name", [
+        ({"frequency_hz": -1.0, "frequency_std_hz": 0.1}, "frequency_hz"),
+        ({"frequency_hz": math.nan, "frequency_std_hz": 0.1}, "frequency_hz"),
+        ({"frequency_hz": 400.0, "frequency_std_hz": -0.1}, "frequency_std_hz"),
+        ({"frequency_hz": 400.0, "frequency_std_hz": 0.1, "damping_ratio": 0.0}, "damping_ratio"),
+        ({"frequency_hz": 400.0, "frequency_std_hz": 0.1, "damping_ratio": 0.01,
+          "damping_ratio_std": -1.0}, "damping_ratio_std"),
+        ({"frequency_hz": 400.0, "frequency_std_hz": 0.1, "mode": 0}, "mode"),
+        ({"frequency_hz": 400.0, "frequency_std_hz": 0.1, "mode": 1.5}, "mode"),
+    ])
+    def test_bad_values(self, kwargs, name):
+        with pytest.raises(InversionError, match=name):
+            ModalMeasurement(**kwargs)
+
+
+class TestGridPosterior:
+    def test_linearised_std(self, bolt):
+        # Frequency only, small noise: posterior ~ Normal(N, sigma_f / |df/dN|).
+        n_true = 20e3
+        m = exact_measurement(bolt, n_true, damping=False)
+        post = grid_posterior(bolt, m, use_damping=False)
+        f = float(bolt.frequency_hz(n_true))
+        sigma = math.hypot(F_STD_HZ, bolt.rel * f) / float(bolt.dfrequency_dtension(n_true))
+        assert post.method == "grid" and post.converged
+        assert post.map_N == pytest.approx(n_true, abs=1e-3 * sigma)
+        assert post.median_N == pytest.approx(n_true, abs=0.02 * sigma)
+        assert post.std_N == pytest.approx(sigma, rel=0.02)
+        assert post.ci90_N[0] == pytest.approx(n_true - 1.6449 * sigma, abs=0.03 * sigma)
+        assert post.ci90_N[1] == pytest.approx(n_true + 1.6449 * sigma, abs=0.03 * sigma)
+        assert post.ci68_N[1] - post.ci68_N[0] == pytest.approx(2 * 0.9945 * sigma, rel=0.02)
+        assert post.flags == ()
+        assert post.samples_N.size == 2000
+        assert np.std(post.samples_N) == pytest.approx(sigma, rel=0.02)
+
+    def test_damping_narrows(self, bolt):
+        m = exact_measurement(bolt, 10e3)
+        with_d = grid_posterior(bolt, m, use_damping=True)
+        without = grid_posterior(bolt, m, use_damping=False)
+        assert with_d.std_N < without.std_N
+
+    def test_higher_mode_joint_likelihood(self, bolt):
+        m1 = exact_measurement(bolt, 25e3, 1, damping=False)
+        m2 = exact_measurement(bolt, 25e3, 2, damping=False)
+        one = grid_posterior(bolt, [m1], use_damping=False)
+        both = grid_posterior(bolt, [m1, m2], use_damping=False)
+        s2 = grid_posterior(bolt, [m2], use_damping=False).std_N
+        # Independent Gaussian-like likelihoods: precisions add.
+        assert both.std_N == pytest.approx((one.std_N ** -2 + s2 ** -2) ** -0.5, rel=0.03)
+        assert both.median_N == pytest.approx(25e3, abs=0.05 * both.std_N)
+
+    def test_uncovered_mode_flagged(self, bolt):
+        m1 = exact_measurement(bolt, 25e3, 1)
+        m4 = ModalMeasurement(frequency_hz=7000.0, frequency_std_hz=1.0, mode=4)
+        post = grid_posterior(bolt, [m1, m4])
+        assert "mode_ignored" in post.flags
+        assert "mode 4" in post.warnings[post.flags.index("mode_ignored")]
+        assert post.median_N == pytest.approx(grid_posterior(bolt, m1).median_N, rel=1e-9)
+
+    def test_gaussian_prior_with_flat_likelihood(self, bolt):
+        # A useless measurement: the posterior is the (truncated) prior itself.
+        m = ModalMeasurement(frequency_hz=450.0, frequency_std_hz=1e5)
+        post = grid_posterior(bolt, m, prior=(20e3, 3e3), use_damping=False)
+        assert post.mean_N == pytest.approx(20e3, rel=1e-3)
+        assert post.std_N == pytest.approx(3e3, rel=1e-3)
+        assert "flat" in post.flags  # the data add nothing to the prior
+
+    def test_callable_prior_equals_tuple_prior(self, bolt):
+        m = exact_measurement(bolt, 12e3)
+        a = grid_posterior(bolt, m, prior=(15e3, 4e3))
+        b = grid_posterior(bolt, m, prior=lambda n: -0.5 * ((n - 15e3) / 4e3) ** 2)
+        assert a.median_N == pytest.approx(b.median_N, rel=1e-12)
+        assert a.std_N == pytest.approx(b.std_N, rel=1e-12)
+
+    def test_edge_flag(self, bolt):
+        post = grid_posterior(bolt, exact_measurement(bolt, 44.9e3))
+        assert "edge" in post.flags
+        assert "upper edge" in post.warnings[post.flags.index("edge")]
+        assert post.ci90_N[1] <= RANGE_N[1]
+
+    def test_unreachable_frequency_flag(self, bolt):
+        m = ModalMeasurement(frequency_hz=380.0, frequency_std_hz=0.2)  # model min is 400 Hz
+        post = grid_posterior(bolt, m, use_damping=False)
+        assert "unreachable" in post.flags and "edge" in post.flags
+        msg = post.warnings[post.flags.index("unreachable")]
+        assert "380.00 Hz" in msg and "below" in msg
+
+    def test_outside_range_but_reachable(self, bolt):
+        # 0.5 Hz below the model's minimum: within 4 sigma, flagged but not unreachable.
+        m = ModalMeasurement(frequency_hz=399.5, frequency_std_hz=0.2)
+        post = grid_posterior(bolt, m, use_damping=False)
+        assert "outside_range" in post.flags and "unreachable" not in post.flags
+
+    def test_flat_flag(self, bolt):
+        m = ModalMeasurement(frequency_hz=460.0, frequency_std_hz=200.0)
+        post = grid_posterior(bolt, m, use_damping=False)
+        assert "flat" in post.flags
+        assert post.std_N > 0.5 * (RANGE_N[1] - RANGE_N[0]) / math.sqrt(12)
+
+    def test_multimodal_flag(self):
+        bolt = BimodalBolt()
+        m = ModalMeasurement(frequency_hz=float(bolt.frequency_hz(10e3)), frequency_std_hz=0.2)
+        post = grid_posterior(bolt, m, use_damping=False)
+        assert "multimodal" in post.flags and "flat" not in post.flags
+        msg = post.warnings[post.flags.index("multimodal")]
+        assert "10.00 kN" in msg and "35.00 kN" in msg
+
+    def test_unimodal_not_multimodal(self, bolt):
+        for n in (5e3, 20e3, 40e3):
+            assert "multimodal" not in grid_posterior(bolt, exact_measurement(bolt, n)).flags
+
+    def test_bad_arguments(self, bolt):
+        m = exact_measurement(bolt, 20e3)
+        with pytest.raises(InversionError, match="measurements"):
+            grid_posterior(bolt, [])
+        with pytest.raises(InversionError, match="measurements"):
+            grid_posterior(bolt, [m, "x"])
+        with pytest.raises(InversionError, match="repeated mode"):
+            grid_posterior(bolt, [m, m])
+        with pytest.raises(InversionError, match="n_grid"):
+            grid_posterior(bolt, m, n_grid=10)
+        with pytest.raises(InversionError, match="prior"):
+            grid_posterior(bolt, m, prior="uniform")
+        with pytest.raises(InversionError, match="prior std_N"):
+            grid_posterior(bolt, m, prior=(1e3, -1.0))
+        with pytest.raises(InversionError, match="prior"):
+            grid_posterior(bolt, m, prior=lambda n: np.full(np.shape(n), -np.inf))
+        with pytest.raises(InversionError, match="bolt"):
+            grid_posterior(object(), m)
+        with pytest.raises(InversionError, match="no mode is covered"):
+            grid_posterior(bolt, ModalMeasurement(frequency_hz=1e4, frequency_std_hz=1, mode=5))
+        assert issubclass(InversionError, ValueError)
+
+    def test_log_posterior_function(self, bolt):
+        lp = log_posterior_function(bolt, exact_measurement(bolt, 20e3))
+        vals = lp(np.array([-1.0, 20e3, 30e3, 46e3]))
+        assert vals[0] == -np.inf and vals[3] == -np.inf
+        assert vals[1] > vals[2]
+
+
+class TestEstimateTension:
+    @pytest.mark.parametrize("n_true", [1.5e3, 20e3])
+    def test_emcee_agrees_with_grid(self, bolt, n_true):
+        m = exact_measurement(bolt, n_true)
+        grid = estimate_tension(bolt, m, method="grid")
+        mc = estimate_tension(bolt, m, rng=np.random.default_rng(42))
+        assert mc.method == "emcee" and mc.converged and mc.flags == ()
+        assert mc.chain_length >= 50 * mc.tau
+        assert 0.2 <= mc.acceptance <= 0.5
+        ess = mc.n_walkers * mc.chain_length / mc.tau
+        s = grid.std_N
+        k = 4.0  # Monte Carlo standard errors allowed
+        assert abs(mc.mean_N - grid.mean_N) < k * s / math.sqrt(ess)
+        assert abs(mc.median_N - grid.median_N) < k * 1.2533 * s / math.sqrt(ess)
+        assert abs(mc.std_N - grid.std_N) < k * s / math.sqrt(2 * ess)
+        for lo_hi in (0, 1):
+            # quantile s.e. sqrt(p(1-p)/ess)/pdf(q); 2.11 s/sqrt(ess) for p = 0.05 (Gaussian)
+            assert abs(mc.ci90_N[lo_hi] - grid.ci90_N[lo_hi]) < k * 2.11 * s / math.sqrt(ess)
+        assert mc.map_N == grid.map_N
+
+    def test_reproducible_with_seed(self, bolt):
+        m = exact_measurement(bolt, 20e3)
+        a = estimate_tension(bolt, m, rng=np.random.default_rng(7))
+        b = estimate_tension(bolt, m, rng=np.random.default_rng(7))
+        np.testing.assert_array_equal(a.samples_N, b.samples_N)
+
+    def test_not_converged_is_flagged(self, bolt):
+        m = exact_measurement(bolt, 20e3)
+        post = estimate_tension(bolt, m, rng=np.random.default_rng(1), chunk_steps=10,
+                                max_steps=20)
+        assert not post.converged
+        assert "not_converged" in post.flags
+        assert "autocorrelation" in post.warnings[post.flags.index("not_converged")]
+
+    def test_acceptance_outside_range_is_flagged(self, bolt):
+        import emcee
+
+        m = exact_measurement(bolt, 20e3)
+        # The default stretch move accepts ~80 % of proposals on this 1-D posterior.
+        post = estimate_tension(bolt, m, rng=np.random.default_rng(1),
+                                moves=emcee.moves.StretchMove())
+        assert post.acceptance > 0.5
+        assert "acceptance" in post.flags and not post.converged
+
+    def test_emcee_flags_match_grid(self, bolt):
+        m = ModalMeasurement(frequency_hz=380.0, frequency_std_hz=0.2)
+        post = estimate_tension(bolt, m, rng=np.random.default_rng(3), use_damping=False)
+        assert {"unreachable", "edge"} <= set(post.flags)
+
+    def test_bad_arguments(self, bolt):
+        m = exact_measurement(bolt, 20e3)
+        rng = np.random.default_rng(0)
+        with pytest.raises(InversionError, match="method"):
+            estimate_tension(bolt, m, rng=rng, method="mcmc")
+        with pytest.raises(InversionError, match="rng"):
+            estimate_tension(bolt, m, rng=None)
+        with pytest.raises(InversionError, match="rng"):
+            estimate_tension(bolt, m, rng=42)
+        with pytest.raises(InversionError, match="n_walkers"):
+            estimate_tension(bolt, m, rng=rng, n_walkers=3)
+        with pytest.raises(InversionError, match="n_walkers"):
+            estimate_tension(bolt, m, rng=rng, n_walkers=7)
+        with pytest.raises(InversionError, match="max_steps"):
+            estimate_tension(bolt, m, rng=rng, max_steps=0)
+        with pytest.raises(InversionError, match="tau_factor"):
+            estimate_tension(bolt, m, rng=rng, tau_factor=-1)
+
+
+class TestTensionPosteriorOutput:
+    def test_to_dict_in_kN(self, bolt):
+        post = grid_posterior(bolt, exact_measurement(bolt, 20e3))
+        d = post.to_dict()
+        t = d["tension_kN"]
+        assert set(t) == {"median", "mean", "std", "ci90", "ci68", "map"}
+        assert t["median"] == pytest.approx(post.median_N / 1e3)
+        assert t["ci90"] == pytest.approx([post.ci90_N[0] / 1e3, post.ci90_N[1] / 1e3])
+        assert d["method"] == "grid" and d["flags"] == [] and d["tau"] is None
+        import json
+
+        json.dumps(d)
+
+    def test_to_pandas(self, bolt):
+        post = grid_posterior(bolt, exact_measurement(bolt, 20e3))
+        s = post.to_pandas()
+        assert s["tension_kN_median"] == pytest.approx(post.median_N / 1e3)
+        assert s["tension_kN_ci90_high"] == pytest.approx(post.ci90_N[1] / 1e3)
+        assert isinstance(post, TensionPosterior)
+
+
+class TestCoverage:
+    """Simulation-based calibration: truths from the prior, data from the generative model."""
+
+    N_TRIALS = 400
+
+    def test_grid_coverage(self, bolt):
+        rng = np.random.default_rng(20240501)
+        truths = rng.uniform(*RANGE_N, self.N_TRIALS)
+        in90 = in68 = 0
+        err2, var = [], []
+        for n_true in truths:
+            post = grid_posterior(bolt, synthetic_measurement(bolt, n_true, rng), n_samples=10)
+            in90 += post.ci90_N[0] <= n_true <= post.ci90_N[1]
+            in68 += post.ci68_N[0] <= n_true <= post.ci68_N[1]
+            err2.append((post.median_N - n_true) ** 2)
+            var.append(post.std_N ** 2)
+        cov90, cov68 = in90 / self.N_TRIALS, in68 / self.N_TRIALS
+        assert 0.85 <= cov90 <= 0.95, cov90
+        assert 0.62 <= cov68 <= 0.74, cov68
+        # Honest uncertainty: the RMSE matches the typical posterior std.
+        rmse = math.sqrt(np.mean(err2))
+        assert rmse == pytest.approx(math.sqrt(np.mean(var)), rel=0.15)
+
+    def test_emcee_coverage_small(self, bolt):
+        rng = np.random.default_rng(99)
+        n = 40
+        inside = 0
+        for n_true in rng.uniform(2e3, 43e3, n):
+            post = estimate_tension(bolt, synthetic_measurement(bolt, n_true, rng), rng=rng)
+            inside += post.ci90_N[0] <= n_true <= post.ci90_N[1]
+        # 40 trials: binomial s.d. 4.7 %; accept 75-100 %.
+        assert inside / n >= 0.75
+
+
+def _real_bolt():
+    try:
+        import estimator
+
+        bolt = estimator.load_bolt("M12x260")
+        bolt.surrogate()
+        return bolt
+    except ImportError as err:  # the forward model lands in stages (bolt, then surrogate)
+        pytest.skip(f"real bolt model not available yet: {err}")
+
+
+class TestRealBolt:
+    def test_round_trip(self):
+        bolt = _real_bolt()
+        n_true = 20e3
+        f = float(np.ravel(bolt.frequency_hz(n_true))[0])
+        zeta = float(np.ravel(bolt.damping_ratio(n_true))[0])
+        m = ModalMeasurement(frequency_hz=f, frequency_std_hz=0.05, damping_ratio=zeta,
+                             damping_ratio_std=0.05 * zeta)
+        grid = estimate_tension(bolt, m, method="grid")
+        mc = estimate_tension(bolt, m, rng=np.random.default_rng(5))
+        assert grid.ci90_N[0] < n_true < grid.ci90_N[1]
+        assert mc.converged
+        assert abs(mc.median_N - grid.median_N) < 0.1 * grid.std_N + 4 * 1.2533 * grid.std_N / (
+            math.sqrt(mc.n_walkers * mc.chain_length / mc.tau))
