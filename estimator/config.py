@@ -94,7 +94,7 @@ class Damping:
 
 @dataclass(frozen=True)
 class Discrepancy:
-    """Model discrepancy: ``frequency_rel_std`` = sigma_f/f; ``damping_log_std`` = sigma(ln zeta)."""
+    """Model discrepancy: ``frequency_rel_std`` (sigma_f/f), ``damping_log_std`` (sigma ln zeta)."""
 
     frequency_rel_std: float = 1.0e-3
     damping_log_std: float = 0.10
