@@ -1,0 +1,279 @@
+"""One recording end to end: read, identify the bolt's bending modes, invert for tension.
+
+This is the main job behind ``estimate-tension``; :mod:`estimator.batch` runs it over many
+files and adds tracking across tightening steps.
+
+How the bolt's modes are chosen
+-------------------------------
+1. The lowest bending mode is the lowest identified mode inside the model's predicted
+   band for mode 1 over the config's tension range (:meth:`BoltModel.frequency_band_hz`);
+   peaks outside it (the structure, the axial mode) are rejected.
+2. The tension posterior from mode 1 predicts where modes 2..n must be. An identified mode
+   inside that prediction (90 % interval, widened by 5 sigma of the model discrepancy) joins
+   a joint likelihood, and the tension is inverted again. This goes beyond the paper, which
+   uses the lowest mode only.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .exceptions import BoltTensionError
+
+__all__ = ["SignalEstimate", "EstimateOptions", "estimate_signal", "estimate_file"]
+
+log = logging.getLogger(__name__)
+
+_HIGHER_MODE_SIGMAS = 5.0  # widening of the predicted band of a higher mode, in sigma_f
+
+
+@dataclass(frozen=True)
+class EstimateOptions:
+    """Options of the one-signal pipeline.
+
+    Attributes
+    ----------
+    method : str
+        Identification method: ``"auto"``, ``"esprit"``, ``"pencil"`` or ``"halfpower"``.
+    inversion : str
+        ``"emcee"`` (default) or ``"grid"``.
+    use_damping : bool
+        Use the damping ratio in the likelihood as well as the frequency.
+    use_higher_modes : bool
+        Add identified higher bending modes to a joint likelihood.
+    prior_kN : (float, float) or None
+        Gaussian prior (mean, std) in kN, truncated to the config's range; None: uniform.
+    channel, force_channel : int or str or None
+        Response and hammer channels of the recording.
+    fs_hz : float or None
+        Sampling rate (Hz) for CSV files that do not state it.
+    band_margin : float
+        Fractional widening of the predicted mode-1 band.
+    """
+
+    method: str = "auto"
+    inversion: str = "emcee"
+    use_damping: bool = True
+    use_higher_modes: bool = True
+    prior_kN: tuple[float, float] | None = None
+    channel: int | str | None = None
+    force_channel: int | str | None = None
+    fs_hz: float | None = None
+    band_margin: float = 0.1
+
+
+@dataclass
+class SignalEstimate:
+    """The result for one recording.
+
+    Attributes
+    ----------
+    file : str
+        The recording's path as given.
+    bolt : str
+        Bolt type.
+    status : str
+        ``"ok"``, ``"warning"`` (a result with quality flags) or ``"error"`` (no result).
+    message : str
+        The error, or the warnings joined, for tables.
+    mode, identification, posterior, recording
+        The selected :class:`~estimator.modal.Mode`, the full identification, the
+        :class:`~estimator.inversion.TensionPosterior` and the recording (None on error).
+    measurements : tuple
+        The :class:`~estimator.inversion.ModalMeasurement` used (mode 1 first).
+    warnings : list of str
+        Every warning, from reading, identification and inversion.
+    step : int or None
+        Position in a tightening sequence (set by the batch).
+    """
+
+    file: str
+    bolt: str
+    status: str = "ok"
+    message: str = ""
+    mode: object = None
+    identification: object = None
+    posterior: object = None
+    recording: object = field(default=None, repr=False)
+    measurements: tuple = ()
+    warnings: list[str] = field(default_factory=list)
+    step: int | None = None
+    band_hz: tuple[float, float] | None = None
+    tracked: dict | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.status != "error"
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict: ``file, bolt, frequency_hz, frequency_std_hz, damping_ratio,
+        damping_ratio_std, tension_kN: {median, mean, std, ci90, ...}, warnings`` plus
+        status, higher modes used, and ``tracked_tension_kN`` in a sequence."""
+        out: dict = {"file": self.file, "bolt": self.bolt, "status": self.status}
+        if self.step is not None:
+            out["step"] = self.step
+        if self.ok:
+            m = self.mode
+            out.update(frequency_hz=m.frequency_hz, frequency_std_hz=m.frequency_std_hz,
+                       damping_ratio=m.damping_ratio, damping_ratio_std=m.damping_ratio_std,
+                       snr_db=m.snr_db, identification_method=m.method, n_hits=m.n_hits,
+                       doublet_frequencies_hz=(None if m.doublet is None else
+                                               [d.frequency_hz for d in m.doublet]))
+            post = self.posterior.to_dict()
+            out["tension_kN"] = post.pop("tension_kN")
+            out["posterior"] = post
+            out["modes_used"] = [
+                {"mode": x.mode, "frequency_hz": x.frequency_hz,
+                 "frequency_std_hz": x.frequency_std_hz} for x in self.measurements]
+        else:
+            out["error"] = self.message
+        if self.tracked is not None:
+            out["tracked_tension_kN"] = self.tracked
+        out["warnings"] = list(self.warnings)
+        return out
+
+
+def _prior(options: EstimateOptions):
+    if options.prior_kN is None:
+        return None
+    mean, std = options.prior_kN
+    return (mean * 1e3, std * 1e3)
+
+
+def estimate_signal(recording, bolt, *, rng, options: EstimateOptions | None = None,
+                    file: str | None = None) -> SignalEstimate:
+    """Identify and invert one :class:`~estimator.signals.Recording` for ``bolt``.
+
+    Parameters
+    ----------
+    recording : Recording
+        The tap-test record.
+    bolt : BoltModel
+        The bolt type (see :func:`estimator.load_bolt`).
+    rng : numpy.random.Generator
+        Random generator for the sampler.
+    options : EstimateOptions, optional
+        Pipeline options.
+    file : str, optional
+        Name to report (default: the recording's source).
+
+    Raises
+    ------
+    BoltTensionError
+        When no tension can be estimated (no mode in the band, bad signal...).
+    """
+    from .inversion import ModalMeasurement, estimate_tension, grid_posterior
+    from .modal import identify, select_bolt_mode
+
+    options = options or EstimateOptions()
+    name = file if file is not None else str(recording.source or "<signal>")
+    warnings: list[str] = [f"recording: {flag}" for flag in recording.quality_flags]
+    n_model = bolt.config.n_modes
+    band1 = bolt.frequency_band_hz(1, margin=options.band_margin)
+    nyquist_band = 0.45 * recording.fs_hz
+    if band1[0] >= nyquist_band:
+        raise BoltTensionError(
+            f"{name}: sampling rate {recording.fs_hz:g} Hz is too low for the bolt's first "
+            f"bending band {band1[0]:.0f}-{band1[1]:.0f} Hz")
+    top = band1[1]
+    if options.use_higher_modes and n_model > 1:
+        top = bolt.frequency_band_hz(n_model, margin=options.band_margin)[1]
+    f_range = (band1[0], min(top, nyquist_band))
+    ident = identify(recording.samples, recording.fs_hz, f_range_hz=f_range,
+                     method=options.method, force=recording.force, rng=rng)
+    warnings.extend(ident.warnings)
+    mode1 = select_bolt_mode(ident, band1)
+    meas = [ModalMeasurement(mode=1, frequency_hz=mode1.frequency_hz,
+                             frequency_std_hz=mode1.frequency_std_hz,
+                             damping_ratio=mode1.damping_ratio,
+                             damping_ratio_std=mode1.damping_ratio_std)]
+    prior = _prior(options)
+    kwargs = dict(prior=prior, use_damping=options.use_damping)
+    if options.use_higher_modes and n_model > 1:
+        # Locate the tension from mode 1 on the (fast, deterministic) grid, then look for
+        # the higher modes where that posterior says they must be.
+        first = grid_posterior(bolt, meas, **kwargs)
+        meas.extend(_higher_modes(bolt, ident, mode1, first, n_model))
+    posterior = estimate_tension(bolt, meas, rng=rng, method=options.inversion, **kwargs)
+    warnings.extend(posterior.warnings)
+    status = "warning" if warnings else "ok"
+    return SignalEstimate(file=name, bolt=bolt.name, status=status,
+                          message="; ".join(warnings), mode=mode1, identification=ident,
+                          posterior=posterior, recording=recording, measurements=tuple(meas),
+                          warnings=warnings, band_hz=band1)
+
+
+def _higher_modes(bolt, ident, mode1, posterior, n_model):
+    """Identified modes 2..n that sit where the mode-1 posterior says they must be."""
+    from .inversion import ModalMeasurement
+
+    sur = bolt.surrogate()
+    lo_n, hi_n = posterior.ci90_N
+    grid = np.linspace(lo_n, hi_n, 33)
+    used = {id(mode1)}
+    out = []
+    for m in range(2, min(n_model, sur.n_modes) + 1):
+        f = sur.frequency_hz(grid, m)
+        if not np.all(np.isfinite(f)):
+            continue
+        rel, _ = bolt.model_uncertainty(grid, m)
+        widen = _HIGHER_MODE_SIGMAS * float(np.max(rel))
+        lo, hi = float(f.min()) * (1 - widen), float(f.max()) * (1 + widen)
+        cands = [x for x in ident if lo <= x.frequency_hz <= hi and id(x) not in used]
+        if len(cands) != 1:
+            continue  # none, or ambiguous: leave the mode out rather than guess
+        x = cands[0]
+        used.add(id(x))
+        out.append(ModalMeasurement(mode=m, frequency_hz=x.frequency_hz,
+                                    frequency_std_hz=x.frequency_std_hz,
+                                    damping_ratio=x.damping_ratio,
+                                    damping_ratio_std=x.damping_ratio_std))
+    return out
+
+
+def estimate_file(path: str | os.PathLike, bolt, *, rng, options: EstimateOptions | None = None,
+                  display_name: str | None = None) -> SignalEstimate:
+    """Read ``path`` and run :func:`estimate_signal`; a failure becomes ``status="error"``.
+
+    Parameters
+    ----------
+    path : path
+        WAV, CSV or UFF recording.
+    bolt : BoltModel
+        The bolt type.
+    rng : numpy.random.Generator
+        Random generator for the sampler.
+    options : EstimateOptions, optional
+        Pipeline options.
+    display_name : str, optional
+        Name to report instead of ``path``.
+    """
+    from .signals import read_recording
+
+    options = options or EstimateOptions()
+    name = display_name or os.fspath(path)
+    try:
+        rec = read_recording(Path(path), channel=options.channel,
+                             force_channel=options.force_channel, fs_hz=options.fs_hz)
+        return estimate_signal(rec, bolt, rng=rng, options=options, file=name)
+    except (BoltTensionError, OSError, ValueError) as exc:
+        text = " ".join(str(exc).split()) or exc.__class__.__name__
+        if not text.startswith(name) and os.fspath(path) not in text:
+            text = f"{name}: {text}"
+        log.debug("failed on %s", name, exc_info=True)
+        return SignalEstimate(file=name, bolt=bolt.name, status="error", message=text)
+
+
+def finite_or_none(value):
+    """``value`` as float, or None when it is not finite (for JSON and CSV)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
