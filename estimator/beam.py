@@ -56,7 +56,7 @@ __all__ = [
 
 _H = 0.5  # half-length of the beam in nondimensional units (x = 1/2 + xi)
 _GRID_STEP = 0.05  # alpha step of the root scan above alpha = 1
-_N_QUAD = 96  # Gauss-Legendre nodes for the integrals of Eqs. (18)-(19)
+_N_QUAD = 64  # Gauss-Legendre nodes for the integrals of Eqs. (18)-(19); exact to ~1e-13
 _QX, _QW = np.polynomial.legendre.leggauss(_N_QUAD)
 _QX = 0.5 * (_QX + 1.0)  # nodes on [0, 1]
 _QW = 0.5 * _QW
@@ -206,12 +206,12 @@ def _end_values(alpha, beta, family):
 
     cosh(beta xi)/cosh(beta/2) = 1 at the end, so the hyperbolic parts reduce to three
     functions of Y = beta/2 that are evaluated without overflow or cancellation.
+    ``family`` is 0 (symmetric), 1 (antisymmetric) or ``"both"`` (a pair, sharing the work).
     """
     Y = beta * _H
     inv_e = _inv_cosh(Y)
-    th = np.tanh(Y)
     a1 = _piecewise(Y, lambda z: 1 - z * z / 3 + 2 * z**4 / 15 - 17 * z**6 / 315,
-                    lambda z: th / z if np.ndim(th) == 0 else np.tanh(z) / z)
+                    lambda z: np.tanh(z) / z)
     a2 = _piecewise(Y, lambda z: (1 + z * z / 12 + z**4 / 360 + z**6 / 20160) * _inv_cosh(z),
                     lambda z: 2 * (1 - _inv_cosh(z)) / z**2)
     a3 = _piecewise(Y, lambda z: (1 / 6 + z * z / 120 + z**4 / 5040 + z**6 / 362880)
@@ -222,18 +222,25 @@ def _end_values(alpha, beta, family):
     c, s = np.cos(x), np.sin(x)
     snc = _snc(x)
     h, h2, h3 = _H, _H * _H, _H**3
-    if family == 0:
-        u = (c, 0.5 * h2 * (wb * a2 + wa * _half_sinc2(x) * inv_e))
-        du = (-alpha * s, h * (wb * a1 + wa * snc * inv_e))
-        ddu = (-alpha * alpha * c, wb + wa * c * inv_e)
-        shear = (alpha * beta * beta * s,
-                 alpha * alpha * beta * beta * h3 * (wb * a3 + wa * _t3(x) * inv_e))
-    else:
-        u = (h * snc, h3 * (wb * a3 + wa * _t3(x) * inv_e))
-        du = (c, 0.5 * h2 * (wb * a2 + wa * _half_sinc2(x) * inv_e))
-        ddu = (-alpha * s, h * (wb * a1 + wa * snc * inv_e))
-        shear = (-beta * beta * c, wa + wb * c * inv_e)
-    return u, du, ddu, shear
+    # The three combinations shared by the two families.
+    q2 = 0.5 * h2 * (wb * a2 + wa * _half_sinc2(x) * inv_e)
+    q1 = h * (wb * a1 + wa * snc * inv_e)
+    q3 = h3 * (wb * a3 + wa * _t3(x) * inv_e)
+    sym = ((c, q2), (-alpha * s, q1), (-alpha * alpha * c, wb + wa * c * inv_e),
+           (alpha * beta * beta * s, alpha * alpha * beta * beta * q3))
+    anti = ((h * snc, q3), (c, q2), (-alpha * s, q1), (-beta * beta * c, wa + wb * c * inv_e))
+    if family == "both":
+        return sym, anti
+    return sym if family == 0 else anti
+
+
+def _end_rows(values, k_u, k_theta):
+    u, du, ddu, shear = values
+    au, bu = _row_weights(k_u)
+    at, bt = _row_weights(k_theta)
+    r1 = (au * shear[0] - bu * u[0], au * shear[1] - bu * u[1])
+    r2 = (at * ddu[0] + bt * du[0], at * ddu[1] + bt * du[1])
+    return r1, r2
 
 
 def _end_matrix(alpha, beta, p, k_u, k_theta, family):
@@ -243,12 +250,10 @@ def _end_matrix(alpha, beta, p, k_u, k_theta, family):
     (phi''' - p phi') - k_u phi = 0; and Eq. (11), phi'' + k_theta phi' = 0
     (paper-notes: the damper terms enter as k -> k + d lambda).
     """
-    u, du, ddu, shear = _end_values(alpha, beta, family)
-    au, bu = _row_weights(k_u)
-    at, bt = _row_weights(k_theta)
-    r1 = (au * shear[0] - bu * u[0], au * shear[1] - bu * u[1])
-    r2 = (at * ddu[0] + bt * du[0], at * ddu[1] + bt * du[1])
-    return r1, r2
+    if family == "both":
+        sym, anti = _end_values(alpha, beta, "both")
+        return _end_rows(sym, k_u, k_theta), _end_rows(anti, k_u, k_theta)
+    return _end_rows(_end_values(alpha, beta, family), k_u, k_theta)
 
 
 def _det(r1, r2):
@@ -358,25 +363,10 @@ def _rigid_like(p, k_u, k_theta):
     return 2.0 * ku, 12.0 * p + 6.0 * ku + 24.0 * kt
 
 
-def _family_roots(p, k_u, k_theta, family, alpha_hi):
-    """All roots of one symmetry family below ``alpha_hi``, for many parameter rows at once.
-
-    ``p``, ``k_u``, ``k_theta`` are 1-D arrays (one row each). Returns flat arrays
-    ``(row, alpha, rigid)``.
-    """
-    n = p.size
-    w2 = _rigid_like(p, k_u, k_theta)[family]
-    rigid_row = (w2 > 0) & (w2 < _RIGID_OMEGA2)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        a_est = alpha_from_omega(np.sqrt(np.where(w2 > 0, w2, 1.0)), p)
-    lo_row = np.where((w2 > 0) & ~rigid_row, np.clip(1e-2 * a_est, 1e-150, _ALPHA_FLOOR),
-                      _ALPHA_FLOOR)
-    grid = _scan_grid(float(lo_row.min()), alpha_hi)
-    P, G = p[:, None], grid[None, :]
-    g, mag = _det(*_end_matrix(G, _beta(G, P), P, k_u[:, None], k_theta[:, None], family))
-    # Rounding noise, and the part of the grid below a row's own start, carry no sign.
-    sign = np.where((np.abs(g) <= _NOISE * mag) | (G < lo_row[:, None]), 0.0, np.sign(g))
-    m = grid.size
+def _sign_changes(g, mag, below):
+    """(row, i, j) of sign changes of g along axis 1, skipping noise and masked points."""
+    n, m = g.shape
+    sign = np.where((np.abs(g) <= _NOISE * mag) | below, 0.0, np.sign(g))
     idx = np.where(sign != 0, np.arange(m)[None, :], 0)
     last = np.maximum.accumulate(idx, axis=1)  # last index with a sign, up to j
     prev = np.concatenate([np.zeros((n, 1), dtype=int), last[:, :-1]], axis=1)
@@ -384,19 +374,58 @@ def _family_roots(p, k_u, k_theta, family, alpha_hi):
     change = (sign != 0) & (prev_sign * sign < 0)
     change[:, 0] = False
     rows, j = np.nonzero(change)
-    i = prev[rows, j]
+    return rows, prev[rows, j], j
+
+
+def _all_roots(p, k_u, k_theta, alpha_hi):
+    """Every root of both symmetry families below ``alpha_hi``, for many parameter rows.
+
+    ``p``, ``k_u``, ``k_theta`` are 1-D arrays (one row each). Returns flat arrays
+    ``(row, alpha, family, rigid)``.
+    """
+    w2 = _rigid_like(p, k_u, k_theta)
+    rigid_rows, lo_rows = [], []
+    for fam in (0, 1):
+        rig = (w2[fam] > 0) & (w2[fam] < _RIGID_OMEGA2)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            a_est = alpha_from_omega(np.sqrt(np.where(w2[fam] > 0, w2[fam], 1.0)), p)
+        lo_rows.append(np.where((w2[fam] > 0) & ~rig,
+                                np.clip(1e-2 * a_est, 1e-150, _ALPHA_FLOOR), _ALPHA_FLOOR))
+        rigid_rows.append(rig)
+    grid = _scan_grid(float(min(lo_rows[0].min(), lo_rows[1].min())), alpha_hi)
+    P, G = p[:, None], grid[None, :]
+    both = _end_matrix(G, _beta(G, P), P, k_u[:, None], k_theta[:, None], "both")
+    rows, a_lo, a_hi, g_lo, g_hi, fams = [], [], [], [], [], []
+    for fam in (0, 1):
+        g, mag = _det(*both[fam])
+        r, i, j = _sign_changes(g, mag, G < lo_rows[fam][:, None])
+        rows.append(r)
+        a_lo.append(grid[i])
+        a_hi.append(grid[j])
+        g_lo.append(g[r, i])
+        g_hi.append(g[r, j])
+        fams.append(np.full(r.size, fam))
+    rows, a_lo, a_hi, g_lo, g_hi, fams = (np.concatenate(v) for v in
+                                           (rows, a_lo, a_hi, g_lo, g_hi, fams))
     alpha = np.empty(0)
     if rows.size:
-        pr, kur, ktr = p[rows], k_u[rows], k_theta[rows]
+        pr, kur, ktr, sym = p[rows], k_u[rows], k_theta[rows], fams == 0
 
         def fun(a):
-            return _det(*_end_matrix(a, _beta(a, pr), pr, kur, ktr, family))
+            m0, m1 = _end_matrix(a, _beta(a, pr), pr, kur, ktr, "both")
+            (g0, mag0), (g1, mag1) = _det(*m0), _det(*m1)
+            return np.where(sym, g0, g1), np.where(sym, mag0, mag1)
 
-        alpha = _bracketed_roots(fun, grid[i], grid[j], g[rows, i], g[rows, j])
-    rrows = np.nonzero(rigid_row)[0]
-    a_rigid = alpha_from_omega(np.sqrt(w2[rrows]), p[rrows])
-    return (np.concatenate([rrows, rows]), np.concatenate([a_rigid, alpha]),
-            np.concatenate([np.ones(rrows.size, bool), np.zeros(rows.size, bool)]))
+        alpha = _bracketed_roots(fun, a_lo, a_hi, g_lo, g_hi)
+    out_rows, out_alpha, out_fam, out_rigid = [rows], [alpha], [fams], [np.zeros(rows.size,
+                                                                                bool)]
+    for fam in (0, 1):
+        rr = np.nonzero(rigid_rows[fam])[0]
+        out_rows.append(rr)
+        out_alpha.append(alpha_from_omega(np.sqrt(w2[fam][rr]), p[rr]))
+        out_fam.append(np.full(rr.size, fam))
+        out_rigid.append(np.ones(rr.size, bool))
+    return tuple(np.concatenate(v) for v in (out_rows, out_alpha, out_fam, out_rigid))
 
 
 def _find_roots(p, k_u, k_theta, n_modes):
@@ -408,14 +437,7 @@ def _find_roots(p, k_u, k_theta, n_modes):
     todo = np.arange(n)
     alpha_hi = (n_modes + 1.0) * math.pi
     for _ in range(60):
-        rows, alphas, fams, rigs = [], [], [], []
-        for fam in (0, 1):
-            r, a, rg = _family_roots(p[todo], k_u[todo], k_theta[todo], fam, alpha_hi)
-            rows.append(r)
-            alphas.append(a)
-            fams.append(np.full(r.size, fam))
-            rigs.append(rg)
-        r, a, f, rg = (np.concatenate(v) for v in (rows, alphas, fams, rigs))
+        r, a, f, rg = _all_roots(p[todo], k_u[todo], k_theta[todo], alpha_hi)
         order = np.lexsort((a, r))
         r, a, f, rg = r[order], a[order], f[order], rg[order]
         counts = np.bincount(r, minlength=todo.size)

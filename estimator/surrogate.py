@@ -7,9 +7,9 @@ Why the table is built the way it is
   in u, singular in N. Elastic modes are analytic in N, hence even and smooth in u.
 - **Tabulated quantities f and zeta f.** zeta f is analytic in N (Eq. 19 times w); zeta
   itself grows like d_e/(2w) as w -> 0.
-- **Adaptive nodes.** Cubic splines on nodes that are bisected until the spline matches
-  the direct solve at every interval midpoint to 2e-7 (f) and 2e-4 (zeta); the test
-  suite checks 1e-6 and 1e-3 on fresh points.
+- **Adaptive nodes.** Cubic splines on nodes that are subdivided until the spline matches
+  the direct solve at every interval midpoint to 2e-7 (f) and 2e-4 (zeta), the last check
+  over all intervals at once; the test suite checks 1e-6 and 1e-3 on fresh points.
 - At N = 0 exactly the boundary is free and the rigid-like modes have zero frequency (the
   direct solve then reports the free-free elastic modes instead); the table follows the
   continuous branch N -> 0+, which is what an inversion needs. Its first node is at
@@ -47,7 +47,7 @@ _TABLE_MARGIN = 1.25  # table extends to this multiple of the config's upper ten
 _U_MIN = 1e-4  # first node: N = 1e-8 N_table; below it the table holds the node's values
 _TOL_F = 2e-7
 _TOL_Z = 2e-4
-_MAX_ROUNDS = 14
+_MAX_ROUNDS = 20
 
 
 def cache_dir() -> Path | None:
@@ -198,23 +198,45 @@ def build_surrogate(bolt, n_modes: int | None = None, *, disk_cache: bool = True
             log.warning("ignoring unreadable surrogate cache %s", path)
 
     log.info("building the %s surrogate (%d modes)", bolt.name, n_modes)
-    u = np.concatenate([[_U_MIN], np.linspace(0.0, 1.0, 33)[1:]])
+    # Denser start at low tension, where the rigid-like mode veers into bending.
+    u = np.unique(np.concatenate([[_U_MIN], np.linspace(0.0, 0.3, 25)[1:],
+                                  np.linspace(0.3, 1.0, 15)]))
     f, z = _direct(bolt, u, table_max_n, n_modes)
+    dirty = np.ones(u.size - 1, dtype=bool)
+    full_check = False
     for _ in range(_MAX_ROUNDS):
+        idx = np.nonzero(dirty)[0]
         sf, sz = CubicSpline(u, f), CubicSpline(u, z)
-        mid = 0.5 * (u[:-1] + u[1:])
+        mid = 0.5 * (u[idx] + u[idx + 1])
         fm, zm = _direct(bolt, mid, table_max_n, n_modes)
-        err_f = np.max(np.abs(sf(mid) - fm) / np.abs(fm), axis=1)
+        err_f = np.max(np.abs(sf(mid) - fm) / np.abs(fm), axis=1) / _TOL_F
         zscale = np.maximum(np.abs(zm), 1e-12 * np.max(np.abs(z)) + 1e-300)
-        err_z = np.max(np.abs(sz(mid) - zm) / zscale, axis=1)
-        bad = (err_f > _TOL_F) | (err_z > _TOL_Z)
+        err_z = np.max(np.abs(sz(mid) - zm) / zscale, axis=1) / _TOL_Z
+        err = np.maximum(err_f, err_z)
+        bad = err > 1.0
         if not bad.any():
-            break
-        u = np.concatenate([u, mid[bad]])
-        f = np.concatenate([f, fm[bad]])
-        z = np.concatenate([z, zm[bad]])
+            if full_check or dirty.all():
+                break
+            dirty[:] = True  # local checks passed: confirm on every interval
+            full_check = True
+            continue
+        full_check = False
+        # Spline error ~ h^4: split a failing interval into k parts to pass in one go.
+        new_u = []
+        for i, e in zip(idx[bad], err[bad], strict=True):
+            k = int(np.clip(np.ceil(1.3 * e**0.25), 2, 8))
+            new_u.append(u[i] + (u[i + 1] - u[i]) * np.arange(1, k) / k)
+        new_u = np.concatenate(new_u)
+        nf, nz = _direct(bolt, new_u, table_max_n, n_modes)
+        u = np.concatenate([u, new_u])
+        f = np.concatenate([f, nf])
+        z = np.concatenate([z, nz])
         order = np.argsort(u)
         u, f, z = u[order], f[order], z[order]
+        # Re-check the intervals near the new nodes (the spline changes mostly nearby).
+        is_new = np.isin(u, new_u)
+        near = np.convolve(is_new.astype(float), np.ones(7), mode="same") > 0
+        dirty = near[:-1] | near[1:]
     else:
         log.warning("%s surrogate did not reach its tolerance in %d rounds", bolt.name,
                     _MAX_ROUNDS)
