@@ -3,8 +3,11 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# Small matrices: BLAS threads only contend; parallelism comes from --jobs.
+export OMP_NUM_THREADS ?= 1
+export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: demo test bench lint figures samples clean
+.PHONY: demo test bench figures samples training clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -13,7 +16,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/bolt-model predict --bolt M12x260 --tension-kN 1 5 10 20 40 --modes 3
+	$(BIN)/estimate-tension sample_signals/M12x260/step_05.wav --bolt M12x260
 
 test: $(STAMP)
 	$(BIN)/ruff check estimator calibration tests benchmarks scripts
@@ -24,6 +27,13 @@ bench: $(STAMP)
 
 figures: $(STAMP)
 	$(BIN)/bolt-model figures --out figures
+
+# Regenerate the SYNTHETIC data sets (seeded, deterministic).
+samples: $(STAMP)
+	$(BIN)/python scripts/make_sample_signals.py
+
+training: $(STAMP)
+	$(BIN)/python scripts/make_training_data.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -89,9 +89,11 @@ class TestBoltModel:
             assert np.max(np.diff(f[m])) < 0.02 * (f[m, -1] - f[m, 0])
         assert np.all(f[0] < f[1]) and np.all(f[1] < f[2])
 
-    def test_damping_positive_and_decreasing_at_high_tension(self, bolt):
-        zeta = bolt.modes(np.linspace(10e3, 45e3, 30), 1).damping_ratio[0]
+    def test_damping_falls_as_the_boundary_clamps(self, bolt):
+        # Boundary damping dominates at low tension and fades as the ends clamp (Sec. 4).
+        zeta = bolt.modes(np.linspace(2e3, 20e3, 30), 1).damping_ratio[0]
         assert np.all(zeta > 0) and np.all(np.diff(zeta) < 0)
+        assert zeta[0] > 1.5 * zeta[-1]
 
     def test_bad_tension(self, bolt):
         with pytest.raises(ValueError, match="tension_N"):
@@ -112,7 +114,9 @@ class TestBoltModel:
         assert load_bolt(str(path)).config.boundary.c1 == 1e5
 
     def test_model_uncertainty_defaults_and_predictive_file(self, tmp_path):
-        cfg = load_config("M12x260")
+        import dataclasses
+
+        cfg = dataclasses.replace(load_config("M12x260"), posterior=None)
         bolt = BoltModel(cfg)
         f_rel, z_log = bolt.model_uncertainty(np.array([1e3, 2e4]))
         np.testing.assert_allclose(f_rel, cfg.discrepancy.frequency_rel_std)

@@ -51,16 +51,30 @@ class TestShippedConfigs:
     def test_both_bolts_ship(self):
         assert {"M12x260", "M12x140"} <= set(shipped_bolts())
 
-    @pytest.mark.parametrize("name, length, c2, c4", [("M12x260", 0.2535, 0.35, 0.8),
-                                                      ("M12x140", 0.127, 0.3, 0.6)])
-    def test_caption_parameters(self, name, length, c2, c4):
+    @pytest.mark.parametrize("name, length, caption", [
+        ("M12x260", 0.2535, dict(c1=2e5, c2=0.35, c3=20.0, c4=0.8, cbar_u=1.2e-3,
+                                 cbar_theta=1.2e-3, d_e=5e-3)),
+        ("M12x140", 0.127, dict(c1=2e5, c2=0.3, c3=20.0, c4=0.6, cbar_u=0.6e-3,
+                                cbar_theta=3.6e-3, d_e=8e-10)),
+    ])
+    def test_calibrated_on_synthetic_data_from_the_captions(self, name, length, caption):
+        import numpy as np
+
+        from estimator.bolt import BoltModel
+
         cfg = load_config(name)
-        assert cfg.geometry.length_m == length
-        assert cfg.geometry.diameter_m == 0.012
+        assert cfg.geometry.length_m == length and cfg.geometry.diameter_m == 0.012
         assert cfg.material.youngs_modulus_pa == 207e9
-        assert cfg.boundary.c2 == pytest.approx(c2, rel=0.05)
-        assert cfg.boundary.c4 == pytest.approx(c4, rel=0.05)
         assert cfg.tension_range_kN == (0.0, 45.0)
+        assert cfg.synthetic and cfg.calibration["training_data"] == f"training/{name}.csv"
+        assert cfg.posterior["converged"] is True
+        # The calibrated model reproduces the caption model that generated the training
+        # data: f within 3 sigma_f of the 0.1 % scatter, zeta within 20 %.
+        tension = np.linspace(2e3, 40e3, 12)
+        fitted = BoltModel(cfg).modes(tension, 1)
+        truth = BoltModel(cfg.replace_parameters(**caption)).modes(tension, 1)
+        assert np.max(np.abs(fitted.frequency_hz / truth.frequency_hz - 1)) < 3e-3
+        assert np.max(np.abs(np.log(fitted.damping_ratio / truth.damping_ratio))) < 0.2
 
     def test_name_resolves_from_any_directory(self, tmp_path, monkeypatch):
         monkeypatch.chdir(tmp_path)

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import csv
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,9 +12,16 @@ from scipy import stats
 
 from estimator.exceptions import InversionError
 from estimator.inversion import ModalMeasurement, grid_posterior
-from estimator.tracking import TrackResult, process_model, track_tension
+from estimator.tracking import (
+    TrackResult,
+    increment_scale_from_estimates,
+    process_model,
+    track_tension,
+)
 
 RANGE_N = (0.0, 45e3)
+SAMPLES = Path(__file__).resolve().parents[1] / "sample_signals"
+NEES_BAND = (0.005, 0.995)  # two-sided 99 % chi-square band of the averaged NEES
 
 
 class SqrtBolt:
@@ -120,7 +129,7 @@ class TestTrackTension:
                  for z in zs]
         x0, s0 = 6e3, 3e3
         track = track_tension(bolt, steps, increment_scale_N=scale, use_damping=False,
-                              initial_mean_N=x0, initial_std_N=s0)
+                              initial_mean_N=x0, initial_std_N=s0, state="tension")
         drift, q_var = process_model(scale)
         xf, pf, xs, ps = plain_kalman(zs, f_std ** 2, bolt.A_HZ, bolt.B_HZ_PER_N, drift, q_var,
                                       x0, s0 ** 2)
@@ -130,21 +139,27 @@ class TestTrackTension:
         np.testing.assert_allclose(track.smoothed_std_N, np.sqrt(ps), rtol=1e-9)
         assert track.measured.tolist() == [True] * 4 + [False] + [True] * 4
 
-    def test_nees_within_chi2_band(self):
-        # Seeded Monte Carlo: per-step average NEES over M runs ~ chi2(M)/M.
+    @pytest.mark.parametrize("state", ["log_tension", "tension"])
+    def test_nees_within_chi2_band(self, state):
+        # Seeded Monte Carlo: per-step average NEES of the state over M runs ~ chi2(M)/M.
         bolt = SqrtBolt()
         rng = np.random.default_rng(11)
         m_runs, n_steps, scale, f_std = 200, 8, 3e3, 1.0
         x0, s0 = 8e3, 2e3
+        v0 = math.log1p((s0 / x0) ** 2)  # the lognormal of that mean and std
         nees = np.zeros((m_runs, n_steps))
         for i in range(m_runs):
-            start = x0 + s0 * rng.standard_normal()
+            if state == "tension":
+                start = x0 + s0 * rng.standard_normal()
+            else:
+                start = math.exp(math.log(x0) - 0.5 * v0 + math.sqrt(v0) * rng.standard_normal())
             truth, meas = draw_sequence(bolt, rng, n_steps, scale, start, f_std)
             tr = track_tension(bolt, meas, increment_scale_N=scale, initial_mean_N=x0,
-                               initial_std_N=s0)
-            nees[i] = ((truth - tr.filtered_mean_N) / tr.filtered_std_N) ** 2
+                               initial_std_N=s0, state=state)
+            x_true = np.log(truth) if state == "log_tension" else truth
+            nees[i] = ((x_true - tr.filtered_state_mean) / tr.filtered_state_std) ** 2
         anees = nees.mean(axis=0)
-        lo, hi = stats.chi2.ppf([0.005, 0.995], m_runs) / m_runs
+        lo, hi = stats.chi2.ppf(NEES_BAND, m_runs) / m_runs
         assert np.all((anees > lo) & (anees < hi)), (anees, lo, hi)
 
     def test_smoother_beats_per_step(self):
@@ -169,7 +184,7 @@ class TestTrackTension:
         rng = np.random.default_rng(2)
         truth, meas = draw_sequence(bolt, rng, 6, 3e3, 5e3, 1.0)
         meas[3] = None
-        tr = track_tension(bolt, meas, increment_scale_N=3e3)
+        tr = track_tension(bolt, meas, increment_scale_N=3e3, state="tension")
         assert not tr.measured[3]
         drift, q_var = process_model(3e3)
         assert tr.filtered_mean_N[3] == pytest.approx(tr.filtered_mean_N[2] + drift, rel=1e-12)
@@ -178,16 +193,50 @@ class TestTrackTension:
         # The smoother brings the next step's information back into the gap.
         assert tr.smoothed_std_N[3] < tr.filtered_std_N[3]
 
+    def test_missing_step_log_state(self):
+        # Log state: x' = ln(exp(x) + d), Q = q / (N + d)**2. For a narrow state (std << 1)
+        # the predicted median is N + d and the predicted state variance is, by the delta
+        # method, (N s / (N + d))**2 + Q (tolerance REL_DELTA covers the 2nd order).
+        rel_delta = 0.01
+        bolt = SqrtBolt()
+        rng = np.random.default_rng(2)
+        truth, meas = draw_sequence(bolt, rng, 6, 3e3, 5e3, 0.2)
+        meas[3] = None
+        tr = track_tension(bolt, meas, increment_scale_N=3e3)
+        drift, q_var = process_model(3e3)
+        median2 = math.exp(tr.filtered_state_mean[2])
+        assert math.exp(tr.filtered_state_mean[3]) == pytest.approx(median2 + drift,
+                                                                    rel=rel_delta)
+        s2 = tr.filtered_state_std[2]
+        expected_var = (median2 * s2 / (median2 + drift)) ** 2 + q_var / (median2 + drift) ** 2
+        assert tr.filtered_state_std[3] ** 2 == pytest.approx(expected_var, rel=rel_delta)
+        assert tr.smoothed_std_N[3] < tr.filtered_std_N[3]
+        assert s2 < 0.05  # the narrow-state premise
+
+    def test_log_state_reports_lognormal_moments(self):
+        bolt = SqrtBolt()
+        truth, meas = draw_sequence(bolt, np.random.default_rng(5), 5, 3e3, 5e3, 1.0)
+        tr = track_tension(bolt, meas, increment_scale_N=3e3)
+        m, v = tr.smoothed_state_mean, tr.smoothed_state_std ** 2
+        np.testing.assert_allclose(tr.smoothed_mean_N, np.exp(m + v / 2), rtol=1e-12)
+        np.testing.assert_allclose(tr.smoothed_std_N, np.exp(m + v / 2) * np.sqrt(np.expm1(v)),
+                                   rtol=1e-12)
+        assert tr.state == "log_tension"
+
     def test_default_start_uses_grid_posterior(self):
         bolt = SqrtBolt()
         rng = np.random.default_rng(4)
         truth, meas = draw_sequence(bolt, rng, 4, 3e3, 10e3, 0.5)
         steps = [None] + meas
-        tr = track_tension(bolt, steps, increment_scale_N=3e3)
         post = grid_posterior(bolt, meas[0])
+        tr = track_tension(bolt, steps, increment_scale_N=3e3, state="tension")
         assert tr.filtered_mean_N[1] == pytest.approx(post.mean_N, rel=1e-12)
         assert tr.filtered_std_N[1] == pytest.approx(post.std_N, rel=1e-12)
         assert "no_initial_data" in tr.flags
+        log = track_tension(bolt, steps, increment_scale_N=3e3)
+        ln = np.log(post.samples_N)
+        assert log.filtered_state_mean[1] == pytest.approx(ln.mean(), rel=1e-12)
+        assert log.filtered_state_std[1] == pytest.approx(ln.std(), rel=1e-12)
 
     def test_multimode_steps_and_ignored_mode(self):
         bolt = SqrtBolt(n_modes=2)
@@ -220,6 +269,14 @@ class TestTrackTension:
             track_tension(bolt, [m], initial_mean_N=1e3, initial_std_N=-1.0)
         with pytest.raises(InversionError, match="alpha"):
             track_tension(bolt, [m], alpha=0.0)
+        with pytest.raises(InversionError, match="state"):
+            track_tension(bolt, [m], state="force")
+        with pytest.raises(InversionError, match="n_iterations"):
+            track_tension(bolt, [m], n_iterations=0)
+        with pytest.raises(InversionError, match="initial_mean_N"):
+            track_tension(bolt, [m], initial_mean_N=0.0, initial_std_N=1e3)
+        # The tension state accepts any finite start.
+        track_tension(bolt, [m], initial_mean_N=0.0, initial_std_N=1e3, state="tension")
 
 
 class TestTrackResultOutput:
@@ -240,3 +297,142 @@ class TestTrackResultOutput:
         import json
 
         json.dumps(d)
+
+
+class TestIncrementScaleFromEstimates:
+    def test_mean_increment_matches_average_rise(self):
+        med = np.array([1e3, 3e3, 6e3, 10e3, 15e3])  # rise 14 kN over 4 steps
+        s = increment_scale_from_estimates(med, np.full(5, 100.0), RANGE_N)
+        assert process_model(s)[0] == pytest.approx(3.5e3, rel=1e-12)
+
+    def test_floors(self):
+        flat = np.full(4, 10e3)
+        assert increment_scale_from_estimates(flat, np.full(4, 800.0), RANGE_N) == 800.0
+        assert increment_scale_from_estimates(flat, np.full(4, 1.0), RANGE_N) == pytest.approx(
+            0.01 * 45e3)
+        assert increment_scale_from_estimates([5e3], [1.0], RANGE_N) == pytest.approx(
+            0.15 * 45e3)
+
+    def test_bad_arguments(self):
+        with pytest.raises(InversionError, match="stds_N"):
+            increment_scale_from_estimates([1e3, 2e3], [1.0], RANGE_N)
+        with pytest.raises(InversionError, match="medians_N"):
+            increment_scale_from_estimates([1e3, np.nan], [1.0, 1.0], RANGE_N)
+        with pytest.raises(InversionError, match="tension_range_N"):
+            increment_scale_from_estimates([1e3, 2e3], [1.0, 1.0], (45e3, 0.0))
+
+
+# --- the real bolt models ------------------------------------------------------------------
+F_STD_HZ = 0.05  # synthetic identification std of f, Hz
+ZETA_REL_STD = 0.05  # synthetic identification std of zeta, relative
+
+
+def real_measurement(bolt, tension_N, rng):
+    """f_meas = f(N)(1 + sigma_rel e1) + sigma_meas e2, likewise for ln zeta (config sigmas)."""
+    rel, lnstd = (float(np.ravel(v)[0]) for v in bolt.model_uncertainty(
+        np.array([tension_N]), mode=1))
+    f = float(np.ravel(bolt.frequency_hz(tension_N))[0])
+    zeta = float(np.ravel(bolt.damping_ratio(tension_N))[0])
+    e = rng.standard_normal(4)
+    zeta_meas = zeta * math.exp(lnstd * e[2] + ZETA_REL_STD * e[3])
+    return ModalMeasurement(frequency_hz=f * (1 + rel * e[0]) + F_STD_HZ * e[1],
+                            frequency_std_hz=F_STD_HZ, damping_ratio=zeta_meas,
+                            damping_ratio_std=ZETA_REL_STD * zeta_meas)
+
+
+def tightening_path(rng, n_steps=10):
+    """Monotone path from ~1 kN to ~30-42 kN with Dirichlet-varied increments, N."""
+    start = rng.uniform(0.5e3, 2e3)
+    rise = rng.uniform(30e3, 42e3) - start
+    return start + np.concatenate([[0.0], np.cumsum(rise * rng.dirichlet(np.full(n_steps - 1,
+                                                                                  2.0)))])
+
+
+def manifest(bolt_name):
+    rows = [r for r in csv.DictReader(
+        line for line in (SAMPLES / bolt_name / "manifest.csv").read_text().splitlines()
+        if not line.startswith("#"))]
+    seen, out = set(), []
+    for r in rows:
+        if r["step"] not in seen:
+            seen.add(r["step"])
+            out.append((float(r["tension_kN"]) * 1e3, float(r["frequency_hz"]),
+                        float(r["damping_ratio"])))
+    return out
+
+
+@pytest.fixture(scope="module", params=["M12x260", "M12x140"])
+def real_bolt(request):
+    import estimator
+
+    return request.param, estimator.load_bolt(request.param)
+
+
+class TestRealBolt:
+    # The shipped sample sequences (1, 3, 6, ..., 40 kN) with their model f and zeta and the
+    # identification stds of the shipped signals; the old tension-state UKF put step 2 at
+    # -0.1 +- 1.1 kN and step 3 at 7.0 +- 0.3 kN (M12x260).
+    F_STD_SAMPLE_HZ = 2e-4
+    ZETA_REL_SAMPLE = 1e-3
+    Z_MAX = 3.0  # every smoothed value within 3 smoothed std of the truth
+    N_SEQUENCES = {"M12x260": 100, "M12x140": 40}  # Monte Carlo tightening sequences
+
+    def test_sample_sequence_tracked_within_3_std(self, real_bolt):
+        name, bolt = real_bolt
+        rows = manifest(name)
+        truth = np.array([r[0] for r in rows])
+        meas = [ModalMeasurement(frequency_hz=f, frequency_std_hz=self.F_STD_SAMPLE_HZ,
+                                 damping_ratio=z, damping_ratio_std=self.ZETA_REL_SAMPLE * z)
+                for _, f, z in rows]
+        posts = [grid_posterior(bolt, m) for m in meas]
+        scale = increment_scale_from_estimates([p.median_N for p in posts],
+                                               [p.std_N for p in posts], bolt.tension_range_N)
+        tr = track_tension(bolt, meas, increment_scale_N=scale)
+        z_s = np.abs(tr.smoothed_mean_N - truth) / tr.smoothed_std_N
+        z_f = np.abs(tr.filtered_mean_N - truth) / tr.filtered_std_N
+        assert np.all(z_s < self.Z_MAX), (name, tr.smoothed_mean_N, tr.smoothed_std_N)
+        assert np.all(z_f < self.Z_MAX), (name, tr.filtered_mean_N, tr.filtered_std_N)
+        assert not tr.flags
+
+    def test_single_ukf_update_is_worse_at_low_tension(self, real_bolt):
+        # Why the update is iterated: one UKF update, linearised over the wide prior, misses.
+        name, bolt = real_bolt
+        rows = manifest(name)[:3]
+        meas = [ModalMeasurement(frequency_hz=f, frequency_std_hz=self.F_STD_SAMPLE_HZ,
+                                 damping_ratio=z, damping_ratio_std=self.ZETA_REL_SAMPLE * z)
+                for _, f, z in rows]
+        one = track_tension(bolt, meas, increment_scale_N=5.4e3, n_iterations=1)
+        it = track_tension(bolt, meas, increment_scale_N=5.4e3)
+        truth = np.array([r[0] for r in rows])
+        err_one = np.abs(one.filtered_mean_N - truth)[1:]
+        err_it = np.abs(it.filtered_mean_N - truth)[1:]
+        assert np.all(err_it < err_one)
+
+    def test_monte_carlo_smoothed_beats_per_step_and_nees(self, real_bolt):
+        name, bolt = real_bolt
+        # The smoothing gain is small where the per-step std (<= 0.3 kN) is far below the
+        # increment std (~3 kN): ~1.5 % on M12x260 (100 sequences: 1.2-2.0 % over six
+        # seeds), ~6 % on M12x140 (40 sequences: 3-8 %).
+        rng = np.random.default_rng(20240611)
+        n_seq, n_steps = self.N_SEQUENCES[name], 10
+        err = {"step": [], "filtered": [], "smoothed": []}
+        nees = np.zeros((n_seq, n_steps))
+        for i in range(n_seq):
+            truth = tightening_path(rng, n_steps)
+            meas = [real_measurement(bolt, n, rng) for n in truth]
+            posts = [grid_posterior(bolt, m) for m in meas]
+            med = np.array([p.median_N for p in posts])
+            scale = increment_scale_from_estimates(med, [p.std_N for p in posts],
+                                                   bolt.tension_range_N)
+            tr = track_tension(bolt, meas, increment_scale_N=scale)
+            err["step"].append(med - truth)
+            err["filtered"].append(tr.filtered_mean_N - truth)
+            err["smoothed"].append(tr.smoothed_mean_N - truth)
+            nees[i] = ((np.log(truth) - tr.smoothed_state_mean) / tr.smoothed_state_std) ** 2
+        rmse = {k: float(np.sqrt(np.mean(np.square(v)))) for k, v in err.items()}
+        print(name, rmse, nees.mean())
+        assert rmse["smoothed"] < rmse["step"], rmse
+        assert rmse["smoothed"] <= rmse["filtered"], rmse
+        # Averaged over all steps and runs: chi2(n_seq * n_steps) / (n_seq * n_steps).
+        lo, hi = stats.chi2.ppf(NEES_BAND, nees.size) / nees.size
+        assert lo < nees.mean() < hi, nees.mean()

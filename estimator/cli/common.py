@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 from collections.abc import Callable, Iterable, Iterator
 from typing import TypeVar
@@ -42,6 +43,17 @@ def configure_logging(debug: bool = False, quiet: bool = False) -> None:
                         force=True)
 
 
+def single_threaded_blas() -> None:
+    """Ask BLAS for one thread unless the user chose otherwise.
+
+    The numerical work here is on small matrices, where BLAS threads only contend (10-50x
+    slower on a loaded machine); parallelism comes from ``--jobs`` instead. Takes effect only
+    before numpy is first imported, which the CLIs ensure by importing it lazily.
+    """
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+
+
 def run_main(prog: str, body: Callable[[list[str] | None], int],
              argv: list[str] | None) -> int:
     """Run ``body(argv)`` and turn expected errors into one-line messages and exit codes.
@@ -49,6 +61,7 @@ def run_main(prog: str, body: Callable[[list[str] | None], int],
     A :class:`UsageError` exits 2; a :class:`BoltTensionError` or ``OSError`` exits 1 with
     ``prog: error: message`` on stderr. With ``--debug`` in ``argv`` the traceback is re-raised.
     """
+    single_threaded_blas()
     args = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in args
     try:

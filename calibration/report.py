@@ -1,0 +1,229 @@
+"""Calibration output: parameter table, JSON-ready dict, text summary, figures.
+
+The figures follow the paper's Figs. 3 and 5 (measured points, the calibrated model and a
+90 % predictive band: parameter uncertainty plus the fitted discrepancy) and add a
+residual plot. matplotlib's Agg backend is selected inside :func:`write_plots` only.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["parameters_table", "result_dict", "summary_text", "predictive_band",
+           "write_plots"]
+
+
+def parameters_table(result):
+    """One row per free parameter (pandas DataFrame)."""
+    import pandas as pd
+
+    rows = []
+    for f in result.free:
+        ls = result.log_std.get(f.name, math.nan)
+        rows.append({"name": f.name, "value": result.values[f.name], "initial": f.initial,
+                     "lower": f.lower, "upper": f.upper,
+                     "std_error": result.values[f.name] * ls if math.isfinite(ls) else math.nan,
+                     "log_std": ls, "identified": bool(result.identified[f.name])})
+    return pd.DataFrame(rows)
+
+
+def result_dict(result) -> dict:
+    """JSON/YAML-ready summary of a calibration (plain floats, lists and strings)."""
+    stages = {k: {"parameters": list(s.names), "fixed_unconstrained": list(s.fixed),
+                  "cost": float(s.cost), "starts": int(s.n_starts),
+                  "starts_converged": int(s.n_converged), "nfev": int(s.nfev)}
+              for k, s in result.stages.items()}
+    out = {
+        "method": result.method, "loss": result.loss,
+        "n_points": int(result.data.n_points),
+        "parameters": {f.name: {"value": float(result.values[f.name]),
+                                "log_std": _f(result.log_std[f.name]),
+                                "identified": bool(result.identified[f.name])}
+                       for f in result.free},
+        "correlation": {"names": list(result.corr_names),
+                        "matrix": [[round(float(v), 4) for v in row]
+                                   for row in np.nan_to_num(result.correlation)]},
+        "sigma_f": float(result.sigma_f), "sigma_zeta": float(result.sigma_zeta),
+        "scatter_by_tension": result.scatter_by_tension,
+        "rmse_frequency_hz": float(result.rmse_frequency_hz),
+        "rmse_damping": float(result.rmse_damping),
+        "stages": stages, "notes": list(result.notes),
+        "elapsed_s": round(float(result.elapsed_s), 3),
+    }
+    if result.bayes is not None:
+        out["bayes"] = result.bayes.to_dict()
+    return out
+
+
+def _f(v):
+    return None if v is None or not math.isfinite(v) else float(v)
+
+
+def summary_text(result) -> str:
+    """Readable multi-line summary of a calibration."""
+    d = result.data
+    lines = [f"Calibration of {result.config.name}: {d.n_points} points from "
+             f"{d.source if d.source else 'arrays'} ({d.kind}), tests {', '.join(d.tests)}, "
+             f"{d.tension_N.min() / 1e3:.2f}-{d.tension_N.max() / 1e3:.2f} kN",
+             f"method: {result.method}, loss {result.loss}, {result.elapsed_s:.1f} s"]
+    for key, st in result.stages.items():
+        lines.append(f"  {key} stage: {st.n_converged}/{st.n_starts} starts reached the best "
+                     f"cost {st.cost:.4g} ({st.nfev} evaluations)")
+    lines.append("")
+    lines.append(f"  {'parameter':<11}{'value':>13}{'rel. s.e.':>11}{'initial':>13}  status")
+    for f in result.free:
+        ls = result.log_std[f.name]
+        se = f"{ls:.1%}" if math.isfinite(ls) else "-"
+        status = "estimated" if result.identified[f.name] else "NOT IDENTIFIED (fixed)"
+        lines.append(f"  {f.name:<11}{result.values[f.name]:>13.6g}{se:>11}"
+                     f"{f.initial:>13.6g}  {status}")
+    if result.corr_names:
+        lines.append("")
+        lines.append("  correlations: " + ", ".join(
+            f"{a}-{b} {result.correlation[i, j]:+.2f}"
+            for i, a in enumerate(result.corr_names) for j, b in enumerate(result.corr_names)
+            if j > i and abs(result.correlation[i, j]) >= 0.5) or "  correlations: none >= 0.5")
+    lines.append("")
+    lines.append(f"  residual scatter: sigma_f = {result.sigma_f:.3g} (relative), sigma_zeta = "
+                 f"{result.sigma_zeta:.3g} (log)  ->  config discrepancy")
+    for b in result.scatter_by_tension:
+        lines.append(f"    {b['tension_low_kN']:6.2f}-{b['tension_high_kN']:6.2f} kN "
+                     f"(n={b['n']}): sigma_f {b['sigma_f']:.3g}, sigma_zeta "
+                     f"{b['sigma_zeta']:.3g}")
+    lines.append(f"  RMSE: frequency {result.rmse_frequency_hz:.3g} Hz, damping ratio "
+                 f"{result.rmse_damping:.3g}")
+    for note in result.notes:
+        lines.append(f"  note: {note}")
+    b = result.bayes
+    if b is not None:
+        lines.append("")
+        lines.append(f"Bayesian (emcee): {b.n_walkers} walkers x {b.n_steps} steps, tau max "
+                     f"{np.max(b.tau):.0f} steps ({b.n_steps / np.max(b.tau):.0f} tau), "
+                     f"acceptance {b.acceptance:.2f}, {b.n_samples} samples, "
+                     f"{b.elapsed_s:.1f} s: {'converged' if b.converged else 'NOT CONVERGED'}")
+        for msg in b.messages:
+            lines.append(f"  warning: {msg}")
+        tab = b.summary_table()
+        for _, row in tab.iterrows():
+            lines.append(f"  {row['name']:<11} median {row['median']:.5g}  90 % "
+                         f"[{row['p05']:.5g}, {row['p95']:.5g}]")
+    return "\n".join(lines)
+
+
+def predictive_band(result, tension_N, rng, n_draws: int = 300):
+    """Median and 90 % predictive band of mode-1 f (Hz) and zeta at ``tension_N`` (N).
+
+    Parameter draws come from the posterior samples when the result has them, else from
+    the least-squares covariance (Gaussian in the log-parameters); each draw gets the
+    fitted discrepancy noise, so the band is where a new measurement should fall.
+
+    Returns
+    -------
+    dict with ``frequency_hz`` and ``damping_ratio``, each (3, n): 5 %, 50 %, 95 %.
+    """
+    from .bayes import posterior_predictive
+
+    problem = result.problem
+    if result.bayes is not None:
+        b = result.bayes
+        idx = rng.choice(b.n_samples, size=min(n_draws, b.n_samples), replace=False)
+        names = b.names[:-2]
+        samples = b.samples[idx]
+        sf, sz = samples[:, -2], samples[:, -1]
+    else:
+        names = list(result.corr_names)
+        x = np.array([math.log(result.values[n]) for n in names])
+        cov = np.nan_to_num(result.correlation) * np.outer(
+            [result.log_std[n] for n in names], [result.log_std[n] for n in names])
+        samples = (np.exp(rng.multivariate_normal(x, cov, size=n_draws, method="eigh"))
+                   if names else np.zeros((n_draws, 0)))
+        sf = np.full(n_draws, result.sigma_f)
+        sz = np.full(n_draws, result.sigma_zeta)
+    f, z = posterior_predictive(problem, names, samples, result.values, tension_N, 1)
+    f = f[..., 0] * np.exp(sf[:, None] * rng.standard_normal(f.shape[:2]))
+    z = z[..., 0] * np.exp(sz[:, None] * rng.standard_normal(z.shape[:2]))
+    q = [5, 50, 95]
+    return {"frequency_hz": np.percentile(f, q, axis=0),
+            "damping_ratio": np.percentile(z, q, axis=0)}
+
+
+def write_plots(result, folder, rng=None) -> list[Path]:
+    """Write ``<name>_frequency.png``, ``<name>_damping.png`` and ``<name>_residuals.png``.
+
+    Parameters
+    ----------
+    result : calibration.fit.CalibrationResult
+    folder : path
+        Output folder (created).
+    rng : numpy.random.Generator, optional
+        For the predictive band draws (default seeded 0).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from estimator.atomic import atomic_path
+
+    rng = rng or np.random.default_rng(0)
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    d = result.data
+    lo, hi = d.tension_N.min(), d.tension_N.max()
+    grid = np.geomspace(lo, hi, 120)
+    band = predictive_band(result, grid, rng)
+    name = result.config.name
+    paths = []
+    tests = d.tests
+    markers = "os^vD"
+
+    def save(fig, fname):
+        path = folder / fname
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format="png", dpi=120)
+        plt.close(fig)
+        paths.append(path)
+
+    for key, ylabel, fname, logy in (
+            ("frequency_hz", "first-mode frequency (Hz)", f"{name}_frequency.png", False),
+            ("damping_ratio", "damping ratio", f"{name}_damping.png", True)):
+        fig, ax = plt.subplots(figsize=(6.4, 4.4))
+        ax.fill_between(grid / 1e3, band[key][0], band[key][2], color="tab:blue", alpha=0.2,
+                        label="90 % predictive band")
+        ax.plot(grid / 1e3, band[key][1], color="tab:blue", label="calibrated model")
+        vals = getattr(d, key)
+        for i, t in enumerate(tests):
+            sel = d.test == t
+            ax.plot(d.tension_N[sel] / 1e3, vals[sel], markers[i % len(markers)],
+                    mfc="none", color="k", label=f"test {t}")
+        ax.set_xlabel("tension N (kN)")
+        ax.set_ylabel(ylabel)
+        if logy:
+            ax.set_yscale("log")
+        ax.set_title(f"{name}" + (" (SYNTHETIC data)" if result.config.synthetic else ""))
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        save(fig, fname)
+
+    fig, axes = plt.subplots(2, 1, figsize=(6.4, 5.6), sharex=True)
+    for ax, res, sig, label in ((axes[0], result.residual_log_f, result.sigma_f,
+                                 "ln(f model / f measured)"),
+                                (axes[1], result.residual_log_zeta, result.sigma_zeta,
+                                 "ln(zeta model / zeta measured)")):
+        for i, t in enumerate(tests):
+            sel = d.test == t
+            ax.plot(d.tension_N[sel] / 1e3, res[sel], markers[i % len(markers)], mfc="none",
+                    color="k", label=f"test {t}")
+        for s in (-sig, sig):
+            ax.axhline(s, color="tab:red", ls="--", lw=0.8)
+        ax.axhline(0, color="0.5", lw=0.8)
+        ax.set_ylabel(label, fontsize=8)
+    axes[0].legend(fontsize=8)
+    axes[1].set_xlabel("tension N (kN)")
+    axes[0].set_title(f"{name}: residuals (dashed: +/- fitted sigma)")
+    fig.tight_layout()
+    save(fig, f"{name}_residuals.png")
+    return paths

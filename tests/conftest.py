@@ -1,0 +1,22 @@
+"""Test-session setup: single-threaded BLAS and a private surrogate cache.
+
+The identification works on small matrices, where BLAS threads only contend (10-50x slower
+on a loaded 2-core machine); the variables must be set before numpy is first imported.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _session_surrogate_cache(tmp_path_factory):
+    mp = pytest.MonkeyPatch()
+    mp.setenv("BOLT_TENSION_CACHE", str(tmp_path_factory.mktemp("surrogate-cache")))
+    yield
+    mp.undo()

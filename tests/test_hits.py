@@ -1,0 +1,133 @@
+"""Tests of estimator.hits.segment_hits on synthetic tap records with known onsets."""
+
+import numpy as np
+import pytest
+
+from estimator.crb import damped_sinusoids
+from estimator.exceptions import SignalError
+from estimator.hits import segment_hits
+
+FS = 48_000.0
+ONSET_TOL_SAMPLES = 2      # onset found within this many samples of the truth
+NOISE_RTOL = 0.1           # pre-trigger noise std vs the true std
+TAU_RTOL = 0.15            # envelope decay time constant vs the truth
+
+
+def _record(onsets_s, duration_s=1.0, f=1500.0, z=2e-3, sigma=1e-3, dc=0.25, amp=1.0,
+            seed=0):
+    rng = np.random.default_rng(seed)
+    n = int(duration_s * FS)
+    x = np.full(n, dc) + rng.normal(0.0, sigma, n)
+    for k, t0 in enumerate(onsets_s):
+        i0 = int(round(t0 * FS))
+        x[i0:] += damped_sinusoids(n - i0, FS, f, z, amp, 0.5 + k)
+    return x
+
+
+class TestSegmentHits:
+    def test_single_hit(self):
+        x = _record([0.1])
+        seg = segment_hits(x, FS)
+        assert len(seg) == 1
+        s = seg[0]
+        assert abs(s.start_index - int(0.1 * FS)) <= ONSET_TOL_SAMPLES
+        assert seg.noise_std == pytest.approx(1e-3, rel=NOISE_RTOL)
+        assert seg.dc_offset == pytest.approx(0.25, abs=1e-3)
+        assert abs(np.mean(seg.pre_trigger_noise)) < 1e-4
+        tau = 1 / (2 * np.pi * 1500.0 * 2e-3)
+        assert s.decay_time_s == pytest.approx(tau, rel=TAU_RTOL)
+        assert s.samples[0] == pytest.approx(np.cos(0.5), abs=0.01)  # DC removed
+        assert not s.double_hit and not s.clipped and seg.double_hits == 0
+        assert s.peak_amplitude == pytest.approx(1.0, rel=0.01)
+        assert s.snr_db == pytest.approx(60.0, abs=1.0)
+
+    def test_segment_runs_past_the_noise_floor_but_stops_at_next_hit(self):
+        x = _record([0.1, 0.4, 0.7])
+        seg = segment_hits(x, FS)
+        assert len(seg) == 3
+        for s, t0 in zip(seg, [0.1, 0.4, 0.7], strict=True):
+            assert abs(s.start_index - int(t0 * FS)) <= ONSET_TOL_SAMPLES
+        assert seg[0].stop_index <= seg[1].start_index
+        df = seg.to_pandas()
+        assert list(df["double_hit"]) == [False] * 3 and len(df) == 3
+
+    def test_double_hit_from_response(self):
+        x = _record([0.1, 0.104], amp=1.0)
+        seg = segment_hits(x, FS)
+        assert len(seg) == 1
+        assert seg[0].double_hit and seg.double_hits == 1
+        # The segment starts after the rebound.
+        assert abs(seg[0].start_index - int(0.104 * FS)) <= 3 * ONSET_TOL_SAMPLES
+        assert any("double hit" in w for w in seg.warnings)
+
+    def test_force_channel(self):
+        n = int(0.6 * FS)
+        force = np.random.default_rng(1).normal(0, 1e-3, n)
+        resp = _record([], duration_s=0.6)
+        pulse = np.sin(np.pi * np.arange(48) / 48)  # 1 ms half-sine
+        for t0 in (0.1, 0.35):
+            i0 = int(t0 * FS)
+            force[i0:i0 + 48] += 100 * pulse
+            resp[i0 + 24:] += damped_sinusoids(n - i0 - 24, FS, 1500.0, 2e-3, 1.0)
+        seg = segment_hits(resp, FS, force=force)
+        assert len(seg) == 2
+        for s, t0 in zip(seg, (0.1, 0.35), strict=True):
+            # Starts at the end of the pulse (within its last tenth).
+            assert int(t0 * FS) + 40 <= s.start_index <= int(t0 * FS) + 50
+
+    def test_double_hit_from_force(self):
+        n = int(0.5 * FS)
+        force = np.random.default_rng(2).normal(0, 1e-3, n)
+        pulse = np.sin(np.pi * np.arange(48) / 48)
+        i0 = int(0.1 * FS)
+        force[i0:i0 + 48] += 100 * pulse
+        force[i0 + 240:i0 + 288] += 30 * pulse  # rebound 5 ms later
+        resp = _record([0.1], duration_s=0.5)
+        seg = segment_hits(resp, FS, force=force)
+        assert len(seg) == 1 and seg[0].double_hit
+
+    def test_clipping_detected(self):
+        x = np.clip(_record([0.1]), -0.6, 0.6)
+        assert segment_hits(x, FS)[0].clipped
+        assert segment_hits(x, FS, clipped=False)[0].clipped is False
+
+    def test_no_hit(self):
+        x = np.random.default_rng(0).normal(0, 1, 20_000)
+        with pytest.raises(SignalError, match="no hit"):
+            segment_hits(x, FS)
+
+    def test_constant(self):
+        with pytest.raises(SignalError, match="no hit"):
+            segment_hits(np.full(20_000, 3.0), FS)
+
+    @pytest.mark.parametrize("signal, kwargs, match", [
+        (np.array([0.0, np.nan] * 5000), {}, "signal"),
+        (np.zeros((2, 5000)), {}, "1-D"),
+        (np.zeros(100), {}, "too short"),
+        (np.zeros(20_000), {"force": np.zeros(10)}, "force"),
+        (np.zeros(20_000), {"threshold_db": -1.0}, "threshold_db"),
+    ])
+    def test_invalid(self, signal, kwargs, match):
+        with pytest.raises(SignalError, match=match):
+            segment_hits(signal, FS, **kwargs)
+
+    def test_invalid_fs(self):
+        with pytest.raises(SignalError, match="fs_hz"):
+            segment_hits(_record([0.1]), 0.0)
+
+
+class TestNoFalseDoubleHits:
+    """A single tap whose envelope keeps rising while its modes add up is one clean hit."""
+
+    @pytest.mark.parametrize("pulse_s", [1e-4, 1e-3])
+    @pytest.mark.parametrize("seed", range(4))
+    def test_multi_mode_tap(self, seed, pulse_s):
+        from estimator.synth import tap_response
+
+        rng = np.random.default_rng(seed)
+        tap = tap_response([900.0, 2400.0, 4700.0], [1.2e-4, 1.5e-4, 4e-4], [1.0, 0.5, 0.25],
+                           fs_hz=48000, duration_s=1.0, rng=rng,
+                           pre_trigger_s=float(rng.uniform(0.03, 0.08)),
+                           pulse_duration_s=pulse_s, snr_db=40.0)
+        seg = segment_hits(tap.samples, 48000)
+        assert len(seg) == 1 and seg.double_hits == 0 and not seg[0].double_hit
