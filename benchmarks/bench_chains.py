@@ -1,4 +1,8 @@
-"""Benchmark: the whole Table 1 of paper Section 5 (target <= 30 s on the project machine)."""
+"""Benchmark: the whole Table 1 of paper Section 5 (target <= 30 s on the project machine).
+
+Times Table 1 (Fig. 7 preset, 1-4 chains) with and without the linearised control run, and
+the Fig. 8 (Eq. 30) table. Run: ``.venv/bin/python benchmarks/bench_chains.py``.
+"""
 
 from __future__ import annotations
 
@@ -8,19 +12,20 @@ from estimator.chains import chain_table
 
 
 def main() -> dict:
-    """Time Table 1 (Fig. 7 preset, 1-4 chains) and the Fig. 8 (Eq. 30) table; print them."""
+    """Time the tables and print them; returns the timings (s) and the tables."""
     from estimator.cli.chains_command import format_table
 
     results = {}
-    for preset in ("fig7", "fig8"):
+    for label, preset, control in (("table1", "fig7", False), ("table1_control", "fig7", True),
+                                   ("fig8", "fig8", False)):
         start = time.perf_counter()
-        table = chain_table((1, 2, 3, 4), preset=preset)
-        results[f"{preset}_seconds"] = time.perf_counter() - start
-        results[f"{preset}_table"] = table.to_dict()
+        table = chain_table((1, 2, 3, 4), preset=preset, control=control)
+        results[f"{label}_seconds"] = time.perf_counter() - start
+        results[f"{label}_table"] = table.to_dict()
         print(format_table(table))
-        print(f"{preset}: {results[f'{preset}_seconds']:.2f} s")
-    results["total_seconds"] = results["fig7_seconds"] + results["fig8_seconds"]
-    print(f"total: {results['total_seconds']:.2f} s (target: Table 1 <= 30 s)")
+        print(f"{label}: {results[f'{label}_seconds']:.2f} s")
+    print(f"Table 1: {results['table1_seconds']:.2f} s, with control "
+          f"{results['table1_control_seconds']:.2f} s (target <= 30 s)")
     return results
 
 

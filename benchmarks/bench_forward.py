@@ -46,7 +46,7 @@ def main() -> dict:
         os.environ.pop("BOLT_TENSION_CACHE", None)
         tension = np.linspace(0.0, 45e3, 100_000)
         out[f"surrogate_eval_us_per_value_{name}"] = 1e6 * _best_of(
-            lambda sur=sur: sur.evaluate(tension), repeat=5) / tension.size
+            lambda sur=sur, tension=tension: sur.evaluate(tension), repeat=5) / tension.size
     print("forward model (targets: solve <= 2 ms, build <= 1 s, eval <= 1 us/value)")
     for k, v in out.items():
         print(f"  {k:42s} {v:10.4g}")

@@ -2,7 +2,8 @@
 
 Measures the time of one inversion (emcee and grid, warm: imports and the surrogate's
 tabulation excluded), the emcee convergence statistics, the simulation-based coverage of
-the 68 % / 90 % intervals with the RMSE, and the tracking RMSE (per-step vs smoothed).
+the 68 % / 90 % intervals with the RMSE, and the tracking Monte Carlo on the real bolts
+(RMSE per-step vs filtered vs smoothed, NEES), see :func:`tracking`.
 
 Synthetic measurements use a model discrepancy equal to the calibration scatter::
 
@@ -47,11 +48,72 @@ def _timeit(fn, repeat):
     return (time.perf_counter() - t0) / repeat, out
 
 
-def main(bolt_name="M12x260", n_trials=400, n_emcee_trials=40, seed=20240501) -> dict:
+def _tightening_path(rng, n_steps=10):
+    """Monotone path from ~1 kN to 30-42 kN with Dirichlet(2)-varied increments, N."""
+    start = rng.uniform(0.5e3, 2e3)
+    rise = rng.uniform(30e3, 42e3) - start
+    w = rng.dirichlet(np.full(n_steps - 1, 2.0))
+    return start + np.concatenate([[0.0], np.cumsum(rise * w)])
+
+
+def tracking(bolt_name, n_sequences=100, seed=20240501, n_steps=10) -> dict:
+    """Tracking Monte Carlo on a real bolt: per-step (grid median) vs filtered vs smoothed.
+
+    Each sequence is a monotone path (:func:`_tightening_path`) with measurements from
+    :func:`_synthetic`; the increment scale comes from the per-step estimates
+    (:func:`estimator.tracking.increment_scale_from_estimates`). NEES is of the log-tension
+    state, averaged over all steps and sequences, with its two-sided 99 % chi-square band.
+    """
+    from scipy import stats
+
+    import estimator
+    from estimator.inversion import grid_posterior
+    from estimator.tracking import increment_scale_from_estimates, track_tension
+
+    bolt = estimator.load_bolt(bolt_name)
+    rng = np.random.default_rng(seed)
+    err = {"step": [], "filtered": [], "smoothed": []}
+    nees_f, nees_s, t_track, wins = [], [], [], 0
+    for _ in range(n_sequences):
+        truth = _tightening_path(rng, n_steps)
+        meas = [_synthetic(bolt, n, rng) for n in truth]
+        posts = [grid_posterior(bolt, m) for m in meas]
+        med = np.array([p.median_N for p in posts])
+        scale = increment_scale_from_estimates(med, [p.std_N for p in posts],
+                                               bolt.tension_range_N)
+        t0 = time.perf_counter()
+        tr = track_tension(bolt, meas, increment_scale_N=scale)
+        t_track.append(time.perf_counter() - t0)
+        err["step"].append(med - truth)
+        err["filtered"].append(tr.filtered_mean_N - truth)
+        err["smoothed"].append(tr.smoothed_mean_N - truth)
+        wins += np.mean(np.square(tr.smoothed_mean_N - truth)) < np.mean(np.square(med - truth))
+        nees_f.append(((np.log(truth) - tr.filtered_state_mean) / tr.filtered_state_std) ** 2)
+        nees_s.append(((np.log(truth) - tr.smoothed_state_mean) / tr.smoothed_state_std) ** 2)
+    rmse = {k: math.sqrt(np.mean(np.square(v))) * 1e-3 for k, v in err.items()}
+    n_nees = n_sequences * n_steps
+    band = (stats.chi2.ppf([0.005, 0.995], n_nees) / n_nees).tolist()
+    per_step_band = (stats.chi2.ppf([0.005, 0.995], n_sequences) / n_sequences).tolist()
+    anees_f = np.mean(nees_f, axis=0)
+    return {
+        "sequences": n_sequences, "steps": n_steps,
+        "rmse_step_kN": rmse["step"], "rmse_filtered_kN": rmse["filtered"],
+        "rmse_smoothed_kN": rmse["smoothed"],
+        "smoothed_gain_vs_step_percent": 100 * (1 - rmse["smoothed"] / rmse["step"]),
+        "sequences_where_smoothed_beats_step": wins / n_sequences,
+        "nees_filtered": float(np.mean(nees_f)), "nees_smoothed": float(np.mean(nees_s)),
+        "nees_band99": band,
+        "nees_filtered_per_step": anees_f.round(3).tolist(),
+        "nees_per_step_band99": per_step_band,
+        "time_per_sequence_s": float(np.median(t_track)),
+    }
+
+
+def main(bolt_name="M12x260", n_trials=400, n_emcee_trials=40, seed=20240501,
+         tracking_bolts=("M12x260", "M12x140"), n_tracking=100) -> dict:
     """Run the benchmark and return its figures (times in s, tensions in kN)."""
     import estimator
     from estimator.inversion import estimate_tension, grid_posterior
-    from estimator.tracking import track_tension
 
     bolt = estimator.load_bolt(bolt_name)
     low, high = bolt.tension_range_N
@@ -83,19 +145,6 @@ def main(bolt_name="M12x260", n_trials=400, n_emcee_trials=40, seed=20240501) ->
     cov_grid = coverage("grid", n_trials)
     cov_emcee = coverage("emcee", n_emcee_trials)
 
-    # Tracking: 20 sequences of 10 steps from the half-normal tightening prior.
-    scale = 0.05 * (high - low)
-    e_step, e_smooth, t_track = [], [], []
-    for _ in range(20):
-        truth = rng.uniform(low, low + 0.3 * (high - low)) + np.concatenate(
-            [[0.0], np.cumsum(np.abs(rng.normal(0, scale, 9)))])
-        meas = [_synthetic(bolt, n, rng) for n in truth]
-        t0 = time.perf_counter()
-        tr = track_tension(bolt, meas, increment_scale_N=scale)
-        t_track.append(time.perf_counter() - t0)
-        e_step.extend(grid_posterior(bolt, mm).median_N - n for mm, n in zip(meas, truth,
-                                                                             strict=True))
-        e_smooth.extend(tr.smoothed_mean_N - truth)
     return {
         "bolt": bolt_name,
         "time_grid_s": t_grid,
@@ -105,9 +154,7 @@ def main(bolt_name="M12x260", n_trials=400, n_emcee_trials=40, seed=20240501) ->
                           "converged": post.converged},
         "coverage_grid": cov_grid,
         "coverage_emcee": cov_emcee,
-        "tracking": {"rmse_step_kN": math.sqrt(np.mean(np.square(e_step))) * 1e-3,
-                     "rmse_smoothed_kN": math.sqrt(np.mean(np.square(e_smooth))) * 1e-3,
-                     "time_per_sequence_s": float(np.median(t_track[1:]))},
+        "tracking": {name: tracking(name, n_tracking, seed) for name in tracking_bolts},
     }
 
 
@@ -116,5 +163,13 @@ if __name__ == "__main__":
     parser.add_argument("--bolt", default="M12x260")
     parser.add_argument("--trials", type=int, default=400)
     parser.add_argument("--emcee-trials", type=int, default=40)
+    parser.add_argument("--tracking-sequences", type=int, default=100)
+    parser.add_argument("--tracking-only", action="store_true",
+                        help="run only the tracking Monte Carlo (both bolts)")
     args = parser.parse_args()
-    print(json.dumps(main(args.bolt, args.trials, args.emcee_trials), indent=2))
+    if args.tracking_only:
+        out = {name: tracking(name, args.tracking_sequences) for name in ("M12x260", "M12x140")}
+    else:
+        out = main(args.bolt, args.trials, args.emcee_trials,
+                   n_tracking=args.tracking_sequences)
+    print(json.dumps(out, indent=2))

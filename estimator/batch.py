@@ -220,22 +220,14 @@ def combine_measurements(measurements):
 
 
 def default_increment_scale(estimates: list[SignalEstimate], tension_range_N) -> float:
-    """Half-normal increment scale s (N) for the tracker, from the sequence itself.
+    """Tracker increment scale (N) from a sequence's successful per-step estimates; see
+    :func:`estimator.tracking.increment_scale_from_estimates`."""
+    from .tracking import increment_scale_from_estimates
 
-    The mean of a half-normal increment is s sqrt(2/pi); s is set so that this mean is the
-    sequence's average rise per step (from the per-step medians), with a floor of the
-    typical per-step posterior std and of 1 % of the range.
-    """
     ok = [e for e in estimates if e.ok]
-    width = tension_range_N[1] - tension_range_N[0]
-    if len(ok) < 2:
-        return 0.15 * width
-    med = np.array([e.posterior.median_N for e in ok])
-    steps = np.array([e.step for e in ok], dtype=float)
-    span_steps = max(steps.max() - steps.min(), 1.0)
-    rise = max(med.max() - med.min(), 0.0) / span_steps
-    typical = float(np.median([e.posterior.std_N for e in ok]))
-    return max(rise * math.sqrt(math.pi / 2), typical, 0.01 * width)
+    return increment_scale_from_estimates([e.posterior.median_N for e in ok],
+                                          [e.posterior.std_N for e in ok], tension_range_N,
+                                          steps=[e.step for e in ok])
 
 
 @dataclass

@@ -9,7 +9,8 @@ multi-degree-of-freedom system, Eq. (24)::
     M ẍ + C ẋ + Kc x + K x + K̄ x³ = F̄
 
 is driven from its preloaded static equilibrium by an impulse ``f0 δ(t)``. The response of
-mass 1 is then reduced to the single-degree-of-freedom system of Eq. (27) (paper Fig. 6b)::
+the mass the first mode moves most (mass 3) is then reduced to the single-degree-of-freedom
+system of Eq. (27) (paper Fig. 6b)::
 
     m ẍ + c ẋ + k_c x + F_cor(x) = 0
 
@@ -20,39 +21,66 @@ nonlinear coefficient falls: the collective of nonlinear asperities acts linearl
 
 Modelling choices the paper leaves open (each documented where it is made):
 
-* **Impulse location.** Eq. (26) puts ``f(t)`` on mass 1, the caption of Fig. 7 says "impact
-  at m3". We follow Eq. (26): the struck mass is then the mass of the reduced model (Fig. 6b
-  labels it ``m1``, with ``k_c``, ``c`` and ``x1``), and it is also the observed mass. The
-  impulse is applied as the initial velocity ``f0/m`` of that mass (an ideal Dirac impulse on a
-  mass at rest changes its momentum by ``f0`` and nothing else). ``impact_mass=2`` reproduces
-  the caption's choice; with it the trend over chain counts is not monotone for most ``k``
-  (see :func:`coupling_sweep`), which is reported in the issue, not hidden.
-* **Coupling stiffness k.** Not given by the paper. The default ``k = 100 N/m`` (one tenth of
-  ``k_c``) models asperities much softer sideways than against the base. Sweep (both
-  captions, :func:`coupling_sweep`, k = 10 ... 300 N/m): the raw |k3| of Eqs. (29) and (30)
-  falls strictly with every added chain for k = 10 ... 200 N/m, not at 300 N/m; the
-  normalised |k3| falls strictly only for k = 70/100 ... 200 N/m.
-  **Caveat (known defect):** at k = 100 N/m the first mode barely moves mass 1 (modal share
-  0.2 %), and the same pipeline run with k̄ = 0 (a linear system) gives the same normalised
-  k3 for one chain (0.0187 vs 0.0189): there the fitted k3 is dominated by spectral leakage
-  of the strongly excited mass-1 mode and the impulse kink into the band, not by k̄. At
-  k = 1000 N/m the pipeline does separate k̄ = 0 (|k3 A²/k_c| ~ 0.001) from k̄ = 1000
-  (~0.031), but there |k3| is not monotone in the chain count. The trend at the default k
-  must therefore not be read as evidence of linearisation without a linear control run.
-* **First mode.** The lowest natural frequency ``ω1`` of Eq. (24) linearised at the static
-  equilibrium; the band kept is ``[ω1/2, (ω1 + ω2)/2]``.
-* **Normalisation.** The paper does not say how ``F_cor`` and ``x`` were scaled before the fit,
-  so Table 1's digits (|k1| = 0.0649 ... 0.0460, |k3| = 0.0158 ... 0.0005) cannot be matched;
-  our raw SI coefficients are of order ``k1 ≈ -960 N/m``. We report the raw coefficients and a
-  dimensionless version, ``k1/k_c``, ``k2 A/k_c``, ``k3 A²/k_c`` (``A`` = peak band-limited
-  displacement), i.e. the fit of ``F_cor/(k_c A)`` against ``x/A``; the normalised |k1| is
-  ~0.96-0.98, not 0.05-0.06. Only the trend is the reproducible result.
-* **Record and sampling.** 60 s sampled every 0.01 s, the last 10 % tapered
-  (:func:`end_taper`). Halving the integrator tolerances changes no reported (4-significant)
-  digit (tested). Halving the *output sampling interval* does change the raw k3 by ~2 % (the
-  normalised one by < 0.3 %): the impulse leaves a kink at t = 0 whose spectrum aliases into
-  the band. The duration also matters (|k3| of 4 chains ~540 N/m³ at 40 s, ~300 at 80 s); the
-  trend does not change.
+* **Impulse and observed mass (the method fix).** A previous version struck and observed
+  mass 1 with k = 100 N/m; mass 1 has a 0.2 % share of the first mode there, the first-mode
+  band was filled by leakage from other modes and from the kink at t = 0, and a *linear*
+  system (k̄ = 0) got the same k3 as the cubic one (normalised 0.0187 vs 0.0189). Now:
+  the impulse f0 δ(t) hits mass 3 of chain 1 (``DEFAULT_IMPACT_MASS``, the caption of Fig. 7,
+  "impact at m3"; Eq. (26) puts it on mass 1, ``impact_mass=0`` does that), applied as the
+  initial velocity f0/m; the observed mass is the one with the largest share of the first
+  linearised mode (:func:`first_mode_mass`: mass 3 of chain 1 for every case here; Eq. (28)
+  allows "any mass"); the record is extended oddly through t = 0 (smooth, no kink), the band
+  ``[ω1/2, (ω1+ω2)/2]`` has raised-cosine flanks, and the first 3 periods and the tapered end
+  are left out of the fit (:func:`correction_force`). Effect, measured at the default k, one
+  chain: k̄ = 0 gives k3 = 0.0017 N/m³ against 110 N/m³ with k̄ = 1000 (1.5e-5 of it);
+  the linearised control run (below) gives |k3| <= 0.0023 N/m³ for 1-4 chains (< 1e-4 of
+  the system's k3). Observing/striking mass 1 with this pipeline still gives erratic k3
+  (e.g. 819, 490, 138, 592 N/m³ for 1-4 chains at k = 1000 N/m).
+* **Linear control.** ``chain_table(control=True)`` (the CLI default) also runs the system
+  linearised at its static equilibrium (exact state-transition stepping) through the
+  identical pipeline and reports its k3 next to the real one; it is ~0, so the reported k3
+  is the system's nonlinearity, not the method's. We report it, we do not subtract it.
+* **Coupling stiffness k.** Not given by the paper. Default ``k = 2500 N/m`` (2.5 k_c). With
+  the first-mode mass observed, the first mode only feels k̄ through the base masses, so k
+  must be comparable to k_c: for k <= 300 N/m the first mode is linear to the method's
+  resolution (|k3| < 0.1 N/m³ with or without k̄). Sweep (:func:`coupling_sweep`,
+  ``SWEEP_COUPLINGS_N_PER_M``; raw |k3| of Eq. (29) for 1, 2, 3, 4 chains):
+
+  ======  =================================  =================================
+  k N/m   Fig. 7 preset                      Fig. 8 preset
+  ======  =================================  =================================
+  500     0.60, 1.54, 0.74, 0.62     no      0.58, 1.63, 0.87, 0.71     no
+  1000    6.78, 7.33, 10.9, 4.33     no      6.75, 7.62, 11.1, 5.93     no
+  1500    18.6, 18.5, 13.0, 14.4     no      19.1, 19.3, 15.2, 15.7     no
+  2000    33.2, 30.1, 25.7, 16.9     yes     34.5, 30.7, 26.6, 18.0     yes
+  2500    110, 72.6, 37.4, 24.7      yes     111, 79.3, 42.5, 23.6      yes
+  3000    149, 98.0, 96.8, 30.3      yes     154, 105, 110, 34.5        no
+  4000    137, 109, 117, 84.3        no      143, 114, 124, 91.5        no
+  5000    144, 126, 111, 84.8        yes     148, 131, 122, 94.1        yes
+  7000    149, 136, 129, 81.5        yes     153, 141, 138, 92.0        yes
+  10000   171, 161, 136, 116         yes*    175, 165, 140, 132         yes*
+  ======  =================================  =================================
+
+  "yes" = strictly falling for Eq. (29) and Eq. (30); * Eq. (30) not monotone at 10000.
+  So the strict trend holds for both captions at k = 2000, 2500, 5000, 7000 N/m only; the
+  weaker statement |k3(4 chains)| < |k3(1 chain)| holds for every k >= 1500 N/m; for
+  k <= 1000 N/m it fails. The fall is steepest at 2500 N/m (4.5x), hence the default. It is
+  nowhere as steep as the paper's (30x, 0.0158 -> 0.0005).
+* **Normalisation / Table 1's digits.** The paper does not say how F_cor and x were scaled,
+  and its k is unknown, so Table 1's digits (|k1| = 0.0649 ... 0.0460, |k3| = 0.0158 ...
+  0.0005) are *not* matched. We report raw SI coefficients and ``k1/k_c``, ``k2 A/k_c``,
+  ``k3 A²/k_c`` (A = peak envelope of the band-limited displacement): at the default k,
+  |k1/k_c| = 0.707, 0.674, 0.637, 0.610 (paper 0.065 ... 0.046) and k3 A²/k_c = 0.161,
+  0.120, 0.087, 0.083 (paper 0.0158 ... 0.0005). Same sign of k1 (< 0, softer than k_c) and
+  same direction of both trends; magnitudes differ by 10-100x.
+* **Fig. 7a.** The spectrum of mass 3 does *not* reduce to a single peak for 4 chains in our
+  model (the paper's Fig. 7a claim): the impulses of the captions give mass 3 amplitudes of
+  ~1-2 m, far beyond the static base deflections (0.1-0.5 m), and many combination peaks.
+* **Record and digits.** 60 s sampled every 0.01 s, the last 10 % tapered. Reported digits:
+  3 significant for k1, k3 of both fits (``REPORTED_DIGITS``), 1 for the near-zero k2 of
+  Eq. (30) (``REPORTED_K2_DIGITS``); halving the integrator tolerances or the sampling
+  interval changes none of them (tested). Record length is a method parameter: 40 s instead
+  of 60 s moves k3 by ~3 %, 80 s by < 1 %.
 """
 
 from __future__ import annotations
@@ -80,7 +108,16 @@ logger = logging.getLogger(__name__)
 
 __all__ = [
     "DEFAULT_COUPLING_N_PER_M",
+    "DEFAULT_IMPACT_MASS",
     "MASSES_PER_CHAIN",
+    "REPORTED_DIGITS",
+    "REPORTED_K2_DIGITS",
+    "SWEEP_COUPLINGS_N_PER_M",
+    "CorrectionForce",
+    "band_window",
+    "first_mode_mass",
+    "first_mode_band",
+    "end_taper",
     "ChainParameters",
     "ChainSystem",
     "ChainResponse",
@@ -107,8 +144,8 @@ MASSES_PER_CHAIN = 3
 #: Default coupling stiffness k (N/m); the paper does not give it (see module docstring).
 DEFAULT_COUPLING_N_PER_M = 2500.0
 #: Default integration tolerances: halving them changes no reported digit (tested).
-DEFAULT_RTOL = 1e-9
-DEFAULT_ATOL = 1e-11
+DEFAULT_RTOL = 1e-8
+DEFAULT_ATOL = 1e-10
 #: Fraction of the record tapered at its end before the FFT of Eq. (28).
 DEFAULT_TAPER_FRACTION = 0.1
 #: Raised-cosine flank of the first-mode band, as a fraction of the band width.
@@ -123,6 +160,9 @@ DEFAULT_IMPACT_MASS = 2
 #: Significant digits printed/compared for the fitted coefficients: halving the integrator
 #: tolerances or the output sampling interval changes none of them (tested).
 REPORTED_DIGITS = 3
+#: Significant digits of the small k2 of Eq. (30): its second digit moves when the sampling
+#: interval is halved (2.45 -> 2.44 N/m² for one chain; k2 A/k_c ~ 0.003 is near zero).
+REPORTED_K2_DIGITS = 1
 #: Couplings (N/m) of the documented sweep (module docstring, benchmark).
 SWEEP_COUPLINGS_N_PER_M = (500.0, 1000.0, 1500.0, 2000.0, 2500.0, 3000.0, 4000.0, 5000.0,
                            7000.0, 10000.0)
@@ -308,6 +348,11 @@ class ChainFit:
     x_m: np.ndarray = field(repr=False, compare=False, default_factory=lambda: np.zeros(0))
     correction_force_N: np.ndarray = field(repr=False, compare=False,
                                            default_factory=lambda: np.zeros(0))
+    spectrum_rad_s: np.ndarray = field(repr=False, compare=False,
+                                       default_factory=lambda: np.zeros(0))
+    spectrum_m: np.ndarray = field(repr=False, compare=False,
+                                   default_factory=lambda: np.zeros(0))
+    highest_mode_rad_s: float = math.nan
 
     def _scale(self, power: int) -> float:
         kc = self.contact_stiffness_N_per_m
@@ -967,6 +1012,7 @@ def analyse_chain(n_chains: int, parameters: ChainParameters | None = None, *,
     cf = correction_force(response, p, mass_index=observed_mass, band_rad_s=band_rad_s,
                           taper_fraction=taper_fraction, edge_fraction=edge_fraction,
                           skip_periods=skip_periods)
+    omega, amplitude = response_spectrum(response, cf.mass_index)   # for Fig. 7a
     (k1, k3), rms29 = fit_correction(cf.x_m, cf.force_N, 29)
     (c1, c2, c3), rms30 = fit_correction(cf.x_m, cf.force_N, 30)
     return ChainFit(n_chains=response.system.n_chains, k1_eq29=float(k1), k3_eq29=float(k3),
@@ -976,7 +1022,10 @@ def analyse_chain(n_chains: int, parameters: ChainParameters | None = None, *,
                     contact_stiffness_N_per_m=p.contact_stiffness_N_per_m,
                     rms_residual_eq29_N=rms29, rms_residual_eq30_N=rms30,
                     observed_mass=cf.mass_index, impact_mass=int(impact_mass),
-                    linearised=bool(linearised), x_m=cf.x_m, correction_force_N=cf.force_N)
+                    linearised=bool(linearised), x_m=cf.x_m, correction_force_N=cf.force_N,
+                    spectrum_rad_s=omega, spectrum_m=amplitude,
+                    highest_mode_rad_s=float(
+                        linear_modes(response.system, response.equilibrium_m)[0][-1]))
 
 
 def chain_table(chains: Iterable[int] = (1, 2, 3, 4), k: float | None = None,
@@ -1010,7 +1059,8 @@ def chain_table(chains: Iterable[int] = (1, 2, 3, 4), k: float | None = None,
     -----
     Table 1's digits are not matched: the paper does not give k nor how F_cor and x were
     normalised. The raw coefficients here are SI; the ``*_norm`` ones are dimensionless. The
-    reproducible result is the trend, |k3| falling steeply as chains are added.
+    reproducible result is the trend, |k3| falling as chains are added (4.5x from 1 to 4
+    chains at the default k, paper ~30x), and it holds only for some k (module docstring).
     """
     counts = tuple(chains)
     if not counts:
@@ -1109,20 +1159,15 @@ def write_chain_figures(out_dir, chains: Iterable[int] = (1, 2, 3, 4), k: float 
                                                                 **options)
     t8 = table_fig8 if table_fig8 is not None else chain_table(counts, k=k, preset="fig8",
                                                                 **options)
-    sim_options = {key: options[key] for key in
-                   ("duration_s", "sample_interval_s", "impact_mass", "rtol", "atol")
-                   if key in options}
     paths = []
 
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     top = 0.0
     for f in t7.fits:
-        response = simulate_chain(f.n_chains, t7.parameters, **sim_options)
-        omega, amp = response_spectrum(response, f.observed_mass)
-        line, = ax.semilogy(omega, amp,
+        line, = ax.semilogy(f.spectrum_rad_s, f.spectrum_m,
                             label=f"{f.n_chains} chain{'s' if f.n_chains > 1 else ''}")
         ax.axvline(f.first_mode_rad_s, color=line.get_color(), ls=":", lw=0.8)
-        top = max(top, float(linear_modes(response.system, response.equilibrium_m)[0][-1]))
+        top = max(top, f.highest_mode_rad_s)
     ax.set_xlim(0, 1.1 * top)
     ax.set_xlabel("angular frequency ω (rad/s)  (dotted: linearised first mode ω1)")
     observed = t7.fits[0].observed_mass

@@ -49,7 +49,7 @@ from scipy import signal as sps
 from . import crb
 from .exceptions import IdentificationError, SignalError
 from .hits import segment_hits
-from .validation import as_finite_array, as_positive, as_range
+from .validation import as_finite_array, as_nonnegative, as_positive, as_range
 
 __all__ = [
     "METHODS",
@@ -74,6 +74,8 @@ _WINDOW_TIME_CONSTANTS = 8.0  # record length used per band, in decay time const
 _PEAK_DB = 15.0              # spectral peak over the median floor that opens a band, dB
 _PROMINENCE_DB = 10.0        # its prominence over the neighbouring valleys, dB
 _N_BOOTSTRAP = 30
+_MAX_DAMPING_RATIO = 0.1     # poles damped faster than this are not modes
+_IMPACT_GUARD_S = 5e-4       # skipped after each onset: the forced part of the hammer pulse
 _PASSBAND_REL = 0.03          # passband half-width of the decimated band, fraction of fc
 
 
@@ -608,6 +610,13 @@ def _identify_one(x, fs, noise_std, f_range, method, refine, doublet_rel_tol, rn
                                 residual=float(best.residual), method=used,
                                 phase_rad=float(cp.p)))
     results = [m for m in results if f_range[0] <= m.frequency_hz <= f_range[1]]
+    # A pole damped faster than _MAX_DAMPING_RATIO is not a structural mode: it is the fit
+    # absorbing the impact transient or a spectral sidelobe (seen at zeta ~ 0.75).
+    junk = [m for m in results if m.damping_ratio > _MAX_DAMPING_RATIO]
+    if junk:
+        logger.debug("dropped %d over-damped poles: %s", len(junk),
+                     [(round(m.frequency_hz, 1), round(m.damping_ratio, 3)) for m in junk])
+        results = [m for m in results if m.damping_ratio <= _MAX_DAMPING_RATIO]
     results.sort(key=lambda m: m.frequency_hz)
     return _merge_doublets(results, doublet_rel_tol), warns
 
@@ -812,7 +821,8 @@ def identify_segment(samples, fs, noise_std, f_range_hz=None, method="auto", *,
 
 def identify(signal, fs, f_range_hz=None, method="auto", *, force=None, refine=True,
              doublet_rel_tol=0.02, hit_match_rel_tol=0.01, rng=None,
-             n_bootstrap=_N_BOOTSTRAP, segmentation_kwargs=None) -> Identification:
+             n_bootstrap=_N_BOOTSTRAP, segmentation_kwargs=None,
+             impact_guard_s=_IMPACT_GUARD_S) -> Identification:
     """Identify the modes of a tap-test recording.
 
     Parameters
@@ -840,6 +850,11 @@ def identify(signal, fs, f_range_hz=None, method="auto", *, force=None, refine=T
         Bootstrap replicas.
     segmentation_kwargs : dict, optional
         Extra keywords for :func:`estimator.hits.segment_hits`.
+    impact_guard_s : float
+        Time skipped after each hit's onset before the free decay is fitted, s. The onset
+        pick lands inside the hammer pulse, where the response is forced, not free; fitting
+        those samples gave the lowest mode of a 3.5 kHz bolt a damping ratio 200 times too
+        large in a synthetic test. The default 0.5 ms covers a steel to a plastic tip.
 
     Returns
     -------
@@ -862,8 +877,11 @@ def identify(signal, fs, f_range_hz=None, method="auto", *, force=None, refine=T
     seg = segment_hits(signal, fs, force=force, **(segmentation_kwargs or {}))
     warns = list(seg.warnings)
     per_hit, hits = [], []
+    guard = int(round(as_nonnegative(impact_guard_s, "impact_guard_s", error=SignalError)
+                      * fs))
     for s in seg.segments:
-        modes, w = _identify_one(s.samples, fs, s.noise_std, band, method, refine,
+        samples = s.samples[guard:] if s.samples.size > 4 * guard else s.samples
+        modes, w = _identify_one(samples, fs, s.noise_std, band, method, refine,
                                  doublet_rel_tol, rng, n_bootstrap)
         warns.extend(w)
         per_hit.append(modes)

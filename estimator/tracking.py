@@ -192,7 +192,7 @@ def process_model(increment_scale_N, monotone=True) -> tuple[float, float]:
     return 0.0, s * s
 
 
-def increment_scale_from_estimates(medians_N, stds_N, tension_range_N) -> float:
+def increment_scale_from_estimates(medians_N, stds_N, tension_range_N, steps=None) -> float:
     """Half-normal increment scale s (N) for :func:`track_tension`, from per-step estimates.
 
     The half-normal mean ``s*sqrt(2/pi)`` is set to the sequence's average rise per step
@@ -209,6 +209,9 @@ def increment_scale_from_estimates(medians_N, stds_N, tension_range_N) -> float:
         Their posterior standard deviations, N (same length).
     tension_range_N : (float, float)
         The bolt's calibrated range, N.
+    steps : array_like, optional
+        Step numbers of the estimates (default 0, 1, 2, ...): with gaps, the rise per step
+        is over the span of step numbers.
 
     Returns
     -------
@@ -226,7 +229,11 @@ def increment_scale_from_estimates(medians_N, stds_N, tension_range_N) -> float:
         raise InversionError(f"tension_range_N must be increasing, got {(low, high)}")
     if med.size < 2:
         return 0.15 * width
-    rise = (med.max() - med.min()) / (med.size - 1)
+    step_no = (np.arange(med.size) if steps is None
+               else as_finite_array(steps, "steps", error=InversionError).ravel())
+    if step_no.shape != med.shape:
+        raise InversionError(f"steps must have the length of medians_N ({med.size})")
+    rise = (med.max() - med.min()) / max(float(step_no.max() - step_no.min()), 1.0)
     return max(rise * math.sqrt(math.pi / 2.0), float(np.median(std)), 0.01 * width)
 
 

@@ -430,7 +430,6 @@ class TestRealBolt:
             err["smoothed"].append(tr.smoothed_mean_N - truth)
             nees[i] = ((np.log(truth) - tr.smoothed_state_mean) / tr.smoothed_state_std) ** 2
         rmse = {k: float(np.sqrt(np.mean(np.square(v)))) for k, v in err.items()}
-        print(name, rmse, nees.mean())
         assert rmse["smoothed"] < rmse["step"], rmse
         assert rmse["smoothed"] <= rmse["filtered"], rmse
         # Averaged over all steps and runs: chi2(n_seq * n_steps) / (n_seq * n_steps).

@@ -1,0 +1,170 @@
+"""Simulation-based check of the whole pipeline: do the credible intervals hold?
+
+SYNTHETIC taps at known tensions go through exactly what a user's recording goes through
+(hit segmentation, identification, mode selection, inversion). The taps are generated
+with a model discrepancy equal to the calibration scatter: each mode's true frequency is
+``f_model(N) (1 + sigma_f e)`` and its damping ``zeta_model(N) exp(sigma_zeta e')`` with
+independent standard normal e, e' per mode and tap (sigma from the config's
+``discrepancy``). With ``calibration_uncertainty=True`` each tap also comes from a bolt
+whose coefficients are one draw of the calibration posterior (the config's
+``posterior.samples_file``), which is the other uncertainty the inversion accounts for. The
+90 % intervals should then contain the truth about 90 % of the time.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from .validation import as_positive_int
+
+__all__ = ["CoverageResult", "simulate_coverage"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class CoverageResult:
+    """Outcome of :func:`simulate_coverage`.
+
+    Attributes
+    ----------
+    true_tension_N, median_N, std_N : ndarray
+        Per trial (NaN where the pipeline failed).
+    inside90, inside68 : ndarray of bool
+        Whether the 90 % and 68 % intervals contain the truth.
+    n_failed : int
+        Trials without a tension (no mode found...).
+    """
+
+    true_tension_N: np.ndarray
+    median_N: np.ndarray
+    std_N: np.ndarray
+    inside90: np.ndarray
+    inside68: np.ndarray
+    n_failed: int
+    messages: tuple[str, ...] = ()
+
+    @property
+    def coverage90(self) -> float:
+        ok = np.isfinite(self.median_N)
+        return float(np.mean(self.inside90[ok]))
+
+    @property
+    def coverage68(self) -> float:
+        ok = np.isfinite(self.median_N)
+        return float(np.mean(self.inside68[ok]))
+
+    @property
+    def rmse_N(self) -> float:
+        ok = np.isfinite(self.median_N)
+        return float(np.sqrt(np.mean((self.median_N[ok] - self.true_tension_N[ok]) ** 2)))
+
+    @property
+    def bias_N(self) -> float:
+        ok = np.isfinite(self.median_N)
+        return float(np.mean(self.median_N[ok] - self.true_tension_N[ok]))
+
+    def to_dict(self) -> dict:
+        return {"n_trials": int(self.true_tension_N.size), "n_failed": self.n_failed,
+                "coverage90": self.coverage90, "coverage68": self.coverage68,
+                "rmse_kN": self.rmse_N / 1e3, "bias_kN": self.bias_N / 1e3,
+                "mean_std_kN": float(np.nanmean(self.std_N)) / 1e3}
+
+    def to_pandas(self):
+        import pandas as pd
+
+        return pd.DataFrame({"true_tension_kN": self.true_tension_N / 1e3,
+                             "median_kN": self.median_N / 1e3, "std_kN": self.std_N / 1e3,
+                             "inside90": self.inside90, "inside68": self.inside68})
+
+
+def simulate_coverage(bolt, n_trials: int, *, rng, tension_kN=(0.5, 44.0), snr_db=(30.0, 50.0),
+                      fs_hz: float = 48000.0, duration_s: float = 1.0, inversion: str = "grid",
+                      n_modes: int = 3, relative_amplitudes=(1.0, 0.5, 0.25),
+                      calibration_uncertainty: bool = False, progress=None) -> CoverageResult:
+    """Run ``n_trials`` SYNTHETIC taps through the pipeline and score its intervals.
+
+    Parameters
+    ----------
+    bolt : BoltModel
+        The bolt type; its config's ``discrepancy`` sets the generated model error.
+    n_trials : int
+        Number of taps.
+    rng : numpy.random.Generator
+        Source of every random draw (tension, discrepancy, noise, sampler).
+    tension_kN : (float, float)
+        True tensions are uniform on this range, kN.
+    snr_db : (float, float)
+        Peak-amplitude-to-noise ratio, uniform on this range, dB.
+    fs_hz, duration_s : float
+        Sampling rate (Hz) and record length (s).
+    inversion : str
+        ``"grid"`` or ``"emcee"``.
+    n_modes : int
+        Bending modes in the synthetic tap.
+    relative_amplitudes : sequence of float
+        Impulse-response amplitudes of the modes.
+    calibration_uncertainty : bool
+        Draw each tap's bolt coefficients from the calibration posterior samples.
+    progress : callable, optional
+        ``progress(iterable, total)`` wrapper.
+    """
+    from .bolt import BoltModel
+    from .exceptions import BoltTensionError
+    from .pipeline import EstimateOptions, estimate_signal
+    from .synth import tap_response
+
+    n_trials = as_positive_int(n_trials, "n_trials")
+    disc = bolt.config.discrepancy
+    options = EstimateOptions(inversion=inversion)
+    truth = rng.uniform(tension_kN[0], tension_kN[1], n_trials) * 1e3
+    med = np.full(n_trials, np.nan)
+    std = np.full(n_trials, np.nan)
+    in90 = np.zeros(n_trials, bool)
+    in68 = np.zeros(n_trials, bool)
+    failed, messages = 0, []
+    trials = range(n_trials) if progress is None else progress(range(n_trials), n_trials)
+    draws = _posterior_draws(bolt, n_trials, rng) if calibration_uncertainty else None
+    for i in trials:
+        source = bolt if draws is None else BoltModel(bolt.config.replace_parameters(**draws[i]))
+        modes = source.modes(truth[i], n_modes)
+        f = modes.frequency_hz[:, 0] * (1 + disc.frequency_rel_std * rng.standard_normal(n_modes))
+        z = modes.damping_ratio[:, 0] * np.exp(disc.damping_log_std
+                                               * rng.standard_normal(n_modes))
+        keep = f < 0.45 * fs_hz
+        tap = tap_response(f[keep], z[keep], np.asarray(relative_amplitudes[:n_modes])[keep],
+                           fs_hz=fs_hz, duration_s=duration_s, rng=rng,
+                           pre_trigger_s=float(rng.uniform(0.02, 0.08)),
+                           snr_db=float(rng.uniform(*snr_db)),
+                           dc_offset=float(rng.normal(0, 0.01)))
+        try:
+            est = estimate_signal(tap.to_recording(), bolt, rng=rng, options=options,
+                                  file=f"synthetic-{i}")
+        except BoltTensionError as exc:
+            failed += 1
+            messages.append(str(exc))
+            continue
+        p = est.posterior
+        med[i], std[i] = p.median_N, p.std_N
+        in90[i] = p.ci90_N[0] <= truth[i] <= p.ci90_N[1]
+        in68[i] = p.ci68_N[0] <= truth[i] <= p.ci68_N[1]
+    return CoverageResult(truth, med, std, in90, in68, failed, tuple(messages))
+
+
+def _posterior_draws(bolt, n: int, rng) -> list[dict]:
+    """``n`` random rows of the calibration posterior as coefficient dicts."""
+    from .config import PARAMETER_NAMES
+    from .exceptions import ModelError
+
+    post = bolt.config.posterior or {}
+    if not post.get("samples_file"):
+        raise ModelError(f"{bolt.name}: the config has no calibration posterior samples")
+    with np.load(bolt.config.resolve(post["samples_file"])) as data:
+        names = [str(x) for x in data["names"]]
+        samples = np.asarray(data["samples"])
+    cols = [j for j, name in enumerate(names) if name in PARAMETER_NAMES]
+    rows = rng.integers(0, samples.shape[0], n)
+    return [{names[j]: float(samples[r, j]) for j in cols} for r in rows]

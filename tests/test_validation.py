@@ -1,0 +1,46 @@
+"""Simulation-based validation of the whole pipeline on SYNTHETIC taps (issue: main job).
+
+Taps at known tensions, generated with a model discrepancy equal to the calibration
+scatter, go through segmentation, identification, mode selection and inversion; the 90 %
+intervals must contain the truth 85-95 % of the time.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import estimator
+from estimator.coverage import simulate_coverage
+from estimator.exceptions import BoltTensionError
+
+N_TRIALS = 120  # binomial std of a 90 % coverage estimate: 2.7 %
+COVERAGE90 = (0.85, 0.95)
+RMSE_KN = {"M12x260": 0.4, "M12x140": 1.5}
+
+
+@pytest.mark.parametrize("name", ["M12x260", "M12x140"])
+def test_credible_intervals_hold(name):
+    bolt = estimator.load_bolt(name)
+    res = simulate_coverage(bolt, N_TRIALS, rng=np.random.default_rng(2026))
+    assert res.n_failed == 0, res.messages
+    assert COVERAGE90[0] <= res.coverage90 <= COVERAGE90[1], res.to_dict()
+    assert 0.55 <= res.coverage68 <= 0.81, res.to_dict()
+    assert res.rmse_N / 1e3 < RMSE_KN[name]
+
+
+def test_wrong_bolt_type_is_flagged():
+    # Taps of the short bolt read with the long bolt's model: its frequencies are out of
+    # reach, and the result must say so rather than return a confident number.
+    from estimator.pipeline import estimate_signal
+    from estimator.synth import bolt_tap
+
+    short, long_ = estimator.load_bolt("M12x140"), estimator.load_bolt("M12x260")
+    rng = np.random.default_rng(4)
+    tap = bolt_tap(short, 20e3, rng=rng)
+    try:
+        est = estimate_signal(tap.to_recording(), long_, rng=rng)
+    except BoltTensionError as exc:
+        assert "band" in str(exc)
+    else:
+        assert est.posterior.flags, "a mismatched bolt type must raise a flag"
