@@ -56,7 +56,7 @@ __all__ = [
 
 _H = 0.5  # half-length of the beam in nondimensional units (x = 1/2 + xi)
 _GRID_STEP = 0.05  # alpha step of the root scan above alpha = 1
-_N_QUAD = 64  # Gauss-Legendre nodes for the integrals of Eqs. (18)-(19); exact to ~1e-13
+_N_QUAD = 48  # Gauss-Legendre nodes for the integrals of Eqs. (18)-(19); exact to ~1e-12
 _QX, _QW = np.polynomial.legendre.leggauss(_N_QUAD)
 _QX = 0.5 * (_QX + 1.0)  # nodes on [0, 1]
 _QW = 0.5 * _QW
@@ -234,26 +234,26 @@ def _end_values(alpha, beta, family):
     return sym if family == 0 else anti
 
 
-def _end_rows(values, k_u, k_theta):
+def _end_rows(values, k_u, k_theta, weights=None):
     u, du, ddu, shear = values
-    au, bu = _row_weights(k_u)
-    at, bt = _row_weights(k_theta)
+    (au, bu), (at, bt) = weights or (_row_weights(k_u), _row_weights(k_theta))
     r1 = (au * shear[0] - bu * u[0], au * shear[1] - bu * u[1])
     r2 = (at * ddu[0] + bt * du[0], at * ddu[1] + bt * du[1])
     return r1, r2
 
 
-def _end_matrix(alpha, beta, p, k_u, k_theta, family):
+def _end_matrix(alpha, beta, p, k_u, k_theta, family, weights=None):
     """2x2 boundary matrix at x = 1 (xi = 1/2), entries broadcast over alpha.
 
     Rows: corrected Eq. (10), -phi''' + p phi' = -k_u phi, written as
     (phi''' - p phi') - k_u phi = 0; and Eq. (11), phi'' + k_theta phi' = 0
     (paper-notes: the damper terms enter as k -> k + d lambda).
     """
+    weights = weights or (_row_weights(k_u), _row_weights(k_theta))
     if family == "both":
         sym, anti = _end_values(alpha, beta, "both")
-        return _end_rows(sym, k_u, k_theta), _end_rows(anti, k_u, k_theta)
-    return _end_rows(_end_values(alpha, beta, family), k_u, k_theta)
+        return _end_rows(sym, k_u, k_theta, weights), _end_rows(anti, k_u, k_theta, weights)
+    return _end_rows(_end_values(alpha, beta, family), k_u, k_theta, weights)
 
 
 def _det(r1, r2):
@@ -394,7 +394,8 @@ def _all_roots(p, k_u, k_theta, alpha_hi):
         rigid_rows.append(rig)
     grid = _scan_grid(float(min(lo_rows[0].min(), lo_rows[1].min())), alpha_hi)
     P, G = p[:, None], grid[None, :]
-    both = _end_matrix(G, _beta(G, P), P, k_u[:, None], k_theta[:, None], "both")
+    both = _end_matrix(G, _beta(G, P), P, k_u[:, None], k_theta[:, None], "both",
+                       (_row_weights(k_u[:, None]), _row_weights(k_theta[:, None])))
     rows, a_lo, a_hi, g_lo, g_hi, fams = [], [], [], [], [], []
     for fam in (0, 1):
         g, mag = _det(*both[fam])
@@ -410,9 +411,10 @@ def _all_roots(p, k_u, k_theta, alpha_hi):
     alpha = np.empty(0)
     if rows.size:
         pr, kur, ktr, sym = p[rows], k_u[rows], k_theta[rows], fams == 0
+        wts = (_row_weights(kur), _row_weights(ktr))
 
         def fun(a):
-            m0, m1 = _end_matrix(a, _beta(a, pr), pr, kur, ktr, "both")
+            m0, m1 = _end_matrix(a, _beta(a, pr), pr, kur, ktr, "both", wts)
             (g0, mag0), (g1, mag1) = _det(*m0), _det(*m1)
             return np.where(sym, g0, g1), np.where(sym, mag0, mag1)
 

@@ -179,7 +179,9 @@ def _onsets(rms: np.ndarray, runmax: np.ndarray, threshold: float, regrowth: flo
     above = False
     armed_at = None  # first block after the impact's own rise
     flat = 0  # consecutive blocks without a rise of the running max
-    for i in range(rms.size):
+    # Plain lists: this loop reads single elements, where numpy scalars are ~10x slower.
+    rms, runmax = rms.tolist(), runmax.tolist()
+    for i in range(len(rms)):
         if not above:
             if rms[i] > threshold:
                 out.append((i, False))
@@ -202,7 +204,7 @@ def _onsets(rms: np.ndarray, runmax: np.ndarray, threshold: float, regrowth: flo
             continue
         # A sharp rise (within ``settle`` blocks) after the rise of the impact: a new impact,
         # not the slow beat of a doublet.
-        if runmax[i] > regrowth * np.min(runmax[lo:i]) and rms[i] > 2 * threshold:
+        if runmax[i] > regrowth * min(runmax[lo:i]) and rms[i] > 2 * threshold:
             out.append((i, True))
             armed_at, flat = None, 0
     return out

@@ -324,7 +324,9 @@ def _baseband(x, fs, fc, decimation, n_taps):
     n = np.arange(x.size)
     xm = x * np.exp(-2j * np.pi * fc / fs * n)
     if decimation > 1:
-        y = sps.oaconvolve(xm, h[::-1], mode="valid")[::decimation]
+        # Only every D-th output is needed: windows times taps (8x faster than convolving
+        # at the full rate and discarding), equal to convolve(xm, h[::-1], "valid")[::D].
+        y = np.lib.stride_tricks.sliding_window_view(xm, h.size)[::decimation] @ h
     else:
         y = xm
     return y, h
@@ -458,14 +460,19 @@ class _BandFit:
     window: int
 
 
-def _fit_band(x, fs, fc, tau0, f_keep, noise_std, method, refine):
-    """Identify the poles near ``fc``; returns _BandFit on the first ``window`` samples."""
+def _fit_band(x, fs, fc, tau0, f_keep, noise_std, method, refine, spread_hz=0.0):
+    """Identify the poles near ``fc``; returns _BandFit on the first ``window`` samples.
+
+    ``spread_hz`` is the largest distance of a grouped peak from ``fc``: the passband must
+    hold every peak of the group, or a real mode at the group's edge is filtered away and
+    the fit locks onto a weaker neighbour (seen with a sidelobe 9 % below a 3.4 kHz mode).
+    """
     n_win = int(min(x.size, max(64, _WINDOW_TIME_CONSTANTS * tau0 * fs)))
     xw = x[:n_win]
     dec = max(1, int(n_win // (_DECIMATED_SAMPLES * 1.08)))
     # The passband (0.4 fs/D each side) must hold the band of interest.
     # (a doublet within _PASSBAND_REL of fc, and the mode's own Lorentzian width).
-    half_band = max(_PASSBAND_REL * fc, 8 / (2 * np.pi * tau0))
+    half_band = max(_PASSBAND_REL * fc, 8 / (2 * np.pi * tau0), 1.2 * spread_hz)
     dec = max(1, min(dec, int(0.4 * fs / max(half_band, 1e-9))))
     n_taps = _TAPS_PER_DECIMATION * dec + 1 if dec > 1 else 1
     if n_win - n_taps < 16 * dec:
@@ -573,10 +580,15 @@ def _identify_one(x, fs, noise_std, f_range, method, refine, doublet_rel_tol, rn
             continue
         names = ("esprit", "pencil") if method == "auto" else (method,)
         best = None
+        # With several bands, the maximum-likelihood polish runs once, in the second pass
+        # below (each band with the others subtracted); polishing here too doubled the cost
+        # for no measurable gain.
+        polish_now = refine and inside and len(bands) == 1
         for name in names:
             # auto: ESPRIT, and the matrix pencil only when ESPRIT fails or finds nothing.
             try:
-                best = _fit_band(x, fs, fc, tau0, keep, noise_std, name, refine and inside)
+                best = _fit_band(x, fs, fc, tau0, keep, noise_std, name, polish_now,
+                                 spread_hz=max(abs(g - fc) for g in group))
             except (linalg.LinAlgError, ValueError) as exc:
                 logger.debug("%s failed in band %.1f Hz: %s", name, fc, exc)
                 continue
@@ -612,11 +624,14 @@ def _identify_one(x, fs, noise_std, f_range, method, refine, doublet_rel_tol, rn
     results = [m for m in results if f_range[0] <= m.frequency_hz <= f_range[1]]
     # A pole damped faster than _MAX_DAMPING_RATIO is not a structural mode: it is the fit
     # absorbing the impact transient or a spectral sidelobe (seen at zeta ~ 0.75).
-    junk = [m for m in results if m.damping_ratio > _MAX_DAMPING_RATIO]
+    # Likewise a pole whose initial amplitude is below the noise std (SNR < 0 dB) in a band
+    # the fit cannot explain: a noise peak, not a mode.
+    junk = [m for m in results if m.damping_ratio > _MAX_DAMPING_RATIO or m.snr_db < 0.0]
     if junk:
-        logger.debug("dropped %d over-damped poles: %s", len(junk),
-                     [(round(m.frequency_hz, 1), round(m.damping_ratio, 3)) for m in junk])
-        results = [m for m in results if m.damping_ratio <= _MAX_DAMPING_RATIO]
+        logger.debug("dropped %d spurious poles: %s", len(junk),
+                     [(round(m.frequency_hz, 1), round(m.damping_ratio, 3), round(m.snr_db, 1))
+                      for m in junk])
+        results = [m for m in results if m not in junk]
     results.sort(key=lambda m: m.frequency_hz)
     return _merge_doublets(results, doublet_rel_tol), warns
 

@@ -9,9 +9,9 @@ How the bolt's modes are chosen
    band for mode 1 over the config's tension range (:meth:`BoltModel.frequency_band_hz`);
    peaks outside it (the structure, the axial mode) are rejected.
 2. The tension posterior from mode 1 predicts where modes 2..n must be. An identified mode
-   inside that prediction (90 % interval, widened by 5 sigma of the model discrepancy) joins
-   a joint likelihood, and the tension is inverted again. This goes beyond the paper, which
-   uses the lowest mode only.
+   inside that prediction (90 % interval, widened by 5 sigma of the model discrepancy) that
+   rings clearly (zeta <= 0.01, SNR >= 20 dB) joins a joint likelihood, and the tension is
+   inverted again. This goes beyond the paper, which uses the lowest mode only.
 """
 
 from __future__ import annotations
@@ -31,6 +31,11 @@ __all__ = ["SignalEstimate", "EstimateOptions", "estimate_signal", "estimate_fil
 log = logging.getLogger(__name__)
 
 _HIGHER_MODE_SIGMAS = 5.0  # widening of the predicted band of a higher mode, in sigma_f
+# A higher mode joins only when it rings long and clearly enough to be trusted: at zeta > 0.01
+# (fewer than ~16 cycles per time constant) the fitted frequency of a synthetic 3 kHz mode
+# was 1 % off, five times its reported std.
+_HIGHER_MODE_MAX_ZETA = 0.01
+_HIGHER_MODE_MIN_SNR_DB = 20.0
 
 
 @dataclass(frozen=True)
@@ -225,7 +230,9 @@ def _higher_modes(bolt, ident, mode1, posterior, n_model):
         rel, _ = bolt.model_uncertainty(grid, m)
         widen = _HIGHER_MODE_SIGMAS * float(np.max(rel))
         lo, hi = float(f.min()) * (1 - widen), float(f.max()) * (1 + widen)
-        cands = [x for x in ident if lo <= x.frequency_hz <= hi and id(x) not in used]
+        cands = [x for x in ident if lo <= x.frequency_hz <= hi and id(x) not in used
+                 and x.damping_ratio <= _HIGHER_MODE_MAX_ZETA
+                 and x.snr_db >= _HIGHER_MODE_MIN_SNR_DB]
         if len(cands) != 1:
             continue  # none, or ambiguous: leave the mode out rather than guess
         x = cands[0]

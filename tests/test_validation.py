@@ -44,3 +44,26 @@ def test_wrong_bolt_type_is_flagged():
         assert "band" in str(exc)
     else:
         assert est.posterior.flags, "a mismatched bolt type must raise a flag"
+
+
+@pytest.mark.parametrize("name", ["M12x260", "M12x140"])
+def test_every_shipped_sample_gives_its_tension(name):
+    import pandas as pd
+
+    from estimator.pipeline import EstimateOptions, estimate_file
+
+    folder = estimator.config.shipped_config_path(name).parents[1] / "sample_signals" / name
+    if not folder.is_dir():  # an installed package ships no samples
+        pytest.skip("sample_signals/ not present")
+    truth = pd.read_csv(folder / "manifest.csv", comment="#")
+    bolt = estimator.load_bolt(name)
+    for row in truth.itertuples():
+        hammer = "hammer" in row.file
+        opts = EstimateOptions(inversion="grid", channel=0 if hammer else None,
+                               force_channel=1 if hammer else None)
+        est = estimate_file(folder / row.file, bolt, rng=np.random.default_rng(0),
+                            options=opts)
+        assert est.status == "ok", (row.file, est.message)
+        lo, hi = est.posterior.ci90_N
+        assert lo <= row.tension_kN * 1e3 <= hi, (row.file, est.posterior.median_N)
+        assert est.mode.frequency_hz == pytest.approx(row.frequency_hz, rel=1e-4)

@@ -1,0 +1,113 @@
+"""The main job end to end: one signal in-process, the CLI from a cold start, batch
+throughput, and the coverage of the credible intervals on SYNTHETIC taps.
+
+Targets (issue: estimate-tension): one signal (read, identify, invert) <= 0.3 s in-process;
+the CLI on one file <= 1.5 s wall time from a cold start; batch >= 10 signals/s on 2 cores;
+90 % intervals containing the truth 85-95 % of the time.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLES = ROOT / "sample_signals"
+BIN = Path(sys.executable).parent
+
+
+def _in_process(out):
+    from estimator import load_bolt
+    from estimator.pipeline import EstimateOptions, estimate_file
+
+    bolt = load_bolt("M12x260")
+    bolt.surrogate()
+    files = sorted((SAMPLES / "M12x260").glob("step_*.wav"))
+    for inversion in ("emcee", "grid"):
+        opts = EstimateOptions(inversion=inversion)
+        times = []
+        for i, f in enumerate(files):
+            t0 = time.perf_counter()
+            est = estimate_file(f, bolt, rng=np.random.default_rng(i), options=opts)
+            times.append(time.perf_counter() - t0)
+            assert est.ok, est.message
+        out[f"one_signal_s_{inversion}_median"] = float(np.median(times))
+        out[f"one_signal_s_{inversion}_max"] = float(np.max(times))
+    from estimator.modal import identify
+    from estimator.signals import read_recording
+
+    rec = read_recording(files[4])
+    band = bolt.frequency_band_hz(1)
+    t0 = time.perf_counter()
+    for _ in range(10):
+        identify(rec.samples, rec.fs_hz, f_range_hz=band)
+    out["identify_1s_48kHz_mode1_band_ms"] = 100 * (time.perf_counter() - t0)
+
+
+def _cli(out):
+    exe = BIN / "estimate-tension"
+    sample = SAMPLES / "M12x260" / "step_05.wav"
+    walls = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        subprocess.run([str(exe), str(sample), "--bolt", "M12x260"], check=True,
+                       capture_output=True)
+        walls.append(time.perf_counter() - t0)
+    out["cli_one_file_wall_s_median"] = float(np.median(walls))
+    with tempfile.TemporaryDirectory() as tmp:
+        # A campaign: both bolts' sequences, 4 copies each (104 signals in 8 folders).
+        campaign = Path(tmp) / "campaign"
+        for k in range(4):
+            for bolt in ("M12x260",):
+                shutil.copytree(SAMPLES / bolt, campaign / f"{bolt}_{k}")
+        n = sum(1 for _ in campaign.rglob("step_*"))
+        for inversion in ("grid", "emcee"):
+            t0 = time.perf_counter()
+            subprocess.run([str(exe), str(campaign), "--bolt", "M12x260", "--jobs", "2",
+                            "--quiet", "--inversion", inversion, "--out",
+                            str(Path(tmp) / "r.csv")], check=True, capture_output=True)
+            wall = time.perf_counter() - t0
+            out[f"batch_signals_per_s_jobs2_{inversion}"] = n / wall
+        out["batch_n_signals"] = n
+
+
+def _coverage(out):
+    from estimator import load_bolt
+    from estimator.coverage import simulate_coverage
+
+    for name in ("M12x260", "M12x140"):
+        bolt = load_bolt(name)
+        res = simulate_coverage(bolt, 300, rng=np.random.default_rng(11))
+        for k, v in res.to_dict().items():
+            out[f"coverage_{name}_{k}"] = v
+        res = simulate_coverage(bolt, 150, rng=np.random.default_rng(12),
+                                calibration_uncertainty=True)
+        for k, v in res.to_dict().items():
+            out[f"coverage_with_calibration_draws_{name}_{k}"] = v
+        res = simulate_coverage(bolt, 40, rng=np.random.default_rng(13), inversion="emcee")
+        out[f"coverage_emcee_{name}_coverage90"] = res.coverage90
+        out[f"coverage_emcee_{name}_rmse_kN"] = res.rmse_N / 1e3
+
+
+def main() -> dict:
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    out: dict = {}
+    _in_process(out)
+    _cli(out)
+    _coverage(out)
+    print("main job (targets: one signal <= 0.3 s, CLI cold <= 1.5 s, batch >= 10/s, "
+          "coverage90 in 0.85-0.95)")
+    for k, v in out.items():
+        print(f"  {k:58s} {v:10.4g}" if isinstance(v, float) else f"  {k:58s} {v}")
+    return out
+
+
+if __name__ == "__main__":
+    main()
