@@ -328,3 +328,43 @@ class TestCli:
         assert main([str(cli_setup), "--data", str(tmp_path / "none.csv")]) == 1
         assert "not found" in capsys.readouterr().err
         assert main([str(cli_setup), "--bogus"]) == 2
+
+
+class TestJointAndFolder:
+    def test_joint_fit_recovers_generating_curves(self, base_config, recovery):
+        _, data, _ = recovery
+        res = calibrate(base_config, data, joint=True, multistart=2,
+                        rng=np.random.default_rng(5))
+        grid = np.geomspace(0.5e3, 40e3, 25)
+        f_true, z_true = _curves(base_config.replace_parameters(**TRUE), grid)
+        f_fit, z_fit = _curves(res.config, grid)
+        assert np.max(np.abs(f_fit / f_true - 1)) <= F_TOL
+        assert np.max(np.abs(z_fit / z_true - 1)) <= Z_TOL
+
+    def test_folder_of_recordings_through_the_signal_pipeline(self, tmp_path):
+        # SYNTHETIC taps of a known bolt at known tensions, written as WAV files with a
+        # manifest, are read back through identification to the training data.
+        from calibration.data import read_training_folder
+        from estimator.signals import write_wav
+        from estimator.synth import bolt_tap
+
+        model = BoltModel(load_config("M12x260"))
+        rng = np.random.default_rng(8)
+        tensions_kn = [1.0, 4.0, 9.0, 16.0, 25.0, 36.0]
+        lines = ["file,tension_kN"]
+        for i, t in enumerate(tensions_kn):
+            tap = bolt_tap(model, t * 1e3, rng=rng)
+            write_wav(tmp_path / f"t{i}.wav", tap.samples, tap.fs_hz, sample_format="int24")
+            lines.append(f"t{i}.wav,{t}")
+        (tmp_path / "manifest.csv").write_text("\n".join(lines) + "\n")
+        data = read_training_folder(tmp_path, model)
+        np.testing.assert_allclose(data.tension_N, np.array(tensions_kn) * 1e3)
+        truth = model.modes(data.tension_N, 1)
+        np.testing.assert_allclose(data.frequency_hz, truth.frequency_hz[0], rtol=1e-5)
+        np.testing.assert_allclose(data.damping_ratio, truth.damping_ratio[0], rtol=0.02)
+
+    def test_folder_without_manifest(self, tmp_path):
+        from calibration.data import read_training_folder
+
+        with pytest.raises(CalibrationError, match="manifest"):
+            read_training_folder(tmp_path, BoltModel(load_config("M12x260")))

@@ -115,7 +115,8 @@ class TestEstimateTensionSequences:
             out_csv = tmp_path / f"r{jobs}.csv"
             code, _, err = run(estimate_tension.main, [str(folder), "--bolt", "M12x260",
                                                        "--jobs", jobs, "--out", str(out_csv),
-                                                       "--quiet"], capsys)
+                                                       "--inversion", "emcee", "--quiet"],
+                               capsys)
             assert code == 0, err
             tables.append(out_csv.read_text())
         assert tables[0] == tables[1]

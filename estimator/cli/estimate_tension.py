@@ -43,8 +43,10 @@ def build_parser() -> ArgumentParser:
                      choices=["auto", "esprit", "pencil", "halfpower"],
                      help="identification method (default auto)")
     inv = p.add_argument_group("inversion and tracking")
-    inv.add_argument("--inversion", default="emcee", choices=["emcee", "grid"],
-                     help="posterior sampler (default emcee; grid is deterministic)")
+    inv.add_argument("--inversion", default="auto", choices=["auto", "emcee", "grid"],
+                     help="posterior: emcee (MCMC) or grid (deterministic, 50x faster, equal "
+                          "within Monte Carlo error); auto = emcee for files, grid for "
+                          "folders (batch throughput)")
     inv.add_argument("--no-damping", action="store_true",
                      help="use only the frequencies, not the damping ratios")
     inv.add_argument("--lowest-mode-only", action="store_true",
@@ -154,15 +156,18 @@ def _body(argv) -> int:
 
     bolt_source = args.config or args.bolt
     bolt = load_bolt(bolt_source)  # validates the config before any work
+    folders = [Path(p) for p in args.inputs if Path(p).is_dir()]
+    inversion = args.inversion
+    if inversion == "auto":
+        inversion = "grid" if folders else "emcee"
     options = EstimateOptions(
-        method=args.method, inversion=args.inversion, use_damping=not args.no_damping,
+        method=args.method, inversion=inversion, use_damping=not args.no_damping,
         use_higher_modes=not args.lowest_mode_only,
         prior_kN=tuple(args.prior_kN) if args.prior_kN else None,
         channel=_channel(args.channel), force_channel=_channel(args.force_channel),
         fs_hz=args.fs_hz)
     sequences = discover_sequences(args.inputs)
     all_files = [f for s in sequences for f in s.files]
-    folders = [Path(p) for p in args.inputs if Path(p).is_dir()]
     csv_path = args.out
     if csv_path is None and folders:
         csv_path = f"{folders[0].resolve().name}_tension_results.csv"
