@@ -161,12 +161,9 @@ def write_plots(result, folder, rng=None) -> list[Path]:
     rng : numpy.random.Generator, optional
         For the predictive band draws (default seeded 0).
     """
-    import matplotlib
+    from estimator.plotting import pyplot, save_png
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from estimator.atomic import atomic_path
+    plt = pyplot()
 
     rng = rng or np.random.default_rng(0)
     folder = Path(folder)
@@ -181,11 +178,7 @@ def write_plots(result, folder, rng=None) -> list[Path]:
     markers = "os^vD"
 
     def save(fig, fname):
-        path = folder / fname
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, format="png", dpi=120)
-        plt.close(fig)
-        paths.append(path)
+        paths.append(save_png(fig, folder / fname))
 
     for key, ylabel, fname, logy in (
             ("frequency_hz", "first-mode frequency (Hz)", f"{name}_frequency.png", False),

@@ -94,7 +94,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_path
 from .exceptions import ModelError
 from .validation import (
     as_finite_array,
@@ -1148,11 +1147,9 @@ def write_chain_figures(out_dir, chains: Iterable[int] = (1, 2, 3, 4), k: float 
     list of Path
         ``fig7a_spectra.png``, ``fig7b_eq29.png``, ``fig8_eq30.png``.
     """
-    import matplotlib
+    from .plotting import pyplot, save_png
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     out = Path(out_dir)
     counts = tuple(chains)
     t7 = table_fig7 if table_fig7 is not None else chain_table(counts, k=k, preset="fig7",
@@ -1176,8 +1173,7 @@ def write_chain_figures(out_dir, chains: Iterable[int] = (1, 2, 3, 4), k: float 
                  f"{t7.fits[0].impact_mass + 1}, k = "
                  f"{t7.parameters.coupling_stiffness_N_per_m:g} N/m")
     ax.legend()
-    paths.append(_save(fig, out / "fig7a_spectra.png"))
-    plt.close(fig)
+    paths.append(save_png(fig, out / "fig7a_spectra.png"))
 
     for table, eq, name in ((t7, 29, "fig7b_eq29.png"), (t8, 30, "fig8_eq30.png")):
         fig, ax = plt.subplots(figsize=(6.4, 4.2))
@@ -1203,12 +1199,5 @@ def write_chain_figures(out_dir, chains: Iterable[int] = (1, 2, 3, 4), k: float 
         fig_name = "Fig. 7b" if eq == 29 else "Fig. 8"
         ax.set_title(f"{fig_name}: F_cor = {eq_text}, Eq. ({eq}), {table.preset} parameters")
         ax.legend(fontsize=7, title="chains (normalised)", title_fontsize=7)
-        paths.append(_save(fig, out / name))
-        plt.close(fig)
+        paths.append(save_png(fig, out / name))
     return paths
-
-
-def _save(fig, target: Path) -> Path:
-    with atomic_path(target) as tmp:
-        fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight")
-    return target

@@ -12,28 +12,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_path
+from .plotting import pyplot, save_png
 
 __all__ = ["write_model_figures"]
 
 log = logging.getLogger(__name__)
 
 _NOTE = "model curves only: the measured data of ref. [4] are not public"
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig, path: Path) -> Path:
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight")
-    return path
 
 
 def write_model_figures(out_dir: str | os.PathLike, bolts=("M12x260", "M12x140"),
@@ -51,7 +36,7 @@ def write_model_figures(out_dir: str | os.PathLike, bolts=("M12x260", "M12x140")
     """
     from .bolt import BoltModel, load_bolt
 
-    plt = _pyplot()
+    plt = pyplot()
     out = Path(out_dir)
     models = [b if isinstance(b, BoltModel) else load_bolt(b) for b in bolts]
     written: list[Path] = []
@@ -72,8 +57,7 @@ def write_model_figures(out_dir: str | os.PathLike, bolts=("M12x260", "M12x140")
     ax.set_ylabel("first-mode frequency (Hz)")
     ax.set_title(f"Fig. 2 - {long_bolt.name}: Eq. (16) vs Eq. (18)")
     ax.legend()
-    written.append(_save(fig, out / "fig2_eq16_vs_eq18.png"))
-    plt.close(fig)
+    written.append(save_png(fig, out / "fig2_eq16_vs_eq18.png"))
 
     for letter, bolt in zip(letters, models, strict=False):
         hi = bolt.tension_range_N[1]
@@ -84,16 +68,14 @@ def write_model_figures(out_dir: str | os.PathLike, bolts=("M12x260", "M12x140")
         ax.set_xlabel("tension N (kN)")
         ax.set_ylabel("first-mode frequency (Hz)")
         ax.set_title(f"Fig. 3{letter} - {bolt.name}\n({_NOTE})", fontsize=9)
-        written.append(_save(fig, out / f"fig3{letter}_frequency_{bolt.name}.png"))
-        plt.close(fig)
+        written.append(save_png(fig, out / f"fig3{letter}_frequency_{bolt.name}.png"))
 
         fig, ax = plt.subplots(figsize=(6, 4))
         ax.semilogy(t / 1e3, res.damping_ratio[0], "-")
         ax.set_xlabel("tension N (kN)")
         ax.set_ylabel("first-mode damping ratio (-)")
         ax.set_title(f"Fig. 5{letter} - {bolt.name}\n({_NOTE})", fontsize=9)
-        written.append(_save(fig, out / f"fig5{letter}_damping_{bolt.name}.png"))
-        plt.close(fig)
+        written.append(save_png(fig, out / f"fig5{letter}_damping_{bolt.name}.png"))
 
     # Fig. 4: lowest mode shapes of the long bolt at three tensions, and a zoom at x = 1.
     x = np.linspace(0.0, 1.0, 801)
@@ -114,9 +96,7 @@ def write_model_figures(out_dir: str | os.PathLike, bolts=("M12x260", "M12x140")
         ax.set_title(f"{title}: lowest mode, {long_bolt.name}")
         ax.axhline(0.0, color="0.7", lw=0.5)
         ax.legend()
-    written.append(_save(fig_a, out / "fig4a_mode_shapes.png"))
-    written.append(_save(fig_b, out / "fig4b_mode_shapes_zoom.png"))
-    plt.close(fig_a)
-    plt.close(fig_b)
+    written.append(save_png(fig_a, out / "fig4a_mode_shapes.png"))
+    written.append(save_png(fig_b, out / "fig4b_mode_shapes_zoom.png"))
     log.info("wrote %d figures to %s", len(written), out)
     return written

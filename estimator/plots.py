@@ -7,25 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_path
+from .plotting import pyplot, save_png
 
 __all__ = ["plot_spectrum", "plot_track"]
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig, path: Path) -> Path:
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight")
-    return path
 
 
 def plot_spectrum(estimate, path) -> Path:
@@ -38,7 +22,7 @@ def plot_spectrum(estimate, path) -> Path:
     path : path
         PNG to write (atomically).
     """
-    plt = _pyplot()
+    plt = pyplot()
     rec = estimate.recording
     x = np.asarray(rec.samples, dtype=float)
     x = x - np.mean(x[: max(16, x.size // 50)])
@@ -64,9 +48,7 @@ def plot_spectrum(estimate, path) -> Path:
     ax.set_title(f"{estimate.file}: tension {p.median_N / 1e3:.2f} kN "
                  f"[{p.ci90_N[0] / 1e3:.2f}, {p.ci90_N[1] / 1e3:.2f}] (90 %)", fontsize=9)
     ax.legend(fontsize=8, loc="upper right")
-    out = _save(fig, path)
-    plt.close(fig)
-    return out
+    return save_png(fig, path, dpi=110)
 
 
 def plot_track(result, path, truth_kN=None) -> Path:
@@ -82,7 +64,7 @@ def plot_track(result, path, truth_kN=None) -> Path:
     truth_kN : sequence of float, optional
         Known tensions per estimate (synthetic data), drawn as crosses.
     """
-    plt = _pyplot()
+    plt = pyplot()
     ests = [e for e in result.estimates if e.ok]
     fig, ax = plt.subplots(figsize=(7, 4))
     if ests:
@@ -107,6 +89,4 @@ def plot_track(result, path, truth_kN=None) -> Path:
     ax.set_ylabel("tension (kN)")
     ax.set_title(f"{result.sequence.name}: tension track", fontsize=10)
     ax.legend(fontsize=8)
-    out = _save(fig, path)
-    plt.close(fig)
-    return out
+    return save_png(fig, path, dpi=110)

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from fakes import RANGE_N, FakeBolt
 from scipy import stats
 
 from estimator.exceptions import InversionError
@@ -19,38 +20,16 @@ from estimator.tracking import (
     track_tension,
 )
 
-RANGE_N = (0.0, 45e3)
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_signals"
 NEES_BAND = (0.005, 0.995)  # two-sided 99 % chi-square band of the averaged NEES
 
 
-class SqrtBolt:
-    """Test-only analytic bolt: f = f0 sqrt(1 + N/N0), zeta = zeta0 / (1 + N/N1)."""
+class SqrtBolt(FakeBolt):
+    """Test-only analytic bolt: f = f0 sqrt(1 + N/N0), zeta = zeta0 / (1 + N/N1), two modes."""
 
     def __init__(self, f0=400.0, n0=60e3, zeta0=0.004, n1=20e3, rel=1e-3, lnstd=0.1,
                  n_modes=2):
-        self.f0, self.n0, self.zeta0, self.n1 = f0, n0, zeta0, n1
-        self.rel, self.lnstd, self.n_modes = rel, lnstd, n_modes
-        self.tension_range_N = RANGE_N
-
-    def frequency_hz(self, tension_N, mode=1):
-        n = np.asarray(tension_N, dtype=float)
-        return self.f0 * mode ** 2 * np.sqrt(1 + n / (self.n0 * mode ** 2))
-
-    def damping_ratio(self, tension_N, mode=1):
-        return self.zeta0 / mode / (1 + np.asarray(tension_N, dtype=float) / self.n1)
-
-    def evaluate(self, tension_N):
-        n = np.atleast_1d(np.asarray(tension_N, dtype=float))
-        m = np.arange(1, self.n_modes + 1)[:, None]
-        return self.frequency_hz(n[None, :], m), self.damping_ratio(n[None, :], m)
-
-    def surrogate(self, n_modes=None):
-        return self
-
-    def model_uncertainty(self, tension_N, mode=1):
-        n = np.asarray(tension_N, dtype=float)
-        return np.full(n.shape, self.rel), np.full(n.shape, self.lnstd)
+        super().__init__(f0, n0, zeta0, n1, rel, lnstd, RANGE_N, n_modes)
 
 
 class LinearBolt(SqrtBolt):

@@ -88,12 +88,12 @@ def _print_single(e, out):
     m, p = e.mode, e.posterior
     hits = f"{m.n_hits} hit" + ("s" if m.n_hits != 1 else "")
     out.write(f"{e.file}  (bolt {e.bolt})\n")
-    out.write(f"  frequency  {m.frequency_hz:.3f} +- {m.frequency_std_hz:.3f} Hz"
+    out.write(f"  frequency  {m.frequency_hz:.3f} +- {m.frequency_std_hz:.2g} Hz"
               f"   (lowest bending mode, {m.method}, SNR {m.snr_db:.1f} dB, {hits})\n")
     if m.doublet is not None:
         a, b = m.doublet
         out.write(f"             doublet: {a.frequency_hz:.3f} and {b.frequency_hz:.3f} Hz\n")
-    out.write(f"  damping    {m.damping_ratio:.3e} +- {m.damping_ratio_std:.1e}\n")
+    out.write(f"  damping    {m.damping_ratio:.3e} +- {m.damping_ratio_std:.2g}\n")
     out.write(f"  tension    {p.median_N / 1e3:.2f} kN   90 % interval "
               f"[{p.ci90_N[0] / 1e3:.2f}, {p.ci90_N[1] / 1e3:.2f}] kN   "
               f"(mean {p.mean_N / 1e3:.2f}, std {p.std_N / 1e3:.2f}, "
