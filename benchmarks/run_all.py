@@ -22,6 +22,11 @@ def _load(name):
 
 
 def main(argv=None) -> int:
+    import logging
+
+    # Quality warnings (e.g. half-power on short records) are part of what is measured;
+    # one line per trial would bury the figures.
+    logging.getLogger("estimator").setLevel(logging.ERROR)
     names = (argv if argv else sys.argv[1:]) or [n for n in ORDER if (HERE / f"{n}.py").exists()]
     results, failed = {}, []
     for name in names:

@@ -587,7 +587,8 @@ def _solve_rows(p, k_u, k_theta, d_u, d_theta, d_e, d_i, n_modes):
         # A rigid-like root below double precision has the exact rigid shape (alpha = 0).
         a = np.where(rigid[sel], 0.0, alpha[sel])
         b, ps = beta[sel], P[sel]
-        r1, r2 = _end_matrix(a, b, ps, KU[sel], KT[sel], fam)
+        ends = _end_values(a, b, fam)
+        r1, r2 = _end_rows(ends, KU[sel], KT[sel])
         # Null vector of [[r1_0, r1_1], [r2_0, r2_1]] from the better-conditioned row;
         # the rigid shape is the first basis function.
         use_r1 = np.hypot(r1[0], r1[1]) >= np.hypot(r2[0], r2[1])
@@ -602,7 +603,7 @@ def _solve_rows(p, k_u, k_theta, d_u, d_theta, d_e, d_i, n_modes):
         imax = np.argmax(np.abs(phi), axis=1)
         scale *= np.sign(phi[np.arange(a.size), imax])
         coeffs[sel] = np.stack([c1 * scale, c2 * scale], axis=-1)
-        ue, due, _, _ = _end_values(a, b, fam)
+        ue, due, _, _ = ends
         phi_end[sel] = (c1 * ue[0] + c2 * ue[1]) * scale
         dphi_end[sel] = (c1 * due[0] + c2 * due[1]) * scale
         int_strain[sel] = (ddphi**2 + ps[:, None] * dphi**2) @ _QW * scale**2

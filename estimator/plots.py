@@ -30,17 +30,26 @@ def plot_spectrum(estimate, path) -> Path:
     spec = np.abs(np.fft.rfft(x * np.hanning(x.size), n))
     freq = np.fft.rfftfreq(n, 1.0 / rec.fs_hz)
     db = 20 * np.log10(spec / spec.max() + 1e-12)
-    fig, ax = plt.subplots(figsize=(7, 4))
-    ax.plot(freq, db, lw=0.7, color="0.3")
     lo, hi = estimate.band_hz
-    ax.axvspan(lo, hi, color="tab:blue", alpha=0.08, label="model band, mode 1")
-    for m in estimate.identification:
-        ax.axvline(m.frequency_hz, color="0.6", lw=0.6, ls=":")
-    m1 = estimate.mode
-    ax.axvline(m1.frequency_hz, color="tab:red", lw=1.2,
-               label=f"mode 1: {m1.frequency_hz:.2f} Hz, zeta {m1.damping_ratio:.2e}")
     top = max(hi, max((m.frequency_hz for m in estimate.identification), default=hi)) * 1.3
-    ax.set_xlim(0, min(top, rec.fs_hz / 2))
+    top = min(top, rec.fs_hz / 2)
+    # Peak-preserving reduction to ~3000 points: a lightly damped mode is a few bins wide,
+    # and drawing 10^5 points lets the renderer shave it off.
+    keep = freq <= top
+    freq, db = freq[keep], db[keep]
+    step = max(1, freq.size // 3000)
+    m = freq.size // step * step
+    freq = freq[:m].reshape(-1, step)[:, 0]
+    db = db[:m].reshape(-1, step).max(axis=1)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.plot(freq, db, lw=0.7, color="0.3", zorder=3)
+    ax.axvspan(lo, hi, color="tab:blue", alpha=0.08, label="model band, mode 1")
+    for mode in estimate.identification:
+        ax.axvline(mode.frequency_hz, color="0.6", lw=0.6, ls=":")
+    m1 = estimate.mode
+    ax.plot([m1.frequency_hz], [2.0], "v", color="tab:red", ms=8, zorder=4,
+            label=f"mode 1: {m1.frequency_hz:.2f} Hz, zeta {m1.damping_ratio:.2e}")
+    ax.set_xlim(0, top)
     ax.set_ylim(max(db.min(), -100), 5)
     ax.set_xlabel("frequency (Hz)")
     ax.set_ylabel("amplitude (dB re max)")
