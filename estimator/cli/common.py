@@ -88,26 +88,41 @@ def _one_line(exc: BaseException) -> str:
 
 def progress(items: Iterable[T], total: int | None = None, label: str = "",
              enabled: bool = True, stream=None) -> Iterator[T]:
-    """Yield ``items`` while drawing a one-line text progress bar on stderr.
+    """Yield ``items`` while drawing a text progress bar on stderr.
 
-    The bar is drawn only when ``enabled`` and the stream is a terminal or ``force`` via
-    ``enabled=True`` with a non-tty stream prints at most ~20 updates.
+    On a terminal the bar redraws in place after every item; otherwise (a log file, CI) it
+    prints about ten lines. Nothing is drawn when ``enabled`` is false.
+
+    Parameters
+    ----------
+    items : iterable
+        What to iterate over.
+    total : int, optional
+        Number of items, when ``items`` has no length (e.g. a generator of results).
+    label : str
+        Text before the bar.
+    enabled : bool
+        Draw the bar at all.
+    stream : file, optional
+        Where to draw (default stderr).
     """
     stream = sys.stderr if stream is None else stream
-    items = list(items) if total is None and not hasattr(items, "__len__") else items
-    n = len(items) if total is None else total  # type: ignore[arg-type]
-    if not enabled or n == 0:
+    if total is None:
+        try:
+            total = len(items)  # type: ignore[arg-type]
+        except TypeError:
+            items = list(items)
+            total = len(items)
+    if not enabled or total == 0:
         yield from items
         return
-    tty = getattr(stream, "isatty", lambda: False)()
-    every = 1 if tty else max(1, n // 20)
+    tty = bool(getattr(stream, "isatty", lambda: False)())
+    every = 1 if tty else max(1, total // 10)
     width = 30
     for i, item in enumerate(items, 1):
         yield item
-        if i % every == 0 or i == n:
-            filled = int(width * i / n)
-            bar = "#" * filled + "-" * (width - filled)
-            end = "\r" if tty and i < n else "\n"
-            if tty or i == n or i % every == 0:
-                stream.write(f"{label} [{bar}] {i}/{n}{end}")
-                stream.flush()
+        if tty or i % every == 0 or i == total:
+            filled = int(width * i / total)
+            end = "\r" if tty and i < total else "\n"
+            stream.write(f"{label} [{'#' * filled}{'-' * (width - filled)}] {i}/{total}{end}")
+            stream.flush()
