@@ -27,17 +27,10 @@ ZETA_REL_STD = 0.05  # identification std of zeta, relative
 
 
 def _synthetic(bolt, tension_N, rng):
-    from estimator.inversion import ModalMeasurement
+    from estimator.coverage import synthetic_measurement
 
-    rel, lnstd = (float(np.ravel(v)[0]) for v in bolt.model_uncertainty(
-        np.array([tension_N]), mode=1))
-    f_model = float(np.ravel(bolt.frequency_hz(tension_N))[0])
-    zeta = float(np.ravel(bolt.damping_ratio(tension_N))[0])
-    e = rng.standard_normal(4)
-    f = f_model * (1 + rel * e[0]) + F_STD_HZ * e[1]
-    zeta_meas = zeta * math.exp(lnstd * e[2] + ZETA_REL_STD * e[3])
-    return ModalMeasurement(frequency_hz=f, frequency_std_hz=F_STD_HZ, damping_ratio=zeta_meas,
-                            damping_ratio_std=ZETA_REL_STD * zeta_meas)
+    return synthetic_measurement(bolt, tension_N, rng, frequency_std_hz=F_STD_HZ,
+                                 damping_rel_std=ZETA_REL_STD)
 
 
 def _timeit(fn, repeat):

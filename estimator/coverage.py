@@ -20,7 +20,7 @@ import numpy as np
 
 from .validation import as_positive_int
 
-__all__ = ["CoverageResult", "simulate_coverage"]
+__all__ = ["CoverageResult", "simulate_coverage", "synthetic_measurement"]
 
 log = logging.getLogger(__name__)
 
@@ -168,3 +168,39 @@ def _posterior_draws(bolt, n: int, rng) -> list[dict]:
     cols = [j for j, name in enumerate(names) if name in PARAMETER_NAMES]
     rows = rng.integers(0, samples.shape[0], n)
     return [{names[j]: float(samples[r, j]) for j in cols} for r in rows]
+
+
+def synthetic_measurement(bolt, tension_N: float, rng, *, frequency_std_hz: float = 0.05,
+                          damping_rel_std: float = 0.05, mode: int = 1):
+    """A SYNTHETIC identified mode at a known tension, without going through a signal.
+
+    ``f = f_model(N) (1 + sigma_f e1) + frequency_std_hz e2`` and
+    ``zeta = zeta_model(N) exp(sigma_lnzeta e3 + damping_rel_std e4)``, with the model sigmas
+    from ``bolt.model_uncertainty`` (discrepancy, plus calibration spread when present).
+
+    Parameters
+    ----------
+    bolt : BoltModel
+        The bolt type (any object with the BoltModel methods).
+    tension_N : float
+        True tension, N.
+    rng : numpy.random.Generator
+        Random source.
+    frequency_std_hz : float
+        Identification std of the frequency, Hz.
+    damping_rel_std : float
+        Identification std of the damping ratio, relative.
+    mode : int
+        Mode number.
+    """
+    from .inversion import ModalMeasurement
+
+    rel, lnstd = (float(np.ravel(v)[0]) for v in bolt.model_uncertainty(
+        np.array([tension_N]), mode=mode))
+    f = float(np.ravel(bolt.frequency_hz(tension_N, mode))[0])
+    zeta = float(np.ravel(bolt.damping_ratio(tension_N, mode))[0])
+    e = rng.standard_normal(4)
+    zeta_meas = zeta * float(np.exp(lnstd * e[2] + damping_rel_std * e[3]))
+    return ModalMeasurement(mode=mode, frequency_hz=f * (1 + rel * e[0]) + frequency_std_hz * e[1],
+                            frequency_std_hz=frequency_std_hz, damping_ratio=zeta_meas,
+                            damping_ratio_std=damping_rel_std * zeta_meas)

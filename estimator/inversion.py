@@ -227,24 +227,26 @@ class TensionPosterior:
 # --------------------------------------------------------------------------- helpers
 
 
-def _as_measurements(measurements) -> tuple[ModalMeasurement, ...]:
+def _as_measurements(measurements, name: str = "measurements", allow_empty: bool = False
+                     ) -> tuple[ModalMeasurement, ...]:
+    """Validate one ModalMeasurement or a sequence of them (distinct mode numbers)."""
     if isinstance(measurements, ModalMeasurement):
         measurements = (measurements,)
     try:
         items = tuple(measurements)
     except TypeError:
         raise InversionError(
-            "measurements must be a ModalMeasurement or a sequence of them, got "
+            f"{name} must be a ModalMeasurement or a sequence of them, got "
             f"{type(measurements).__name__}") from None
-    if not items:
-        raise InversionError("measurements must hold at least one ModalMeasurement")
+    if not items and not allow_empty:
+        raise InversionError(f"{name} must hold at least one ModalMeasurement")
     for item in items:
         if not isinstance(item, ModalMeasurement):
             raise InversionError(
-                f"measurements must hold ModalMeasurement objects, got {type(item).__name__}")
+                f"{name} must hold ModalMeasurement objects, got {type(item).__name__}")
     modes = [m.mode for m in items]
     if len(set(modes)) != len(modes):
-        raise InversionError(f"measurements has a repeated mode number: {modes}")
+        raise InversionError(f"{name} has a repeated mode number: {modes}")
     return items
 
 

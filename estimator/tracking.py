@@ -72,7 +72,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .exceptions import InversionError
-from .inversion import ModalMeasurement, _surrogate_of, grid_posterior
+from .inversion import ModalMeasurement, _as_measurements, _surrogate_of, grid_posterior
 from .validation import (
     as_finite_array,
     as_float,
@@ -279,26 +279,11 @@ def _safe_log(z):
 
 
 def _as_step(item, k) -> tuple[ModalMeasurement, ...] | None:
+    """One step: None or an empty sequence (predict only), else validated measurements."""
     if item is None:
         return None
-    if isinstance(item, ModalMeasurement):
-        return (item,)
-    try:
-        items = tuple(item)
-    except TypeError:
-        raise InversionError(
-            f"steps[{k}] must be None, a ModalMeasurement or a sequence of them, got "
-            f"{type(item).__name__}") from None
-    if not items:
-        return None
-    for m in items:
-        if not isinstance(m, ModalMeasurement):
-            raise InversionError(
-                f"steps[{k}] must hold ModalMeasurement objects, got {type(m).__name__}")
-    modes = [m.mode for m in items]
-    if len(set(modes)) != len(modes):
-        raise InversionError(f"steps[{k}] has a repeated mode number: {modes}")
-    return items
+    items = _as_measurements(item, name=f"steps[{k}]", allow_empty=True)
+    return items or None
 
 
 class _Space:

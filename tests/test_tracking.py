@@ -11,6 +11,7 @@ import pytest
 from fakes import RANGE_N, FakeBolt
 from scipy import stats
 
+from estimator.coverage import synthetic_measurement
 from estimator.exceptions import InversionError
 from estimator.inversion import ModalMeasurement, grid_posterior
 from estimator.tracking import (
@@ -308,15 +309,8 @@ ZETA_REL_STD = 0.05  # synthetic identification std of zeta, relative
 
 def real_measurement(bolt, tension_N, rng):
     """f_meas = f(N)(1 + sigma_rel e1) + sigma_meas e2, likewise for ln zeta (config sigmas)."""
-    rel, lnstd = (float(np.ravel(v)[0]) for v in bolt.model_uncertainty(
-        np.array([tension_N]), mode=1))
-    f = float(np.ravel(bolt.frequency_hz(tension_N))[0])
-    zeta = float(np.ravel(bolt.damping_ratio(tension_N))[0])
-    e = rng.standard_normal(4)
-    zeta_meas = zeta * math.exp(lnstd * e[2] + ZETA_REL_STD * e[3])
-    return ModalMeasurement(frequency_hz=f * (1 + rel * e[0]) + F_STD_HZ * e[1],
-                            frequency_std_hz=F_STD_HZ, damping_ratio=zeta_meas,
-                            damping_ratio_std=ZETA_REL_STD * zeta_meas)
+    return synthetic_measurement(bolt, tension_N, rng, frequency_std_hz=F_STD_HZ,
+                                 damping_rel_std=ZETA_REL_STD)
 
 
 def tightening_path(rng, n_steps=10):
