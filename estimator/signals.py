@@ -460,7 +460,8 @@ def to_pcm_codes(samples, sample_format: str) -> np.ndarray:
     return np.clip(codes, -scale, scale - 1).astype(np.int64)
 
 
-def write_wav(path, samples, fs_hz, *, sample_format: str = "int16") -> Path:
+def write_wav(path, samples, fs_hz, *, sample_format: str = "int16", comment: str | None = None
+              ) -> Path:
     """Write samples to a WAV file, atomically.
 
     Parameters
@@ -475,6 +476,9 @@ def write_wav(path, samples, fs_hz, *, sample_format: str = "int16") -> Path:
         Sampling rate in Hz; must be a whole number (the WAV header stores an integer).
     sample_format : {"uint8", "int16", "int24", "int32", "float32", "float64"}
         Encoding. ``int24`` is packed by hand (three little-endian bytes).
+    comment : str, optional
+        Stored as a ``LIST/INFO/ICMT`` chunk (how the synthetic samples label themselves
+        inside the file; ASCII).
 
     Returns
     -------
@@ -524,6 +528,12 @@ def write_wav(path, samples, fs_hz, *, sample_format: str = "int16") -> Path:
     chunks += b"data" + struct.pack("<I", len(raw)) + raw
     if len(raw) & 1:
         chunks += b"\x00"
+    if comment:
+        text = comment.encode("ascii", "replace") + b"\x00"
+        if len(text) & 1:
+            text += b"\x00"
+        info = b"INFO" + b"ICMT" + struct.pack("<I", len(text)) + text
+        chunks += b"LIST" + struct.pack("<I", len(info)) + info
     blob = b"RIFF" + struct.pack("<I", 4 + len(chunks)) + b"WAVE" + chunks
     with atomic_path(path) as tmp:
         tmp.write_bytes(blob)
