@@ -41,48 +41,26 @@ def _timeit(fn, repeat):
     return (time.perf_counter() - t0) / repeat, out
 
 
-def _tightening_path(rng, n_steps=10):
-    """Monotone path from ~1 kN to 30-42 kN with Dirichlet(2)-varied increments, N."""
-    start = rng.uniform(0.5e3, 2e3)
-    rise = rng.uniform(30e3, 42e3) - start
-    w = rng.dirichlet(np.full(n_steps - 1, 2.0))
-    return start + np.concatenate([[0.0], np.cumsum(rise * w)])
-
-
 def tracking(bolt_name, n_sequences=100, seed=20240501, n_steps=10) -> dict:
     """Tracking Monte Carlo on a real bolt: per-step (grid median) vs filtered vs smoothed.
 
-    Each sequence is a monotone path (:func:`_tightening_path`) with measurements from
-    :func:`_synthetic`; the increment scale comes from the per-step estimates
-    (:func:`estimator.tracking.increment_scale_from_estimates`). NEES is of the log-tension
-    state, averaged over all steps and sequences, with its two-sided 99 % chi-square band.
+    See :func:`estimator.coverage.simulate_tracking`. NEES is of the log-tension state,
+    averaged over all steps and sequences, with its two-sided 99 % chi-square band.
     """
     from scipy import stats
 
     import estimator
-    from estimator.inversion import grid_posterior
-    from estimator.tracking import increment_scale_from_estimates, track_tension
+    from estimator.coverage import simulate_tracking
 
     bolt = estimator.load_bolt(bolt_name)
-    rng = np.random.default_rng(seed)
-    err = {"step": [], "filtered": [], "smoothed": []}
-    nees_f, nees_s, t_track, wins = [], [], [], 0
-    for _ in range(n_sequences):
-        truth = _tightening_path(rng, n_steps)
-        meas = [_synthetic(bolt, n, rng) for n in truth]
-        posts = [grid_posterior(bolt, m) for m in meas]
-        med = np.array([p.median_N for p in posts])
-        scale = increment_scale_from_estimates(med, [p.std_N for p in posts],
-                                               bolt.tension_range_N)
-        t0 = time.perf_counter()
-        tr = track_tension(bolt, meas, increment_scale_N=scale)
-        t_track.append(time.perf_counter() - t0)
-        err["step"].append(med - truth)
-        err["filtered"].append(tr.filtered_mean_N - truth)
-        err["smoothed"].append(tr.smoothed_mean_N - truth)
-        wins += np.mean(np.square(tr.smoothed_mean_N - truth)) < np.mean(np.square(med - truth))
-        nees_f.append(((np.log(truth) - tr.filtered_state_mean) / tr.filtered_state_std) ** 2)
-        nees_s.append(((np.log(truth) - tr.smoothed_state_mean) / tr.smoothed_state_std) ** 2)
+    res = simulate_tracking(bolt, n_sequences, rng=np.random.default_rng(seed),
+                            n_steps=n_steps, frequency_std_hz=F_STD_HZ,
+                            damping_rel_std=ZETA_REL_STD)
+    err = {"step": res.step_error_N, "filtered": res.filtered_error_N,
+           "smoothed": res.smoothed_error_N}
+    wins = int(np.sum(np.mean(np.square(res.smoothed_error_N), axis=1)
+                      < np.mean(np.square(res.step_error_N), axis=1)))
+    nees_f, nees_s, t_track = res.nees_filtered, res.nees_smoothed, res.track_seconds
     rmse = {k: math.sqrt(np.mean(np.square(v))) * 1e-3 for k, v in err.items()}
     n_nees = n_sequences * n_steps
     band = (stats.chi2.ppf([0.005, 0.995], n_nees) / n_nees).tolist()

@@ -204,3 +204,96 @@ def synthetic_measurement(bolt, tension_N: float, rng, *, frequency_std_hz: floa
     return ModalMeasurement(mode=mode, frequency_hz=f * (1 + rel * e[0]) + frequency_std_hz * e[1],
                             frequency_std_hz=frequency_std_hz, damping_ratio=zeta_meas,
                             damping_ratio_std=damping_rel_std * zeta_meas)
+
+
+def tightening_path(rng, n_steps: int = 10) -> np.ndarray:
+    """A SYNTHETIC monotone tightening path, N: from 0.5-2 kN up to 30-42 kN, with
+    Dirichlet(2)-varied increments.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Random source.
+    n_steps : int
+        Number of steps (>= 2).
+    """
+    start = rng.uniform(0.5e3, 2e3)
+    rise = rng.uniform(30e3, 42e3) - start
+    return start + np.concatenate([[0.0], np.cumsum(rise * rng.dirichlet(
+        np.full(n_steps - 1, 2.0)))])
+
+
+@dataclass(frozen=True)
+class TrackingCheck:
+    """Outcome of :func:`simulate_tracking`; arrays of shape (n_sequences, n_steps), N.
+
+    ``nees_filtered`` and ``nees_smoothed`` are the normalised squared errors of the
+    log-tension state.
+    """
+
+    truth_N: np.ndarray
+    step_error_N: np.ndarray
+    filtered_error_N: np.ndarray
+    smoothed_error_N: np.ndarray
+    nees_filtered: np.ndarray
+    nees_smoothed: np.ndarray
+    track_seconds: np.ndarray
+
+    def rmse_kN(self) -> dict:
+        """RMSE of the per-step medians, the filtered and the smoothed track, kN."""
+        return {k: float(np.sqrt(np.mean(np.square(v)))) / 1e3 for k, v in
+                (("step", self.step_error_N), ("filtered", self.filtered_error_N),
+                 ("smoothed", self.smoothed_error_N))}
+
+
+def simulate_tracking(bolt, n_sequences: int, *, rng, n_steps: int = 10,
+                      frequency_std_hz: float = 0.05, damping_rel_std: float = 0.05
+                      ) -> TrackingCheck:
+    """Track SYNTHETIC tightening sequences and score per-step, filtered and smoothed
+    estimates against the truth.
+
+    Each sequence is a :func:`tightening_path` with :func:`synthetic_measurement` at every
+    step; the per-step estimate is the grid-posterior median, and the tracker's increment
+    scale comes from those estimates
+    (:func:`estimator.tracking.increment_scale_from_estimates`).
+
+    Parameters
+    ----------
+    bolt : BoltModel
+        The bolt type.
+    n_sequences : int
+        Number of sequences.
+    rng : numpy.random.Generator
+        Random source.
+    n_steps : int
+        Steps per sequence.
+    frequency_std_hz, damping_rel_std : float
+        Identification stds (Hz, relative) of the synthetic measurements.
+    """
+    import time
+
+    from .inversion import grid_posterior
+    from .tracking import increment_scale_from_estimates, track_tension
+
+    n_sequences = as_positive_int(n_sequences, "n_sequences")
+    shape = (n_sequences, n_steps)
+    truth, step, filt, smooth = (np.zeros(shape) for _ in range(4))
+    nees_f, nees_s = np.zeros(shape), np.zeros(shape)
+    seconds = np.zeros(n_sequences)
+    for i in range(n_sequences):
+        truth[i] = tightening_path(rng, n_steps)
+        meas = [synthetic_measurement(bolt, n, rng, frequency_std_hz=frequency_std_hz,
+                                      damping_rel_std=damping_rel_std) for n in truth[i]]
+        posts = [grid_posterior(bolt, m) for m in meas]
+        med = np.array([p.median_N for p in posts])
+        scale = increment_scale_from_estimates(med, [p.std_N for p in posts],
+                                               bolt.tension_range_N)
+        t0 = time.perf_counter()
+        tr = track_tension(bolt, meas, increment_scale_N=scale)
+        seconds[i] = time.perf_counter() - t0
+        step[i], filt[i], smooth[i] = (med - truth[i], tr.filtered_mean_N - truth[i],
+                                       tr.smoothed_mean_N - truth[i])
+        log_truth = np.log(truth[i])
+        nees_f[i] = ((log_truth - tr.filtered_state_mean) / tr.filtered_state_std) ** 2
+        nees_s[i] = ((log_truth - tr.smoothed_state_mean) / tr.smoothed_state_std) ** 2
+    return TrackingCheck(truth, step, filt, smooth, nees_f, nees_s, seconds)

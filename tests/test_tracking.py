@@ -11,7 +11,7 @@ import pytest
 from fakes import RANGE_N, FakeBolt
 from scipy import stats
 
-from estimator.coverage import synthetic_measurement
+from estimator.coverage import simulate_tracking
 from estimator.exceptions import InversionError
 from estimator.inversion import ModalMeasurement, grid_posterior
 from estimator.tracking import (
@@ -307,20 +307,6 @@ F_STD_HZ = 0.05  # synthetic identification std of f, Hz
 ZETA_REL_STD = 0.05  # synthetic identification std of zeta, relative
 
 
-def real_measurement(bolt, tension_N, rng):
-    """f_meas = f(N)(1 + sigma_rel e1) + sigma_meas e2, likewise for ln zeta (config sigmas)."""
-    return synthetic_measurement(bolt, tension_N, rng, frequency_std_hz=F_STD_HZ,
-                                 damping_rel_std=ZETA_REL_STD)
-
-
-def tightening_path(rng, n_steps=10):
-    """Monotone path from ~1 kN to ~30-42 kN with Dirichlet-varied increments, N."""
-    start = rng.uniform(0.5e3, 2e3)
-    rise = rng.uniform(30e3, 42e3) - start
-    return start + np.concatenate([[0.0], np.cumsum(rise * rng.dirichlet(np.full(n_steps - 1,
-                                                                                  2.0)))])
-
-
 def manifest(bolt_name):
     rows = [r for r in csv.DictReader(
         line for line in (SAMPLES / bolt_name / "manifest.csv").read_text().splitlines()
@@ -386,22 +372,12 @@ class TestRealBolt:
         # The smoothing gain is small where the per-step std (<= 0.3 kN) is far below the
         # increment std (~3 kN): ~1.5 % on M12x260 (100 sequences: 1.2-2.0 % over six
         # seeds), ~6 % on M12x140 (40 sequences: 3-8 %).
-        rng = np.random.default_rng(20240611)
-        n_seq, n_steps = self.N_SEQUENCES[name], 10
-        err = {"step": [], "filtered": [], "smoothed": []}
-        nees = np.zeros((n_seq, n_steps))
-        for i in range(n_seq):
-            truth = tightening_path(rng, n_steps)
-            meas = [real_measurement(bolt, n, rng) for n in truth]
-            posts = [grid_posterior(bolt, m) for m in meas]
-            med = np.array([p.median_N for p in posts])
-            scale = increment_scale_from_estimates(med, [p.std_N for p in posts],
-                                                   bolt.tension_range_N)
-            tr = track_tension(bolt, meas, increment_scale_N=scale)
-            err["step"].append(med - truth)
-            err["filtered"].append(tr.filtered_mean_N - truth)
-            err["smoothed"].append(tr.smoothed_mean_N - truth)
-            nees[i] = ((np.log(truth) - tr.smoothed_state_mean) / tr.smoothed_state_std) ** 2
+        res = simulate_tracking(bolt, self.N_SEQUENCES[name],
+                                rng=np.random.default_rng(20240611), n_steps=10,
+                                frequency_std_hz=F_STD_HZ, damping_rel_std=ZETA_REL_STD)
+        err = {"step": res.step_error_N, "filtered": res.filtered_error_N,
+               "smoothed": res.smoothed_error_N}
+        nees = res.nees_smoothed
         rmse = {k: float(np.sqrt(np.mean(np.square(v)))) for k, v in err.items()}
         assert rmse["smoothed"] < rmse["step"], rmse
         assert rmse["smoothed"] <= rmse["filtered"], rmse
