@@ -56,12 +56,10 @@ def tracking(bolt_name, n_sequences=100, seed=20240501, n_steps=10) -> dict:
     res = simulate_tracking(bolt, n_sequences, rng=np.random.default_rng(seed),
                             n_steps=n_steps, frequency_std_hz=F_STD_HZ,
                             damping_rel_std=ZETA_REL_STD)
-    err = {"step": res.step_error_N, "filtered": res.filtered_error_N,
-           "smoothed": res.smoothed_error_N}
     wins = int(np.sum(np.mean(np.square(res.smoothed_error_N), axis=1)
                       < np.mean(np.square(res.step_error_N), axis=1)))
     nees_f, nees_s, t_track = res.nees_filtered, res.nees_smoothed, res.track_seconds
-    rmse = {k: math.sqrt(np.mean(np.square(v))) * 1e-3 for k, v in err.items()}
+    rmse = res.rmse_kN()
     n_nees = n_sequences * n_steps
     band = (stats.chi2.ppf([0.005, 0.995], n_nees) / n_nees).tolist()
     per_step_band = (stats.chi2.ppf([0.005, 0.995], n_sequences) / n_sequences).tolist()

@@ -25,7 +25,6 @@ solves the beam every time (slow: seconds per least-squares iteration).
 
 from __future__ import annotations
 
-import logging
 import math
 
 import numpy as np
@@ -36,7 +35,6 @@ from estimator.bolt import normal_stiffness
 
 __all__ = ["ModalTable", "DirectEvaluator", "modal_quantities", "damping_ratio"]
 
-log = logging.getLogger(__name__)
 
 _S_MIN = math.log(1e-8)  # below this the lowest mode is rigid-like to double precision
 _S_MAX = math.log(1e12)  # above this the ends are clamped to ~1e-12 relative

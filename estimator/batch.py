@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from .exceptions import BoltTensionError
-from .pipeline import EstimateOptions, SignalEstimate, estimate_file, finite_or_none
+from .pipeline import EstimateOptions, SignalEstimate, estimate_file
 
 __all__ = ["SIGNAL_EXTENSIONS", "SignalSequence", "SequenceResult", "discover_sequences",
            "run_sequences", "results_table", "combine_measurements", "natural_key"]
@@ -336,6 +336,15 @@ def _display_name(path: Path) -> str:
         return str(path)
 
 
+def _finite_or_none(value):
+    """``value`` as float, or None when it is not finite (an empty CSV cell)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
+
+
 def results_table(results: list[SequenceResult]):
     """One row per signal with the columns of :data:`RESULTS_COLUMNS` (tension in kN)."""
     import pandas as pd
@@ -360,6 +369,6 @@ def results_table(results: list[SequenceResult]):
                            tracked_tension_kN_std=e.tracked["std"],
                            filtered_tension_kN=e.tracked["filtered_mean"],
                            filtered_tension_kN_std=e.tracked["filtered_std"])
-            rows.append({k: (finite_or_none(v) if isinstance(v, float) else v)
+            rows.append({k: (_finite_or_none(v) if isinstance(v, float) else v)
                          for k, v in row.items()})
     return pd.DataFrame(rows, columns=RESULTS_COLUMNS)

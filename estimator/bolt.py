@@ -8,7 +8,6 @@ validated config and a cached :class:`~estimator.surrogate.BoltSurrogate`.
 from __future__ import annotations
 
 import functools
-import logging
 import math
 import os
 from dataclasses import dataclass
@@ -31,7 +30,6 @@ __all__ = [
     "load_bolt",
 ]
 
-log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)

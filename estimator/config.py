@@ -233,6 +233,14 @@ def _number(value, field_name: str, constraint: str, source) -> float:
     return val
 
 
+def _reject_unknown(raw: dict, allowed, prefix: str, source) -> None:
+    """ConfigError naming the first key of ``raw`` that is not in ``allowed``."""
+    unknown = sorted(set(raw) - set(allowed))
+    if unknown:
+        raise ConfigError(f"{_where(source)}: unknown field '{prefix}{unknown[0]}' "
+                          f"(allowed: {', '.join(sorted(allowed))})")
+
+
 def _section(data: dict, name: str, source, required: bool = True):
     cls, req, constraints = _SECTIONS[name]
     raw = data.get(name)
@@ -242,10 +250,7 @@ def _section(data: dict, name: str, source, required: bool = True):
         return cls()
     if not isinstance(raw, dict):
         raise ConfigError(f"{_where(source)}: field '{name}' must be a mapping, got {raw!r}")
-    unknown = set(raw) - set(constraints)
-    if unknown:
-        raise ConfigError(f"{_where(source)}: unknown field '{name}.{sorted(unknown)[0]}' "
-                          f"(allowed: {', '.join(sorted(constraints))})")
+    _reject_unknown(raw, constraints, f"{name}.", source)
     for key in req:
         if key not in raw:
             raise ConfigError(f"{_where(source)}: missing field '{name}.{key}'")
@@ -258,10 +263,7 @@ def _validate_calibration(raw, source) -> dict | None:
         return None
     if not isinstance(raw, dict):
         raise ConfigError(f"{_where(source)}: field 'calibration' must be a mapping")
-    unknown = set(raw) - set(CALIBRATION_KEYS)
-    if unknown:
-        raise ConfigError(f"{_where(source)}: unknown field 'calibration.{sorted(unknown)[0]}' "
-                          f"(allowed: {', '.join(sorted(CALIBRATION_KEYS))})")
+    _reject_unknown(raw, CALIBRATION_KEYS, "calibration.", source)
     free = raw.get("free_parameters")
     if free is not None:
         if not isinstance(free, dict):
@@ -316,10 +318,7 @@ def parse_config(data: Any, source: str | os.PathLike | None = None) -> BoltConf
     if not isinstance(data, dict):
         raise ConfigError(f"{_where(src)}: a bolt config must be a YAML mapping, "
                           f"got {type(data).__name__}")
-    unknown = set(data) - _TOP_KEYS
-    if unknown:
-        raise ConfigError(f"{_where(src)}: unknown field '{sorted(unknown)[0]}' "
-                          f"(allowed: {', '.join(sorted(_TOP_KEYS))})")
+    _reject_unknown(data, _TOP_KEYS, "", src)
     name = data.get("name")
     if not isinstance(name, str) or not name.strip():
         raise ConfigError(f"{_where(src)}: field 'name' must be a non-empty string")

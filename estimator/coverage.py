@@ -13,7 +13,6 @@ whose coefficients are one draw of the calibration posterior (the config's
 
 from __future__ import annotations
 
-import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,7 +21,6 @@ from .validation import as_positive_int
 
 __all__ = ["CoverageResult", "simulate_coverage", "synthetic_measurement"]
 
-log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)

@@ -35,6 +35,3 @@ class InversionError(BoltTensionError, ValueError):
 class ModelError(BoltTensionError, ValueError):
     """The forward model was asked for something it cannot compute."""
 
-
-class QualityWarning(UserWarning):
-    """A result was produced but its quality is questionable (clipping, short record...)."""

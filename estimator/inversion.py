@@ -227,6 +227,13 @@ class TensionPosterior:
 # --------------------------------------------------------------------------- helpers
 
 
+def _as_n_grid(n_grid) -> int:
+    n_grid = as_positive_int(n_grid, "n_grid", error=InversionError)
+    if n_grid < 101:
+        raise InversionError(f"n_grid must be >= 101, got {n_grid}")
+    return n_grid
+
+
 def _as_measurements(measurements, name: str = "measurements", allow_empty: bool = False
                      ) -> tuple[ModalMeasurement, ...]:
     """Validate one ModalMeasurement or a sequence of them (distinct mode numbers)."""
@@ -625,9 +632,7 @@ def grid_posterior(bolt, measurements, *, prior=None, use_damping=True, n_grid=2
     TensionPosterior
         With ``method="grid"``.
     """
-    n_grid = as_positive_int(n_grid, "n_grid", error=InversionError)
-    if n_grid < 101:
-        raise InversionError(f"n_grid must be >= 101, got {n_grid}")
+    n_grid = _as_n_grid(n_grid)
     n_samples = as_positive_int(n_samples, "n_samples", error=InversionError)
     problem = _Problem(bolt, measurements, prior, use_damping)
     _check_reach(problem)
@@ -689,9 +694,7 @@ def estimate_tension(bolt, measurements, *, rng=None, prior=None, method="emcee"
         raise InversionError(f"n_walkers must be an even number >= 4, got {n_walkers}")
     chunk_steps = as_positive_int(chunk_steps, "chunk_steps", error=InversionError)
     max_steps = as_positive_int(max_steps, "max_steps", error=InversionError)
-    n_grid = as_positive_int(n_grid, "n_grid", error=InversionError)
-    if n_grid < 101:
-        raise InversionError(f"n_grid must be >= 101, got {n_grid}")
+    n_grid = _as_n_grid(n_grid)
     tau_factor = as_positive(tau_factor, "tau_factor", error=InversionError)
 
     import emcee

@@ -17,7 +17,6 @@ How the bolt's modes are chosen
 from __future__ import annotations
 
 import logging
-import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -275,12 +274,3 @@ def estimate_file(path: str | os.PathLike, bolt, *, rng, options: EstimateOption
             text = f"{name}: {text}"
         log.debug("failed on %s", name, exc_info=True)
         return SignalEstimate(file=name, bolt=bolt.name, status="error", message=text)
-
-
-def finite_or_none(value):
-    """``value`` as float, or None when it is not finite (for JSON and CSV)."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        return None
-    return v if math.isfinite(v) else None

@@ -134,13 +134,12 @@ class BoltSurrogate:
         return self.evaluate(tension_N)[1][self._check_mode(mode) - 1]
 
     def dfrequency_dtension(self, tension_N, mode: int = 1):
-        """df/dN (Hz/N) of ``mode`` at ``tension_N`` (N); infinite slope at N = 0 for a
-        rigid-like mode (f ~ sqrt(N))."""
+        """df/dN (Hz/N) of ``mode`` at ``tension_N`` (N); steep near N = 0 for a rigid-like
+        mode (f ~ sqrt(N)), held at the first node's value below it."""
         i = self._check_mode(mode) - 1
         t, u, inside = self._u(tension_N)
         dfdu = np.moveaxis(self._df(u), -1, 0)[i]
-        with np.errstate(divide="ignore"):
-            dudn = 0.5 / (np.maximum(u, 1e-300) * self.table_max_N)
+        dudn = 0.5 / (u * self.table_max_N)  # u >= the first node, never 0
         return np.where(inside, dfdu * dudn, np.nan)
 
     def to_pandas(self):

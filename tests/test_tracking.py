@@ -375,10 +375,8 @@ class TestRealBolt:
         res = simulate_tracking(bolt, self.N_SEQUENCES[name],
                                 rng=np.random.default_rng(20240611), n_steps=10,
                                 frequency_std_hz=F_STD_HZ, damping_rel_std=ZETA_REL_STD)
-        err = {"step": res.step_error_N, "filtered": res.filtered_error_N,
-               "smoothed": res.smoothed_error_N}
         nees = res.nees_smoothed
-        rmse = {k: float(np.sqrt(np.mean(np.square(v)))) for k, v in err.items()}
+        rmse = res.rmse_kN()
         assert rmse["smoothed"] < rmse["step"], rmse
         assert rmse["smoothed"] <= rmse["filtered"], rmse
         # Averaged over all steps and runs: chi2(n_seq * n_steps) / (n_seq * n_steps).

@@ -13,7 +13,6 @@ from ..exceptions import BoltTensionError
 
 T = TypeVar("T")
 
-EXIT_OK = 0
 EXIT_FAILURE = 1
 EXIT_USAGE = 2
 
