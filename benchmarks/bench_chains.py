@@ -1,13 +1,15 @@
 """Benchmark: the whole Table 1 of paper Section 5 (target <= 30 s on the project machine).
 
 Times Table 1 (Fig. 7 preset, 1-4 chains) with and without the linearised control run, and
-the Fig. 8 (Eq. 30) table. Run: ``.venv/bin/python benchmarks/bench_chains.py``.
+the Fig. 8 (Eq. 30) table; then the small-amplitude limit of k3 (normal form) and its check
+against the simulated first-mode backbone. Run: ``.venv/bin/python benchmarks/bench_chains.py``.
 """
 
 from __future__ import annotations
 
 import time
 
+from estimator.chain_backbone import backbone_k3, small_amplitude_table
 from estimator.chains import chain_table
 
 
@@ -26,6 +28,22 @@ def main() -> dict:
         print(f"{label}: {results[f'{label}_seconds']:.2f} s")
     print(f"Table 1: {results['table1_seconds']:.2f} s, with control "
           f"{results['table1_control_seconds']:.2f} s (target <= 30 s)")
+
+    start = time.perf_counter()
+    limits = small_amplitude_table((1, 2, 3, 4))
+    results["small_amplitude_seconds"] = time.perf_counter() - start
+    start = time.perf_counter()
+    simulated = [backbone_k3(lim.n_chains) for lim in limits]
+    results["backbone_check_seconds"] = time.perf_counter() - start
+    errors = [abs(s / lim.k3 - 1.0) for s, lim in zip(simulated, limits, strict=True)]
+    results["small_amplitude_k3"] = [lim.k3 for lim in limits]
+    results["backbone_max_relative_error"] = max(errors)
+    print("small-amplitude limit k3 (N/m^3), 1-4 chains: "
+          + ", ".join(f"{lim.k3:.3g}" for lim in limits)
+          + f"  ({results['small_amplitude_seconds'] * 1e3:.1f} ms); simulated backbone "
+          + ", ".join(f"{v:.3g}" for v in simulated)
+          + f", max relative difference {max(errors):.1e} "
+          + f"({results['backbone_check_seconds']:.1f} s)")
     return results
 
 

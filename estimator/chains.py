@@ -32,50 +32,88 @@ Modelling choices the paper leaves open (each documented where it is made):
   allows "any mass"); the record is extended oddly through t = 0 (smooth, no kink), the band
   ``[ω1/2, (ω1+ω2)/2]`` has raised-cosine flanks, and the first 3 periods and the tapered end
   are left out of the fit (:func:`correction_force`). Effect, measured at the default k, one
-  chain: k̄ = 0 gives k3 = 0.0017 N/m³ against 110 N/m³ with k̄ = 1000 (1.5e-5 of it);
-  the linearised control run (below) gives |k3| <= 0.0023 N/m³ for 1-4 chains (< 1e-4 of
-  the system's k3). Observing/striking mass 1 with this pipeline still gives erratic k3
+  chain: k̄ = 0 gives k3 = 0.0029 N/m³ against 141 N/m³ with k̄ = 1000 (2e-5 of it);
+  the linearised control run (below) gives |k3| <= 0.0028 N/m³ for 1-4 chains (< 1e-4 of
+  the system's k3). Observing/striking mass 1 with the plain fit still gives erratic k3
   (e.g. 819, 490, 138, 592 N/m³ for 1-4 chains at k = 1000 N/m).
+* **Least-squares fit (the second method fix).** F_cor(t) is band-limited, so it cannot
+  hold the 3ω part of x³; regressing it on the cube of the band-limited x (the *plain* fit,
+  ``fit_method="plain"``) attenuates k3: on a Duffing oscillator of known k3 = 100 N/m³ the
+  plain fit returns 69.6-69.8 N/m³ at amplitudes of 0.2-1.7 m. The default *consistent*
+  fit (:func:`fit_correction_force`) passes x² and x³ through the same band filter as the
+  force, so that both sides of ``F_cor = k1 x + k3 x³`` are band-limited alike, and adds a
+  nuisance ``c_cor ẋ``: the first mode's damping differs from the reduced model's c and the
+  mismatch is in F̄cor. It returns 100.6-101.9 N/m³ on that oscillator, -49 for k3 = -50,
+  and the effective ``k3 - 10 k2²/(9 k)`` within 3 % when a quadratic term is added (all
+  tested). Its k3 are 1.2-1.6x the plain ones for the chains. k2 of Eq. (30) comes only from
+  the part of x² the band passes, which exists only when 2 ω1 lies inside it
+  (:func:`quadratic_in_band_fraction`); otherwise k2 is reported as NaN (null in JSON) and
+  the fit's k1, k3 are kept. At the default k that is every chain count.
 * **Linear control.** ``chain_table(control=True)`` (the CLI default) also runs the system
   linearised at its static equilibrium (exact state-transition stepping) through the
   identical pipeline and reports its k3 next to the real one; it is ~0, so the reported k3
   is the system's nonlinearity, not the method's. We report it, we do not subtract it.
-* **Coupling stiffness k.** Not given by the paper. Default ``k = 2500 N/m`` (2.5 k_c). With
+* **Coupling stiffness k.** Not given by the paper. Default ``k = 2500 N/m`` (2.5 k_c), the
+  middle of the interval where the strict fall holds for both captions and both fits. With
   the first-mode mass observed, the first mode only feels k̄ through the base masses, so k
   must be comparable to k_c: for k <= 300 N/m the first mode is linear to the method's
-  resolution (|k3| < 0.1 N/m³ with or without k̄). Sweep (:func:`coupling_sweep`,
-  ``SWEEP_COUPLINGS_N_PER_M``; raw |k3| of Eq. (29) for 1, 2, 3, 4 chains):
+  resolution (|k3| < 0.1 N/m³ with or without k̄). Sweep at the captions' impulses
+  (:func:`coupling_sweep`, ``SWEEP_COUPLINGS_N_PER_M``, ``bolt-model chains --sweep``; raw
+  |k3| of Eq. (29) for 1, 2, 3, 4 chains; "yes" = strictly falling for Eq. (29) and
+  Eq. (30), "29" = Eq. (29) only):
 
-  ======  =================================  =================================
-  k N/m   Fig. 7 preset                      Fig. 8 preset
-  ======  =================================  =================================
-  500     0.60, 1.54, 0.74, 0.62     no      0.58, 1.63, 0.87, 0.71     no
-  1000    6.78, 7.33, 10.9, 4.33     no      6.75, 7.62, 11.1, 5.93     no
-  1500    18.6, 18.5, 13.0, 14.4     no      19.1, 19.3, 15.2, 15.7     no
-  2000    33.2, 30.1, 25.7, 16.9     yes     34.5, 30.7, 26.6, 18.0     yes
-  2500    110, 72.6, 37.4, 24.7      yes     111, 79.3, 42.5, 23.6      yes
-  3000    149, 98.0, 96.8, 30.3      yes     154, 105, 110, 34.5        no
-  4000    137, 109, 117, 84.3        no      143, 114, 124, 91.5        no
-  5000    144, 126, 111, 84.8        yes     148, 131, 122, 94.1        yes
-  7000    149, 136, 129, 81.5        yes     153, 141, 138, 92.0        yes
-  10000   171, 161, 136, 116         yes*    175, 165, 140, 132         yes*
-  ======  =================================  =================================
+  ======  ===============================  ===============================
+  k N/m   Fig. 7 preset                    Fig. 8 preset
+  ======  ===============================  ===============================
+  1000    10.8, 11.1, 15.6, 5.90    no     10.7, 11.5, 16.9, 8.11    no
+  1500    26.9, 26.7, 20.0, 21.5    no     27.7, 27.9, 22.9, 23.5    no
+  2000    50.1, 43.2, 35.5, 24.5    yes    52.0, 44.0, 36.7, 26.1    yes
+  2250    83.4, 57.7, 33.1, 24.9    yes    86.7, 58.9, 38.4, 26.6    yes
+  2500    141, 88.6, 50.7, 33.0     yes    142, 95.9, 57.3, 33.4     yes
+  2750    271, 113, 67.1, 47.6      yes    279, 117, 74.0, 50.9      yes
+  3000    210, 129, 126, 39.7       yes    218, 139, 145, 45.4       no
+  3500    196, 160, 163, 84.7       no     200, 160, 181, 111        no
+  4000    199, 148, 165, 114        no     209, 155, 178, 123        no
+  5000    210, 183, 157, 124        yes    217, 191, 174, 140        yes
+  6000    212, 194, 175, 126        yes    219, 202, 185, 135        yes
+  7000    218, 195, 191, 112        yes    224, 201, 203, 128        30
+  10000   244, 236, 197, 156        29     248, 240, 210, 180        29
+  ======  ===============================  ===============================
 
-  "yes" = strictly falling for Eq. (29) and Eq. (30); * Eq. (30) not monotone at 10000.
-  So the strict trend holds for both captions at k = 2000, 2500, 5000, 7000 N/m only; the
-  weaker statement |k3(4 chains)| < |k3(1 chain)| holds for every k >= 1500 N/m; for
-  k <= 1000 N/m it fails. The fall is steepest at 2500 N/m (4.5x), hence the default. It is
-  nowhere as steep as the paper's (30x, 0.0158 -> 0.0005).
+  So the strict trend holds on the interval k = 2000-2750 N/m for both captions and both
+  fits (2000-3000 N/m for Fig. 7), and again at 5000-6000 N/m; where it fails (k <= 1500
+  and 3500-4000 N/m) one or two chain counts break it, by 1-47 %, and the weaker statement
+  |k3(4 chains)| < |k3(1 chain)| holds at every k >= 1000 N/m. The fall is 4.3x at the
+  default k, nowhere as steep as the paper's 30x (0.0158 -> 0.0005).
+* **Amplitude.** The captions' impulses, read as momentum f0 on a 1 kg mass (50-200 m/s),
+  drive mass 3 through 1-2 m, beyond the base masses' static deflections (0.1-0.7 m): the
+  table above measures a strongly nonlinear response. The paper's conclusion is about small
+  amplitudes; :mod:`estimator.chain_backbone` gives that limit exactly (k3 = 85.3, 31.8,
+  -18.6, -39.2 N/m³ at the default k, Fig. 7 preset: preload-induced softening of the highly
+  loaded chains cancels chain 1's hardening, so k3 changes sign and |k3| is smallest at 3
+  chains). This pipeline reaches that limit when only the first mode rings
+  (``first_mode_velocity=3``, amplitudes 0.05-0.11 m: 88.6, 37.3, -18.7, -38.6 N/m³,
+  tested). Scaling the impulses down instead (``impulse_scale``, ``--impulse-scale``) does
+  not: the impact also rings every higher mode, which modulates the first mode through the
+  same nonlinear terms, so the fitted k3 is not the first mode's own (scale 0.1, amplitudes
+  ~0.12 m: 122, 75.5, 11.3, -14.4 N/m³); below A ~ 0.01 m the method's linear floor adds
+  to that (the control run's k3 grows as 1/A²).
 * **Normalisation / Table 1's digits.** The paper does not say how F_cor and x were scaled,
   and its k is unknown, so Table 1's digits (|k1| = 0.0649 ... 0.0460, |k3| = 0.0158 ...
   0.0005) are *not* matched. We report raw SI coefficients and ``k1/k_c``, ``k2 A/k_c``,
   ``k3 A²/k_c`` (A = peak envelope of the band-limited displacement): at the default k,
-  |k1/k_c| = 0.707, 0.674, 0.637, 0.610 (paper 0.065 ... 0.046) and k3 A²/k_c = 0.161,
-  0.120, 0.087, 0.083 (paper 0.0158 ... 0.0005). Same sign of k1 (< 0, softer than k_c) and
+  |k1/k_c| = 0.718, 0.680, 0.648, 0.619 (paper 0.065 ... 0.046) and k3 A²/k_c = 0.206,
+  0.147, 0.119, 0.111 (paper 0.0158 ... 0.0005). Same sign of k1 (< 0, softer than k_c) and
   same direction of both trends; magnitudes differ by 10-100x.
 * **Fig. 7a.** The spectrum of mass 3 does *not* reduce to a single peak for 4 chains in our
   model (the paper's Fig. 7a claim): the impulses of the captions give mass 3 amplitudes of
-  ~1-2 m, far beyond the static base deflections (0.1-0.5 m), and many combination peaks.
+  ~1-2 m, far beyond the static base deflections (0.1-0.7 m), and many combination peaks.
+  At small impulses the spectrum approaches the linear one, which still has a peak for
+  each of the up to 3n modes the struck mass excites; a single component is only what the
+  first-mode band of Eq. (28) keeps. Measured (``ChainFit.first_mode_share``, the share of
+  mass 3's spectral energy inside that band): 0.90, 0.79, 0.65, 0.61 for 1-4 chains at the
+  captions' impulses, 0.97, 0.91, 0.75, 0.59 at 1 % of them: the response spreads over more
+  modes as chains are added, the opposite of the paper's reading of Fig. 7a.
 * **Record and digits.** 60 s sampled every 0.01 s, the last 10 % tapered. Reported digits:
   3 significant for k1, k3 of both fits (``REPORTED_DIGITS``), 1 for the near-zero k2 of
   Eq. (30) (``REPORTED_K2_DIGITS``); halving the integrator tolerances or the sampling
@@ -97,6 +135,7 @@ import numpy as np
 from .exceptions import ModelError
 from .validation import (
     as_finite_array,
+    as_float,
     as_nonnegative,
     as_positive,
     as_positive_int,
@@ -113,6 +152,11 @@ __all__ = [
     "REPORTED_K2_DIGITS",
     "SWEEP_COUPLINGS_N_PER_M",
     "CorrectionForce",
+    "DEFAULT_FIT_METHOD",
+    "FIT_METHODS",
+    "fit_correction_force",
+    "quadratic_in_band_fraction",
+    "K2_MIN_IN_BAND_FRACTION",
     "band_window",
     "first_mode_mass",
     "first_mode_band",
@@ -162,9 +206,17 @@ REPORTED_DIGITS = 3
 #: Significant digits of the small k2 of Eq. (30): its second digit moves when the sampling
 #: interval is halved (2.45 -> 2.44 N/m² for one chain; k2 A/k_c ~ 0.003 is near zero).
 REPORTED_K2_DIGITS = 1
+#: Fits of F_cor(x) (:func:`fit_correction_force`): "consistent" passes x², x³ through the
+#: band filter of the force and adds a damping nuisance c_cor ẋ (default); "plain" regresses
+#: on the powers of the band-limited x (attenuates k3 by ~30 % on a Duffing oscillator).
+FIT_METHODS = ("consistent", "plain")
+DEFAULT_FIT_METHOD = "consistent"
+#: Below this in-band share of x² (:func:`quadratic_in_band_fraction`) k2 of Eq. (30) is
+#: not identifiable from the first-mode band and is reported as NaN (consistent fit).
+K2_MIN_IN_BAND_FRACTION = 0.1
 #: Couplings (N/m) of the documented sweep (module docstring, benchmark).
-SWEEP_COUPLINGS_N_PER_M = (500.0, 1000.0, 1500.0, 2000.0, 2500.0, 3000.0, 4000.0, 5000.0,
-                           7000.0, 10000.0)
+SWEEP_COUPLINGS_N_PER_M = (1000.0, 1500.0, 2000.0, 2250.0, 2500.0, 2750.0, 3000.0, 3500.0,
+                           4000.0, 5000.0, 6000.0, 7000.0, 10000.0)
 
 # Preloads and impulses of the captions of Figs. 7 and 8 (N=1..4 chains).
 _PRESETS = {
@@ -238,6 +290,16 @@ class ChainParameters:
         if name not in _PRESETS:
             raise ModelError(f"preset must be one of {sorted(_PRESETS)}, got {name!r}")
         return cls(**{**_PRESETS[name], **overrides})
+
+    def with_impulse_scale(self, scale: float) -> ChainParameters:
+        """Copy with every impulse f0 multiplied by ``scale`` (dimensionless, > 0).
+
+        Scale 0.1 turns the captions' 50-200 N s into 5-20 N s: mass-3 amplitudes of about
+        0.1 m instead of 1-2 m (module docstring, "Amplitude").
+        """
+        factor = as_positive(scale, "impulse_scale", error=ModelError)
+        return dataclasses.replace(
+            self, impulses_N_s=tuple(factor * f0 for f0 in self.impulses_N_s))
 
     def impulse_for(self, n_chains: int) -> float:
         """Impulse f0 (N s) for ``n_chains`` chains."""
@@ -322,9 +384,13 @@ class ChainFit:
     fields are the dimensionless fit of ``F_cor/(k_c A)`` against ``x/A``:
     ``k1/k_c``, ``k2 A/k_c``, ``k3 A²/k_c`` with ``A = amplitude_m`` (peak envelope of the
     band-limited displacement, m). ``observed_mass``/``impact_mass`` are 0-based indices;
-    ``linearised`` marks a fit of the linearised control system; ``k3_eq29_control`` and
+    ``linearised`` marks a fit of the linearised control system; ``fit_method`` is
+    "consistent" or "plain" (:func:`fit_correction_force`), ``damping_correction_N_s_per_m``
+    the c_cor of the consistent Eq. (29) fit (N s/m; NaN for plain); ``correction_force_N``
+    holds the band-limited F_cor minus that c_cor ẋ; ``k3_eq29_control`` and
     ``k3_eq30_control`` (N/m³) are the k3 of that control run through the identical pipeline
-    (NaN unless computed, see :func:`chain_table`).
+    (NaN unless computed, see :func:`chain_table`); ``first_mode_share`` is the share of the
+    observed mass's spectral energy inside the first-mode band (dimensionless, Fig. 7a).
     """
 
     n_chains: int
@@ -342,6 +408,8 @@ class ChainFit:
     observed_mass: int = 2
     impact_mass: int = DEFAULT_IMPACT_MASS
     linearised: bool = False
+    fit_method: str = DEFAULT_FIT_METHOD
+    damping_correction_N_s_per_m: float = math.nan
     k3_eq29_control: float = math.nan
     k3_eq30_control: float = math.nan
     x_m: np.ndarray = field(repr=False, compare=False, default_factory=lambda: np.zeros(0))
@@ -352,6 +420,7 @@ class ChainFit:
     spectrum_m: np.ndarray = field(repr=False, compare=False,
                                    default_factory=lambda: np.zeros(0))
     highest_mode_rad_s: float = math.nan
+    first_mode_share: float = math.nan
 
     def _scale(self, power: int) -> float:
         kc = self.contact_stiffness_N_per_m
@@ -387,15 +456,20 @@ class ChainFit:
         return {
             "chains": self.n_chains,
             "eq29": {"k1": self.k1_eq29, "k3": self.k3_eq29},
-            "eq30": {"k1": self.k1_eq30, "k2": self.k2_eq30, "k3": self.k3_eq30},
+            "eq30": {"k1": self.k1_eq30, "k2": _json_float(self.k2_eq30),
+                     "k3": self.k3_eq30},
             "eq29_normalised": {"k1": self.k1_eq29_norm, "k3": self.k3_eq29_norm},
-            "eq30_normalised": {"k1": self.k1_eq30_norm, "k2": self.k2_eq30_norm,
+            "eq30_normalised": {"k1": self.k1_eq30_norm,
+                                "k2": _json_float(self.k2_eq30_norm),
                                 "k3": self.k3_eq30_norm},
             "amplitude_m": self.amplitude_m,
             "first_mode_rad_s": self.first_mode_rad_s,
             "band_rad_s": list(self.band_rad_s),
             "observed_mass": self.observed_mass + 1,
             "impact_mass": self.impact_mass + 1,
+            "fit_method": self.fit_method,
+            "damping_correction_N_s_per_m": _json_float(self.damping_correction_N_s_per_m),
+            "first_mode_share": _json_float(self.first_mode_share),
             "control_k3": {"eq29": _json_float(self.k3_eq29_control),
                            "eq30": _json_float(self.k3_eq30_control)},
         }
@@ -437,6 +511,7 @@ class ChainTable:
                 "k1_eq30_norm": f.k1_eq30_norm, "k2_eq30_norm": f.k2_eq30_norm,
                 "k3_eq30_norm": f.k3_eq30_norm,
                 "amplitude_m": f.amplitude_m, "first_mode_rad_s": f.first_mode_rad_s,
+                "first_mode_share": f.first_mode_share,
                 "k3_eq29_control": f.k3_eq29_control, "k3_eq30_control": f.k3_eq30_control,
             })
         return pd.DataFrame(rows).set_index("chains")
@@ -635,7 +710,7 @@ def simulate_chain(n_chains: int, parameters: ChainParameters | None = None, *,
                    duration_s: float = DEFAULT_DURATION_S,
                    sample_interval_s: float = DEFAULT_SAMPLE_INTERVAL_S,
                    impact_mass: int = DEFAULT_IMPACT_MASS, impulse_N_s: float | None = None,
-                   linearised: bool = False,
+                   first_mode_velocity: float | None = None, linearised: bool = False,
                    rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL) -> ChainResponse:
     """Integrate Eq. (24) from the preloaded equilibrium after the impulse f0 δ(t).
 
@@ -658,6 +733,11 @@ def simulate_chain(n_chains: int, parameters: ChainParameters | None = None, *,
         0 = mass 1 (Eq. (26)).
     impulse_N_s : float, optional
         f0 (N s); default ``parameters.impulse_for(n_chains)``.
+    first_mode_velocity : float, optional
+        Instead of the impulse, start with the velocities ``b Φ_1`` of the first linearised
+        mode (mass-normalised, so b is a modal velocity in m kg^1/2 / s): only the first mode
+        rings, the reference case for the small-amplitude limit
+        (:mod:`estimator.chain_backbone`). ``impact_mass``/``impulse_N_s`` are then unused.
     linearised : bool
         Integrate the system linearised about the static equilibrium instead (cubic springs
         replaced by their tangent ``3 k̄ x_s²``): the linear control run whose k3 measures
@@ -707,7 +787,12 @@ def simulate_chain(n_chains: int, parameters: ChainParameters | None = None, *,
         return np.concatenate((v, (load - stiffness @ x - cubic * x**3 - damping * v) / m))
 
     y0 = np.concatenate((x_static, np.zeros(n)))
-    y0[n + impact_mass] = f0 / m
+    if first_mode_velocity is None:
+        y0[n + impact_mass] = f0 / m
+    else:
+        b = as_float(first_mode_velocity, "first_mode_velocity", error=ModelError)
+        y0[n:] = b * linear_modes(system, x_static)[1][:, 0]
+        f0 = 0.0
     # N samples spanning N dt = duration_s exactly, so that halving dt keeps the FFT bins.
     n_samples = int(round(duration / dt))
     time = np.arange(n_samples) * dt
@@ -842,7 +927,10 @@ class CorrectionForce:
 
     ``time_s`` (s), ``x_m`` (m, about equilibrium), ``force_N`` (N) and ``envelope_m`` (m,
     modulus of the analytic band-limited displacement) are restricted to the samples used
-    by the fits; ``band_rad_s`` and ``first_mode_rad_s`` are in rad/s.
+    by the fits; ``band_rad_s`` and ``first_mode_rad_s`` are in rad/s. The band-filtered
+    regressors of the consistent fit (:func:`fit_correction`) are ``velocity_m_s`` (ẋ of the
+    band-limited x, m/s), ``square_m2`` and ``cube_m3`` (the band-limited x squared and
+    cubed, then passed through the same band filter as the force; m², m³).
     """
 
     time_s: np.ndarray
@@ -852,6 +940,9 @@ class CorrectionForce:
     band_rad_s: tuple[float, float]
     first_mode_rad_s: float
     mass_index: int
+    velocity_m_s: np.ndarray
+    square_m2: np.ndarray
+    cube_m3: np.ndarray
 
     @property
     def amplitude_m(self) -> float:
@@ -884,6 +975,9 @@ def correction_force(response: ChainResponse, parameters: ChainParameters | None
     3. The analytic (one-sided) inverse FFT gives x, F_cor and the envelope |x + i H x|.
     4. The first ``skip_periods`` periods 2π/ω1 and the tapered end are dropped from the
        fit window (filter transients).
+    5. The regressors of the consistent fit are formed over the whole extended record:
+       ẋ, and x² and x³ of the band-limited x passed through the same band
+       (:func:`fit_correction_force`).
 
     Parameters
     ----------
@@ -930,23 +1024,40 @@ def correction_force(response: ChainResponse, parameters: ChainParameters | None
                          "use a longer duration_s or a wider band")
     m, c, kc = p.mass_kg, p.damping_N_s_per_m, p.contact_stiffness_N_per_m
     f_hat = -(-m * omega**2 + kc + 1j * omega * c) * x_hat      # Eq. (28) with c
-    # One-sided spectrum times 2: the real part is the band-limited signal, the modulus its
-    # envelope (analytic signal).
-    x_analytic = 2.0 * np.fft.ifft(gain * x_hat)[:n]
-    f_band = (2.0 * np.fft.ifft(gain * f_hat)[:n]).real
+
+    def band(spectrum):
+        # One-sided spectrum times 2: the real part is the band-limited signal, the modulus
+        # its envelope (analytic signal). Over the whole extended period.
+        return 2.0 * np.fft.ifft(gain * spectrum)
+
+    x_analytic = band(x_hat)
+    x_band = x_analytic.real
     time = response.time_s
     keep = (time >= skip * 2.0 * np.pi / w1) & (time <= (1.0 - taper_fraction) * time[-1])
     if np.count_nonzero(keep) < 8:
         raise ModelError("skip_periods/taper_fraction leave no samples to fit; use a longer "
                          "duration_s")
-    return CorrectionForce(time_s=time[keep], x_m=x_analytic.real[keep],
-                           force_N=f_band[keep], envelope_m=np.abs(x_analytic[keep]),
-                           band_rad_s=(float(low), float(high)), first_mode_rad_s=w1,
-                           mass_index=int(mass_index))
+    window = np.flatnonzero(keep)
+    return CorrectionForce(
+        time_s=time[window], x_m=x_band[window], force_N=band(f_hat).real[window],
+        envelope_m=np.abs(x_analytic[window]), band_rad_s=(float(low), float(high)),
+        first_mode_rad_s=w1, mass_index=int(mass_index),
+        velocity_m_s=band(1j * omega * x_hat).real[window],
+        square_m2=band(np.fft.fft(x_band**2)).real[window],
+        cube_m3=band(np.fft.fft(x_band**3)).real[window])
 
 
-def fit_correction(x_m, force_N, equation: int = 29) -> tuple[np.ndarray, float]:
+def fit_correction(x_m, force_N, equation: int = 29, *, square_m2=None, cube_m3=None,
+                   velocity_m_s=None) -> tuple[np.ndarray, float]:
     """Least-squares fit of Eq. (29) ``k1 x + k3 x³`` or Eq. (30) ``k1 x + k2 x² + k3 x³``.
+
+    By default the regressors are the powers of ``x_m`` itself (the *plain* fit). The
+    *consistent* fit of band-limited data (the default of :func:`analyse_chain`) passes the
+    powers through the same band filter as the force (``square_m2``, ``cube_m3`` from
+    :class:`CorrectionForce`): the band-limited force cannot contain the 3ω part of x³, so
+    regressing it on the plain x³ attenuates k3 (by 30 % on a Duffing oscillator of known
+    k3, tested). ``velocity_m_s`` adds a nuisance term ``c_cor ẋ``: the first mode's own
+    damping differs from the reduced model's c, and that mismatch is in F̄cor of Eq. (28).
 
     Parameters
     ----------
@@ -956,11 +1067,16 @@ def fit_correction(x_m, force_N, equation: int = 29) -> tuple[np.ndarray, float]
         Correction-force samples (N), same length.
     equation : {29, 30}
         Which model.
+    square_m2, cube_m3 : array_like, optional
+        Regressors used in place of x² (m²) and x³ (m³); same length.
+    velocity_m_s : array_like, optional
+        Velocity samples (m/s) for the nuisance damping term; same length.
 
     Returns
     -------
     coefficients : ndarray
-        ``[k1, k3]`` (N/m, N/m³) for Eq. (29), ``[k1, k2, k3]`` (N/m, N/m², N/m³) for (30).
+        ``[k1, k3]`` (N/m, N/m³) for Eq. (29), ``[k1, k2, k3]`` (N/m, N/m², N/m³) for (30),
+        followed by ``c_cor`` (N s/m) when ``velocity_m_s`` is given.
     rms_residual_N : float
         Root-mean-square fit residual (N).
     """
@@ -971,12 +1087,61 @@ def fit_correction(x_m, force_N, equation: int = 29) -> tuple[np.ndarray, float]
     powers = {29: (1, 3), 30: (1, 2, 3)}.get(equation)
     if powers is None:
         raise ModelError(f"equation must be 29 or 30, got {equation!r}")
-    scale = float(np.max(np.abs(x))) or 1.0
-    # Fit in x/scale for conditioning, then undo the scaling.
-    design = np.column_stack([(x / scale) ** q for q in powers])
+    given = {2: square_m2, 3: cube_m3}
+    columns = []
+    for q in powers:
+        column = x**q if q == 1 or given[q] is None else \
+            as_finite_array(given[q], "square_m2" if q == 2 else "cube_m3",
+                            error=ModelError).ravel()
+        columns.append(column)
+    if velocity_m_s is not None:
+        columns.append(as_finite_array(velocity_m_s, "velocity_m_s", error=ModelError).ravel())
+    if any(c.size != x.size for c in columns):
+        raise ModelError("regressors must have the same length as x_m")
+    # Fit in scaled columns for conditioning, then undo the scaling.
+    scales = np.array([float(np.max(np.abs(c))) or 1.0 for c in columns])
+    design = np.column_stack(columns) / scales
     coef, *_ = np.linalg.lstsq(design, f, rcond=None)
     rms = float(np.sqrt(np.mean((design @ coef - f) ** 2)))
-    return coef / np.array([scale**q for q in powers]), rms
+    return coef / scales, rms
+
+
+def fit_correction_force(cf: CorrectionForce, equation: int = 29,
+                         method: str = DEFAULT_FIT_METHOD) -> tuple[np.ndarray, float, float]:
+    """Fit Eq. (29) or (30) to a :class:`CorrectionForce` by ``method`` (:data:`FIT_METHODS`).
+
+    Returns
+    -------
+    coefficients : ndarray
+        ``[k1, k3]`` or ``[k1, k2, k3]`` (N/m, N/m², N/m³).
+    damping_correction_N_s_per_m : float
+        c_cor of the nuisance term (N s/m); NaN for the plain fit.
+    rms_residual_N : float
+        Root-mean-square residual (N).
+    """
+    if method == "plain":
+        coef, rms = fit_correction(cf.x_m, cf.force_N, equation)
+        return coef, math.nan, rms
+    if method != "consistent":
+        raise ModelError(f"fit_method must be one of {FIT_METHODS}, got {method!r}")
+    coef, rms = fit_correction(cf.x_m, cf.force_N, equation, square_m2=cf.square_m2,
+                               cube_m3=cf.cube_m3, velocity_m_s=cf.velocity_m_s)
+    coef, damping = coef[:-1].copy(), float(coef[-1])
+    if equation == 30 and quadratic_in_band_fraction(cf) < K2_MIN_IN_BAND_FRACTION:
+        # x² lives at 0 and 2 ω1: with 2 ω1 outside the band, nothing in the band-limited
+        # force can tell k2 (the fit's k2 is then noise of either sign, 1e2-1e4 N/m²).
+        coef[1] = math.nan
+    return coef, damping, rms
+
+
+def quadratic_in_band_fraction(cf: CorrectionForce) -> float:
+    """Share of x² (its standard deviation) that the first-mode band passes (dimensionless).
+
+    About 0.4-0.55 when 2 ω1 lies inside the band, below 0.04 when it does not; k2 of
+    Eq. (30) is reported only above :data:`K2_MIN_IN_BAND_FRACTION`.
+    """
+    spread = float(np.std(cf.x_m**2))
+    return float(np.std(cf.square_m2)) / spread if spread > 0 else 0.0
 
 
 def analyse_chain(n_chains: int, parameters: ChainParameters | None = None, *,
@@ -987,21 +1152,26 @@ def analyse_chain(n_chains: int, parameters: ChainParameters | None = None, *,
                   taper_fraction: float = DEFAULT_TAPER_FRACTION,
                   edge_fraction: float = DEFAULT_EDGE_FRACTION,
                   skip_periods: float = DEFAULT_SKIP_PERIODS,
-                  linearised: bool = False,
+                  linearised: bool = False, first_mode_velocity: float | None = None,
+                  fit_method: str = DEFAULT_FIT_METHOD,
                   rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL) -> ChainFit:
     """Simulate Eq. (24) and fit Eqs. (29) and (30) for one chain count.
 
-    Parameters are those of :func:`simulate_chain` (``linearised`` included) and
-    :func:`correction_force` (``observed_mass`` is the latter's ``mass_index``; default the
-    mass with the largest first-mode share).
+    Parameters are those of :func:`simulate_chain` (``linearised`` and
+    ``first_mode_velocity`` included), :func:`correction_force` (``observed_mass`` is the
+    latter's ``mass_index``; default the mass with the largest first-mode share) and
+    :func:`fit_correction_force` (``fit_method``, "consistent" or "plain").
 
     Returns
     -------
     ChainFit
     """
     p = parameters if parameters is not None else ChainParameters()
+    if fit_method not in FIT_METHODS:
+        raise ModelError(f"fit_method must be one of {FIT_METHODS}, got {fit_method!r}")
     response = simulate_chain(n_chains, p, duration_s=duration_s,
                               sample_interval_s=sample_interval_s, impact_mass=impact_mass,
+                              first_mode_velocity=first_mode_velocity,
                               linearised=linearised, rtol=rtol, atol=atol)
     if observed_mass is not None and (
             isinstance(observed_mass, bool) or not isinstance(observed_mass, (int, np.integer))
@@ -1012,8 +1182,13 @@ def analyse_chain(n_chains: int, parameters: ChainParameters | None = None, *,
                           taper_fraction=taper_fraction, edge_fraction=edge_fraction,
                           skip_periods=skip_periods)
     omega, amplitude = response_spectrum(response, cf.mass_index)   # for Fig. 7a
-    (k1, k3), rms29 = fit_correction(cf.x_m, cf.force_N, 29)
-    (c1, c2, c3), rms30 = fit_correction(cf.x_m, cf.force_N, 30)
+    energy = amplitude[1:] ** 2
+    in_band = (omega[1:] >= cf.band_rad_s[0]) & (omega[1:] <= cf.band_rad_s[1])
+    share = float(energy[in_band].sum() / energy.sum()) if energy.sum() > 0 else math.nan
+    (k1, k3), damping29, rms29 = fit_correction_force(cf, 29, fit_method)
+    (c1, c2, c3), _, rms30 = fit_correction_force(cf, 30, fit_method)
+    # Points for Figs. 7b/8: the part of the band-limited F_cor that x explains.
+    force = cf.force_N if math.isnan(damping29) else cf.force_N - damping29 * cf.velocity_m_s
     return ChainFit(n_chains=response.system.n_chains, k1_eq29=float(k1), k3_eq29=float(k3),
                     k1_eq30=float(c1), k2_eq30=float(c2), k3_eq30=float(c3),
                     amplitude_m=cf.amplitude_m, first_mode_rad_s=cf.first_mode_rad_s,
@@ -1021,15 +1196,19 @@ def analyse_chain(n_chains: int, parameters: ChainParameters | None = None, *,
                     contact_stiffness_N_per_m=p.contact_stiffness_N_per_m,
                     rms_residual_eq29_N=rms29, rms_residual_eq30_N=rms30,
                     observed_mass=cf.mass_index, impact_mass=int(impact_mass),
-                    linearised=bool(linearised), x_m=cf.x_m, correction_force_N=cf.force_N,
+                    linearised=bool(linearised), fit_method=fit_method,
+                    damping_correction_N_s_per_m=damping29,
+                    x_m=cf.x_m, correction_force_N=force,
                     spectrum_rad_s=omega, spectrum_m=amplitude,
                     highest_mode_rad_s=float(
-                        linear_modes(response.system, response.equilibrium_m)[0][-1]))
+                        linear_modes(response.system, response.equilibrium_m)[0][-1]),
+                    first_mode_share=share)
 
 
 def chain_table(chains: Iterable[int] = (1, 2, 3, 4), k: float | None = None,
                 preset: str = "fig7", parameters: ChainParameters | None = None,
-                control: bool = False, **options) -> ChainTable:
+                control: bool = False, impulse_scale: float = 1.0,
+                **options) -> ChainTable:
     """Table 1 of the paper (Eq. (29)) with the Eq. (30) coefficients, per chain count.
 
     Parameters
@@ -1047,6 +1226,9 @@ def chain_table(chains: Iterable[int] = (1, 2, 3, 4), k: float | None = None,
         Also run the linearised control system (:func:`simulate_chain` ``linearised=True``)
         through the identical pipeline and store its k3 in ``k3_eq29_control`` /
         ``k3_eq30_control``. Doubles the run time.
+    impulse_scale : float
+        Factor on every impulse f0 (dimensionless, > 0;
+        :meth:`ChainParameters.with_impulse_scale`); 1 = the captions.
     **options
         Passed to :func:`analyse_chain` (``duration_s``, ``rtol``, ``impact_mass``, ...).
 
@@ -1058,7 +1240,7 @@ def chain_table(chains: Iterable[int] = (1, 2, 3, 4), k: float | None = None,
     -----
     Table 1's digits are not matched: the paper does not give k nor how F_cor and x were
     normalised. The raw coefficients here are SI; the ``*_norm`` ones are dimensionless. The
-    reproducible result is the trend, |k3| falling as chains are added (4.5x from 1 to 4
+    reproducible result is the trend, |k3| falling as chains are added (4.3x from 1 to 4
     chains at the default k, paper ~30x), and it holds only for some k (module docstring).
     """
     counts = tuple(chains)
@@ -1074,6 +1256,8 @@ def chain_table(chains: Iterable[int] = (1, 2, 3, 4), k: float | None = None,
         parameters = dataclasses.replace(
             parameters,
             coupling_stiffness_N_per_m=as_nonnegative(k, "k", error=ModelError))
+    if impulse_scale != 1.0:
+        parameters = parameters.with_impulse_scale(impulse_scale)
     limit = min(len(parameters.preloads_N), len(parameters.impulses_N_s))
     for n in counts:
         if n > limit:
@@ -1093,7 +1277,7 @@ def chain_table(chains: Iterable[int] = (1, 2, 3, 4), k: float | None = None,
 
 def coupling_sweep(k_values: Sequence[float] = SWEEP_COUPLINGS_N_PER_M,
                    chains: Iterable[int] = (1, 2, 3, 4), preset: str = "fig7",
-                   **options) -> CouplingSweep:
+                   iterate=None, **options) -> CouplingSweep:
     """Recompute the table for several coupling stiffnesses k (N/m).
 
     Parameters
@@ -1104,8 +1288,12 @@ def coupling_sweep(k_values: Sequence[float] = SWEEP_COUPLINGS_N_PER_M,
         Chain counts.
     preset : {"fig7", "fig8"}
         Caption parameters.
+    iterate : callable, optional
+        Wraps the k values while they are computed, e.g. the CLI's progress bar
+        (:func:`estimator.cli.common.progress`).
     **options
-        Passed to :func:`analyse_chain`.
+        Passed to :func:`chain_table` (``impulse_scale``, ``control``) and
+        :func:`analyse_chain`.
 
     Returns
     -------
@@ -1116,8 +1304,9 @@ def coupling_sweep(k_values: Sequence[float] = SWEEP_COUPLINGS_N_PER_M,
     if ks.size == 0:
         raise ModelError("k_values must not be empty")
     counts = tuple(chains)
-    tables = tuple(chain_table(counts, k=float(k), preset=preset, **options) for k in ks)
-    return CouplingSweep(coupling_N_per_m=ks, chains=counts, tables=tables)
+    tables = [chain_table(counts, k=float(k), preset=preset, **options)
+              for k in (iterate(list(ks)) if iterate is not None else ks)]
+    return CouplingSweep(coupling_N_per_m=ks, chains=counts, tables=tuple(tables))
 
 
 # ---------------------------------------------------------------------------------------
@@ -1162,7 +1351,8 @@ def write_chain_figures(out_dir, chains: Iterable[int] = (1, 2, 3, 4), k: float 
     top = 0.0
     for f in t7.fits:
         line, = ax.semilogy(f.spectrum_rad_s, f.spectrum_m,
-                            label=f"{f.n_chains} chain{'s' if f.n_chains > 1 else ''}")
+                            label=f"{f.n_chains} chain{'s' if f.n_chains > 1 else ''}: "
+                                  f"{100 * f.first_mode_share:.0f} % in first-mode band")
         ax.axvline(f.first_mode_rad_s, color=line.get_color(), ls=":", lw=0.8)
         top = max(top, f.highest_mode_rad_s)
     ax.set_xlim(0, 1.1 * top)
@@ -1187,14 +1377,22 @@ def write_chain_figures(out_dir, chains: Iterable[int] = (1, 2, 3, 4), k: float 
                 model = f.k1_eq29_norm * grid + f.k3_eq29_norm * grid**3
                 label = f"{f.n_chains}: k1={f.k1_eq29_norm:.4f}, k3={f.k3_eq29_norm:.4f}"
             else:
-                model = (f.k1_eq30_norm * grid + f.k2_eq30_norm * grid**2
+                k2 = f.k2_eq30_norm
+                k2_known = not math.isnan(k2)
+                model = (f.k1_eq30_norm * grid + (k2 if k2_known else 0.0) * grid**2
                          + f.k3_eq30_norm * grid**3)
-                label = (f"{f.n_chains}: k1={f.k1_eq30_norm:.4f}, k2={f.k2_eq30_norm:.4f}, "
+                k2_text = f"{k2:.4f}" if k2_known else "n/a"
+                label = (f"{f.n_chains}: k1={f.k1_eq30_norm:.4f}, k2={k2_text}, "
                          f"k3={f.k3_eq30_norm:.4f}")
             ax.plot(grid, model, color=line.get_color(), label=label)
         ax.set_xlabel(f"x / A (band-limited displacement of mass "
                       f"{table.fits[0].observed_mass + 1} over its peak envelope)")
         ax.set_ylabel("F_cor / (k_c A)")
+        if table.fits and table.fits[0].fit_method == "consistent":
+            # The curve is F_cor(x); the points are its band-limited image, which lacks
+            # the 3ω part of x³, so they bend less than the curve at the extremes.
+            ax.text(0.02, 0.02, "points: band-limited F_cor − c_cor ẋ; curves: fitted F_cor(x)",
+                    transform=ax.transAxes, fontsize=7)
         eq_text = "k1 x + k3 x³" if eq == 29 else "k1 x + k2 x² + k3 x³"
         fig_name = "Fig. 7b" if eq == 29 else "Fig. 8"
         ax.set_title(f"{fig_name}: F_cor = {eq_text}, Eq. ({eq}), {table.preset} parameters")

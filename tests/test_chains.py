@@ -13,6 +13,8 @@ from estimator.chains import (
     REPORTED_DIGITS,
     REPORTED_K2_DIGITS,
     ChainParameters,
+    ChainResponse,
+    ChainSystem,
     ChainTable,
     analyse_chain,
     band_window,
@@ -25,8 +27,10 @@ from estimator.chains import (
     equation_24_residual,
     first_mode_mass,
     fit_correction,
+    fit_correction_force,
     linear_modes,
     mechanical_energy,
+    quadratic_in_band_fraction,
     response_spectrum,
     simulate_chain,
     static_equilibrium,
@@ -41,6 +45,10 @@ LINEAR_K1_RTOL = 1e-3             # k1 = m ω1² - k_c for a linear single-mode 
 ENERGY_RISE_TOL = 1e-9            # allowed energy rise per sample, relative to E(0)
 ENERGY_CONSERVATION_TOL = 1e-7    # relative drift of E when c = 0
 SHORT_S = 20.0                    # short records for tests that do not need Table 1
+DUFFING_K_LIN = -700.0            # k1 of the Duffing ground truth (N/m)
+DUFFING_K3_RTOL = 0.03            # consistent fit of a known k3 (measured 0.6-2.6 %)
+DUFFING_K1_RTOL = 0.005
+DUFFING_EFFECTIVE_RTOL = 0.05     # quadratic + cubic oscillator (measured 3 %)
 
 
 def _digits(fit):
@@ -174,11 +182,85 @@ class TestFitCorrection:
         np.testing.assert_allclose(coef, [2.0, -5.0, 7.0], rtol=1e-10)
         assert rms < 1e-10
 
+    def test_given_regressors_and_damping_term(self):
+        t = np.linspace(0.0, 10.0, 501)
+        x, cube, square, v = np.sin(t), 0.3 * np.sin(1.1 * t), np.cos(0.7 * t), np.cos(t)
+        force = -700.0 * x + 120.0 * cube + 9.0 * square + 0.25 * v
+        coef, rms = fit_correction(x, force, 29, cube_m3=cube, velocity_m_s=v,
+                                   square_m2=square)
+        assert rms > 1.0  # the square is not in the Eq. (29) model
+        coef, rms = fit_correction(x, force, 30, square_m2=square, cube_m3=cube,
+                                   velocity_m_s=v)
+        np.testing.assert_allclose(coef, [-700.0, 9.0, 120.0, 0.25], rtol=1e-10)
+        assert rms < 1e-9
+
     def test_bad_arguments(self):
         with pytest.raises(ModelError, match="equation"):
             fit_correction(np.ones(5), np.ones(5), 31)
         with pytest.raises(ModelError, match="x_m"):
             fit_correction([np.nan] * 5, np.ones(5))
+        with pytest.raises(ModelError, match="same length"):
+            fit_correction(np.ones(5), np.ones(5), cube_m3=np.ones(4))
+        with pytest.raises(ModelError, match="velocity_m_s"):
+            fit_correction(np.ones(5), np.ones(5), velocity_m_s=[np.inf] * 5)
+
+
+def _duffing_response(k3_N_per_m3, velocity_m_s, k2_N_per_m2=0.0, duration_s=60.0):
+    """A one-mass Duffing oscillator m ẍ + c ẋ + (k_c + k_lin) x + k2 x² + k3 x³ = 0 with the
+    captions' m, c, k_c and k_lin = DUFFING_K_LIN (so k1 = k_lin), as a ChainResponse."""
+    from scipy.integrate import solve_ivp
+
+    m, c, kc = 1.0, 0.5, 1000.0
+
+    def rhs(_t, y):
+        x, v = y
+        return [v, -(c * v + (kc + DUFFING_K_LIN) * x + k2_N_per_m2 * x**2
+                     + k3_N_per_m3 * x**3) / m]
+
+    t = np.arange(int(round(duration_s / 0.01))) * 0.01
+    sol = solve_ivp(rhs, (0.0, t[-1]), [0.0, velocity_m_s], method="DOP853", t_eval=t,
+                    rtol=1e-11, atol=1e-13)
+    one = np.ones((1, 1))
+    system = ChainSystem(n_chains=1, mass=m * one, damping=c * one, contact=kc * one,
+                         coupling=DUFFING_K_LIN * one, cubic=np.zeros(1), load=np.zeros(1),
+                         base_index=np.array([0]), preload_index=np.array([0]))
+    return ChainResponse(system=system, time_s=t, displacement_m=sol.y[:1],
+                         velocity_m_s=sol.y[1:], equilibrium_m=np.zeros(1), impact_mass=0,
+                         impulse_N_s=velocity_m_s, n_rhs_evaluations=sol.nfev)
+
+
+class TestDuffingGroundTruth:
+    """The Eq. (28)-(29) pipeline on a single oscillator whose F_cor(x) is known exactly."""
+
+    @pytest.mark.parametrize("k3, v0", [(100.0, 20.0), (100.0, 5.0), (-50.0, 5.0)])
+    def test_consistent_fit_recovers_k3(self, k3, v0):
+        cf = correction_force(_duffing_response(k3, v0), mass_index=0)
+        (k1, k3_fit), damping, _ = fit_correction_force(cf, 29, "consistent")
+        assert k3_fit == pytest.approx(k3, rel=DUFFING_K3_RTOL)
+        assert k1 == pytest.approx(DUFFING_K_LIN, rel=DUFFING_K1_RTOL)
+        assert abs(damping) < 0.05  # the oscillator's damping is the reduced model's c
+
+    def test_plain_fit_is_attenuated(self):
+        # Why "consistent" is the default: the plain regression on x³ loses ~30 % of k3.
+        cf = correction_force(_duffing_response(100.0, 20.0), mass_index=0)
+        (_, k3_plain), damping, _ = fit_correction_force(cf, 29, "plain")
+        assert 0.65 < k3_plain / 100.0 < 0.75 and np.isnan(damping)
+
+    def test_quadratic_term_gives_effective_cubic(self):
+        # Eq. (29) of a k2 + k3 oscillator measures k3 - 10 k2²/(9 k_lin') (Nayfeh & Mook),
+        # k_lin' = k_c + k_lin the linear stiffness: the small-amplitude limit.
+        k2, k3, v0 = 300.0, 100.0, 5.0
+        cf = correction_force(_duffing_response(k3, v0, k2_N_per_m2=k2), mass_index=0)
+        (_, k3_fit), _, _ = fit_correction_force(cf, 29, "consistent")
+        expected = k3 - 10.0 * k2**2 / (9.0 * (1000.0 + DUFFING_K_LIN))
+        assert k3_fit == pytest.approx(expected, rel=DUFFING_EFFECTIVE_RTOL)
+
+    def test_bad_method(self):
+        cf = correction_force(_duffing_response(100.0, 5.0, duration_s=10.0), mass_index=0)
+        with pytest.raises(ModelError, match="fit_method"):
+            fit_correction_force(cf, 29, "robust")
+        with pytest.raises(ModelError, match="fit_method"):
+            analyse_chain(1, fit_method="robust")
 
     def test_end_taper(self):
         w = end_taper(10, 0.2)
@@ -285,13 +367,40 @@ class TestChainTable:
         assert np.all(np.diff(k3_29) < 0), k3_29
         assert np.all(np.diff(k3_30) < 0), k3_30
         assert np.all(np.diff(np.abs([f.k3_eq29_norm for f in table])) < 0)
-        assert k3_29[0] / k3_29[-1] > 4.0  # ~4.5x at the default k (paper: ~30x)
+        assert k3_29[0] / k3_29[-1] > 4.0  # 4.3x at the default k (paper: ~30x)
 
     def test_control_run_has_no_cubic_term(self, table_fig7):
         # The linearised system through the identical pipeline: k3 ~ 0 next to the real one.
         for f in table_fig7:
             assert abs(f.k3_eq29_control) < CONTROL_K3_FRACTION * abs(f.k3_eq29)
             assert abs(f.k3_eq30_control) < CONTROL_K3_FRACTION * abs(f.k3_eq30)
+
+    def test_k2_only_where_the_band_holds_twice_omega1(self, table_fig7):
+        # Default k: 2 ω1 is outside the band for 3-4 chains, so k2 is not identifiable.
+        assert np.isnan(table_fig7.fits[3].k2_eq30)
+        assert table_fig7.to_dict()[3]["eq30"]["k2"] is None
+        fit = analyse_chain(1, ChainParameters(coupling_stiffness_N_per_m=5000.0),
+                            duration_s=30.0)
+        assert fit.first_mode_rad_s * 2 < fit.band_rad_s[1] and np.isfinite(fit.k2_eq30)
+
+    def test_quadratic_in_band_fraction(self):
+        r = simulate_chain(1, ChainParameters(coupling_stiffness_N_per_m=5000.0),
+                           duration_s=30.0)
+        inside = quadratic_in_band_fraction(correction_force(r))
+        r = simulate_chain(4, duration_s=30.0)
+        outside = quadratic_in_band_fraction(correction_force(r))
+        assert inside > 0.3 and outside < 0.01
+
+    def test_plain_method_selectable(self):
+        t = chain_table((1,), fit_method="plain", duration_s=SHORT_S)
+        f = t.fits[0]
+        assert f.fit_method == "plain" and np.isnan(f.damping_correction_N_s_per_m)
+        assert np.isfinite(f.k2_eq30)
+
+    def test_first_mode_share_falls_with_chains(self, table_fig7):
+        # Fig. 7a: the response of mass 3 spreads over more modes as chains are added.
+        share = [f.first_mode_share for f in table_fig7]
+        assert share == pytest.approx([0.897, 0.788, 0.650, 0.614], abs=0.005)
 
     def test_k1_negative_softer_than_contact(self, table_fig7):
         # Paper: k1 < 0, the chain as a whole is softer than k_c.
@@ -322,7 +431,10 @@ class TestChainTable:
 
 class TestCouplingSweep:
     def test_monotone_flags(self):
-        sweep = coupling_sweep((100.0,), chains=(1, 2), duration_s=30.0)
+        seen = []
+        sweep = coupling_sweep((100.0,), chains=(1, 2), duration_s=30.0,
+                               iterate=lambda ks: seen.extend(ks) or ks)
+        assert seen == [100.0]
         df = sweep.to_pandas()
         assert len(df) == 2
         expected = abs(df.k3_eq29.iloc[1]) < abs(df.k3_eq29.iloc[0])
@@ -351,6 +463,28 @@ class TestCli:
         for name in ("fig7a_spectra.png", "fig7b_eq29.png", "fig8_eq30.png"):
             assert (tmp_path / name).read_bytes()[:4] == b"\x89PNG"
 
+    def test_json_has_small_amplitude_limit(self, capsys):
+        args = _parse(["chains", "--chains", "1", "--json", "--no-control",
+                       "--impulse-scale", "0.1"])
+        assert args.func(args) == 0
+        row = json.loads(capsys.readouterr().out)[0]
+        assert row["small_amplitude"]["k3"] == pytest.approx(85.26, abs=0.01)
+        assert row["fit_method"] == "consistent"
+        assert row["amplitude_m"] == pytest.approx(0.126, rel=0.05)   # scale 0.1: ~0.13 m
+        args = _parse(["chains", "--chains", "1", "--json", "--no-control", "--fit", "plain"])
+        assert args.func(args) == 0
+        assert json.loads(capsys.readouterr().out)[0]["fit_method"] == "plain"
+
+    def test_sweep(self, capsys):
+        args = _parse(["chains", "--chains", "1", "2", "--sweep", "2500", "--json"])
+        assert args.func(args) == 0
+        out = json.loads(capsys.readouterr().out)
+        assert [row["k"] for row in out] == [2500.0]
+        k3 = [abs(c["eq29"]["k3"]) for c in out[0]["chains"]]
+        assert out[0]["falls_eq29"] == (k3[1] < k3[0]) and out[0]["falls_eq29"]
+        text = chains_command.format_sweep(coupling_sweep((2500.0,), chains=(1, 2)))
+        assert "Eq29 falls" in text and f"{k3[1]:.{REPORTED_DIGITS}g}" in text
+
     def test_text_table(self, table_fig7):
         text = chains_command.format_table(table_fig7)
         assert "Eq29 k3" in text and "0.0158" in text and "ctrl k3" in text
@@ -359,7 +493,9 @@ class TestCli:
     @pytest.mark.parametrize("argv, option", [(["--chains", "0"], "--chains"),
                                               (["--chains", "5"], "--chains"),
                                               (["--k", "-1"], "--k"),
-                                              (["--k", "nan"], "--k")])
+                                              (["--k", "nan"], "--k"),
+                                              (["--impulse-scale", "0"], "--impulse-scale"),
+                                              (["--sweep", "-5"], "--sweep")])
     def test_bad_options(self, argv, option):
         args = _parse(["chains", *argv])
         with pytest.raises(ValueError, match=option):

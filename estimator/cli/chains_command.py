@@ -5,14 +5,21 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 
+from ..chain_backbone import small_amplitude_table, write_coupling_figure
 from ..chains import (
     DEFAULT_COUPLING_N_PER_M,
+    DEFAULT_FIT_METHOD,
+    FIT_METHODS,
     REPORTED_DIGITS,
     REPORTED_K2_DIGITS,
+    SWEEP_COUPLINGS_N_PER_M,
     chain_table,
+    coupling_sweep,
     write_chain_figures,
 )
+from .common import progress
 
 logger = logging.getLogger(__name__)
 
@@ -29,19 +36,36 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                     "system (Eqs. 27-28) and fit Fcor(x) with Eq. (29) and Eq. (30). Raw "
                     "coefficients are SI; 'norm' ones are k1/kc, k2 A/kc, k3 A^2/kc; 'ctrl "
                     "k3' is the k3 of the system linearised at its equilibrium through the "
-                    "same pipeline (~0: the k3 is the system's, not the method's). Table 1's "
-                    "digits are not reproducible (the paper gives neither k nor its "
-                    "normalisation); the trend is.")
+                    "same pipeline (~0: the k3 is the system's, not the method's); 'A->0 k3' "
+                    "is the exact small-amplitude limit of k3 (normal form of the first "
+                    "mode). Table 1's digits are not reproducible (the paper gives neither k "
+                    "nor its normalisation); the trend is, within the coupling range the "
+                    "sweep shows.")
     parser.add_argument("--chains", type=int, nargs="+", default=[1, 2, 3, 4], metavar="N",
                         help="chain counts, 1 to 4 (default: 1 2 3 4)")
     parser.add_argument("--k", type=float, default=DEFAULT_COUPLING_N_PER_M,
                         help=f"coupling stiffness k in N/m (default {DEFAULT_COUPLING_N_PER_M:g})")
     parser.add_argument("--preset", choices=("fig7", "fig8"), default="fig7",
                         help="caption whose preloads P and impulses f0 are used")
+    parser.add_argument("--impulse-scale", type=float, default=1.0, metavar="S",
+                        help="multiply the captions' impulses f0 by S (default 1; 0.1 gives "
+                             "mass-3 amplitudes of about 0.1 m instead of 1-2 m)")
+    parser.add_argument("--sweep", type=float, nargs="*", metavar="K",
+                        help="instead of one table, sweep the coupling k over these values "
+                             "in N/m (no values: "
+                             f"{' '.join(f'{k:g}' for k in SWEEP_COUPLINGS_N_PER_M)}; about "
+                             "7 s per value) and print |k3| per chain count and whether it "
+                             "falls strictly")
+    parser.add_argument("--fit", choices=FIT_METHODS, default=DEFAULT_FIT_METHOD,
+                        help="least-squares fit of Fcor(x): 'consistent' (default) passes x^2 "
+                             "and x^3 through the band filter of the force and adds a "
+                             "damping term; 'plain' regresses on the powers of the "
+                             "band-limited x (k3 about 30 %% low on a Duffing oscillator)")
     parser.add_argument("--json", action="store_true", help="print the table as JSON")
     parser.add_argument("--no-control", dest="control", action="store_false",
                         help="skip the linearised control run (its k3 is then null)")
-    parser.add_argument("--plot", metavar="DIR", help="write Figs. 7a, 7b and 8 as PNG to DIR")
+    parser.add_argument("--plot", metavar="DIR",
+                        help="write Figs. 7a, 7b and 8, and k3 against k, as PNG to DIR")
     parser.set_defaults(func=run)
     return parser
 
@@ -52,47 +76,113 @@ def _validate(args) -> None:
         raise ValueError(f"--chains must be integers between 1 and 4, got {chains}")
     if not (args.k >= 0 and args.k < float("inf")):
         raise ValueError(f"--k must be a finite coupling stiffness >= 0 N/m, got {args.k}")
+    scale = getattr(args, "impulse_scale", 1.0)
+    if not (scale > 0 and scale < float("inf")):
+        raise ValueError(f"--impulse-scale must be a finite number > 0, got {scale}")
+    for k in getattr(args, "sweep", None) or ():
+        if not (k > 0 and k < float("inf")):
+            raise ValueError(f"--sweep values must be finite coupling stiffnesses > 0 N/m, "
+                             f"got {k}")
 
 
 def _fmt(value: float) -> str:
     return f"{value:.{REPORTED_DIGITS}g}"
 
 
-def format_table(table) -> str:
-    """Readable text table of :class:`estimator.chains.ChainTable` beside the paper's."""
+def _fmt_k2(value: float) -> str:
+    # NaN: k2 not identifiable from the first-mode band (2 ω1 outside it).
+    return "-" if math.isnan(value) else f"{value:.{REPORTED_K2_DIGITS}g}"
+
+
+def format_table(table, limits=None) -> str:
+    """Readable text table of :class:`estimator.chains.ChainTable` beside the paper's.
+
+    ``limits`` (from :func:`estimator.chain_backbone.small_amplitude_table`, same chain
+    counts) adds the small-amplitude limit of k3.
+    """
     k = table.parameters.coupling_stiffness_N_per_m
+    limit_k3 = {lim.n_chains: lim.k3 for lim in limits or ()}
     lines = [f"Contact chains, preset {table.preset or 'custom'}, k = {k:g} N/m "
              "(raw SI: k1 N/m, k2 N/m^2, k3 N/m^3; norm: k1/kc, k3 A^2/kc)",
              f"{'chains':>6} | {'Eq29 k1':>9} {'Eq29 k3':>9} | {'Eq30 k1':>9} {'Eq30 k2':>9} "
              f"{'Eq30 k3':>9} | {'norm k1':>8} {'norm k3':>9} | {'ctrl k3':>9} | "
-             f"{'paper |k1|':>10} {'paper |k3|':>10}"]
+             f"{'A->0 k3':>9} | {'paper |k1|':>10} {'paper |k3|':>10}"]
     for f in table.fits:
         paper = PAPER_TABLE_1.get(f.n_chains) if table.preset == "fig7" else None
         paper_txt = f"{paper[0]:>10.4f} {paper[1]:>10.4f}" if paper else f"{'-':>10} {'-':>10}"
+        limit = limit_k3.get(f.n_chains)
+        limit_txt = _fmt(limit) if limit is not None else "-"
         lines.append(f"{f.n_chains:>6} | {_fmt(f.k1_eq29):>9} {_fmt(f.k3_eq29):>9} | "
-                     f"{_fmt(f.k1_eq30):>9} {f.k2_eq30:>9.{REPORTED_K2_DIGITS}g} "
+                     f"{_fmt(f.k1_eq30):>9} {_fmt_k2(f.k2_eq30):>9} "
                      f"{_fmt(f.k3_eq30):>9} | "
                      f"{_fmt(f.k1_eq29_norm):>8} {_fmt(f.k3_eq29_norm):>9} | "
-                     f"{f.k3_eq29_control:>9.2g} | {paper_txt}")
+                     f"{f.k3_eq29_control:>9.2g} | {limit_txt:>9} | {paper_txt}")
     return "\n".join(lines)
 
 
+def format_sweep(sweep) -> str:
+    """Text table of a :class:`estimator.chains.CouplingSweep`: |k3| per chain count."""
+    head = " ".join(f"{f'n={n}':>8}" for n in sweep.chains)
+    lines = ["Coupling sweep: |k3| of Eq. (29) (N/m^3) per chain count; 'falls' = strictly "
+             "falling with every added chain",
+             f"{'k N/m':>8} | {head} | {'Eq29 falls':>10} {'Eq30 falls':>10}"]
+    mono29, mono30 = sweep.monotone("k3_eq29"), sweep.monotone("k3_eq30")
+    for k, table, m29, m30 in zip(sweep.coupling_N_per_m, sweep.tables, mono29, mono30,
+                                  strict=True):
+        values = " ".join(f"{_fmt(abs(f.k3_eq29)):>8}" for f in table.fits)
+        lines.append(f"{k:>8g} | {values} | {'yes' if m29 else 'no':>10} "
+                     f"{'yes' if m30 else 'no':>10}")
+    return "\n".join(lines)
+
+
+def _sweep_dict(sweep) -> list[dict]:
+    mono29, mono30 = sweep.monotone("k3_eq29"), sweep.monotone("k3_eq30")
+    return [{"k": float(k), "chains": table.to_dict(), "falls_eq29": bool(m29),
+             "falls_eq30": bool(m30)}
+            for k, table, m29, m30 in zip(sweep.coupling_N_per_m, sweep.tables, mono29,
+                                          mono30, strict=True)]
+
+
 def run(args) -> int:
-    """Run ``bolt-model chains``; print the table and optionally write the figures."""
+    """Run ``bolt-model chains``; print the table (or sweep), optionally write figures."""
     _validate(args)
     control = getattr(args, "control", True)
-    table = chain_table(tuple(args.chains), k=args.k, preset=args.preset, control=control)
+    scale = getattr(args, "impulse_scale", 1.0)
+    sweep_values = getattr(args, "sweep", None)
+    fit = getattr(args, "fit", DEFAULT_FIT_METHOD)
+    if sweep_values is not None:
+        ks = tuple(sweep_values) or SWEEP_COUPLINGS_N_PER_M
+        def bar(items):
+            return progress(items, label="coupling sweep")
+
+        sweep = coupling_sweep(ks, tuple(args.chains), preset=args.preset,
+                               impulse_scale=scale, fit_method=fit, iterate=bar)
+        print(json.dumps(_sweep_dict(sweep), indent=2) if args.json else format_sweep(sweep))
+        if args.plot:
+            path = write_coupling_figure(args.plot, args.preset, chains=tuple(args.chains),
+                                         sweep=sweep)
+            if not args.json:
+                print(f"wrote {path}")
+        return 0
+    table = chain_table(tuple(args.chains), k=args.k, preset=args.preset, control=control,
+                        impulse_scale=scale, fit_method=fit)
+    limits = small_amplitude_table(tuple(args.chains), table.parameters)
     if args.json:
-        print(json.dumps(table.to_dict(), indent=2))
+        rows = table.to_dict()
+        for row, limit in zip(rows, limits, strict=True):
+            row["small_amplitude"] = limit.to_dict()
+        print(json.dumps(rows, indent=2))
     else:
-        print(format_table(table))
+        print(format_table(table, limits))
     if args.plot:
         other = "fig8" if args.preset == "fig7" else "fig7"
         logger.info("contact chains: computing the %s table for the figures", other)
-        other_table = chain_table(tuple(args.chains), k=args.k, preset=other)
+        other_table = chain_table(tuple(args.chains), k=args.k, preset=other,
+                                  impulse_scale=scale, fit_method=fit)
         tables = {args.preset: table, other: other_table}
         paths = write_chain_figures(args.plot, tuple(args.chains), k=args.k,
                                     table_fig7=tables["fig7"], table_fig8=tables["fig8"])
+        paths.append(write_coupling_figure(args.plot, args.preset, chains=tuple(args.chains)))
         if not args.json:
             for path in paths:
                 print(f"wrote {path}")

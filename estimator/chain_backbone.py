@@ -1,0 +1,327 @@
+"""Small-amplitude limit of the reduced contact-chain system (paper Section 5, Eqs. 24-29).
+
+The paper's closing argument is about *small-amplitude* vibration: "for small amplitude
+vibrations, and for an increased number of asperities in contact, a linear dependency of the
+contact force ... can be adopted". The impulses of the captions of Figs. 7 and 8, read as
+momentum f0 on a 1 kg mass, drive the struck mass 1-2 m, far beyond the static deflections of
+the base masses (0.1-0.7 m), so the Eq. (28)-(29) fit of :mod:`estimator.chains` measures a
+strongly nonlinear response. This module gives the limit A -> 0 of the reduced system's k1 and
+k3 exactly, from the equations of motion, without the FFT pipeline.
+
+Theory (second-order multiple scales / normal form of one mode, e.g. Nayfeh & Mook,
+*Nonlinear Oscillations*, 1979, Sec. 4.1). About the preloaded equilibrium x_s the cubic base
+spring of Eq. (24) expands exactly as ``k̄ (x_s + u)³ - k̄ x_s³ = 3 k̄ x_s² u + 3 k̄ x_s u² + k̄ u³``:
+the preload makes a *quadratic* term (the paper's remark under Eq. (26)). With the mass-
+normalised linear modes Φ (ω_p) of the tangent system, mode 1 with fundamental amplitude a obeys
+
+    q̈_p + ω_p² q_p + Σ_j Φ_jp (α_j u_j² + γ_j u_j³) = 0,   u = Φ q,
+    α_j = 3 k̄_j x_s,j  (N/m²),   γ_j = k̄_j  (N/m³),
+
+and its backbone is ``ω² = ω1² + ¾ Γ a²`` with
+
+    Γ = h - (4/3) Σ_p g_p² [1/ω_p² + 1/(2 (ω_p² - 4 ω1²))],
+    h = Σ_j γ_j Φ_j1⁴,   g_p = Σ_j α_j Φ_jp Φ_j1²,
+
+(the sum over p includes p = 1: the static shift and the second harmonic that the quadratic
+term drives, fed back through the same term). For one degree of freedom this is the classical
+``γ - 10 α²/(9 ω²)`` (tested). The reduced model of Eq. (27) observes one mass o with
+``A = Φ_o1 a``; matching its fundamental balance ``m ω² = k_c + k1 + ¾ k3 A²`` gives
+
+    k1 = m ω1² - k_c,          k3 = m Γ / Φ_o1²     (the A -> 0 limits of Eq. (29)).
+
+Validity: no 2:1 internal resonance (ω_p ≠ 2 ω1; :attr:`SmallAmplitudeLimit.detuning_2to1`
+reports min |ω_p/(2 ω1) - 1|) and light damping (c enters only at higher order; ζ1 ≈ 1 % here).
+:func:`backbone_k3` checks the formula against the undamped Eq. (24) started on mode 1:
+agreement to 0.3 % for 1-4 chains at k = 1000-5000 N/m (tested to 1 %).
+
+What it shows (captions' preloads, observed mass 3; see ``bolt-model chains``):
+
+* The cubic part alone (``k3_cubic_only``, h in observed coordinates) falls strictly from 1 to
+  4 chains at every k: the first mode spreads over more chains (k = 2500 N/m: 96.7, 82.7, 63.6,
+  50.1 N/m³).
+* The preload's quadratic term softens: alone, a base spring with P above about 430 N
+  (x_s = 0.378 m) is net softening (Γ < 0). Chain 1 (P = 100 or 50 N) hardens, chains 3-4
+  (P = 700-950 N) soften, so adding them cancels chain 1's hardening: k3 (signed) falls
+  strictly with every chain at every k from 300 to 20000 N/m, and crosses zero between 2 and
+  4 chains (k = 2500 N/m, Fig. 7 preset: 85.3, 31.8, -18.6, -39.2 N/m³).
+* |k3| is therefore smallest at 3 chains for most k, and 4 chains are softening; |k3(4)| <
+  |k3(1)| holds at every k (ratio 0.33-0.46 for k = 1000-20000 N/m). The paper reports only
+  absolute values; its strict fall of |k3| to 4 chains is not what the small-amplitude limit
+  gives with the captions' preloads.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .chains import ChainParameters, chain_system, linear_modes, static_equilibrium
+from .exceptions import ModelError
+from .validation import as_finite_array, as_positive, as_positive_int, as_range
+
+__all__ = [
+    "SmallAmplitudeLimit",
+    "effective_cubic",
+    "small_amplitude_limit",
+    "small_amplitude_table",
+    "backbone_k3",
+    "write_coupling_figure",
+]
+
+
+@dataclass(frozen=True)
+class SmallAmplitudeLimit:
+    """A -> 0 limit of the reduced system of Eq. (27) for one chain count.
+
+    ``k1`` (N/m) and ``k3`` (N/m³) are the limits of the Eq. (29) coefficients;
+    ``k3_cubic_only`` (N/m³) is the part of k3 from the cubic term k̄ u³ alone (no preload
+    softening); ``first_mode_rad_s`` is ω1 (rad/s); ``observed_mass`` is 0-based;
+    ``detuning_2to1`` = min over modes of |ω_p/(2 ω1) - 1| (dimensionless; the formula needs
+    it well above 0).
+    """
+
+    n_chains: int
+    k1: float
+    k3: float
+    k3_cubic_only: float
+    first_mode_rad_s: float
+    observed_mass: int
+    detuning_2to1: float
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict (``observed_mass`` 1-based)."""
+        return {"k1": self.k1, "k3": self.k3, "k3_cubic_only": self.k3_cubic_only,
+                "first_mode_rad_s": self.first_mode_rad_s,
+                "observed_mass": self.observed_mass + 1,
+                "detuning_2to1": self.detuning_2to1}
+
+
+def effective_cubic(omega_rad_s, modes, quadratic_N_per_m2, cubic_N_per_m3) -> tuple[float, float]:
+    """Backbone coefficient Γ of mode 1 for diagonal quadratic and cubic restoring terms.
+
+    The nonlinear force on degree of freedom j is ``α_j u_j² + γ_j u_j³``; the backbone of
+    mode 1 is ``ω² = ω1² + ¾ Γ a²`` for modal amplitude a (module docstring).
+
+    Parameters
+    ----------
+    omega_rad_s : array_like, shape (n,)
+        Linear natural angular frequencies (rad/s), mode 1 first.
+    modes : array_like, shape (n, n)
+        Mass-normalised mode shapes in columns (kg^-1/2), ``Φᵀ M Φ = I``.
+    quadratic_N_per_m2 : array_like, shape (n,)
+        α_j (N/m²).
+    cubic_N_per_m3 : array_like, shape (n,)
+        γ_j (N/m³).
+
+    Returns
+    -------
+    gamma, gamma_cubic_only : float
+        Γ and its cubic part h (1/(kg m² s²), i.e. N/m³ per kg²).
+    """
+    w = as_finite_array(omega_rad_s, "omega_rad_s", nonnegative=True, error=ModelError).ravel()
+    phi = np.asarray(modes, dtype=float)
+    alpha = as_finite_array(quadratic_N_per_m2, "quadratic_N_per_m2", error=ModelError).ravel()
+    gamma = as_finite_array(cubic_N_per_m3, "cubic_N_per_m3", error=ModelError).ravel()
+    n = w.size
+    if phi.shape != (n, n) or alpha.size != n or gamma.size != n:
+        raise ModelError("modes must be (n, n) and quadratic/cubic coefficients length n "
+                         f"for n = {n} frequencies")
+    if w[0] <= 0:
+        raise ModelError("omega_rad_s[0] must be > 0 (mode 1 must be elastic)")
+    phi1 = phi[:, 0]
+    h = float(np.sum(gamma * phi1**4))
+    g = phi.T @ (alpha * phi1**2)                          # g_p = Σ_j α_j Φ_jp Φ_j1²
+    denominator = w**2 - 4.0 * w[0] ** 2
+    if np.any(np.abs(denominator) <= 1e-12 * w[0] ** 2):
+        raise ModelError("a mode sits exactly at twice the first frequency (2:1 internal "
+                         "resonance); the single-mode limit does not exist")
+    correction = np.sum(g**2 * (1.0 / w**2 + 0.5 / denominator))
+    return h - 4.0 / 3.0 * float(correction), h
+
+
+def small_amplitude_limit(n_chains: int, parameters: ChainParameters | None = None, *,
+                          observed_mass: int | None = None) -> SmallAmplitudeLimit:
+    """k1 and k3 of Eq. (29) in the limit of small first-mode amplitude (module docstring).
+
+    Parameters
+    ----------
+    n_chains : int
+        Number of chains.
+    parameters : ChainParameters, optional
+        Physical parameters (SI); default the Fig. 7 caption with the default k.
+    observed_mass : int, optional
+        0-based observed mass; default the one with the largest first-mode share (mass 3), as
+        in :func:`estimator.chains.correction_force`.
+
+    Returns
+    -------
+    SmallAmplitudeLimit
+    """
+    p = parameters if parameters is not None else ChainParameters()
+    system = chain_system(n_chains, p)
+    x_static = static_equilibrium(system)
+    omega, modes = linear_modes(system, x_static)
+    if observed_mass is None:
+        observed_mass = int(np.argmax(np.abs(modes[:, 0])))
+    if isinstance(observed_mass, bool) or not isinstance(observed_mass, (int, np.integer)) \
+            or not 0 <= observed_mass < system.n_dof:
+        raise ModelError(f"observed_mass must be an index in [0, {system.n_dof}), "
+                         f"got {observed_mass!r}")
+    share = modes[observed_mass, 0]
+    if abs(share) < 1e-9 * np.max(np.abs(modes[:, 0])):
+        raise ModelError(f"observed_mass={observed_mass} does not move in the first mode")
+    # k̄ (x_s + u)³ - k̄ x_s³ - 3 k̄ x_s² u = 3 k̄ x_s u² + k̄ u³   (expansion of Eq. 24)
+    gamma, gamma_cubic = effective_cubic(omega, modes, 3.0 * system.cubic * x_static,
+                                         system.cubic)
+    m = p.mass_kg
+    detuning = float(np.min(np.abs(omega / (2.0 * omega[0]) - 1.0)))
+    return SmallAmplitudeLimit(
+        n_chains=system.n_chains,
+        k1=float(m * omega[0] ** 2 - p.contact_stiffness_N_per_m),   # m ω1² - k_c
+        k3=float(m * gamma / share**2),                               # m Γ / Φ_o1²
+        k3_cubic_only=float(m * gamma_cubic / share**2),
+        first_mode_rad_s=float(omega[0]), observed_mass=int(observed_mass),
+        detuning_2to1=detuning)
+
+
+def small_amplitude_table(chains=(1, 2, 3, 4), parameters: ChainParameters | None = None
+                          ) -> tuple[SmallAmplitudeLimit, ...]:
+    """:func:`small_amplitude_limit` for several chain counts (milliseconds each)."""
+    counts = tuple(as_positive_int(n, "chains", error=ModelError) for n in chains)
+    if not counts:
+        raise ModelError("chains must list at least one chain count")
+    return tuple(small_amplitude_limit(n, parameters) for n in counts)
+
+
+def backbone_k3(n_chains: int, parameters: ChainParameters | None = None, *,
+                modal_amplitude: float = 0.004, periods: int = 40,
+                samples_per_period: int = 400) -> float:
+    """k3 (N/m³) measured from the free, undamped Eq. (24) started on mode 1.
+
+    The check of :func:`small_amplitude_limit` that uses no perturbation theory: integrate
+    Eq. (24) about the static equilibrium (exact polynomial form, DOP853, rtol 1e-11) with
+    c = 0 from ``u(0) = a Φ_1``, ``u̇(0) = 0``; take the mean frequency ω of the modal
+    coordinate from its upward zero crossings over ``periods`` periods, and return
+    ``m (4/3) (ω² - ω1²) / (a Φ_o1)²``.
+
+    Parameters
+    ----------
+    n_chains : int
+        Number of chains.
+    parameters : ChainParameters, optional
+        Physical parameters (the damping is ignored).
+    modal_amplitude : float
+        a (m kg^1/2); 0.004 gives an observed amplitude of about 2 mm.
+    periods : int
+        Linear periods simulated.
+    samples_per_period : int
+        Output samples per linear period.
+
+    Returns
+    -------
+    float
+    """
+    from scipy.integrate import solve_ivp
+
+    p = parameters if parameters is not None else ChainParameters()
+    a = as_positive(modal_amplitude, "modal_amplitude", error=ModelError)
+    n_periods = as_positive_int(periods, "periods", error=ModelError)
+    per = as_positive_int(samples_per_period, "samples_per_period", error=ModelError)
+    system = chain_system(n_chains, p)
+    x_static = static_equilibrium(system)
+    omega, modes = linear_modes(system, x_static)
+    tangent = system.tangent_stiffness(x_static)
+    quadratic = 3.0 * system.cubic * x_static
+    cubic = system.cubic
+    m = p.mass_kg
+    n = system.n_dof
+
+    def rhs(_t, y):
+        u = y[:n]
+        return np.concatenate((y[n:], -(tangent @ u + quadratic * u**2 + cubic * u**3) / m))
+
+    time = np.linspace(0.0, n_periods * 2.0 * math.pi / omega[0], n_periods * per + 1)
+    y0 = np.concatenate((a * modes[:, 0], np.zeros(n)))
+    sol = solve_ivp(rhs, (0.0, time[-1]), y0, method="DOP853", t_eval=time, rtol=1e-11,
+                    atol=1e-14 * max(a, 1.0))
+    q = m * modes[:, 0] @ sol.y[:n]                   # modal coordinate, Φᵀ M u
+    z = q - q.mean()
+    up = np.flatnonzero((z[:-1] < 0) & (z[1:] >= 0))
+    if up.size < 3:
+        raise ModelError("backbone_k3: too few periods; raise periods")
+    crossings = time[up] - z[up] * (time[up + 1] - time[up]) / (z[up + 1] - z[up])
+    w_nl = 2.0 * math.pi * (crossings.size - 1) / (crossings[-1] - crossings[0])
+    observed = int(np.argmax(np.abs(modes[:, 0])))
+    return float(m * 4.0 / 3.0 * (w_nl**2 - omega[0] ** 2) / (a * modes[observed, 0]) ** 2)
+
+
+def write_coupling_figure(out_dir, preset: str = "fig7", *,
+                          k_range_N_per_m: tuple[float, float] = (100.0, 20000.0),
+                          chains=(1, 2, 3, 4), sweep=None, n_points: int = 200):
+    """Plot the small-amplitude k3 (and optionally a caption-amplitude sweep) against k.
+
+    Writes ``chains_k3_vs_coupling_<preset>.png``: the A -> 0 limit of k3 (solid) and its
+    cubic-only part (dotted) for each chain count over ``k_range_N_per_m`` (N/m, log axis),
+    plus the Eq. (29) k3 of ``sweep`` (a :class:`estimator.chains.CouplingSweep`) as markers.
+
+    Parameters
+    ----------
+    out_dir : path
+        Output folder (created if needed).
+    preset : {"fig7", "fig8"}
+        Caption whose preloads are used.
+    k_range_N_per_m : (float, float)
+        Coupling range (N/m).
+    chains : iterable of int
+        Chain counts.
+    sweep : CouplingSweep, optional
+        Caption-amplitude results to overlay.
+    n_points : int
+        Number of k values on the curves.
+
+    Returns
+    -------
+    Path
+    """
+    from .plotting import pyplot, save_png
+
+    low, high = as_range(k_range_N_per_m, "k_range_N_per_m", error=ModelError)
+    if low <= 0:
+        raise ModelError("k_range_N_per_m must be positive")
+    counts = tuple(as_positive_int(n, "chains", error=ModelError) for n in chains)
+    ks = np.geomspace(low, high, as_positive_int(n_points, "n_points", error=ModelError))
+    base = ChainParameters.preset(preset)
+    curves = np.array([[(lim.k3, lim.k3_cubic_only) for lim in small_amplitude_table(
+        counts, _with_coupling(base, k))] for k in ks])         # (k, chains, 2)
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(6.8, 4.4))
+    colours = {}
+    for j, n in enumerate(counts):
+        label = f"{n} chain{'s' if n > 1 else ''}"
+        line, = ax.plot(ks, curves[:, j, 0], label=f"{label}: A→0 limit")
+        ax.plot(ks, curves[:, j, 1], ls=":", color=line.get_color(), lw=0.9)
+        colours[n] = line.get_color()
+    if sweep is not None:
+        for j, n in enumerate(sweep.chains):
+            values = [table.fits[j].k3_eq29 for table in sweep.tables]
+            ax.plot(sweep.coupling_N_per_m, values, "o", ms=4, mfc="none",
+                    color=colours.get(n, "k"))
+        ax.plot([], [], "ko", mfc="none", ms=4, label="Eq. (29) fit at the captions' impulses")
+    ax.plot([], [], "k:", lw=0.9, label="cubic term alone (no preload softening)")
+    ax.axhline(0.0, color="0.5", lw=0.6)
+    ax.set_xscale("log")
+    ax.set_yscale("symlog", linthresh=1.0)
+    ax.set_xlabel("coupling stiffness k (N/m)")
+    ax.set_ylabel("k3 of the reduced system, Eq. (29) (N/m³)")
+    ax.set_title(f"Contact chains, {preset} preloads: nonlinear stiffness against coupling")
+    ax.legend(fontsize=7)
+    out = Path(out_dir)
+    return save_png(fig, out / f"chains_k3_vs_coupling_{preset}.png")
+
+
+def _with_coupling(parameters: ChainParameters, k: float) -> ChainParameters:
+    return dataclasses.replace(parameters, coupling_stiffness_N_per_m=float(k))
