@@ -4,7 +4,7 @@ The paper's closing argument is about *small-amplitude* vibration: "for small am
 vibrations, and for an increased number of asperities in contact, a linear dependency of the
 contact force ... can be adopted". The impulses of the captions of Figs. 7 and 8, read as
 momentum f0 on a 1 kg mass, drive the struck mass 1-2 m, far beyond the static deflections of
-the base masses (0.1-0.7 m), so the Eq. (28)-(29) fit of :mod:`estimator.chains` measures a
+the base masses (0.05-0.49 m), so the Eq. (28)-(29) fit of :mod:`estimator.chains` measures a
 strongly nonlinear response. This module gives the limit A -> 0 of the reduced system's k1 and
 k3 exactly, from the equations of motion, without the FFT pipeline.
 
@@ -30,9 +30,11 @@ term drives, fed back through the same term). For one degree of freedom this is 
     k1 = m ω1² - k_c,          k3 = m Γ / Φ_o1²     (the A -> 0 limits of Eq. (29)).
 
 Validity: no 2:1 internal resonance (ω_p ≠ 2 ω1; :attr:`SmallAmplitudeLimit.detuning_2to1`
-reports min |ω_p/(2 ω1) - 1|) and light damping (c enters only at higher order; ζ1 ≈ 1 % here).
-:func:`backbone_k3` checks the formula against the undamped Eq. (24) started on mode 1:
-agreement to 0.3 % for 1-4 chains at k = 1000-5000 N/m (tested to 1 %).
+reports min |ω_p/(2 ω1) - 1|, and k3 is NaN below :data:`MIN_DETUNING_2TO1`: for the
+captions' preloads, 3 chains at k ≈ 150-365 N/m and 4 chains at k ≈ 1440-1820 N/m) and
+light damping (c enters only at higher order; ζ1 = 0.2-0.3 % here). :func:`backbone_k3`
+checks the formula against the undamped Eq. (24) started on mode 1: agreement to 0.07 % for
+1-4 chains at the default k (tested to 0.5 %, also at k = 1000 and 5000 N/m).
 
 What it shows (captions' preloads, observed mass 3; see ``bolt-model chains``):
 
@@ -42,12 +44,13 @@ What it shows (captions' preloads, observed mass 3; see ``bolt-model chains``):
 * The preload's quadratic term softens: alone, a base spring with P above about 430 N
   (x_s = 0.378 m) is net softening (Γ < 0). Chain 1 (P = 100 or 50 N) hardens, chains 3-4
   (P = 700-950 N) soften, so adding them cancels chain 1's hardening: k3 (signed) falls
-  strictly with every chain at every k from 300 to 20000 N/m, and crosses zero between 2 and
-  4 chains (k = 2500 N/m, Fig. 7 preset: 85.3, 31.8, -18.6, -39.2 N/m³).
-* |k3| is therefore smallest at 3 chains for most k, and 4 chains are softening; |k3(4)| <
-  |k3(1)| holds at every k (ratio 0.33-0.46 for k = 1000-20000 N/m). The paper reports only
-  absolute values; its strict fall of |k3| to 4 chains is not what the small-amplitude limit
-  gives with the captions' preloads.
+  strictly with every chain at every k from 400 N/m (Fig. 7 preloads; 100 N/m for Fig. 8) to
+  20000 N/m outside the 2:1 windows, and crosses zero between 2 and 4 chains (k = 2500 N/m,
+  Fig. 7 preset: 85.3, 31.8, -18.6, -39.2 N/m³).
+* |k3| is therefore smallest at 2 or 3 chains, and 4 chains are softening; |k3(4)| <
+  |k3(1)| holds at every k (ratio 0.33-0.48 for Fig. 7 and 0.23-0.38 for Fig. 8 preloads at
+  k = 1000-20000 N/m). The paper reports only absolute values; its strict fall of |k3| to 4
+  chains is not what the small-amplitude limit gives with the captions' preloads.
 """
 
 from __future__ import annotations
@@ -64,6 +67,7 @@ from .exceptions import ModelError
 from .validation import as_finite_array, as_positive, as_positive_int, as_range
 
 __all__ = [
+    "MIN_DETUNING_2TO1",
     "SmallAmplitudeLimit",
     "effective_cubic",
     "small_amplitude_limit",
@@ -73,6 +77,13 @@ __all__ = [
 ]
 
 
+#: Below this detuning min |ω_p/(2 ω1) - 1| a mode is near 2:1 internal resonance with the
+#: first and the single-mode limit is not valid: k3 is reported as NaN. The 4-chain system
+#: crosses it near k = 1600-1670 N/m (Fig. 8 / Fig. 7 preloads) and the 3-chain one near
+#: k = 265 N/m; the windows are about 2 % wide in k.
+MIN_DETUNING_2TO1 = 0.02
+
+
 @dataclass(frozen=True)
 class SmallAmplitudeLimit:
     """A -> 0 limit of the reduced system of Eq. (27) for one chain count.
@@ -80,8 +91,9 @@ class SmallAmplitudeLimit:
     ``k1`` (N/m) and ``k3`` (N/m³) are the limits of the Eq. (29) coefficients;
     ``k3_cubic_only`` (N/m³) is the part of k3 from the cubic term k̄ u³ alone (no preload
     softening); ``first_mode_rad_s`` is ω1 (rad/s); ``observed_mass`` is 0-based;
-    ``detuning_2to1`` = min over modes of |ω_p/(2 ω1) - 1| (dimensionless; the formula needs
-    it well above 0).
+    ``detuning_2to1`` = min over modes of |ω_p/(2 ω1) - 1| (dimensionless); below
+    :data:`MIN_DETUNING_2TO1` the system is near 2:1 internal resonance, ``resonant`` is
+    true and ``k3`` is NaN (``k3_cubic_only`` is still given).
     """
 
     n_chains: int
@@ -92,12 +104,18 @@ class SmallAmplitudeLimit:
     observed_mass: int
     detuning_2to1: float
 
+    @property
+    def resonant(self) -> bool:
+        """Whether a mode is within :data:`MIN_DETUNING_2TO1` of twice the first."""
+        return self.detuning_2to1 < MIN_DETUNING_2TO1
+
     def to_dict(self) -> dict:
         """JSON-ready dict (``observed_mass`` 1-based)."""
-        return {"k1": self.k1, "k3": self.k3, "k3_cubic_only": self.k3_cubic_only,
+        return {"k1": self.k1, "k3": None if math.isnan(self.k3) else self.k3,
+                "k3_cubic_only": self.k3_cubic_only,
                 "first_mode_rad_s": self.first_mode_rad_s,
                 "observed_mass": self.observed_mass + 1,
-                "detuning_2to1": self.detuning_2to1}
+                "detuning_2to1": self.detuning_2to1, "resonant": self.resonant}
 
 
 def effective_cubic(omega_rad_s, modes, quadratic_N_per_m2, cubic_N_per_m3) -> tuple[float, float]:
@@ -123,11 +141,11 @@ def effective_cubic(omega_rad_s, modes, quadratic_N_per_m2, cubic_N_per_m3) -> t
         Γ and its cubic part h (1/(kg m² s²), i.e. N/m³ per kg²).
     """
     w = as_finite_array(omega_rad_s, "omega_rad_s", nonnegative=True, error=ModelError).ravel()
-    phi = np.asarray(modes, dtype=float)
+    phi = as_finite_array(modes, "modes", error=ModelError)
     alpha = as_finite_array(quadratic_N_per_m2, "quadratic_N_per_m2", error=ModelError).ravel()
     gamma = as_finite_array(cubic_N_per_m3, "cubic_N_per_m3", error=ModelError).ravel()
     n = w.size
-    if phi.shape != (n, n) or alpha.size != n or gamma.size != n:
+    if n == 0 or phi.shape != (n, n) or alpha.size != n or gamma.size != n:
         raise ModelError("modes must be (n, n) and quadratic/cubic coefficients length n "
                          f"for n = {n} frequencies")
     if w[0] <= 0:
@@ -140,6 +158,7 @@ def effective_cubic(omega_rad_s, modes, quadratic_N_per_m2, cubic_N_per_m3) -> t
         raise ModelError("a mode sits exactly at twice the first frequency (2:1 internal "
                          "resonance); the single-mode limit does not exist")
     correction = np.sum(g**2 * (1.0 / w**2 + 0.5 / denominator))
+    # Γ = h - (4/3) Σ_p g_p² [1/ω_p² + 1/(2 (ω_p² - 4 ω1²))]   (module docstring)
     return h - 4.0 / 3.0 * float(correction), h
 
 
@@ -179,10 +198,11 @@ def small_amplitude_limit(n_chains: int, parameters: ChainParameters | None = No
                                          system.cubic)
     m = p.mass_kg
     detuning = float(np.min(np.abs(omega / (2.0 * omega[0]) - 1.0)))
+    k3 = m * gamma / share**2                                     # k3 = m Γ / Φ_o1²
     return SmallAmplitudeLimit(
         n_chains=system.n_chains,
-        k1=float(m * omega[0] ** 2 - p.contact_stiffness_N_per_m),   # m ω1² - k_c
-        k3=float(m * gamma / share**2),                               # m Γ / Φ_o1²
+        k1=float(m * omega[0] ** 2 - p.contact_stiffness_N_per_m),   # k1 = m ω1² - k_c
+        k3=float(k3) if detuning >= MIN_DETUNING_2TO1 else math.nan,
         k3_cubic_only=float(m * gamma_cubic / share**2),
         first_mode_rad_s=float(omega[0]), observed_mass=int(observed_mass),
         detuning_2to1=detuning)
@@ -190,7 +210,19 @@ def small_amplitude_limit(n_chains: int, parameters: ChainParameters | None = No
 
 def small_amplitude_table(chains=(1, 2, 3, 4), parameters: ChainParameters | None = None
                           ) -> tuple[SmallAmplitudeLimit, ...]:
-    """:func:`small_amplitude_limit` for several chain counts (milliseconds each)."""
+    """:func:`small_amplitude_limit` for several chain counts (milliseconds each).
+
+    Parameters
+    ----------
+    chains : iterable of int
+        Chain counts (each >= 1 and <= the number of preloads).
+    parameters : ChainParameters, optional
+        Physical parameters (SI); default the Fig. 7 caption with the default k.
+
+    Returns
+    -------
+    tuple of SmallAmplitudeLimit
+    """
     counts = tuple(as_positive_int(n, "chains", error=ModelError) for n in chains)
     if not counts:
         raise ModelError("chains must list at least one chain count")
@@ -198,14 +230,14 @@ def small_amplitude_table(chains=(1, 2, 3, 4), parameters: ChainParameters | Non
 
 
 def backbone_k3(n_chains: int, parameters: ChainParameters | None = None, *,
-                modal_amplitude: float = 0.004, periods: int = 40,
+                modal_amplitude: float = 0.004, periods: int = 80,
                 samples_per_period: int = 400) -> float:
     """k3 (N/m³) measured from the free, undamped Eq. (24) started on mode 1.
 
     The check of :func:`small_amplitude_limit` that uses no perturbation theory: integrate
     Eq. (24) about the static equilibrium (exact polynomial form, DOP853, rtol 1e-11) with
-    c = 0 from ``u(0) = a Φ_1``, ``u̇(0) = 0``; take the mean frequency ω of the modal
-    coordinate from its upward zero crossings over ``periods`` periods, and return
+    c = 0 from ``u(0) = a Φ_1``, ``u̇(0) = 0``; take the frequency ω of the modal coordinate
+    from the slope of its upward zero-crossing times over ``periods`` periods, and return
     ``m (4/3) (ω² - ω1²) / (a Φ_o1)²``.
 
     Parameters
@@ -242,6 +274,7 @@ def backbone_k3(n_chains: int, parameters: ChainParameters | None = None, *,
 
     def rhs(_t, y):
         u = y[:n]
+        # Eq. (24) about x_s: M ü + (Kc + K + 3 K̄ x_s²) u + 3 K̄ x_s u² + K̄ u³ = 0 (c = 0)
         return np.concatenate((y[n:], -(tangent @ u + quadratic * u**2 + cubic * u**3) / m))
 
     time = np.linspace(0.0, n_periods * 2.0 * math.pi / omega[0], n_periods * per + 1)
@@ -254,7 +287,10 @@ def backbone_k3(n_chains: int, parameters: ChainParameters | None = None, *,
     if up.size < 3:
         raise ModelError("backbone_k3: too few periods; raise periods")
     crossings = time[up] - z[up] * (time[up + 1] - time[up]) / (z[up + 1] - z[up])
-    w_nl = 2.0 * math.pi * (crossings.size - 1) / (crossings[-1] - crossings[0])
+    # Period = slope of crossing time against crossing number: the start u = a Φ_1 is not on
+    # the nonlinear mode, so the other modes ring at O(a²) and jitter single crossings.
+    period = np.polyfit(np.arange(crossings.size), crossings, 1)[0]
+    w_nl = 2.0 * math.pi / period
     observed = int(np.argmax(np.abs(modes[:, 0])))
     return float(m * 4.0 / 3.0 * (w_nl**2 - omega[0] ** 2) / (a * modes[observed, 0]) ** 2)
 

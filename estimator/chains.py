@@ -32,23 +32,31 @@ Modelling choices the paper leaves open (each documented where it is made):
   allows "any mass"); the record is extended oddly through t = 0 (smooth, no kink), the band
   ``[ω1/2, (ω1+ω2)/2]`` has raised-cosine flanks, and the first 3 periods and the tapered end
   are left out of the fit (:func:`correction_force`). Effect, measured at the default k, one
-  chain: k̄ = 0 gives k3 = 0.0029 N/m³ against 141 N/m³ with k̄ = 1000 (2e-5 of it);
-  the linearised control run (below) gives |k3| <= 0.0028 N/m³ for 1-4 chains (< 1e-4 of
+  chain: k̄ = 0 gives |k3| = 0.0021 N/m³ against 141 N/m³ with k̄ = 1000 (1.5e-5 of it);
+  the linearised control run (below) gives |k3| <= 0.0026 N/m³ for 1-4 chains (< 1e-4 of
   the system's k3). Observing/striking mass 1 with the plain fit still gives erratic k3
   (e.g. 819, 490, 138, 592 N/m³ for 1-4 chains at k = 1000 N/m).
 * **Least-squares fit (the second method fix).** F_cor(t) is band-limited, so it cannot
   hold the 3ω part of x³; regressing it on the cube of the band-limited x (the *plain* fit,
   ``fit_method="plain"``) attenuates k3: on a Duffing oscillator of known k3 = 100 N/m³ the
-  plain fit returns 69.6-69.8 N/m³ at amplitudes of 0.2-1.7 m. The default *consistent*
+  plain fit returns 67.8-69.8 N/m³ at amplitudes of 0.2-1.7 m. The default *consistent*
   fit (:func:`fit_correction_force`) passes x² and x³ through the same band filter as the
   force, so that both sides of ``F_cor = k1 x + k3 x³`` are band-limited alike, and adds a
   nuisance ``c_cor ẋ``: the first mode's damping differs from the reduced model's c and the
-  mismatch is in F̄cor. It returns 100.6-101.9 N/m³ on that oscillator, -49 for k3 = -50,
-  and the effective ``k3 - 10 k2²/(9 k)`` within 3 % when a quadratic term is added (all
-  tested). Its k3 are 1.2-1.6x the plain ones for the chains. k2 of Eq. (30) comes only from
-  the part of x² the band passes, which exists only when 2 ω1 lies inside it
-  (:func:`quadratic_in_band_fraction`); otherwise k2 is reported as NaN (null in JSON) and
-  the fit's k1, k3 are kept. At the default k that is every chain count.
+  mismatch is in F̄cor. It returns 97.8-100.4 N/m³ on that oscillator, -51.6 for
+  k3 = -50, and the effective ``k3 - 10 k2²/(9 k)`` within 8 % when a quadratic term is
+  added (all tested). Its k3 are 1.2-1.6x the plain ones for the chains.
+* **Band (the third method fix).** The first-mode band is ``[ω1/2, (ω1+ω2)/2]`` capped at
+  ``BAND_HIGH_CAP`` = 1.75 ω1 (:func:`first_mode_band`). Without the cap its raised-cosine
+  flank passed the second harmonic 2 ω1, which Eq. (29) has no term for, and biased k3 of
+  one chain by +4 % at a first-mode amplitude of 0.11 m, growing to +39 % at 0.02 m.
+  x² lives at 0 and 2 ω1, so k2 of Eq. (30) is not identifiable from this band: the
+  consistent fit reports it as NaN (null in JSON), and Eq. (30)'s k1 and k3 are then
+  Eq. (29)'s. With a band widened
+  past 2 ω1 (``band_rad_s``) k2 is identified (305 against 300 N/m² on a quadratic Duffing
+  oscillator, tested) but k3 then is not the bare cubic, because the band still excludes the
+  static shift that x² also drives. The plain fit gives Eq. (30) as the paper shows it, with
+  k2 near 0 (0.3-3 N/m²) only because x² is orthogonal to the band.
 * **Linear control.** ``chain_table(control=True)`` (the CLI default) also runs the system
   linearised at its static equilibrium (exact state-transition stepping) through the
   identical pipeline and reports its k3 next to the real one; it is ~0, so the reported k3
@@ -67,47 +75,49 @@ Modelling choices the paper leaves open (each documented where it is made):
   ======  ===============================  ===============================
   1000    10.8, 11.1, 15.6, 5.90    no     10.7, 11.5, 16.9, 8.11    no
   1500    26.9, 26.7, 20.0, 21.5    no     27.7, 27.9, 22.9, 23.5    no
-  2000    50.1, 43.2, 35.5, 24.5    yes    52.0, 44.0, 36.7, 26.1    yes
-  2250    83.4, 57.7, 33.1, 24.9    yes    86.7, 58.9, 38.4, 26.6    yes
-  2500    141, 88.6, 50.7, 33.0     yes    142, 95.9, 57.3, 33.4     yes
-  2750    271, 113, 67.1, 47.6      yes    279, 117, 74.0, 50.9      yes
-  3000    210, 129, 126, 39.7       yes    218, 139, 145, 45.4       no
-  3500    196, 160, 163, 84.7       no     200, 160, 181, 111        no
-  4000    199, 148, 165, 114        no     209, 155, 178, 123        no
-  5000    210, 183, 157, 124        yes    217, 191, 174, 140        yes
-  6000    212, 194, 175, 126        yes    219, 202, 185, 135        yes
-  7000    218, 195, 191, 112        yes    224, 201, 203, 128        30
-  10000   244, 236, 197, 156        29     248, 240, 210, 180        29
+  2000    50.1, 43.1, 35.4, 24.5    yes    51.9, 43.9, 36.6, 26.1    yes
+  2250    83.3, 57.6, 32.9, 24.9    yes    86.6, 58.8, 38.2, 26.6    yes
+  2500    141, 87.6, 50.5, 33.0     yes    142, 94.9, 57.1, 33.4     yes
+  2750    271, 113, 66.2, 47.6      yes    280, 117, 73.3, 50.9      yes
+  3000    209, 128, 125, 39.7       yes    216, 138, 143, 45.4       no
+  3500    185, 158, 162, 84.7       no     189, 157, 180, 111        no
+  4000    187, 144, 162, 114        no     195, 151, 174, 123        no
+  5000    195, 172, 144, 120        yes    202, 181, 161, 136        yes
+  6000    208, 176, 149, 115        yes    216, 183, 165, 124        yes
+  7000    222, 182, 150, 111        yes    230, 191, 166, 129        yes
+  10000   248, 213, 146, 152        no     257, 225, 163, 174        no
   ======  ===============================  ===============================
 
-  So the strict trend holds on the interval k = 2000-2750 N/m for both captions and both
-  fits (2000-3000 N/m for Fig. 7), and again at 5000-6000 N/m; where it fails (k <= 1500
-  and 3500-4000 N/m) one or two chain counts break it, by 1-47 %, and the weaker statement
-  |k3(4 chains)| < |k3(1 chain)| holds at every k >= 1000 N/m. The fall is 4.3x at the
-  default k, nowhere as steep as the paper's 30x (0.0158 -> 0.0005).
+  (Eq. (30) gives the same k3, its k2 being unidentifiable; see "Band".) So the strict
+  trend holds on the intervals k = 2000-2750 N/m and 5000-7000 N/m for both captions
+  (2000-3000 N/m for Fig. 7). Where it fails (k <= 1500, 3500-4000 and 10000 N/m), one or
+  two chain counts break it, by 1-47 %, and the weaker statement |k3(4 chains)| <
+  |k3(1 chain)| holds at every k >= 1000 N/m. The fall is 4.3x at the default k, nowhere
+  as steep as the paper's 30x (0.0158 -> 0.0005).
 * **Amplitude.** The captions' impulses, read as momentum f0 on a 1 kg mass (50-200 m/s),
-  drive mass 3 through 1-2 m, beyond the base masses' static deflections (0.1-0.7 m): the
+  drive mass 3 through 1-2 m, beyond the base masses' static deflections (0.05-0.49 m): the
   table above measures a strongly nonlinear response. The paper's conclusion is about small
   amplitudes; :mod:`estimator.chain_backbone` gives that limit exactly (k3 = 85.3, 31.8,
   -18.6, -39.2 N/m³ at the default k, Fig. 7 preset: preload-induced softening of the highly
   loaded chains cancels chain 1's hardening, so k3 changes sign and |k3| is smallest at 3
   chains). This pipeline reaches that limit when only the first mode rings
-  (``first_mode_velocity=3``, amplitudes 0.05-0.11 m: 88.6, 37.3, -18.7, -38.6 N/m³,
-  tested). Scaling the impulses down instead (``impulse_scale``, ``--impulse-scale``) does
-  not: the impact also rings every higher mode, which modulates the first mode through the
-  same nonlinear terms, so the fitted k3 is not the first mode's own (scale 0.1, amplitudes
-  ~0.12 m: 122, 75.5, 11.3, -14.4 N/m³); below A ~ 0.01 m the method's linear floor adds
-  to that (the control run's k3 grows as 1/A²).
+  (``first_mode_velocity=6``, amplitudes 0.10-0.23 m: 84.3, 33.3, -19.5, -38.3 N/m³, that
+  is 1.1, 4.7, 5.1 and 2.5 % off; tested, also at a smaller amplitude).
+  Scaling the impulses down instead (``impulse_scale``, ``--impulse-scale``) does not: the
+  impact also rings every higher mode, which modulates the first mode through the same
+  nonlinear terms, so the fitted k3 is not the first mode's own (scale 0.1, amplitudes
+  ~0.13 m: 119, 75.8, 11.3, -14.4 N/m³). Below A ~ 0.05 m the method's own floor grows
+  too (residuals of the linear part ∝ 1/A²; the control run's k3 shows it).
 * **Normalisation / Table 1's digits.** The paper does not say how F_cor and x were scaled,
   and its k is unknown, so Table 1's digits (|k1| = 0.0649 ... 0.0460, |k3| = 0.0158 ...
   0.0005) are *not* matched. We report raw SI coefficients and ``k1/k_c``, ``k2 A/k_c``,
   ``k3 A²/k_c`` (A = peak envelope of the band-limited displacement): at the default k,
   |k1/k_c| = 0.718, 0.680, 0.648, 0.619 (paper 0.065 ... 0.046) and k3 A²/k_c = 0.206,
-  0.147, 0.119, 0.111 (paper 0.0158 ... 0.0005). Same sign of k1 (< 0, softer than k_c) and
+  0.145, 0.119, 0.111 (paper 0.0158 ... 0.0005). Same sign of k1 (< 0, softer than k_c) and
   same direction of both trends; magnitudes differ by 10-100x.
 * **Fig. 7a.** The spectrum of mass 3 does *not* reduce to a single peak for 4 chains in our
   model (the paper's Fig. 7a claim): the impulses of the captions give mass 3 amplitudes of
-  ~1-2 m, far beyond the static base deflections (0.1-0.7 m), and many combination peaks.
+  ~1-2 m, far beyond the static base deflections (0.05-0.49 m), and many combination peaks.
   At small impulses the spectrum approaches the linear one, which still has a peak for
   each of the up to 3n modes the struck mass excites; a single component is only what the
   first-mode band of Eq. (28) keeps. Measured (``ChainFit.first_mode_share``, the share of
@@ -193,6 +203,8 @@ DEFAULT_ATOL = 1e-10
 DEFAULT_TAPER_FRACTION = 0.1
 #: Raised-cosine flank of the first-mode band, as a fraction of the band width.
 DEFAULT_EDGE_FRACTION = 0.25
+#: Upper edge of the first-mode band at most this many ω1: 2 ω1 stays outside it.
+BAND_HIGH_CAP = 1.75
 #: First-mode periods dropped at the start of the fit window (band-pass transient).
 DEFAULT_SKIP_PERIODS = 3.0
 #: Record length (s) and output sampling interval (s) of the simulations.
@@ -297,7 +309,11 @@ class ChainParameters:
         Scale 0.1 turns the captions' 50-200 N s into 5-20 N s: mass-3 amplitudes of about
         0.1 m instead of 1-2 m (module docstring, "Amplitude").
         """
+        if isinstance(scale, (bool, str)):
+            raise ModelError(f"impulse_scale must be a number, got {scale!r}")
         factor = as_positive(scale, "impulse_scale", error=ModelError)
+        if not math.isfinite(factor):
+            raise ModelError(f"impulse_scale must be finite, got {scale!r}")
         return dataclasses.replace(
             self, impulses_N_s=tuple(factor * f0 for f0 in self.impulses_N_s))
 
@@ -791,6 +807,8 @@ def simulate_chain(n_chains: int, parameters: ChainParameters | None = None, *,
         y0[n + impact_mass] = f0 / m
     else:
         b = as_float(first_mode_velocity, "first_mode_velocity", error=ModelError)
+        if b == 0.0 or not math.isfinite(b):
+            raise ModelError(f"first_mode_velocity must be finite and nonzero, got {b!r}")
         y0[n:] = b * linear_modes(system, x_static)[1][:, 0]
         f0 = 0.0
     # N samples spanning N dt = duration_s exactly, so that halving dt keeps the FFT bins.
@@ -815,7 +833,7 @@ def simulate_chain(n_chains: int, parameters: ChainParameters | None = None, *,
     else:
         sol = solve_ivp(rhs, (0.0, time[-1]), y0, method="DOP853", t_eval=time,
                         rtol=rtol, atol=atol)
-        if not sol.success:  # pragma: no cover - DOP853 on this smooth system does not fail
+        if not sol.success:  # runaway amplitudes only (impulses far beyond the captions')
             raise ModelError(f"integration failed: {sol.message}")
         y, nfev = sol.y, int(sol.nfev)
     logger.debug("chains=%d: %d RHS evaluations", n_chains, nfev)
@@ -867,10 +885,17 @@ def response_spectrum(response: ChainResponse, mass_index: int = 0
 
 def first_mode_band(system: ChainSystem, x_static_m: np.ndarray) -> tuple[float, float, float]:
     """``(ω1, low, high)`` (rad/s): the first linearised mode and the band kept around it,
-    ``[ω1/2, (ω1 + ω2)/2]`` (``[ω1/2, 2 ω1]`` for a single degree of freedom)."""
+    ``[ω1/2, min((ω1 + ω2)/2, BAND_HIGH_CAP ω1)]`` (``ω2`` omitted for one degree of freedom).
+
+    The cap keeps the second harmonic 2 ω1, flank included, out of the band: Eq. (29) has no
+    term for it, and letting its raised-cosine flank pass it biased k3 by +4 % at a
+    first-mode amplitude of 0.11 m, +39 % at 0.02 m (one chain, default k).
+    """
     omega, _ = linear_modes(system, x_static_m)
     w1 = float(omega[0])
-    high = 0.5 * (w1 + float(omega[1])) if omega.size > 1 else 2.0 * w1
+    high = BAND_HIGH_CAP * w1
+    if omega.size > 1:
+        high = min(high, 0.5 * (w1 + float(omega[1])))
     return w1, 0.5 * w1, high
 
 
@@ -1042,6 +1067,8 @@ def correction_force(response: ChainResponse, parameters: ChainParameters | None
         time_s=time[window], x_m=x_band[window], force_N=band(f_hat).real[window],
         envelope_m=np.abs(x_analytic[window]), band_rad_s=(float(low), float(high)),
         first_mode_rad_s=w1, mass_index=int(mass_index),
+        # Regressors of the consistent Eq. (29)/(30) fit: ẋ, and B[x²], B[x³] with the
+        # force's band filter B (fit_correction_force).
         velocity_m_s=band(1j * omega * x_hat).real[window],
         square_m2=band(np.fft.fft(x_band**2)).real[window],
         cube_m3=band(np.fft.fft(x_band**3)).real[window])
@@ -1099,9 +1126,15 @@ def fit_correction(x_m, force_N, equation: int = 29, *, square_m2=None, cube_m3=
     if any(c.size != x.size for c in columns):
         raise ModelError("regressors must have the same length as x_m")
     # Fit in scaled columns for conditioning, then undo the scaling.
-    scales = np.array([float(np.max(np.abs(c))) or 1.0 for c in columns])
+    scales = np.array([float(np.max(np.abs(c))) for c in columns])
+    if np.any(scales == 0.0):
+        raise ModelError("a regressor of the fit is identically zero (no response in the "
+                         "band?); nothing to fit")
     design = np.column_stack(columns) / scales
-    coef, *_ = np.linalg.lstsq(design, f, rcond=None)
+    coef, _, rank, _ = np.linalg.lstsq(design, f, rcond=None)
+    if rank < design.shape[1]:
+        raise ModelError(f"the fit's regressors are linearly dependent (rank {rank} of "
+                         f"{design.shape[1]}); the coefficients are not identifiable")
     rms = float(np.sqrt(np.mean((design @ coef - f) ** 2)))
     return coef / scales, rms
 
@@ -1110,10 +1143,21 @@ def fit_correction_force(cf: CorrectionForce, equation: int = 29,
                          method: str = DEFAULT_FIT_METHOD) -> tuple[np.ndarray, float, float]:
     """Fit Eq. (29) or (30) to a :class:`CorrectionForce` by ``method`` (:data:`FIT_METHODS`).
 
+    Parameters
+    ----------
+    cf : CorrectionForce
+        Band-limited x (m), F_cor (N) and the consistent fit's regressors.
+    equation : {29, 30}
+        Which model.
+    method : {"consistent", "plain"}
+        Regressors (:func:`fit_correction`).
+
     Returns
     -------
     coefficients : ndarray
-        ``[k1, k3]`` or ``[k1, k2, k3]`` (N/m, N/m², N/m³).
+        ``[k1, k3]`` or ``[k1, k2, k3]`` (N/m, N/m², N/m³). For the consistent Eq. (30) fit,
+        k2 is NaN when the band passes almost none of x² (:func:`quadratic_in_band_fraction`
+        below :data:`K2_MIN_IN_BAND_FRACTION`); k1 and k3 then come from the fit without x².
     damping_correction_N_s_per_m : float
         c_cor of the nuisance term (N s/m); NaN for the plain fit.
     rms_residual_N : float
@@ -1124,21 +1168,34 @@ def fit_correction_force(cf: CorrectionForce, equation: int = 29,
         return coef, math.nan, rms
     if method != "consistent":
         raise ModelError(f"fit_method must be one of {FIT_METHODS}, got {method!r}")
+    if equation == 30 and quadratic_in_band_fraction(cf) < K2_MIN_IN_BAND_FRACTION:
+        # x² lives at 0 and 2 ω1, outside the band: nothing in the band-limited force can
+        # tell k2 (a fit with it returns noise of either sign, 1e2-1e4 N/m², and moves k3).
+        (k1, k3, damping), rms = fit_correction(cf.x_m, cf.force_N, 29, cube_m3=cf.cube_m3,
+                                                velocity_m_s=cf.velocity_m_s)
+        return np.array([k1, math.nan, k3]), float(damping), rms
     coef, rms = fit_correction(cf.x_m, cf.force_N, equation, square_m2=cf.square_m2,
                                cube_m3=cf.cube_m3, velocity_m_s=cf.velocity_m_s)
-    coef, damping = coef[:-1].copy(), float(coef[-1])
-    if equation == 30 and quadratic_in_band_fraction(cf) < K2_MIN_IN_BAND_FRACTION:
-        # x² lives at 0 and 2 ω1: with 2 ω1 outside the band, nothing in the band-limited
-        # force can tell k2 (the fit's k2 is then noise of either sign, 1e2-1e4 N/m²).
-        coef[1] = math.nan
-    return coef, damping, rms
+    return coef[:-1], float(coef[-1]), rms
 
 
 def quadratic_in_band_fraction(cf: CorrectionForce) -> float:
-    """Share of x² (its standard deviation) that the first-mode band passes (dimensionless).
+    """Share of x² (ratio of standard deviations) that the first-mode band passes.
 
-    About 0.4-0.55 when 2 ω1 lies inside the band, below 0.04 when it does not; k2 of
-    Eq. (30) is reported only above :data:`K2_MIN_IN_BAND_FRACTION`.
+    x² of the first mode lives at 0 and 2 ω1, both outside the band of
+    :func:`first_mode_band`, so this is small (below 0.04 for the chains here); it is large
+    (0.2-0.55) only with a band widened past 2 ω1 (``band_rad_s``). k2 of Eq. (30) is
+    reported only above :data:`K2_MIN_IN_BAND_FRACTION`.
+
+    Parameters
+    ----------
+    cf : CorrectionForce
+        Band-limited x (m) and the band-filtered x² (m²).
+
+    Returns
+    -------
+    float
+        Dimensionless, >= 0.
     """
     spread = float(np.std(cf.x_m**2))
     return float(np.std(cf.square_m2)) / spread if spread > 0 else 0.0

@@ -17,13 +17,17 @@ from estimator.chains import (
     ChainParameters,
     analyse_chain,
     chain_system,
+    coupling_sweep,
     linear_modes,
+    simulate_chain,
     static_equilibrium,
 )
 from estimator.exceptions import ModelError
 
-BACKBONE_RTOL = 0.01        # normal form against the simulated backbone (measured <= 0.3 %)
-PIPELINE_LIMIT_FRACTION = 0.1  # pipeline on a first-mode start vs the limit, of |k3(1)|
+BACKBONE_RTOL = 0.005       # normal form against the simulated backbone (measured <= 0.07 %)
+# The Eq. (28)-(29) pipeline started on the first mode against the limit, per chain count:
+# modal velocity -> relative tolerance (measured worst 5.1 % at 6, 11.5 % at 4, 3 chains).
+PIPELINE_LIMIT_RTOL = {6.0: 0.08, 4.0: 0.15}
 PIPELINE_K1_RTOL = 0.005       # its k1 against m ω1² - k_c
 SWEEP_K_N_PER_M = np.geomspace(400.0, 20000.0, 25)
 
@@ -52,15 +56,37 @@ class TestEffectiveCubic:
             effective_cubic([1.0, 3.0], np.eye(3), [1.0, 1.0], [1.0, 1.0])
         with pytest.raises(ModelError, match="omega_rad_s"):
             effective_cubic([0.0, 3.0], np.eye(2), [1.0, 1.0], [1.0, 1.0])
+        with pytest.raises(ModelError, match="modes must be"):
+            effective_cubic([], np.zeros((0, 0)), [], [])
+        with pytest.raises(ModelError, match="modes"):
+            effective_cubic([1.0, 3.0], [[np.nan, 0.0], [0.0, 1.0]], [1.0, 1.0], [1.0, 1.0])
 
 
 class TestSmallAmplitudeLimit:
-    @pytest.mark.parametrize("n", [1, 2, 3, 4])
-    def test_matches_simulated_backbone(self, n):
+    @pytest.mark.parametrize("n, k", [(1, 2500.0), (2, 2500.0), (3, 2500.0), (4, 2500.0),
+                                      (4, 1000.0), (3, 5000.0)])
+    def test_matches_simulated_backbone(self, n, k):
         # Undamped Eq. (24) started on mode 1, frequency from zero crossings: no perturbation
         # theory in the reference.
-        limit = small_amplitude_limit(n, _params())
-        assert backbone_k3(n, _params()) == pytest.approx(limit.k3, rel=BACKBONE_RTOL)
+        limit = small_amplitude_limit(n, _params(k=k))
+        assert backbone_k3(n, _params(k=k)) == pytest.approx(limit.k3, rel=BACKBONE_RTOL)
+
+    def test_observed_mass_scales_k3(self):
+        # k3 = m Γ / Φ_o1²: the same Γ seen from another mass.
+        p = _params()
+        s = chain_system(2, p)
+        _, modes = linear_modes(s, static_equilibrium(s))
+        a = small_amplitude_limit(2, p)
+        b = small_amplitude_limit(2, p, observed_mass=0)
+        assert b.observed_mass == 0
+        assert b.k3 * modes[0, 0] ** 2 == pytest.approx(a.k3 * modes[2, 0] ** 2, rel=1e-12)
+
+    def test_near_internal_resonance_is_flagged(self):
+        # 4 chains, Fig. 7 preloads: a mode crosses 2 ω1 near k = 1665 N/m.
+        lim = small_amplitude_limit(4, _params(k=1665.0))
+        assert lim.resonant and np.isnan(lim.k3) and lim.to_dict()["k3"] is None
+        assert np.isfinite(lim.k3_cubic_only)
+        assert not small_amplitude_limit(4, _params(k=2500.0)).resonant
 
     def test_k1_is_first_mode_minus_contact(self):
         p = _params()
@@ -74,29 +100,33 @@ class TestSmallAmplitudeLimit:
         lim = small_amplitude_limit(3, _params(cubic_stiffness_N_per_m3=0.0))
         assert lim.k3 == 0.0 and lim.k3_cubic_only == 0.0
 
-    def test_eq29_pipeline_started_on_first_mode_reaches_limit(self):
-        # The paper's FFT route (consistent fit), started on the first mode alone with a
-        # modal velocity of 3 (mass-3 amplitudes 0.05-0.11 m): measured 88.6, 37.3, -18.7,
-        # -38.6 N/m³ against 85.3, 31.8, -18.6, -39.2.
+    @pytest.mark.parametrize("velocity", sorted(PIPELINE_LIMIT_RTOL))
+    def test_eq29_pipeline_started_on_first_mode_reaches_limit(self, velocity):
+        # The paper's FFT route (consistent fit), started on the first mode alone (mass-3
+        # amplitudes 0.05-0.23 m): measured 84.3, 33.3, -19.5, -38.3 N/m³ at modal velocity
+        # 6 against the limit 85.3, 31.8, -18.6, -39.2.
         p = _params()
-        limits = small_amplitude_table(parameters=p)
-        tolerance = PIPELINE_LIMIT_FRACTION * limits[0].k3
-        for lim in limits:
-            fit = analyse_chain(lim.n_chains, p, first_mode_velocity=3.0)
-            assert abs(fit.k3_eq29 - lim.k3) < tolerance, (lim.n_chains, fit.k3_eq29)
+        for lim in small_amplitude_table(parameters=p):
+            fit = analyse_chain(lim.n_chains, p, first_mode_velocity=velocity)
+            assert fit.k3_eq29 == pytest.approx(lim.k3, rel=PIPELINE_LIMIT_RTOL[velocity])
             assert fit.k1_eq29 == pytest.approx(lim.k1, rel=PIPELINE_K1_RTOL)
 
     @pytest.mark.parametrize("preset", ["fig7", "fig8"])
     def test_trend_over_coupling(self, preset):
         # The findings stated in the module docstring, over k = 400-20000 N/m.
+        checked = 0
         for k in SWEEP_K_N_PER_M:
             table = small_amplitude_table(parameters=_params(preset, k))
+            if any(lim.resonant for lim in table):
+                continue   # 2:1 window (test_near_internal_resonance_is_flagged)
+            checked += 1
             k3 = np.array([lim.k3 for lim in table])
             cubic = np.array([lim.k3_cubic_only for lim in table])
             assert np.all(np.diff(k3) < 0), (k, k3)         # signed k3 falls strictly
             assert np.all(np.diff(cubic) < 0), (k, cubic)   # cubic part alone falls
             assert abs(k3[3]) < abs(k3[0]), (k, k3)         # 4 chains below 1 chain
             assert k3[0] > 0 > k3[3]                        # hardening -> softening
+        assert checked >= len(SWEEP_K_N_PER_M) - 3
 
     def test_abs_k3_not_monotone_at_default_k(self):
         # The paper's strict fall of |k3| to 4 chains is not the small-amplitude limit.
@@ -121,14 +151,24 @@ class TestImpulseScale:
     def test_scales_every_impulse(self):
         p = _params().with_impulse_scale(0.1)
         assert p.impulses_N_s == pytest.approx((5.0, 10.0, 14.0, 20.0))
-        with pytest.raises(ModelError, match="impulse_scale"):
-            _params().with_impulse_scale(0.0)
+        for bad in (0.0, -1.0, np.inf, np.nan, True, "0.5"):
+            with pytest.raises(ModelError, match="impulse_scale"):
+                _params().with_impulse_scale(bad)
+
+    def test_first_mode_start_needs_a_velocity(self):
+        with pytest.raises(ModelError, match="first_mode_velocity"):
+            simulate_chain(1, _params(), first_mode_velocity=0.0, duration_s=5.0)
 
 
 class TestCouplingFigure:
     def test_writes_png(self, tmp_path):
         path = write_coupling_figure(tmp_path, "fig8", n_points=20)
         assert path.name == "chains_k3_vs_coupling_fig8.png"
+        assert path.read_bytes()[:4] == b"\x89PNG"
+
+    def test_sweep_overlay(self, tmp_path):
+        sweep = coupling_sweep((2500.0,), chains=(1,), duration_s=20.0)
+        path = write_coupling_figure(tmp_path, "fig7", chains=(1,), sweep=sweep, n_points=10)
         assert path.read_bytes()[:4] == b"\x89PNG"
 
     def test_bad_range(self, tmp_path):

@@ -46,9 +46,15 @@ ENERGY_RISE_TOL = 1e-9            # allowed energy rise per sample, relative to 
 ENERGY_CONSERVATION_TOL = 1e-7    # relative drift of E when c = 0
 SHORT_S = 20.0                    # short records for tests that do not need Table 1
 DUFFING_K_LIN = -700.0            # k1 of the Duffing ground truth (N/m)
-DUFFING_K3_RTOL = 0.03            # consistent fit of a known k3 (measured 0.6-2.6 %)
+# Consistent fit of a known k3: measured 0.4 % at 0.8 m, 2-3 % at 0.2 m. The rest is the
+# rig's own floor (~1/A²): its observed mass carries the damper, so ẍ jumps at t = 0 in the
+# odd extension of the record (the chains' observed mass 3 has no damper).
+DUFFING_K3_RTOL = 0.05
 DUFFING_K1_RTOL = 0.005
-DUFFING_EFFECTIVE_RTOL = 0.05     # quadratic + cubic oscillator (measured 3 %)
+# Quadratic + cubic oscillator against its small-amplitude effective cubic (measured 7.8 % at
+# 0.22 m: higher-order amplitude terms plus the floor; the plain fit is 36 % off).
+DUFFING_EFFECTIVE_RTOL = 0.1
+DUFFING_K2_RTOL = 0.05            # Eq. (30) k2 with a band widened past 2 ω1 (measured 1.6 %)
 
 
 def _digits(fit):
@@ -203,6 +209,11 @@ class TestFitCorrection:
             fit_correction(np.ones(5), np.ones(5), cube_m3=np.ones(4))
         with pytest.raises(ModelError, match="velocity_m_s"):
             fit_correction(np.ones(5), np.ones(5), velocity_m_s=[np.inf] * 5)
+        with pytest.raises(ModelError, match="identically zero"):
+            fit_correction(np.linspace(0, 1, 6), np.ones(6), cube_m3=np.zeros(6))
+        with pytest.raises(ModelError, match="linearly dependent"):
+            x = np.linspace(0, 1, 6)
+            fit_correction(x, np.ones(6), cube_m3=2.0 * x)
 
 
 def _duffing_response(k3_N_per_m3, velocity_m_s, k2_N_per_m2=0.0, duration_s=60.0):
@@ -254,6 +265,16 @@ class TestDuffingGroundTruth:
         (_, k3_fit), _, _ = fit_correction_force(cf, 29, "consistent")
         expected = k3 - 10.0 * k2**2 / (9.0 * (1000.0 + DUFFING_K_LIN))
         assert k3_fit == pytest.approx(expected, rel=DUFFING_EFFECTIVE_RTOL)
+
+    def test_widened_band_identifies_k2(self):
+        # With 2 ω1 inside a widened band, Eq. (30) recovers k2 (measured 305 vs 300 N/m²);
+        # its k3 is then not the bare cubic (the band still excludes the static shift that
+        # x² also drives), which is why the default band stops below 2 ω1.
+        w1 = np.sqrt(1000.0 + DUFFING_K_LIN)
+        cf = correction_force(_duffing_response(100.0, 5.0, k2_N_per_m2=300.0), mass_index=0,
+                              band_rad_s=(0.5 * w1, 2.6 * w1))
+        (_, k2, _), _, _ = fit_correction_force(cf, 30, "consistent")
+        assert k2 == pytest.approx(300.0, rel=DUFFING_K2_RTOL)
 
     def test_bad_method(self):
         cf = correction_force(_duffing_response(100.0, 5.0, duration_s=10.0), mass_index=0)
@@ -375,21 +396,21 @@ class TestChainTable:
             assert abs(f.k3_eq29_control) < CONTROL_K3_FRACTION * abs(f.k3_eq29)
             assert abs(f.k3_eq30_control) < CONTROL_K3_FRACTION * abs(f.k3_eq30)
 
-    def test_k2_only_where_the_band_holds_twice_omega1(self, table_fig7):
-        # Default k: 2 ω1 is outside the band for 3-4 chains, so k2 is not identifiable.
-        assert np.isnan(table_fig7.fits[3].k2_eq30)
+    def test_k2_not_identifiable_from_first_mode_band(self, table_fig7):
+        # x² lives at 0 and 2 ω1, both outside the band: k2 is NaN and Eq. (30)'s k3 is the
+        # Eq. (29) one.
+        for f in table_fig7:
+            assert np.isnan(f.k2_eq30) and f.k3_eq30 == f.k3_eq29
         assert table_fig7.to_dict()[3]["eq30"]["k2"] is None
-        fit = analyse_chain(1, ChainParameters(coupling_stiffness_N_per_m=5000.0),
-                            duration_s=30.0)
-        assert fit.first_mode_rad_s * 2 < fit.band_rad_s[1] and np.isfinite(fit.k2_eq30)
 
     def test_quadratic_in_band_fraction(self):
         r = simulate_chain(1, ChainParameters(coupling_stiffness_N_per_m=5000.0),
                            duration_s=30.0)
-        inside = quadratic_in_band_fraction(correction_force(r))
-        r = simulate_chain(4, duration_s=30.0)
-        outside = quadratic_in_band_fraction(correction_force(r))
-        assert inside > 0.3 and outside < 0.01
+        default = correction_force(r)
+        w1 = default.first_mode_rad_s
+        widened = correction_force(r, band_rad_s=(0.5 * w1, 2.6 * w1))
+        assert quadratic_in_band_fraction(default) < 0.04
+        assert quadratic_in_band_fraction(widened) > 0.2
 
     def test_plain_method_selectable(self):
         t = chain_table((1,), fit_method="plain", duration_s=SHORT_S)

@@ -19,7 +19,14 @@ from ..chains import (
     coupling_sweep,
     write_chain_figures,
 )
-from .common import progress
+from .common import add_common_options, progress
+
+#: Bounds of the CLI's --impulse-scale: outside them the response is either far beyond the
+#: model's range (integration overflows) or below the method's resolution floor.
+IMPULSE_SCALE_RANGE = (1e-3, 10.0)
+#: Smallest coupling the CLI accepts (N/m): below it the first mode is too slow for the
+#: 60 s record to hold enough periods.
+MIN_COUPLING_N_PER_M = 10.0
 
 logger = logging.getLogger(__name__)
 
@@ -43,8 +50,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                     "sweep shows.")
     parser.add_argument("--chains", type=int, nargs="+", default=[1, 2, 3, 4], metavar="N",
                         help="chain counts, 1 to 4 (default: 1 2 3 4)")
-    parser.add_argument("--k", type=float, default=DEFAULT_COUPLING_N_PER_M,
-                        help=f"coupling stiffness k in N/m (default {DEFAULT_COUPLING_N_PER_M:g})")
+    parser.add_argument("--k", type=float, default=None,
+                        help=f"coupling stiffness k in N/m (default {DEFAULT_COUPLING_N_PER_M:g}; "
+                             "not with --sweep)")
     parser.add_argument("--preset", choices=("fig7", "fig8"), default="fig7",
                         help="caption whose preloads P and impulses f0 are used")
     parser.add_argument("--impulse-scale", type=float, default=1.0, metavar="S",
@@ -54,8 +62,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         help="instead of one table, sweep the coupling k over these values "
                              "in N/m (no values: "
                              f"{' '.join(f'{k:g}' for k in SWEEP_COUPLINGS_N_PER_M)}; about "
-                             "7 s per value) and print |k3| per chain count and whether it "
-                             "falls strictly")
+                             "7 s per value, no control run) and print |k3| per chain count "
+                             "and whether it falls strictly")
     parser.add_argument("--fit", choices=FIT_METHODS, default=DEFAULT_FIT_METHOD,
                         help="least-squares fit of Fcor(x): 'consistent' (default) passes x^2 "
                              "and x^3 through the band filter of the force and adds a "
@@ -66,6 +74,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         help="skip the linearised control run (its k3 is then null)")
     parser.add_argument("--plot", metavar="DIR",
                         help="write Figs. 7a, 7b and 8, and k3 against k, as PNG to DIR")
+    add_common_options(parser)
     parser.set_defaults(func=run)
     return parser
 
@@ -74,15 +83,21 @@ def _validate(args) -> None:
     chains = list(args.chains)
     if not chains or any(n < 1 or n > 4 for n in chains):
         raise ValueError(f"--chains must be integers between 1 and 4, got {chains}")
-    if not (args.k >= 0 and args.k < float("inf")):
-        raise ValueError(f"--k must be a finite coupling stiffness >= 0 N/m, got {args.k}")
+    sweep = getattr(args, "sweep", None)
+    if sweep is not None and args.k is not None:
+        raise ValueError("--k and --sweep exclude each other: --sweep K [K ...] sets the "
+                         "couplings")
+    if args.k is not None and not (MIN_COUPLING_N_PER_M <= args.k < float("inf")):
+        raise ValueError(f"--k must be a finite coupling stiffness >= "
+                         f"{MIN_COUPLING_N_PER_M:g} N/m, got {args.k}")
+    low, high = IMPULSE_SCALE_RANGE
     scale = getattr(args, "impulse_scale", 1.0)
-    if not (scale > 0 and scale < float("inf")):
-        raise ValueError(f"--impulse-scale must be a finite number > 0, got {scale}")
-    for k in getattr(args, "sweep", None) or ():
-        if not (k > 0 and k < float("inf")):
-            raise ValueError(f"--sweep values must be finite coupling stiffnesses > 0 N/m, "
-                             f"got {k}")
+    if not (low <= scale <= high):
+        raise ValueError(f"--impulse-scale must be between {low:g} and {high:g}, got {scale}")
+    for k in sweep or ():
+        if not (MIN_COUPLING_N_PER_M <= k < float("inf")):
+            raise ValueError(f"--sweep values must be finite coupling stiffnesses >= "
+                             f"{MIN_COUPLING_N_PER_M:g} N/m, got {k}")
 
 
 def _fmt(value: float) -> str:
@@ -111,7 +126,8 @@ def format_table(table, limits=None) -> str:
         paper = PAPER_TABLE_1.get(f.n_chains) if table.preset == "fig7" else None
         paper_txt = f"{paper[0]:>10.4f} {paper[1]:>10.4f}" if paper else f"{'-':>10} {'-':>10}"
         limit = limit_k3.get(f.n_chains)
-        limit_txt = _fmt(limit) if limit is not None else "-"
+        # NaN: near 2:1 internal resonance, where the small-amplitude limit does not exist.
+        limit_txt = "-" if limit is None or math.isnan(limit) else _fmt(limit)
         lines.append(f"{f.n_chains:>6} | {_fmt(f.k1_eq29):>9} {_fmt(f.k3_eq29):>9} | "
                      f"{_fmt(f.k1_eq30):>9} {_fmt_k2(f.k2_eq30):>9} "
                      f"{_fmt(f.k3_eq30):>9} | "
@@ -153,7 +169,8 @@ def run(args) -> int:
     if sweep_values is not None:
         ks = tuple(sweep_values) or SWEEP_COUPLINGS_N_PER_M
         def bar(items):
-            return progress(items, label="coupling sweep")
+            return progress(items, label="coupling sweep",
+                            enabled=not getattr(args, "quiet", False))
 
         sweep = coupling_sweep(ks, tuple(args.chains), preset=args.preset,
                                impulse_scale=scale, fit_method=fit, iterate=bar)
@@ -164,7 +181,8 @@ def run(args) -> int:
             if not args.json:
                 print(f"wrote {path}")
         return 0
-    table = chain_table(tuple(args.chains), k=args.k, preset=args.preset, control=control,
+    k = DEFAULT_COUPLING_N_PER_M if args.k is None else args.k
+    table = chain_table(tuple(args.chains), k=k, preset=args.preset, control=control,
                         impulse_scale=scale, fit_method=fit)
     limits = small_amplitude_table(tuple(args.chains), table.parameters)
     if args.json:
@@ -177,10 +195,10 @@ def run(args) -> int:
     if args.plot:
         other = "fig8" if args.preset == "fig7" else "fig7"
         logger.info("contact chains: computing the %s table for the figures", other)
-        other_table = chain_table(tuple(args.chains), k=args.k, preset=other,
+        other_table = chain_table(tuple(args.chains), k=k, preset=other,
                                   impulse_scale=scale, fit_method=fit)
         tables = {args.preset: table, other: other_table}
-        paths = write_chain_figures(args.plot, tuple(args.chains), k=args.k,
+        paths = write_chain_figures(args.plot, tuple(args.chains), k=k,
                                     table_fig7=tables["fig7"], table_fig8=tables["fig8"])
         paths.append(write_coupling_figure(args.plot, args.preset, chains=tuple(args.chains)))
         if not args.json:
