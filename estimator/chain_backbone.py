@@ -62,7 +62,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .chains import ChainParameters, chain_system, linear_modes, static_equilibrium
+from .chains import (
+    ChainParameters,
+    as_mass_index,
+    chain_system,
+    linear_modes,
+    static_equilibrium,
+)
 from .exceptions import ModelError
 from .validation import as_finite_array, as_positive, as_positive_int, as_range
 
@@ -186,10 +192,7 @@ def small_amplitude_limit(n_chains: int, parameters: ChainParameters | None = No
     omega, modes = linear_modes(system, x_static)
     if observed_mass is None:
         observed_mass = int(np.argmax(np.abs(modes[:, 0])))
-    if isinstance(observed_mass, bool) or not isinstance(observed_mass, (int, np.integer)) \
-            or not 0 <= observed_mass < system.n_dof:
-        raise ModelError(f"observed_mass must be an index in [0, {system.n_dof}), "
-                         f"got {observed_mass!r}")
+    observed_mass = as_mass_index(observed_mass, system.n_dof, "observed_mass")
     share = modes[observed_mass, 0]
     if abs(share) < 1e-9 * np.max(np.abs(modes[:, 0])):
         raise ModelError(f"observed_mass={observed_mass} does not move in the first mode")

@@ -167,6 +167,7 @@ __all__ = [
     "fit_correction_force",
     "quadratic_in_band_fraction",
     "K2_MIN_IN_BAND_FRACTION",
+    "as_mass_index",
     "band_window",
     "first_mode_mass",
     "first_mode_band",
@@ -561,6 +562,14 @@ class CouplingSweep:
         return pd.concat(frames, ignore_index=True)
 
 
+def as_mass_index(value, n_dof: int, name: str) -> int:
+    """Return ``value`` as a 0-based mass index in ``[0, n_dof)``; ModelError naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) \
+            or not 0 <= value < n_dof:
+        raise ModelError(f"{name} must be an index in [0, {n_dof}), got {value!r}")
+    return int(value)
+
+
 # ---------------------------------------------------------------------------------------
 # Matrices, Eqs. (25)-(26)
 # ---------------------------------------------------------------------------------------
@@ -774,10 +783,7 @@ def simulate_chain(n_chains: int, parameters: ChainParameters | None = None, *,
     dt = as_positive(sample_interval_s, "sample_interval_s", error=ModelError)
     if dt * 8 > duration:
         raise ModelError("sample_interval_s must be much smaller than duration_s")
-    if isinstance(impact_mass, bool) or not isinstance(impact_mass, (int, np.integer)) \
-            or not 0 <= impact_mass < system.n_dof:
-        raise ModelError(f"impact_mass must be an index in [0, {system.n_dof}), "
-                         f"got {impact_mass!r}")
+    impact_mass = as_mass_index(impact_mass, system.n_dof, "impact_mass")
     f0 = p.impulse_for(system.n_chains) if impulse_N_s is None else \
         as_nonnegative(impulse_N_s, "impulse_N_s", error=ModelError)
     rtol = as_positive(rtol, "rtol", error=ModelError)
@@ -1029,10 +1035,7 @@ def correction_force(response: ChainResponse, parameters: ChainParameters | None
     system = response.system
     if mass_index is None:
         mass_index = first_mode_mass(system, response.equilibrium_m)
-    if isinstance(mass_index, bool) or not isinstance(mass_index, (int, np.integer)) \
-            or not 0 <= mass_index < system.n_dof:
-        raise ModelError(f"mass_index must be an index in [0, {system.n_dof}), "
-                         f"got {mass_index!r}")
+    mass_index = as_mass_index(mass_index, system.n_dof, "mass_index")
     skip = as_nonnegative(skip_periods, "skip_periods", error=ModelError)
     w1, low, high = first_mode_band(system, response.equilibrium_m)
     if band_rad_s is not None:
@@ -1230,11 +1233,8 @@ def analyse_chain(n_chains: int, parameters: ChainParameters | None = None, *,
                               sample_interval_s=sample_interval_s, impact_mass=impact_mass,
                               first_mode_velocity=first_mode_velocity,
                               linearised=linearised, rtol=rtol, atol=atol)
-    if observed_mass is not None and (
-            isinstance(observed_mass, bool) or not isinstance(observed_mass, (int, np.integer))
-            or not 0 <= observed_mass < response.system.n_dof):
-        raise ModelError(f"observed_mass must be an index in [0, {response.system.n_dof}), "
-                         f"got {observed_mass!r}")
+    if observed_mass is not None:
+        observed_mass = as_mass_index(observed_mass, response.system.n_dof, "observed_mass")
     cf = correction_force(response, p, mass_index=observed_mass, band_rad_s=band_rad_s,
                           taper_fraction=taper_fraction, edge_fraction=edge_fraction,
                           skip_periods=skip_periods)
