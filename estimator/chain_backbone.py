@@ -84,9 +84,9 @@ __all__ = [
 
 
 #: Below this detuning min |ω_p/(2 ω1) - 1| a mode is near 2:1 internal resonance with the
-#: first and the single-mode limit is not valid: k3 is reported as NaN. The 4-chain system
-#: crosses it near k = 1600-1670 N/m (Fig. 8 / Fig. 7 preloads) and the 3-chain one near
-#: k = 265 N/m; the windows are about 2 % wide in k.
+#: first and the single-mode limit is not valid: k3 is reported as NaN. With the captions'
+#: preloads that is 3 chains at k = 150-365 N/m and 4 chains at k = 1440-1820 N/m (the
+#: detuning stays small over a wide range of k).
 MIN_DETUNING_2TO1 = 0.02
 
 

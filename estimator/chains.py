@@ -24,22 +24,23 @@ Modelling choices the paper leaves open (each documented where it is made):
 * **Impulse and observed mass (the method fix).** A previous version struck and observed
   mass 1 with k = 100 N/m; mass 1 has a 0.2 % share of the first mode there, the first-mode
   band was filled by leakage from other modes and from the kink at t = 0, and a *linear*
-  system (k̄ = 0) got the same k3 as the cubic one (normalised 0.0187 vs 0.0189). Now:
-  the impulse f0 δ(t) hits mass 3 of chain 1 (``DEFAULT_IMPACT_MASS``, the caption of Fig. 7,
+  system (k̄ = 0) got the same k3 as the cubic one (normalised 0.0187 vs 0.0189). Now: the
+  impulse f0 δ(t) hits mass 3 of chain 1 (``DEFAULT_IMPACT_MASS``, the caption of Fig. 7,
   "impact at m3"; Eq. (26) puts it on mass 1, ``impact_mass=0`` does that), applied as the
   initial velocity f0/m; the observed mass is the one with the largest share of the first
   linearised mode (:func:`first_mode_mass`: mass 3 of chain 1 for every case here; Eq. (28)
   allows "any mass"); the record is extended oddly through t = 0 (smooth, no kink), the band
-  ``[ω1/2, (ω1+ω2)/2]`` has raised-cosine flanks, and the first 3 periods and the tapered end
-  are left out of the fit (:func:`correction_force`). Effect, measured at the default k, one
-  chain: k̄ = 0 gives |k3| = 0.0021 N/m³ against 141 N/m³ with k̄ = 1000 (1.5e-5 of it);
-  the linearised control run (below) gives |k3| <= 0.0026 N/m³ for 1-4 chains (< 1e-4 of
-  the system's k3). Observing/striking mass 1 with the plain fit still gives erratic k3
-  (e.g. 819, 490, 138, 592 N/m³ for 1-4 chains at k = 1000 N/m).
+  ``[ω1/2, min((ω1+ω2)/2, 1.75 ω1)]`` has raised-cosine flanks, and the first 3 periods and
+  the tapered end are left out of the fit (:func:`correction_force`). Effect, measured at
+  the default k, one chain: k̄ = 0 gives |k3| = 0.0021 N/m³ against 141 N/m³ with k̄ = 1000
+  (1.5e-5 of it); the linearised control run (below) gives |k3| <= 0.0026 N/m³ for 1-4
+  chains (< 1e-4 of the system's k3). Observing and striking mass 1 with this pipeline
+  still gives erratic k3 (1319, 763, -193, -835 N/m³ for 1-4 chains at k = 1000 N/m,
+  against 10.8, 11.1, 15.6, 5.9 when mass 3 is struck and observed).
 * **Least-squares fit (the second method fix).** F_cor(t) is band-limited, so it cannot
   hold the 3ω part of x³; regressing it on the cube of the band-limited x (the *plain* fit,
   ``fit_method="plain"``) attenuates k3: on a Duffing oscillator of known k3 = 100 N/m³ the
-  plain fit returns 67.8-69.8 N/m³ at amplitudes of 0.2-1.7 m. The default *consistent*
+  plain fit returns 67.8-69.8 N/m³ at amplitudes of 0.2-0.8 m. The default *consistent*
   fit (:func:`fit_correction_force`) passes x² and x³ through the same band filter as the
   force, so that both sides of ``F_cor = k1 x + k3 x³`` are band-limited alike, and adds a
   nuisance ``c_cor ẋ``: the first mode's damping differs from the reduced model's c and the
@@ -67,8 +68,7 @@ Modelling choices the paper leaves open (each documented where it is made):
   must be comparable to k_c: for k <= 300 N/m the first mode is linear to the method's
   resolution (|k3| < 0.1 N/m³ with or without k̄). Sweep at the captions' impulses
   (:func:`coupling_sweep`, ``SWEEP_COUPLINGS_N_PER_M``, ``bolt-model chains --sweep``; raw
-  |k3| of Eq. (29) for 1, 2, 3, 4 chains; "yes" = strictly falling for Eq. (29) and
-  Eq. (30), "29" = Eq. (29) only):
+  |k3| of Eq. (29) for 1, 2, 3, 4 chains; "yes" = strictly falling):
 
   ======  ===============================  ===============================
   k N/m   Fig. 7 preset                    Fig. 8 preset
@@ -89,11 +89,11 @@ Modelling choices the paper leaves open (each documented where it is made):
   ======  ===============================  ===============================
 
   (Eq. (30) gives the same k3, its k2 being unidentifiable; see "Band".) So the strict
-  trend holds on the intervals k = 2000-2750 N/m and 5000-7000 N/m for both captions
-  (2000-3000 N/m for Fig. 7). Where it fails (k <= 1500, 3500-4000 and 10000 N/m), one or
-  two chain counts break it, by 1-47 %, and the weaker statement |k3(4 chains)| <
-  |k3(1 chain)| holds at every k >= 1000 N/m. The fall is 4.3x at the default k, nowhere
-  as steep as the paper's 30x (0.0158 -> 0.0005).
+  trend holds at every sampled k in 2000-2750 N/m and 5000-7000 N/m for both captions
+  (also at 3000 N/m for Fig. 7). Where it fails (k <= 1500, 3500-4000 and 10000 N/m, and
+  3000 N/m for Fig. 8), one or two chain counts break it, by 1-47 %, and the weaker
+  statement |k3(4 chains)| < |k3(1 chain)| holds at every k >= 1000 N/m. The fall is
+  4.3x at the default k, nowhere as steep as the paper's 30x (0.0158 -> 0.0005).
 * **Amplitude.** The captions' impulses, read as momentum f0 on a 1 kg mass (50-200 m/s),
   drive mass 3 through 1-2 m, beyond the base masses' static deflections (0.05-0.49 m): the
   table above measures a strongly nonlinear response. The paper's conclusion is about small
@@ -102,12 +102,13 @@ Modelling choices the paper leaves open (each documented where it is made):
   loaded chains cancels chain 1's hardening, so k3 changes sign and |k3| is smallest at 3
   chains). This pipeline reaches that limit when only the first mode rings
   (``first_mode_velocity=6``, amplitudes 0.10-0.23 m: 84.3, 33.3, -19.5, -38.3 N/m³, that
-  is 1.1, 4.7, 5.1 and 2.5 % off; tested, also at a smaller amplitude).
+  is 1.1, 4.7, 5.1 and 2.5 % off; at 0.07-0.15 m up to 12 % off, for 3 chains; tested).
   Scaling the impulses down instead (``impulse_scale``, ``--impulse-scale``) does not: the
   impact also rings every higher mode, which modulates the first mode through the same
   nonlinear terms, so the fitted k3 is not the first mode's own (scale 0.1, amplitudes
-  ~0.13 m: 119, 75.8, 11.3, -14.4 N/m³). Below A ~ 0.05 m the method's own floor grows
-  too (residuals of the linear part ∝ 1/A²; the control run's k3 shows it).
+  ~0.13 m: 119, 75.8, 11.3, -14.4 N/m³). Below A ~ 0.1 m the method's own error grows
+  too (for 3 chains it doubles from 0.10 to 0.07 m; the linear part's residuals grow as
+  1/A², as the control run's k3 shows).
 * **Normalisation / Table 1's digits.** The paper does not say how F_cor and x were scaled,
   and its k is unknown, so Table 1's digits (|k1| = 0.0649 ... 0.0460, |k3| = 0.0158 ...
   0.0005) are *not* matched. We report raw SI coefficients and ``k1/k_c``, ``k2 A/k_c``,
@@ -216,8 +217,8 @@ DEFAULT_IMPACT_MASS = 2
 #: Significant digits printed/compared for the fitted coefficients: halving the integrator
 #: tolerances or the output sampling interval changes none of them (tested).
 REPORTED_DIGITS = 3
-#: Significant digits of the small k2 of Eq. (30): its second digit moves when the sampling
-#: interval is halved (2.45 -> 2.44 N/m² for one chain; k2 A/k_c ~ 0.003 is near zero).
+#: Significant digits of the near-zero k2 of the plain Eq. (30) fit (the consistent fit
+#: reports NaN): its third digit moves when the sampling interval is halved (tested).
 REPORTED_K2_DIGITS = 1
 #: Fits of F_cor(x) (:func:`fit_correction_force`): "consistent" passes x², x³ through the
 #: band filter of the force and adds a damping nuisance c_cor ẋ (default); "plain" regresses
@@ -546,7 +547,8 @@ class CouplingSweep:
         """Per k, whether |``which``| falls strictly with every added chain."""
         out = []
         for table in self.tables:
-            values = np.abs([getattr(f, which) for f in table.fits])
+            fits = sorted(table.fits, key=lambda f: f.n_chains)
+            values = np.abs([getattr(f, which) for f in fits])
             out.append(bool(np.all(np.diff(values) < 0)))
         return np.array(out)
 
@@ -1001,7 +1003,8 @@ def correction_force(response: ChainResponse, parameters: ChainParameters | None
        (∝ ω⁻²) leaks into every band. The odd extension is smooth through t = 0 (x, ẋ, ẍ
        continuous when the observed mass has no damper, as for mass 3), so that leakage falls
        to ∝ ω⁻⁵, and it doubles the frequency resolution.
-    2. The band ``[ω1/2, (ω1+ω2)/2]`` is applied with raised-cosine flanks
+    2. The band ``[ω1/2, min((ω1+ω2)/2, 1.75 ω1)]`` (:func:`first_mode_band`) is applied
+       with raised-cosine flanks
        (:func:`band_window`), not as a brick wall.
     3. The analytic (one-sided) inverse FFT gives x, F_cor and the envelope |x + i H x|.
     4. The first ``skip_periods`` periods 2π/ω1 and the tapered end are dropped from the
@@ -1187,7 +1190,7 @@ def quadratic_in_band_fraction(cf: CorrectionForce) -> float:
 
     x² of the first mode lives at 0 and 2 ω1, both outside the band of
     :func:`first_mode_band`, so this is small (below 0.04 for the chains here); it is large
-    (0.2-0.55) only with a band widened past 2 ω1 (``band_rad_s``). k2 of Eq. (30) is
+    (0.2-0.6) only with a band widened past 2 ω1 (``band_rad_s``). k2 of Eq. (30) is
     reported only above :data:`K2_MIN_IN_BAND_FRACTION`.
 
     Parameters

@@ -24,7 +24,7 @@ from estimator.chains import (
 )
 from estimator.exceptions import ModelError
 
-BACKBONE_RTOL = 0.005       # normal form against the simulated backbone (measured <= 0.07 %)
+BACKBONE_RTOL = 0.002       # normal form against the simulated backbone (measured <= 0.07 %)
 # The Eq. (28)-(29) pipeline started on the first mode against the limit, per chain count:
 # modal velocity -> relative tolerance (measured worst 5.1 % at 6, 11.5 % at 4, 3 chains).
 PIPELINE_LIMIT_RTOL = {6.0: 0.08, 4.0: 0.15}
@@ -103,7 +103,7 @@ class TestSmallAmplitudeLimit:
     @pytest.mark.parametrize("velocity", sorted(PIPELINE_LIMIT_RTOL))
     def test_eq29_pipeline_started_on_first_mode_reaches_limit(self, velocity):
         # The paper's FFT route (consistent fit), started on the first mode alone (mass-3
-        # amplitudes 0.05-0.23 m): measured 84.3, 33.3, -19.5, -38.3 N/m³ at modal velocity
+        # amplitudes 0.07-0.23 m): measured 84.3, 33.3, -19.5, -38.3 N/m³ at modal velocity
         # 6 against the limit 85.3, 31.8, -18.6, -39.2.
         p = _params()
         for lim in small_amplitude_table(parameters=p):

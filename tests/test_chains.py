@@ -39,8 +39,8 @@ from estimator.cli import chains_command
 from estimator.exceptions import ModelError
 
 STATIC_RESIDUAL_TOL_N = 1e-8      # Newton solution of Eq. (24) at rest
-LINEAR_K3_FRACTION = 0.01         # |k3| of a linear system (k̄ = 0) / |k3| with k̄ = 1000
-CONTROL_K3_FRACTION = 0.01        # |k3| of the linearised control run / |k3| of the system
+LINEAR_K3_FRACTION = 1e-3         # |k3| of a linear system (k̄ = 0) / |k3| with k̄ = 1000
+CONTROL_K3_FRACTION = 1e-3        # |k3| of the linearised control run / |k3| of the system
 LINEAR_K1_RTOL = 1e-3             # k1 = m ω1² - k_c for a linear single-mode response
 ENERGY_RISE_TOL = 1e-9            # allowed energy rise per sample, relative to E(0)
 ENERGY_CONSERVATION_TOL = 1e-7    # relative drift of E when c = 0
@@ -373,6 +373,11 @@ class TestAnalyseChain:
         b = analyse_chain(1, rtol=0.5e-8, atol=0.5e-10)
         c = analyse_chain(1, sample_interval_s=0.005)
         assert _digits(a) == _digits(b) == _digits(c)
+        # The plain fit reports a (near-zero) k2: its REPORTED_K2_DIGITS hold too.
+        plain = [analyse_chain(1, fit_method="plain", **kw)
+                 for kw in ({}, {"rtol": 0.5e-8, "atol": 0.5e-10}, {"sample_interval_s": 0.005})]
+        assert np.isfinite(plain[0].k2_eq30)
+        assert _digits(plain[0]) == _digits(plain[1]) == _digits(plain[2])
 
     def test_bad_observed_mass(self):
         with pytest.raises(ModelError, match="observed_mass"):
@@ -497,13 +502,17 @@ class TestCli:
         assert json.loads(capsys.readouterr().out)[0]["fit_method"] == "plain"
 
     def test_sweep(self, capsys):
-        args = _parse(["chains", "--chains", "1", "2", "--sweep", "2500", "--json"])
+        args = _parse(["chains", "--chains", "2", "1", "--sweep", "2500", "--json"])
         assert args.func(args) == 0
         out = json.loads(capsys.readouterr().out)
         assert [row["k"] for row in out] == [2500.0]
+        assert [c["chains"] for c in out[0]["chains"]] == [1, 2]   # sorted
         k3 = [abs(c["eq29"]["k3"]) for c in out[0]["chains"]]
         assert out[0]["falls_eq29"] == (k3[1] < k3[0]) and out[0]["falls_eq29"]
-        text = chains_command.format_sweep(coupling_sweep((2500.0,), chains=(1, 2)))
+        # The library sorts by chain count too when judging the fall.
+        sweep = coupling_sweep((2500.0,), chains=(2, 1))
+        assert sweep.monotone("k3_eq29").tolist() == [True]
+        text = chains_command.format_sweep(sweep)
         assert "Eq29 falls" in text and f"{k3[1]:.{REPORTED_DIGITS}g}" in text
 
     def test_text_table(self, table_fig7):
@@ -516,6 +525,8 @@ class TestCli:
                                               (["--k", "-1"], "--k"),
                                               (["--k", "nan"], "--k"),
                                               (["--impulse-scale", "0"], "--impulse-scale"),
+                                              (["--chains", "1", "1"], "--chains"),
+                                              (["--k", "100", "--sweep", "200"], "--sweep"),
                                               (["--sweep", "-5"], "--sweep")])
     def test_bad_options(self, argv, option):
         args = _parse(["chains", *argv])

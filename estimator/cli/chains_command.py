@@ -38,16 +38,18 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     """Add the ``chains`` subcommand to ``subparsers`` (sets ``func=run``)."""
     parser = subparsers.add_parser(
         "chains", help="contact-chain model of Section 5: Table 1, Figs. 7 and 8",
-        description="Simulate n coupled contact chains (paper Eq. 24) struck at mass 3, reduce "
-                    "the mass the first mode moves most (mass 3) to a one-degree-of-freedom "
-                    "system (Eqs. 27-28) and fit Fcor(x) with Eq. (29) and Eq. (30). Raw "
-                    "coefficients are SI; 'norm' ones are k1/kc, k2 A/kc, k3 A^2/kc; 'ctrl "
-                    "k3' is the k3 of the system linearised at its equilibrium through the "
-                    "same pipeline (~0: the k3 is the system's, not the method's); 'A->0 k3' "
-                    "is the exact small-amplitude limit of k3 (normal form of the first "
-                    "mode). Table 1's digits are not reproducible (the paper gives neither k "
-                    "nor its normalisation); the trend is, within the coupling range the "
-                    "sweep shows.")
+        description=(
+            'Simulate n coupled contact chains (paper Eq. 24) struck at mass 3, reduce '
+            'the mass the first mode moves most (mass 3) to a one-degree-of-freedom '
+            'system (Eqs. 27-28) and fit Fcor(x) with Eq. (29) and Eq. (30). Raw '
+            "coefficients are SI; 'norm' ones are k1/kc, k3 A^2/kc (JSON also k2 A/kc);"
+            " 'ctrl k3' is the k3 of the system linearised at its equilibrium through "
+            "the same pipeline (~0: the k3 is the system's, not the method's); 'A->0 "
+            "k3' is the exact small-amplitude limit of k3 (normal form of the first "
+            "mode). Table 1's digits are not reproducible (the paper gives neither k "
+            'nor its normalisation); the trend is, within the coupling range the sweep '
+            'shows.'
+        ))
     parser.add_argument("--chains", type=int, nargs="+", default=[1, 2, 3, 4], metavar="N",
                         help="chain counts, 1 to 4 (default: 1 2 3 4)")
     parser.add_argument("--k", type=float, default=None,
@@ -71,7 +73,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                              "band-limited x (k3 about 30 %% low on a Duffing oscillator)")
     parser.add_argument("--json", action="store_true", help="print the table as JSON")
     parser.add_argument("--no-control", dest="control", action="store_false",
-                        help="skip the linearised control run (its k3 is then null)")
+                        help="skip the linearised control run (its k3 is then '-', or null "
+                             "in JSON)")
     parser.add_argument("--plot", metavar="DIR",
                         help="write Figs. 7a, 7b and 8, and k3 against k, as PNG to DIR")
     add_common_options(parser)
@@ -83,6 +86,9 @@ def _validate(args) -> None:
     chains = list(args.chains)
     if not chains or any(n < 1 or n > 4 for n in chains):
         raise ValueError(f"--chains must be integers between 1 and 4, got {chains}")
+    if len(set(chains)) != len(chains):
+        raise ValueError(f"--chains must not repeat a count, got {chains}")
+    args.chains = sorted(chains)
     sweep = getattr(args, "sweep", None)
     if sweep is not None and args.k is not None:
         raise ValueError("--k and --sweep exclude each other: --sweep K [K ...] sets the "
@@ -102,6 +108,10 @@ def _validate(args) -> None:
 
 def _fmt(value: float) -> str:
     return f"{value:.{REPORTED_DIGITS}g}"
+
+
+def _fmt_control(value: float) -> str:
+    return "-" if math.isnan(value) else f"{value:.2g}"
 
 
 def _fmt_k2(value: float) -> str:
@@ -132,7 +142,7 @@ def format_table(table, limits=None) -> str:
                      f"{_fmt(f.k1_eq30):>9} {_fmt_k2(f.k2_eq30):>9} "
                      f"{_fmt(f.k3_eq30):>9} | "
                      f"{_fmt(f.k1_eq29_norm):>8} {_fmt(f.k3_eq29_norm):>9} | "
-                     f"{f.k3_eq29_control:>9.2g} | {limit_txt:>9} | {paper_txt}")
+                     f"{_fmt_control(f.k3_eq29_control):>9} | {limit_txt:>9} | {paper_txt}")
     return "\n".join(lines)
 
 
