@@ -55,7 +55,6 @@ What it shows (captions' preloads, observed mass 3; see ``bolt-model chains``):
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -66,6 +65,7 @@ from .chains import (
     ChainParameters,
     as_mass_index,
     chain_system,
+    first_mode_mass,
     linear_modes,
     static_equilibrium,
 )
@@ -191,7 +191,7 @@ def small_amplitude_limit(n_chains: int, parameters: ChainParameters | None = No
     x_static = static_equilibrium(system)
     omega, modes = linear_modes(system, x_static)
     if observed_mass is None:
-        observed_mass = int(np.argmax(np.abs(modes[:, 0])))
+        observed_mass = first_mode_mass(system, x_static)
     observed_mass = as_mass_index(observed_mass, system.n_dof, "observed_mass")
     share = modes[observed_mass, 0]
     if abs(share) < 1e-9 * np.max(np.abs(modes[:, 0])):
@@ -294,7 +294,7 @@ def backbone_k3(n_chains: int, parameters: ChainParameters | None = None, *,
     # the nonlinear mode, so the other modes ring at O(a²) and jitter single crossings.
     period = np.polyfit(np.arange(crossings.size), crossings, 1)[0]
     w_nl = 2.0 * math.pi / period
-    observed = int(np.argmax(np.abs(modes[:, 0])))
+    observed = first_mode_mass(system, x_static)
     return float(m * 4.0 / 3.0 * (w_nl**2 - omega[0] ** 2) / (a * modes[observed, 0]) ** 2)
 
 
@@ -335,7 +335,7 @@ def write_coupling_figure(out_dir, preset: str = "fig7", *,
     ks = np.geomspace(low, high, as_positive_int(n_points, "n_points", error=ModelError))
     base = ChainParameters.preset(preset)
     curves = np.array([[(lim.k3, lim.k3_cubic_only) for lim in small_amplitude_table(
-        counts, _with_coupling(base, k))] for k in ks])         # (k, chains, 2)
+        counts, base.with_coupling(k))] for k in ks])         # (k, chains, 2)
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.8, 4.4))
     colours = {}
@@ -360,7 +360,3 @@ def write_coupling_figure(out_dir, preset: str = "fig7", *,
     ax.legend(fontsize=7)
     out = Path(out_dir)
     return save_png(fig, out / f"chains_k3_vs_coupling_{preset}.png")
-
-
-def _with_coupling(parameters: ChainParameters, k: float) -> ChainParameters:
-    return dataclasses.replace(parameters, coupling_stiffness_N_per_m=float(k))

@@ -305,6 +305,11 @@ class ChainParameters:
             raise ModelError(f"preset must be one of {sorted(_PRESETS)}, got {name!r}")
         return cls(**{**_PRESETS[name], **overrides})
 
+    def with_coupling(self, coupling_stiffness_N_per_m: float) -> ChainParameters:
+        """Copy with the coupling stiffness k replaced (N/m, >= 0; validated)."""
+        return dataclasses.replace(self, coupling_stiffness_N_per_m=float(
+            as_nonnegative(coupling_stiffness_N_per_m, "k", error=ModelError)))
+
     def with_impulse_scale(self, scale: float) -> ChainParameters:
         """Copy with every impulse f0 multiplied by ``scale`` (dimensionless, > 0).
 
@@ -1313,9 +1318,7 @@ def chain_table(chains: Iterable[int] = (1, 2, 3, 4), k: float | None = None,
     else:
         used_preset = None
     if k is not None:
-        parameters = dataclasses.replace(
-            parameters,
-            coupling_stiffness_N_per_m=as_nonnegative(k, "k", error=ModelError))
+        parameters = parameters.with_coupling(k)
     if impulse_scale != 1.0:
         parameters = parameters.with_impulse_scale(impulse_scale)
     limit = min(len(parameters.preloads_N), len(parameters.impulses_N_s))
