@@ -20,7 +20,7 @@ def main() -> dict:
     from calibration.bayes import predictive_spread, sample_posterior
     from calibration.data import read_training_csv
     from calibration.fit import calibrate
-    from estimator.config import load_config
+    from estimator.model.config import load_config
 
     logging.basicConfig(level=logging.WARNING)
     out = {}

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import time
 
-from estimator.chain_backbone import backbone_k3, small_amplitude_table
-from estimator.chains import chain_table
+from estimator.contact.backbone import backbone_k3, small_amplitude_table
+from estimator.contact.chains import chain_table
 
 
 def main() -> dict:

@@ -24,9 +24,9 @@ def _best_of(fn, repeat=5, number=1):
 
 
 def main() -> dict:
-    from estimator.beam import solve_modes
-    from estimator.bolt import BoltModel
-    from estimator.config import load_config
+    from estimator.model.beam import solve_modes
+    from estimator.model.bolt import BoltModel
+    from estimator.model.config import load_config
 
     out = {}
     # One tension of M12x260 at 10 kN: p = 3.05, k = 2.0e3 (Eqs. 6, 20, 21, 23).

@@ -27,7 +27,7 @@ ZETA_REL_STD = 0.05  # identification std of zeta, relative
 
 
 def _synthetic(bolt, tension_N, rng):
-    from estimator.coverage import synthetic_measurement
+    from estimator.sim.coverage import synthetic_measurement
 
     return synthetic_measurement(bolt, tension_N, rng, frequency_std_hz=F_STD_HZ,
                                  damping_rel_std=ZETA_REL_STD)
@@ -44,13 +44,13 @@ def _timeit(fn, repeat):
 def tracking(bolt_name, n_sequences=100, seed=20240501, n_steps=10) -> dict:
     """Tracking Monte Carlo on a real bolt: per-step (grid median) vs filtered vs smoothed.
 
-    See :func:`estimator.coverage.simulate_tracking`. NEES is of the log-tension state,
+    See :func:`estimator.sim.coverage.simulate_tracking`. NEES is of the log-tension state,
     averaged over all steps and sequences, with its two-sided 99 % chi-square band.
     """
     from scipy import stats
 
     import estimator
-    from estimator.coverage import simulate_tracking
+    from estimator.sim.coverage import simulate_tracking
 
     bolt = estimator.load_bolt(bolt_name)
     res = simulate_tracking(bolt, n_sequences, rng=np.random.default_rng(seed),
@@ -82,7 +82,7 @@ def main(bolt_name="M12x260", n_trials=400, n_emcee_trials=40, seed=20240501,
          tracking_bolts=("M12x260", "M12x140"), n_tracking=100) -> dict:
     """Run the benchmark and return its figures (times in s, tensions in kN)."""
     import estimator
-    from estimator.inversion import estimate_tension, grid_posterior
+    from estimator.inference.inversion import estimate_tension, grid_posterior
 
     bolt = estimator.load_bolt(bolt_name)
     low, high = bolt.tension_range_N

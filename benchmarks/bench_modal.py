@@ -2,7 +2,7 @@
 
 Seeded Monte Carlo over f 300-6000 Hz, zeta 1e-4..5e-3, SNR (peak amplitude over noise std)
 10-60 dB, record length 0.5-4 s and fs 25.6-96 kHz. For each method it reports the RMS error
-and the bias of f and zeta in units of the exact bound (:mod:`estimator.crb`), split at
+and the bias of f and zeta in units of the exact bound (:mod:`estimator.signal.crb`), split at
 SNR 20 dB, plus the ratio of the reported std to the actual RMS error (std honesty), a doublet
 case, a two-hit case and the time to identify one 1 s record at 48 kHz.
 
@@ -21,8 +21,8 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from estimator import crb  # noqa: E402
-from estimator.modal import identify  # noqa: E402
+from estimator.signal import crb  # noqa: E402
+from estimator.signal.modal import identify  # noqa: E402
 
 SEED = 20240611
 N_CASES = 18

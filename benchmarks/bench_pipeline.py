@@ -25,7 +25,7 @@ BIN = Path(sys.executable).parent
 
 def _in_process(out):
     from estimator import load_bolt
-    from estimator.pipeline import EstimateOptions, estimate_file
+    from estimator.app.pipeline import EstimateOptions, estimate_file
 
     bolt = load_bolt("M12x260")
     bolt.surrogate()
@@ -40,8 +40,8 @@ def _in_process(out):
             assert est.ok, est.message
         out[f"one_signal_s_{inversion}_median"] = float(np.median(times))
         out[f"one_signal_s_{inversion}_max"] = float(np.max(times))
-    from estimator.modal import identify
-    from estimator.signals import read_recording
+    from estimator.signal.modal import identify
+    from estimator.signal.recording import read_recording
 
     rec = read_recording(files[4])
     band = bolt.frequency_band_hz(1)
@@ -80,7 +80,7 @@ def _cli(out):
 
 def _coverage(out):
     from estimator import load_bolt
-    from estimator.coverage import simulate_coverage
+    from estimator.sim.coverage import simulate_coverage
 
     for name in ("M12x260", "M12x140"):
         bolt = load_bolt(name)

@@ -27,8 +27,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from estimator.bolt import normal_stiffness
 from estimator.exceptions import CalibrationError
+from estimator.model.bolt import normal_stiffness
 
 from .evaluator import DirectEvaluator, ModalTable, modal_quantities
 
@@ -307,7 +307,7 @@ def predictive_spread(problem, names, samples, values, config, rng, n_draws: int
     """Std of f/median(f) and of ln zeta over ``n_draws`` posterior draws on a tension grid.
 
     Returns a dict with ``tension_N`` (m,), ``frequency_rel_std`` and ``damping_log_std``
-    (n_modes, m), the layout :meth:`estimator.bolt.BoltModel.model_uncertainty` reads.
+    (n_modes, m), the layout :meth:`estimator.model.bolt.BoltModel.model_uncertainty` reads.
     """
     idx = rng.choice(samples.shape[0], size=min(n_draws, samples.shape[0]), replace=False)
     grid = predictive_grid(config)

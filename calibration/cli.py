@@ -38,8 +38,8 @@ from estimator.cli.common import (
     configure_logging,
     run_main,
 )
-from estimator.config import dump_config, load_config
 from estimator.exceptions import CalibrationError
+from estimator.model.config import dump_config, load_config
 
 PROG = "calibrate-bolt"
 
@@ -112,7 +112,7 @@ def _body(argv: list[str] | None) -> int:
     inputs = [data_path] + ([] if args.in_place else [src])
     guard_not_input(out, inputs, error=CalibrationError)
 
-    from estimator.bolt import BoltModel
+    from estimator.model.bolt import BoltModel
 
     data = load_training_data(data_path, BoltModel(config))
     seed = args.seed if args.seed is not None else int(section.get("seed", 0))

@@ -8,9 +8,9 @@ Two forms are read:
 - a folder of tap recordings with a ``manifest.csv`` holding at least ``file`` and
   ``tension_kN`` (optional ``test``, ``hit``; other columns, e.g. the true frequencies of a
   synthetic set, are ignored). Each recording is read with
-  :func:`estimator.signals.read_recording` and its modes identified with
-  :func:`estimator.modal.identify`; the bolt's lowest bending mode is picked inside the
-  band the bolt model predicts (:func:`estimator.modal.select_bolt_mode`).
+  :func:`estimator.signal.recording.read_recording` and its modes identified with
+  :func:`estimator.signal.modal.identify`; the bolt's lowest bending mode is picked inside the
+  band the bolt model predicts (:func:`estimator.signal.modal.select_bolt_mode`).
 
 Bad data raise :class:`~estimator.exceptions.CalibrationError` naming the file, the row
 (line number in the file, 1-based) and the column.
@@ -238,17 +238,17 @@ def read_training_folder(path: str | os.PathLike, model, *, method: str = "auto"
     path : path
         Folder with ``manifest.csv`` (columns ``file``, ``tension_kN`` in kN, optional
         ``test``, ``hit``) and the recordings it lists (any format
-        :func:`estimator.signals.read_recording` reads).
-    model : estimator.bolt.BoltModel
+        :func:`estimator.signal.recording.read_recording` reads).
+    model : estimator.model.bolt.BoltModel
         The bolt model whose predicted band (widened by ``margin``) selects the mode.
     method : str
-        Identification method for :func:`estimator.modal.identify`.
+        Identification method for :func:`estimator.signal.modal.identify`.
     margin : float
         Fractional widening of the predicted first-mode band (dimensionless); wide,
         because an uncalibrated model can be off.
     """
-    from estimator.modal import identify, select_bolt_mode
-    from estimator.signals import read_recording
+    from estimator.signal.modal import identify, select_bolt_mode
+    from estimator.signal.recording import read_recording
 
     folder = Path(path)
     manifest = folder / MANIFEST_NAME
@@ -298,7 +298,7 @@ def load_training_data(path: str | os.PathLike, model=None, **kwargs) -> Trainin
     ----------
     path : path
         CSV file or folder with ``manifest.csv``.
-    model : estimator.bolt.BoltModel, optional
+    model : estimator.model.bolt.BoltModel, optional
         Needed for a recordings folder (it predicts where the bolt's mode is).
     """
     p = Path(path)

@@ -5,8 +5,8 @@ Why a table, and why in ln k_n
 With c_u and c_theta fixed, Eq. (21) makes k_u = c_u k_n and k_theta = c_theta k_n, so at a
 given nondimensional tension p the undamped modes depend on the single number k_n
 (Eq. 20). For every unique training tension p_j the natural frequency w and the boundary
-integrals b_u, b_theta of :mod:`estimator.beam` are tabulated once, by
-:func:`estimator.beam.solve_modes_many`, as functions of s = ln k_n on a uniform grid, and
+integrals b_u, b_theta of :mod:`estimator.model.beam` are tabulated once, by
+:func:`estimator.model.beam.solve_modes_many`, as functions of s = ln k_n on a uniform grid, and
 then evaluated for any c1..c4 by cubic-spline interpolation (microseconds instead of the
 ~0.3 ms per tension of a direct solve).
 
@@ -30,8 +30,8 @@ import math
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from estimator.beam import solve_modes_many
-from estimator.bolt import normal_stiffness
+from estimator.model.beam import solve_modes_many
+from estimator.model.bolt import normal_stiffness
 
 __all__ = ["ModalTable", "DirectEvaluator", "modal_quantities", "damping_ratio"]
 

@@ -42,9 +42,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
-from estimator.bolt import BoltModel, normal_stiffness
-from estimator.config import PARAMETER_NAMES, BoltConfig, Discrepancy
 from estimator.exceptions import CalibrationError
+from estimator.model.bolt import BoltModel, normal_stiffness
+from estimator.model.config import PARAMETER_NAMES, BoltConfig, Discrepancy
 
 from .data import TrainingData
 from .evaluator import DirectEvaluator, ModalTable, modal_quantities
@@ -81,7 +81,7 @@ class FreeParameter:
     Attributes
     ----------
     name : str
-        One of :data:`estimator.config.PARAMETER_NAMES` (all nondimensional, Eq. 6).
+        One of :data:`estimator.model.config.PARAMETER_NAMES` (all nondimensional, Eq. 6).
     initial : float
         Starting value, and the value it is fixed at when the data do not constrain it.
     lower, upper : float

@@ -1,14 +1,20 @@
 """bolt-tension: estimate bolt preload from tap-test vibration recordings.
 
-The package is organised one module per concept:
+Data flows through four stages, one subpackage each:
 
-- :mod:`estimator.beam` -- the nondimensional pre-stressed beam, paper Eqs. (1)-(19)
-- :mod:`estimator.config` -- bolt-type YAML configs and their validation
-- :mod:`estimator.bolt` -- the dimensional bolt, Eqs. (6), (20), (21), (23)
-- :mod:`estimator.surrogate` -- tabulated f(N), zeta(N) for fast inversion
-- :mod:`estimator.signals`, :mod:`estimator.hits`, :mod:`estimator.modal` -- recordings to modes
-- :mod:`estimator.inversion`, :mod:`estimator.tracking` -- modes to tension
-- :mod:`estimator.chains` -- the contact-chain model of Section 5
+1. :mod:`estimator.model` -- the forward model of a bolt type: the pre-stressed beam with
+   tension-dependent end springs and dampers (paper Sections 2-4), its config and surrogate.
+2. :mod:`estimator.signal` -- a recording to bending modes: reading files, finding hits,
+   modal identification at the Cramér-Rao bound.
+3. :mod:`estimator.inference` -- modes to tension: Bayesian inversion and tracking.
+4. :mod:`estimator.app` -- the pipeline, batches of folders and plots, driven by
+   :mod:`estimator.cli` (``estimate-tension``, ``bolt-model``).
+
+Apart from the pipeline: :mod:`estimator.contact` (the contact-chain model of Section 5) and
+:mod:`estimator.sim` (synthetic taps and coverage harnesses for tests and benchmarks).
+Cross-cutting helpers: :mod:`estimator.exceptions`, :mod:`estimator.validation`,
+:mod:`estimator.atomic`, :mod:`estimator.plotting`. Calibration of a bolt type is the sibling
+package :mod:`calibration`.
 
 Importing the package has no side effects; submodules load on first use.
 """
@@ -23,8 +29,8 @@ __all__ = ["load_bolt", "__version__"]
 def load_bolt(name_or_path):
     """Load a bolt model by shipped name (``"M12x260"``) or by config path.
 
-    See :func:`estimator.bolt.load_bolt`.
+    See :func:`estimator.model.bolt.load_bolt`.
     """
-    from .bolt import load_bolt as _load_bolt
+    from estimator.model.bolt import load_bolt as _load_bolt
 
     return _load_bolt(name_or_path)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from .atomic import atomic_path
+from estimator.atomic import atomic_path
 
 __all__ = ["pyplot", "save_png"]
 

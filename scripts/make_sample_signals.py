@@ -1,6 +1,6 @@
 """Generate the SYNTHETIC sample signals in ``sample_signals/`` (seeded, deterministic).
 
-These files are made by :mod:`estimator.synth` from the shipped bolt models; they are
+These files are made by :mod:`estimator.sim.taps` from the shipped bolt models; they are
 NOT measurements. For each bolt the script writes:
 
 - ``step_01.wav`` ... ``step_10.wav``: a tightening sequence from 1 kN to 40 kN, one tap
@@ -35,8 +35,8 @@ import numpy as np
 
 from estimator import load_bolt
 from estimator.atomic import atomic_path, write_text_atomic
-from estimator.signals import write_wav
-from estimator.synth import bolt_tap
+from estimator.signal.recording import write_wav
+from estimator.sim.taps import bolt_tap
 
 SEED = 20240603
 BOLTS = ("M12x260", "M12x140")

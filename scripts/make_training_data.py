@@ -2,7 +2,7 @@
 
 The paper's measurements (its reference [4]) are not public, so the shipped training sets
 are made from the paper's caption parameters (Figs. 3 and 5) with the project's forward
-model, :mod:`estimator.bolt`. They are NOT measurements. For each bolt:
+model, :mod:`estimator.model.bolt`. They are NOT measurements. For each bolt:
 
 - two tests (tightening sequences), 16 tension levels each from about 0.5 kN to 40 kN
   (test 2 at slightly different levels, as a second tightening would be);
@@ -31,8 +31,8 @@ from pathlib import Path
 import numpy as np
 
 from estimator.atomic import write_text_atomic
-from estimator.bolt import BoltModel
-from estimator.config import load_config
+from estimator.model.bolt import BoltModel
+from estimator.model.config import load_config
 
 SEED = 20240611
 FREQUENCY_REL_STD = 1e-3  # 0.1 % lognormal

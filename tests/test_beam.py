@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from estimator import beam
-from estimator.beam import (
+from estimator.model import beam
+from estimator.model.beam import (
     alpha_from_omega,
     frequency_equation,
     omega_from_alpha,

@@ -7,8 +7,8 @@ import pytest
 import yaml
 
 import estimator
-from estimator.beam import solve_modes
-from estimator.bolt import (
+from estimator.model.beam import solve_modes
+from estimator.model.bolt import (
     BoltModel,
     boundary_coefficients,
     load_bolt,
@@ -16,7 +16,7 @@ from estimator.bolt import (
     normal_stiffness,
     section_properties,
 )
-from estimator.config import load_config
+from estimator.model.config import load_config
 
 SURROGATE_F_RTOL = 1e-6  # issue requirement
 SURROGATE_ZETA_RTOL = 1e-3

@@ -11,10 +11,10 @@ from calibration.bayes import posterior_predictive, predictive_spread, sample_po
 from calibration.data import TrainingData, load_training_data, read_training_csv
 from calibration.evaluator import ModalTable, modal_quantities
 from calibration.fit import CalibrationProblem, calibrate, free_parameters
-from estimator.beam import solve_modes_many
-from estimator.bolt import BoltModel
-from estimator.config import load_config
 from estimator.exceptions import CalibrationError
+from estimator.model.beam import solve_modes_many
+from estimator.model.bolt import BoltModel
+from estimator.model.config import load_config
 
 # Generating coefficients of the recovery tests: NOT the shipped (caption) ones.
 TRUE = {"c1": 5.0e4, "c2": 0.6, "c3": 8.0, "c4": 1.2, "cbar_u": 2.0e-3, "cbar_theta": 0.8e-3,
@@ -345,8 +345,8 @@ class TestJointAndFolder:
         # SYNTHETIC taps of a known bolt at known tensions, written as WAV files with a
         # manifest, are read back through identification to the training data.
         from calibration.data import read_training_folder
-        from estimator.signals import write_wav
-        from estimator.synth import bolt_tap
+        from estimator.signal.recording import write_wav
+        from estimator.sim.taps import bolt_tap
 
         model = BoltModel(load_config("M12x260"))
         rng = np.random.default_rng(8)

@@ -5,14 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from estimator.chain_backbone import (
+from estimator.contact.backbone import (
     backbone_k3,
     effective_cubic,
     small_amplitude_limit,
     small_amplitude_table,
     write_coupling_figure,
 )
-from estimator.chains import (
+from estimator.contact.chains import (
     DEFAULT_COUPLING_N_PER_M,
     ChainParameters,
     analyse_chain,

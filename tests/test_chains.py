@@ -9,7 +9,8 @@ import json
 import numpy as np
 import pytest
 
-from estimator.chains import (
+from estimator.cli import chains_command
+from estimator.contact.chains import (
     REPORTED_DIGITS,
     REPORTED_K2_DIGITS,
     ChainParameters,
@@ -35,7 +36,6 @@ from estimator.chains import (
     simulate_chain,
     static_equilibrium,
 )
-from estimator.cli import chains_command
 from estimator.exceptions import ModelError
 
 STATIC_RESIDUAL_TOL_N = 1e-8      # Newton solution of Eq. (24) at rest

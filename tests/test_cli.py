@@ -12,7 +12,7 @@ import pytest
 import yaml
 
 from estimator.cli import bolt_model, estimate_tension
-from estimator.config import load_config
+from estimator.model.config import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLES = ROOT / "sample_signals" / "M12x260"
@@ -154,8 +154,8 @@ class TestEstimateTensionErrors:
         assert code == 1 and "no recordings found" in err
 
     def test_no_mode_in_the_band(self, tmp_path, capsys):
-        from estimator.signals import write_wav
-        from estimator.synth import tap_response
+        from estimator.signal.recording import write_wav
+        from estimator.sim.taps import tap_response
 
         tap = tap_response([150.0], [2e-3], [1.0], fs_hz=48000, duration_s=1.0,
                            rng=np.random.default_rng(3))

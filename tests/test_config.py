@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from estimator.config import (
+from estimator.model.config import (
     ConfigError,
     dump_config,
     load_config,
@@ -60,7 +60,7 @@ class TestShippedConfigs:
     def test_calibrated_on_synthetic_data_from_the_captions(self, name, length, caption):
         import numpy as np
 
-        from estimator.bolt import BoltModel
+        from estimator.model.bolt import BoltModel
 
         cfg = load_config(name)
         assert cfg.geometry.length_m == length and cfg.geometry.diameter_m == 0.012

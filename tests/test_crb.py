@@ -1,9 +1,9 @@
-"""Tests of estimator.crb: the exact Cramér–Rao bound of damped sinusoids."""
+"""Tests of estimator.signal.crb: the exact Cramér–Rao bound of damped sinusoids."""
 
 import numpy as np
 import pytest
 
-from estimator import crb, modal
+from estimator.signal import crb, modal
 
 CLOSED_FORM_RTOL = 0.01   # exact bound (with damping as a nuisance) vs large-N closed form
 JACOBIAN_RTOL = 1e-5      # analytic vs finite-difference Jacobian

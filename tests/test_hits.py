@@ -1,11 +1,11 @@
-"""Tests of estimator.hits.segment_hits on synthetic tap records with known onsets."""
+"""Tests of estimator.signal.hits.segment_hits on synthetic tap records with known onsets."""
 
 import numpy as np
 import pytest
 
-from estimator.crb import damped_sinusoids
 from estimator.exceptions import SignalError
-from estimator.hits import segment_hits
+from estimator.signal.crb import damped_sinusoids
+from estimator.signal.hits import segment_hits
 
 FS = 48_000.0
 ONSET_TOL_SAMPLES = 2      # onset found within this many samples of the truth
@@ -122,7 +122,7 @@ class TestNoFalseDoubleHits:
     @pytest.mark.parametrize("pulse_s", [1e-4, 1e-3])
     @pytest.mark.parametrize("seed", range(4))
     def test_multi_mode_tap(self, seed, pulse_s):
-        from estimator.synth import tap_response
+        from estimator.sim.taps import tap_response
 
         rng = np.random.default_rng(seed)
         tap = tap_response([900.0, 2400.0, 4700.0], [1.2e-4, 1.5e-4, 4e-4], [1.0, 0.5, 0.25],

@@ -1,4 +1,4 @@
-"""Tests of estimator.inversion: grid and emcee posteriors of the tension, flags, coverage."""
+"""Tests of estimator.inference.inversion: grid and emcee posteriors, flags, coverage."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 from fakes import RANGE_N, FakeBolt
 
 from estimator.exceptions import InversionError
-from estimator.inversion import (
+from estimator.inference.inversion import (
     ModalMeasurement,
     TensionPosterior,
     estimate_tension,

@@ -1,4 +1,4 @@
-"""Tests of estimator.modal on synthetic damped sinusoids with known f and zeta.
+"""Tests of estimator.signal.modal on synthetic damped sinusoids with known f and zeta.
 
 Fixtures in the style of sdypy-EMA: sums of exponentially damped sinusoids with a noisy
 pre-trigger and a DC offset; tolerances are named per method.
@@ -7,9 +7,9 @@ pre-trigger and a DC offset; tolerances are named per method.
 import numpy as np
 import pytest
 
-from estimator import crb
 from estimator.exceptions import IdentificationError, SignalError
-from estimator.modal import METHODS, Identification, Mode, identify, select_bolt_mode
+from estimator.signal import crb
+from estimator.signal.modal import METHODS, Identification, Mode, identify, select_bolt_mode
 
 FS = 8000.0
 SIGMA = 1e-3

@@ -1,4 +1,4 @@
-"""Tests of estimator.signals: readers, writer and input checks, on files written here."""
+"""Tests of estimator.signal.recording: readers, writer and input checks, on files written here."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pytest
 import scipy.io.wavfile
 
 from estimator.exceptions import SignalError
-from estimator.signals import (
+from estimator.signal.recording import (
     PCM_FORMATS,
     SAMPLE_FORMATS,
     Recording,
@@ -250,7 +250,7 @@ class TestClipping:
     def test_clipped_flagged_with_warning(self, tmp_path, fmt, caplog):
         x = 2.5 * decay()  # peaks up to ~1.5 full scale: many samples beyond the rails
         path = write_wav(tmp_path / "clip.wav", np.clip(x, -1, 1), FS, sample_format=fmt)
-        with caplog.at_level(logging.WARNING, logger="estimator.signals"):
+        with caplog.at_level(logging.WARNING, logger="estimator.signal.recording"):
             rec = read_wav(path)
         assert rec.clipped
         assert "clipped" in rec.quality_flags
@@ -258,7 +258,7 @@ class TestClipping:
                    for r in caplog.records)
 
     def test_writer_clips_beyond_full_scale(self, tmp_path, caplog):
-        with caplog.at_level(logging.WARNING, logger="estimator.signals"):
+        with caplog.at_level(logging.WARNING, logger="estimator.signal.recording"):
             path = write_wav(tmp_path / "c.wav", 2.5 * decay(), FS, sample_format="int16")
         assert any("beyond full scale clipped" in r.getMessage() for r in caplog.records)
         rec = read_wav(path)

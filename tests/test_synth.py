@@ -1,4 +1,4 @@
-"""Tests of estimator.synth: SYNTHETIC tap responses against their own ground truth."""
+"""Tests of estimator.sim.taps: SYNTHETIC tap responses against their own ground truth."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from scipy.signal import fftconvolve
 
-from estimator.signals import read_recording, read_wav, write_wav
-from estimator.synth import SyntheticTap, bolt_tap, quantize, tap_response
+from estimator.signal.recording import read_recording, read_wav, write_wav
+from estimator.sim.taps import SyntheticTap, bolt_tap, quantize, tap_response
 
 FS = 48000.0
 F1 = 1000.0

@@ -1,4 +1,4 @@
-"""Tests of estimator.tracking: UKF + RTS over tightening steps."""
+"""Tests of estimator.inference.tracking: UKF + RTS over tightening steps."""
 
 from __future__ import annotations
 
@@ -11,15 +11,15 @@ import pytest
 from fakes import RANGE_N, FakeBolt
 from scipy import stats
 
-from estimator.coverage import simulate_tracking
 from estimator.exceptions import InversionError
-from estimator.inversion import ModalMeasurement, grid_posterior
-from estimator.tracking import (
+from estimator.inference.inversion import ModalMeasurement, grid_posterior
+from estimator.inference.tracking import (
     TrackResult,
     increment_scale_from_estimates,
     process_model,
     track_tension,
 )
+from estimator.sim.coverage import simulate_tracking
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_signals"
 NEES_BAND = (0.005, 0.995)  # two-sided 99 % chi-square band of the averaged NEES

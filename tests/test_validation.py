@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 import estimator
-from estimator.coverage import simulate_coverage
 from estimator.exceptions import BoltTensionError
+from estimator.sim.coverage import simulate_coverage
 
 N_TRIALS = 120  # binomial std of a 90 % coverage estimate: 2.7 %
 COVERAGE90 = (0.85, 0.95)
@@ -32,8 +32,8 @@ def test_credible_intervals_hold(name):
 def test_wrong_bolt_type_is_flagged():
     # Taps of the short bolt read with the long bolt's model: its frequencies are out of
     # reach, and the result must say so rather than return a confident number.
-    from estimator.pipeline import estimate_signal
-    from estimator.synth import bolt_tap
+    from estimator.app.pipeline import estimate_signal
+    from estimator.sim.taps import bolt_tap
 
     short, long_ = estimator.load_bolt("M12x140"), estimator.load_bolt("M12x260")
     rng = np.random.default_rng(4)
@@ -50,9 +50,9 @@ def test_wrong_bolt_type_is_flagged():
 def test_every_shipped_sample_gives_its_tension(name):
     import pandas as pd
 
-    from estimator.pipeline import EstimateOptions, estimate_file
+    from estimator.app.pipeline import EstimateOptions, estimate_file
 
-    folder = estimator.config.shipped_config_path(name).parents[1] / "sample_signals" / name
+    folder = estimator.model.config.shipped_config_path(name).parents[1] / "sample_signals" / name
     if not folder.is_dir():  # an installed package ships no samples
         pytest.skip("sample_signals/ not present")
     truth = pd.read_csv(folder / "manifest.csv", comment="#")

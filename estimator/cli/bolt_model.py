@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import sys
 
-from .common import (
+from estimator.cli.common import (
     ArgumentParser,
     UsageError,
     add_common_options,
@@ -30,8 +30,8 @@ def _bolt_source(args):
 
 
 def _predict(args) -> int:
-    from ..bolt import load_bolt
-    from ..validation import as_finite_array
+    from estimator.model.bolt import load_bolt
+    from estimator.validation import as_finite_array
 
     if args.modes < 1:
         raise ValueError(f"--modes must be >= 1, got {args.modes}")
@@ -62,7 +62,7 @@ def _predict(args) -> int:
 
 
 def _figures(args) -> int:
-    from ..figures import write_model_figures
+    from estimator.model.figures import write_model_figures
 
     paths = write_model_figures(args.out)
     for p in paths:

@@ -7,8 +7,9 @@ import json
 import logging
 import math
 
-from ..chain_backbone import small_amplitude_table, write_coupling_figure
-from ..chains import (
+from estimator.cli.common import add_common_options, progress
+from estimator.contact.backbone import small_amplitude_table, write_coupling_figure
+from estimator.contact.chains import (
     DEFAULT_COUPLING_N_PER_M,
     DEFAULT_FIT_METHOD,
     FIT_METHODS,
@@ -19,7 +20,6 @@ from ..chains import (
     coupling_sweep,
     write_chain_figures,
 )
-from .common import add_common_options, progress
 
 #: Bounds of the CLI's --impulse-scale: outside them the response is either far beyond the
 #: model's range (integration overflows) or below the method's resolution floor.
@@ -120,9 +120,9 @@ def _fmt_k2(value: float) -> str:
 
 
 def format_table(table, limits=None) -> str:
-    """Readable text table of :class:`estimator.chains.ChainTable` beside the paper's.
+    """Readable text table of :class:`estimator.contact.chains.ChainTable` beside the paper's.
 
-    ``limits`` (from :func:`estimator.chain_backbone.small_amplitude_table`, same chain
+    ``limits`` (from :func:`estimator.contact.backbone.small_amplitude_table`, same chain
     counts) adds the small-amplitude limit of k3.
     """
     k = table.parameters.coupling_stiffness_N_per_m
@@ -147,7 +147,7 @@ def format_table(table, limits=None) -> str:
 
 
 def format_sweep(sweep) -> str:
-    """Text table of a :class:`estimator.chains.CouplingSweep`: |k3| per chain count."""
+    """Text table of a :class:`estimator.contact.chains.CouplingSweep`: |k3| per chain count."""
     head = " ".join(f"{f'n={n}':>8}" for n in sweep.chains)
     lines = ["Coupling sweep: |k3| of Eq. (29) (N/m^3) per chain count; 'falls' = strictly "
              "falling with every added chain",

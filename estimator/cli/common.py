@@ -9,7 +9,7 @@ import sys
 from collections.abc import Callable, Iterable, Iterator
 from typing import TypeVar
 
-from ..exceptions import BoltTensionError
+from estimator.exceptions import BoltTensionError
 
 T = TypeVar("T")
 

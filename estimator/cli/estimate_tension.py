@@ -16,7 +16,7 @@ import math
 import sys
 from pathlib import Path
 
-from .common import (
+from estimator.cli.common import (
     ArgumentParser,
     UsageError,
     add_common_options,
@@ -135,8 +135,9 @@ def _body(argv) -> int:
     configure_logging(args.debug, args.quiet)
     if not args.debug:
         # Flags are part of every result; do not repeat them as log lines.
-        for name in ("estimator.inversion", "estimator.tracking", "estimator.modal",
-                     "estimator.hits", "estimator.signals"):
+        for name in ("estimator.inference.inversion", "estimator.inference.tracking",
+                     "estimator.signal.modal", "estimator.signal.hits",
+                     "estimator.signal.recording"):
             logging.getLogger(name).setLevel(logging.ERROR)
     if args.bolt and args.config:
         raise UsageError("give either --bolt NAME or --config PATH, not both")
@@ -149,10 +150,10 @@ def _body(argv) -> int:
     if args.increment_kN is not None and not args.increment_kN > 0:
         raise UsageError("--increment-kN must be > 0")
 
-    from ..atomic import guard_not_input, write_text_atomic
-    from ..batch import discover_sequences, results_table, run_sequences
-    from ..bolt import load_bolt
-    from ..pipeline import EstimateOptions
+    from estimator.app.batch import discover_sequences, results_table, run_sequences
+    from estimator.app.pipeline import EstimateOptions
+    from estimator.atomic import guard_not_input, write_text_atomic
+    from estimator.model.bolt import load_bolt
 
     bolt_source = args.config or args.bolt
     bolt = load_bolt(bolt_source)  # validates the config before any work
@@ -189,7 +190,7 @@ def _body(argv) -> int:
     estimates = [e for r in results for e in r.estimates]
 
     if plot_dir is not None:
-        from ..plots import plot_track
+        from estimator.app.plots import plot_track
 
         for r in results:
             if r.track is not None:

@@ -1,6 +1,6 @@
 """One recording end to end: read, identify the bolt's bending modes, invert for tension.
 
-This is the main job behind ``estimate-tension``; :mod:`estimator.batch` runs it over many
+This is the main job behind ``estimate-tension``; :mod:`estimator.app.batch` runs it over many
 files and adds tracking across tightening steps.
 
 How the bolt's modes are chosen
@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .exceptions import BoltTensionError
+from estimator.exceptions import BoltTensionError
 
 __all__ = ["SignalEstimate", "EstimateOptions", "estimate_signal", "estimate_file"]
 
@@ -87,10 +87,10 @@ class SignalEstimate:
     message : str
         The error, or the warnings joined, for tables.
     mode, identification, posterior, recording
-        The selected :class:`~estimator.modal.Mode`, the full identification, the
-        :class:`~estimator.inversion.TensionPosterior` and the recording (None on error).
+        The selected :class:`~estimator.signal.modal.Mode`, the full identification, the
+        :class:`~estimator.inference.inversion.TensionPosterior` and the recording (None on error).
     measurements : tuple
-        The :class:`~estimator.inversion.ModalMeasurement` used (mode 1 first).
+        The :class:`~estimator.inference.inversion.ModalMeasurement` used (mode 1 first).
     warnings : list of str
         Every warning, from reading, identification and inversion.
     step : int or None
@@ -152,7 +152,7 @@ def _prior(options: EstimateOptions):
 
 def estimate_signal(recording, bolt, *, rng, options: EstimateOptions | None = None,
                     file: str | None = None) -> SignalEstimate:
-    """Identify and invert one :class:`~estimator.signals.Recording` for ``bolt``.
+    """Identify and invert one :class:`~estimator.signal.recording.Recording` for ``bolt``.
 
     Parameters
     ----------
@@ -172,8 +172,8 @@ def estimate_signal(recording, bolt, *, rng, options: EstimateOptions | None = N
     BoltTensionError
         When no tension can be estimated (no mode in the band, bad signal...).
     """
-    from .inversion import ModalMeasurement, estimate_tension, grid_posterior
-    from .modal import identify, select_bolt_mode
+    from estimator.inference.inversion import ModalMeasurement, estimate_tension, grid_posterior
+    from estimator.signal.modal import identify, select_bolt_mode
 
     options = options or EstimateOptions()
     name = file if file is not None else str(recording.source or "<signal>")
@@ -215,7 +215,7 @@ def estimate_signal(recording, bolt, *, rng, options: EstimateOptions | None = N
 
 def _higher_modes(bolt, ident, mode1, posterior, n_model):
     """Identified modes 2..n that sit where the mode-1 posterior says they must be."""
-    from .inversion import ModalMeasurement
+    from estimator.inference.inversion import ModalMeasurement
 
     sur = bolt.surrogate()
     lo_n, hi_n = posterior.ci90_N
@@ -260,7 +260,7 @@ def estimate_file(path: str | os.PathLike, bolt, *, rng, options: EstimateOption
     display_name : str, optional
         Name to report instead of ``path``.
     """
-    from .signals import read_recording
+    from estimator.signal.recording import read_recording
 
     options = options or EstimateOptions()
     name = display_name or os.fspath(path)

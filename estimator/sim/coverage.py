@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .validation import as_positive_int
+from estimator.validation import as_positive_int
 
 __all__ = ["CoverageResult", "simulate_coverage", "synthetic_measurement"]
 
@@ -110,10 +110,10 @@ def simulate_coverage(bolt, n_trials: int, *, rng, tension_kN=(0.5, 44.0), snr_d
     progress : callable, optional
         ``progress(iterable, total)`` wrapper.
     """
-    from .bolt import BoltModel
-    from .exceptions import BoltTensionError
-    from .pipeline import EstimateOptions, estimate_signal
-    from .synth import tap_response
+    from estimator.app.pipeline import EstimateOptions, estimate_signal
+    from estimator.exceptions import BoltTensionError
+    from estimator.model.bolt import BoltModel
+    from estimator.sim.taps import tap_response
 
     n_trials = as_positive_int(n_trials, "n_trials")
     disc = bolt.config.discrepancy
@@ -154,8 +154,8 @@ def simulate_coverage(bolt, n_trials: int, *, rng, tension_kN=(0.5, 44.0), snr_d
 
 def _posterior_draws(bolt, n: int, rng) -> list[dict]:
     """``n`` random rows of the calibration posterior as coefficient dicts."""
-    from .config import PARAMETER_NAMES
-    from .exceptions import ModelError
+    from estimator.exceptions import ModelError
+    from estimator.model.config import PARAMETER_NAMES
 
     post = bolt.config.posterior or {}
     if not post.get("samples_file"):
@@ -191,7 +191,7 @@ def synthetic_measurement(bolt, tension_N: float, rng, *, frequency_std_hz: floa
     mode : int
         Mode number.
     """
-    from .inversion import ModalMeasurement
+    from estimator.inference.inversion import ModalMeasurement
 
     rel, lnstd = (float(np.ravel(v)[0]) for v in bolt.model_uncertainty(
         np.array([tension_N]), mode=mode))
@@ -253,7 +253,7 @@ def simulate_tracking(bolt, n_sequences: int, *, rng, n_steps: int = 10,
     Each sequence is a :func:`tightening_path` with :func:`synthetic_measurement` at every
     step; the per-step estimate is the grid-posterior median, and the tracker's increment
     scale comes from those estimates
-    (:func:`estimator.tracking.increment_scale_from_estimates`).
+    (:func:`estimator.inference.tracking.increment_scale_from_estimates`).
 
     Parameters
     ----------
@@ -270,8 +270,8 @@ def simulate_tracking(bolt, n_sequences: int, *, rng, n_steps: int = 10,
     """
     import time
 
-    from .inversion import grid_posterior
-    from .tracking import increment_scale_from_estimates, track_tension
+    from estimator.inference.inversion import grid_posterior
+    from estimator.inference.tracking import increment_scale_from_estimates, track_tension
 
     n_sequences = as_positive_int(n_sequences, "n_sequences")
     shape = (n_sequences, n_steps)

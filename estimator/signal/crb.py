@@ -18,7 +18,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .validation import as_finite_array, as_positive, as_positive_int
+from estimator.validation import as_finite_array, as_positive, as_positive_int
 
 __all__ = [
     "CramerRaoBound",

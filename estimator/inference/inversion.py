@@ -1,7 +1,7 @@
 """Posterior of the bolt tension N given identified modal frequencies and damping ratios.
 
 The paper (Section 4) fits the tension by matching the lowest bending frequency; here the
-same forward model (:mod:`estimator.bolt`, evaluated through its tabulated surrogate) is
+same forward model (:mod:`estimator.model.bolt`, evaluated through its tabulated surrogate) is
 inverted in a Bayesian way, with every source of uncertainty in the likelihood:
 
 - measurement: ``frequency_std_hz`` and ``damping_ratio_std`` from the identification;
@@ -45,8 +45,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .exceptions import InversionError
-from .validation import as_float, as_nonnegative, as_positive, as_positive_int
+from estimator.exceptions import InversionError
+from estimator.validation import as_float, as_nonnegative, as_positive, as_positive_int
 
 __all__ = [
     "ModalMeasurement",

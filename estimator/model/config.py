@@ -35,8 +35,8 @@ from typing import Any
 
 import yaml
 
-from .atomic import write_text_atomic
-from .exceptions import ConfigError
+from estimator.atomic import write_text_atomic
+from estimator.exceptions import ConfigError
 
 __all__ = [
     "Geometry",
@@ -374,7 +374,7 @@ def _shipped_dir():
     try:
         return resources.files("estimator._configs")
     except ModuleNotFoundError:
-        return Path(__file__).resolve().parent.parent / "configs"
+        return Path(__file__).resolve().parents[2] / "configs"
 
 
 def shipped_bolts() -> list[str]:

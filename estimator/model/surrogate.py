@@ -35,8 +35,8 @@ from pathlib import Path
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from .atomic import write_bytes_atomic
-from .validation import as_positive_int
+from estimator.atomic import write_bytes_atomic
+from estimator.validation import as_positive_int
 
 __all__ = ["BoltSurrogate", "build_surrogate", "cache_dir"]
 
@@ -171,7 +171,7 @@ def _direct(bolt, u, table_max_n, n_modes):
 
 def build_surrogate(bolt, n_modes: int | None = None, *, disk_cache: bool = True
                     ) -> BoltSurrogate:
-    """Tabulate ``bolt`` (a :class:`~estimator.bolt.BoltModel`) for ``n_modes`` modes.
+    """Tabulate ``bolt`` (a :class:`~estimator.model.bolt.BoltModel`) for ``n_modes`` modes.
 
     Parameters
     ----------

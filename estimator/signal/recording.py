@@ -27,9 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_path
-from .exceptions import SignalError
-from .validation import as_positive
+from estimator.atomic import atomic_path
+from estimator.exceptions import SignalError
+from estimator.validation import as_positive
 
 __all__ = [
     "MIN_DURATION_S",

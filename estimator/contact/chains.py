@@ -97,7 +97,7 @@ Modelling choices the paper leaves open (each documented where it is made):
 * **Amplitude.** The captions' impulses, read as momentum f0 on a 1 kg mass (50-200 m/s),
   drive mass 3 through 1-2 m, beyond the base masses' static deflections (0.05-0.49 m): the
   table above measures a strongly nonlinear response. The paper's conclusion is about small
-  amplitudes; :mod:`estimator.chain_backbone` gives that limit exactly (k3 = 85.3, 31.8,
+  amplitudes; :mod:`estimator.contact.backbone` gives that limit exactly (k3 = 85.3, 31.8,
   -18.6, -39.2 N/m³ at the default k, Fig. 7 preset: preload-induced softening of the highly
   loaded chains cancels chain 1's hardening, so k3 changes sign and |k3| is smallest at 3
   chains). This pipeline reaches that limit when only the first mode rings
@@ -143,8 +143,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .exceptions import ModelError
-from .validation import (
+from estimator.exceptions import ModelError
+from estimator.validation import (
     as_finite_array,
     as_float,
     as_nonnegative,
@@ -769,7 +769,7 @@ def simulate_chain(n_chains: int, parameters: ChainParameters | None = None, *,
         Instead of the impulse, start with the velocities ``b Φ_1`` of the first linearised
         mode (mass-normalised, so b is a modal velocity in m kg^1/2 / s): only the first mode
         rings, the reference case for the small-amplitude limit
-        (:mod:`estimator.chain_backbone`). ``impact_mass``/``impulse_N_s`` are then unused.
+        (:mod:`estimator.contact.backbone`). ``impact_mass``/``impulse_N_s`` are then unused.
     linearised : bool
         Integrate the system linearised about the static equilibrium instead (cubic springs
         replaced by their tangent ``3 k̄ x_s²``): the linear control run whose k3 measures
@@ -1399,7 +1399,7 @@ def write_chain_figures(out_dir, chains: Iterable[int] = (1, 2, 3, 4), k: float 
     list of Path
         ``fig7a_spectra.png``, ``fig7b_eq29.png``, ``fig8_eq30.png``.
     """
-    from .plotting import pyplot, save_png
+    from estimator.plotting import pyplot, save_png
 
     plt = pyplot()
     out = Path(out_dir)

@@ -1,8 +1,8 @@
 """The dimensional bolt: nondimensionalisation (Eq. 6), boundary laws (Eqs. 20, 21, 23).
 
 Pure functions convert between the physical bolt (tension in N, frequency in Hz) and the
-nondimensional beam of :mod:`estimator.beam`; :class:`BoltModel` bundles them with a
-validated config and a cached :class:`~estimator.surrogate.BoltSurrogate`.
+nondimensional beam of :mod:`estimator.model.beam`; :class:`BoltModel` bundles them with a
+validated config and a cached :class:`~estimator.model.surrogate.BoltSurrogate`.
 """
 
 from __future__ import annotations
@@ -14,10 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .beam import BeamModes, solve_modes, solve_modes_many
-from .config import BoltConfig, load_config
-from .exceptions import ModelError
-from .validation import as_finite_array, as_positive_int
+from estimator.exceptions import ModelError
+from estimator.model.beam import BeamModes, solve_modes, solve_modes_many
+from estimator.model.config import BoltConfig, load_config
+from estimator.validation import as_finite_array, as_positive_int
 
 __all__ = [
     "SectionProperties",
@@ -146,7 +146,7 @@ class BoltModes:
     damping_ratio : ndarray, shape (n_modes, n)
         Damping ratios from Eq. (19), dimensionless.
     beam : dict of ndarray
-        The nondimensional solutions (fields of :class:`~estimator.beam.BeamModes`), each
+        The nondimensional solutions (fields of :class:`~estimator.model.beam.BeamModes`), each
         of shape (n, n_modes).
     """
 
@@ -254,7 +254,7 @@ class BoltModel:
     # -- surrogate and uncertainty -------------------------------------------------
     def surrogate(self, n_modes: int | None = None, *, cache: bool = True):
         """The tabulated f(N), zeta(N) for ``n_modes`` modes (cached in memory and on disk)."""
-        from .surrogate import build_surrogate
+        from estimator.model.surrogate import build_surrogate
 
         n_modes = self.config.n_modes if n_modes is None else int(n_modes)
         if n_modes not in self._surrogates:

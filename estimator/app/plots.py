@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .plotting import pyplot, save_png
+from estimator.plotting import pyplot, save_png
 
 __all__ = ["plot_spectrum", "plot_track"]
 

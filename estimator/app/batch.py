@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .exceptions import BoltTensionError
-from .pipeline import EstimateOptions, SignalEstimate, estimate_file
+from estimator.app.pipeline import EstimateOptions, SignalEstimate, estimate_file
+from estimator.exceptions import BoltTensionError
 
 __all__ = ["SIGNAL_EXTENSIONS", "SignalSequence", "SequenceResult", "discover_sequences",
            "run_sequences", "results_table", "combine_measurements", "natural_key"]
@@ -160,7 +160,7 @@ _WORKER: dict = {}
 
 
 def _init_worker(bolt_source, options, seed, plot_dir):
-    from .bolt import load_bolt
+    from estimator.model.bolt import load_bolt
 
     _WORKER.update(bolt=load_bolt(bolt_source), options=options, seed=seed, plot_dir=plot_dir)
     logging.getLogger("estimator").setLevel(logging.ERROR)
@@ -172,7 +172,7 @@ def _work(task):
     est = estimate_file(path, bolt, rng=_file_rng(_WORKER["seed"], display), options=options,
                         display_name=display)
     if _WORKER.get("plot_dir") is not None and est.ok:
-        from .plots import plot_spectrum
+        from estimator.app.plots import plot_spectrum
 
         try:
             plot_spectrum(est, Path(_WORKER["plot_dir"]) / f"spectrum_{_slug(display)}.png")
@@ -193,7 +193,7 @@ def combine_measurements(measurements):
     The measurement variances shrink; the model discrepancy, added later by the tracker,
     does not (it is common to all taps of one state).
     """
-    from .inversion import ModalMeasurement
+    from estimator.inference.inversion import ModalMeasurement
 
     by_mode: dict[int, list] = {}
     for m in measurements:
@@ -221,8 +221,8 @@ def combine_measurements(measurements):
 
 def default_increment_scale(estimates: list[SignalEstimate], tension_range_N) -> float:
     """Tracker increment scale (N) from a sequence's successful per-step estimates; see
-    :func:`estimator.tracking.increment_scale_from_estimates`."""
-    from .tracking import increment_scale_from_estimates
+    :func:`estimator.inference.tracking.increment_scale_from_estimates`."""
+    from estimator.inference.tracking import increment_scale_from_estimates
 
     ok = [e for e in estimates if e.ok]
     return increment_scale_from_estimates([e.posterior.median_N for e in ok],
@@ -243,7 +243,7 @@ class SequenceResult:
 
 def _track(seq_result: SequenceResult, bolt, options: EstimateOptions, increment_scale_N,
            monotone: bool):
-    from .tracking import track_tension
+    from estimator.inference.tracking import track_tension
 
     ests = seq_result.estimates
     steps = sorted({e.step for e in ests})
@@ -294,7 +294,7 @@ def run_sequences(sequences: list[SignalSequence], bolt_source, *, options: Esti
     monotone : bool
         Use the tightening-only (half-normal increment) prior in the tracker.
     """
-    from .bolt import load_bolt
+    from estimator.model.bolt import load_bolt
 
     tasks = []
     for si, seq in enumerate(sequences):

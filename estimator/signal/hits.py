@@ -23,8 +23,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .exceptions import SignalError
-from .validation import as_finite_array, as_nonnegative, as_positive
+from estimator.exceptions import SignalError
+from estimator.validation import as_finite_array, as_nonnegative, as_positive
 
 __all__ = ["HitSegment", "HitSegmentation", "segment_hits"]
 

@@ -31,8 +31,20 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .signals import FLOAT_FORMATS, PCM_FORMATS, SAMPLE_FORMATS, Recording, to_pcm_codes
-from .validation import as_finite_array, as_float, as_nonnegative, as_positive, as_positive_int
+from estimator.signal.recording import (
+    FLOAT_FORMATS,
+    PCM_FORMATS,
+    SAMPLE_FORMATS,
+    Recording,
+    to_pcm_codes,
+)
+from estimator.validation import (
+    as_finite_array,
+    as_float,
+    as_nonnegative,
+    as_positive,
+    as_positive_int,
+)
 
 __all__ = ["SyntheticTap", "bolt_tap", "quantize", "tap_response"]
 
@@ -91,7 +103,7 @@ class SyntheticTap:
                              "force": self.force, "clean": self.clean})
 
     def to_recording(self, *, with_force: bool = False, unit: str = "FS") -> Recording:
-        """Wrap as an in-memory :class:`~estimator.signals.Recording` (``source=None``).
+        """Wrap as an in-memory :class:`~estimator.signal.recording.Recording` (``source=None``).
 
         Parameters
         ----------
@@ -313,7 +325,7 @@ def bolt_tap(bolt, tension_N, *, rng, n_modes=3, relative_amplitudes=(1.0, 0.5, 
 
     Parameters
     ----------
-    bolt : estimator.bolt.BoltModel
+    bolt : estimator.model.bolt.BoltModel
         Bolt model (anything with a ``modes(tension_N, n_modes)`` method returning
         ``frequency_hz`` and ``damping_ratio`` of shape ``(n_modes, ...)``).
     tension_N : float

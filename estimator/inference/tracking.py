@@ -28,8 +28,9 @@ Process model (monotone tightening prior)
 Measurement
     ``z = [f_1, ln zeta_1, f_2, ...]`` through the bolt's surrogate, for the modes identified
     at that step (ln zeta only with ``use_damping`` and an identified damping ratio). The noise
-    is the inversion's (:mod:`estimator.inversion`): ``frequency_std_hz**2 + (sigma_f_rel *
-    f)**2`` and ``(damping_ratio_std / zeta)**2 + sigma_lnzeta**2``, with the model sigmas from
+    is the inversion's (:mod:`estimator.inference.inversion`):
+    ``frequency_std_hz**2 + (sigma_f_rel * f)**2`` and
+    ``(damping_ratio_std / zeta)**2 + sigma_lnzeta**2``, with the model sigmas from
     ``bolt.model_uncertainty`` at the predicted tension and ``f`` the measured frequency. A step
     whose measurement is ``None`` is predicted only.
 
@@ -48,8 +49,8 @@ Start
     the tension state; the lognormal of that mean and std for the log state). Without them the
     state before the first measured step is the moments of the uniform range prior (predicted
     forward), and the first measured step takes the moments (of N, or of ln N) of the grid
-    posterior of :func:`estimator.inversion.grid_posterior` (uniform prior): an update from a
-    prior as wide as the whole range would linearise f(N) poorly.
+    posterior of :func:`estimator.inference.inversion.grid_posterior` (uniform prior): an update
+    from a prior as wide as the whole range would linearise f(N) poorly.
 
 Smoothing
     :meth:`filterpy.kalman.UnscentedKalmanFilter.rts_smoother`. filterpy 2.0 ignores its
@@ -71,9 +72,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .exceptions import InversionError
-from .inversion import ModalMeasurement, _as_measurements, _surrogate_of, grid_posterior
-from .validation import (
+from estimator.exceptions import InversionError
+from estimator.inference.inversion import (
+    ModalMeasurement,
+    _as_measurements,
+    _surrogate_of,
+    grid_posterior,
+)
+from estimator.validation import (
     as_finite_array,
     as_float,
     as_nonnegative,

@@ -4,9 +4,9 @@ The paper's closing argument is about *small-amplitude* vibration: "for small am
 vibrations, and for an increased number of asperities in contact, a linear dependency of the
 contact force ... can be adopted". The impulses of the captions of Figs. 7 and 8, read as
 momentum f0 on a 1 kg mass, drive the struck mass 1-2 m, far beyond the static deflections of
-the base masses (0.05-0.49 m), so the Eq. (28)-(29) fit of :mod:`estimator.chains` measures a
-strongly nonlinear response. This module gives the limit A -> 0 of the reduced system's k1 and
-k3 exactly, from the equations of motion, without the FFT pipeline.
+the base masses (0.05-0.49 m), so the Eq. (28)-(29) fit of :mod:`estimator.contact.chains`
+measures a strongly nonlinear response. This module gives the limit A -> 0 of the reduced
+system's k1 and k3 exactly, from the equations of motion, without the FFT pipeline.
 
 Theory (second-order multiple scales / normal form of one mode, e.g. Nayfeh & Mook,
 *Nonlinear Oscillations*, 1979, Sec. 4.1). About the preloaded equilibrium x_s the cubic base
@@ -61,7 +61,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .chains import (
+from estimator.contact.chains import (
     ChainParameters,
     as_mass_index,
     chain_system,
@@ -69,8 +69,8 @@ from .chains import (
     linear_modes,
     static_equilibrium,
 )
-from .exceptions import ModelError
-from .validation import as_finite_array, as_positive, as_positive_int, as_range
+from estimator.exceptions import ModelError
+from estimator.validation import as_finite_array, as_positive, as_positive_int, as_range
 
 __all__ = [
     "MIN_DETUNING_2TO1",
@@ -180,7 +180,7 @@ def small_amplitude_limit(n_chains: int, parameters: ChainParameters | None = No
         Physical parameters (SI); default the Fig. 7 caption with the default k.
     observed_mass : int, optional
         0-based observed mass; default the one with the largest first-mode share (mass 3), as
-        in :func:`estimator.chains.correction_force`.
+        in :func:`estimator.contact.chains.correction_force`.
 
     Returns
     -------
@@ -305,7 +305,8 @@ def write_coupling_figure(out_dir, preset: str = "fig7", *,
 
     Writes ``chains_k3_vs_coupling_<preset>.png``: the A -> 0 limit of k3 (solid) and its
     cubic-only part (dotted) for each chain count over ``k_range_N_per_m`` (N/m, log axis),
-    plus the Eq. (29) k3 of ``sweep`` (a :class:`estimator.chains.CouplingSweep`) as markers.
+    plus the Eq. (29) k3 of ``sweep`` (a :class:`estimator.contact.chains.CouplingSweep`) as
+    markers.
 
     Parameters
     ----------
@@ -326,7 +327,7 @@ def write_coupling_figure(out_dir, preset: str = "fig7", *,
     -------
     Path
     """
-    from .plotting import pyplot, save_png
+    from estimator.plotting import pyplot, save_png
 
     low, high = as_range(k_range_N_per_m, "k_range_N_per_m", error=ModelError)
     if low <= 0:

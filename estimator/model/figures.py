@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .plotting import pyplot, save_png
+from estimator.plotting import pyplot, save_png
 
 __all__ = ["write_model_figures"]
 
@@ -34,7 +34,7 @@ def write_model_figures(out_dir: str | os.PathLike, bolts=("M12x260", "M12x140")
     n_points : int
         Tension samples per curve.
     """
-    from .bolt import BoltModel, load_bolt
+    from estimator.model.bolt import BoltModel, load_bolt
 
     plt = pyplot()
     out = Path(out_dir)

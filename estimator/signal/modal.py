@@ -1,0 +1,947 @@
+"""Modal identification: frequencies and damping ratios of the tapped bolt, with honest stds.
+
+Pipeline of :func:`identify`:
+
+1. :func:`estimator.signal.hits.segment_hits` cuts each hit's free decay and measures the noise std
+   ``sigma`` before the trigger.
+2. Each hit is identified separately (:func:`identify_segment`): spectral peaks give the bands;
+   each band is mixed down to 0 Hz, low-pass filtered with a short *anti-causal* FIR and
+   decimated, so that every output sample is an exact sum of damped exponentials with the same
+   poles as the record (the filter only looks forward, never across the impact). The small
+   decimated segment is fitted by
+
+   - ``"esprit"``: TLS-ESPRIT on the signal subspace of a Hankel matrix,
+   - ``"pencil"``: matrix pencil (least-squares shift invariance of the same subspace),
+   - ``"prony"``: least-squares Prony / linear prediction (for the benchmark: it is biased),
+
+   with a model order from the singular values over the noise (so that a doublet -- the two
+   bending planes of a slightly asymmetric bolt -- gets two poles instead of one biased one).
+   By default (``refine=True``) the subspace estimate is then polished by Gauss-Newton
+   (Levenberg-Marquardt) least squares on the full-rate record, which is the maximum-likelihood
+   estimate in white Gaussian noise and reaches the Cramér–Rao bound.
+   ``"halfpower"`` is the FFT peak with half-power bandwidth.
+3. The stds of the parametric methods are the Cramér–Rao bound at the fitted parameters and the
+   measured ``sigma`` (:mod:`estimator.signal.crb`); those of ``"halfpower"`` and ``"prony"``
+   come from a parametric bootstrap (the fitted model plus fresh noise of std ``sigma``),
+   because these estimators do not reach the bound.
+4. The hits are combined per mode by inverse-variance weighting; when their scatter exceeds what
+   the per-hit stds predict (Birge ratio > 1) the std is inflated by that ratio.
+
+Poles are converted by paper Eq. (12): ``lambda = -zeta w + i w sqrt(1 - zeta^2)``, i.e.
+``w = |lambda|``, ``zeta = -Re(lambda) / |lambda|``.
+
+For a doublet (two poles within ``doublet_rel_tol`` of each other) the :class:`Mode` reports
+the *combined* value the inversion uses -- the amplitude-weighted mean of the two frequencies
+and of the two damping ratios -- and both peaks in ``Mode.doublet``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field, replace
+
+import numpy as np
+from scipy import linalg
+from scipy import signal as sps
+
+from estimator.exceptions import IdentificationError, SignalError
+from estimator.signal import crb
+from estimator.signal.hits import segment_hits
+from estimator.validation import as_finite_array, as_nonnegative, as_positive, as_range
+
+__all__ = [
+    "METHODS",
+    "Mode",
+    "HitIdentification",
+    "Identification",
+    "identify",
+    "identify_segment",
+    "select_bolt_mode",
+]
+
+logger = logging.getLogger(__name__)
+
+METHODS = ("auto", "esprit", "pencil", "prony", "halfpower")
+
+# Tuning constants (named so that the tests and the docs can refer to them).
+_DECIMATED_SAMPLES = 240     # target length of the decimated band segment
+_TAPS_PER_DECIMATION = 12    # FIR length in units of the decimation factor
+_MAX_ORDER = 4               # largest number of poles per band
+_ORDER_THRESHOLD = 1.6       # singular value over the noise edge that counts as a pole
+_WINDOW_TIME_CONSTANTS = 8.0  # record length used per band, in decay time constants
+_PEAK_DB = 15.0              # spectral peak over the median floor that opens a band, dB
+_PROMINENCE_DB = 10.0        # its prominence over the neighbouring valleys, dB
+_N_BOOTSTRAP = 30
+_MAX_DAMPING_RATIO = 0.1     # poles damped faster than this are not modes
+_IMPACT_GUARD_S = 5e-4       # skipped after each onset: the forced part of the hammer pulse
+_PASSBAND_REL = 0.03          # passband half-width of the decimated band, fraction of fc
+
+
+@dataclass(frozen=True)
+class Mode:
+    """One identified mode.
+
+    Attributes
+    ----------
+    frequency_hz : float
+        Undamped natural frequency, Hz (for a doublet: amplitude-weighted mean of its peaks).
+    damping_ratio : float
+        Damping ratio, dimensionless (doublet: amplitude-weighted mean).
+    frequency_std_hz, damping_ratio_std : float
+        One-sigma uncertainties, Hz and dimensionless.
+    amplitude : float
+        Initial amplitude of the decay, signal units (doublet: sum).
+    snr_db : float
+        Amplitude over the noise std, dB.
+    residual : float
+        Relative RMS residual of the fit in the mode's band (0 = perfect), dimensionless.
+    method : str
+        Identification method.
+    n_hits : int
+        Number of hits combined.
+    phase_rad : float
+        Phase at the start of the segment, rad.
+    frequency_scatter_hz, damping_ratio_scatter : float
+        Std of the per-hit values (NaN for one hit), Hz and dimensionless.
+    doublet : tuple of Mode, optional
+        The two peaks of a doublet, ascending; None for a single peak.
+    """
+
+    frequency_hz: float
+    damping_ratio: float
+    frequency_std_hz: float
+    damping_ratio_std: float
+    amplitude: float
+    snr_db: float
+    residual: float
+    method: str
+    n_hits: int = 1
+    phase_rad: float = 0.0
+    frequency_scatter_hz: float = math.nan
+    damping_ratio_scatter: float = math.nan
+    doublet: tuple[Mode, Mode] | None = None
+
+    @property
+    def is_doublet(self) -> bool:
+        """True when the mode is split into two peaks."""
+        return self.doublet is not None
+
+    def to_dict(self) -> dict:
+        """Return the mode as plain JSON-ready values (doublet peaks nested)."""
+        out = {k: v for k, v in asdict(self).items() if k != "doublet"}
+        out["doublet"] = None if self.doublet is None else [m.to_dict() for m in self.doublet]
+        return out
+
+
+@dataclass(frozen=True)
+class HitIdentification:
+    """The modes of one hit.
+
+    Attributes
+    ----------
+    modes : tuple of Mode
+        Ascending frequency.
+    start_index, stop_index : int
+        Segment of the record, samples.
+    noise_std : float
+        Noise std used, signal units.
+    warnings : tuple of str
+    """
+
+    modes: tuple[Mode, ...]
+    start_index: int
+    stop_index: int
+    noise_std: float
+    warnings: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class Identification(Sequence):
+    """Modes identified in a recording, ascending in frequency; behaves as a sequence of Mode.
+
+    Attributes
+    ----------
+    modes : tuple of Mode
+        Combined over hits, ascending frequency.
+    method : str
+        Method actually used (``"auto"`` resolved).
+    hits : tuple of HitIdentification
+        Per-hit results.
+    warnings : tuple of str
+        Quality warnings (short record for half-power, double hits, clipping...).
+    noise_std : float
+        Pre-trigger noise std, signal units.
+    fs_hz : float
+        Sampling rate, Hz.
+    """
+
+    modes: tuple[Mode, ...]
+    method: str
+    hits: tuple[HitIdentification, ...] = ()
+    warnings: tuple[str, ...] = field(default_factory=tuple)
+    noise_std: float = math.nan
+    fs_hz: float = math.nan
+
+    def __len__(self) -> int:
+        return len(self.modes)
+
+    def __getitem__(self, i):
+        return self.modes[i]
+
+    def __iter__(self):
+        return iter(self.modes)
+
+    def to_pandas(self):
+        """Return one row per mode (doublet peaks summarised in two extra columns)."""
+        import pandas as pd
+
+        rows = []
+        for m in self.modes:
+            row = {k: v for k, v in asdict(m).items() if k != "doublet"}
+            row["doublet_frequencies_hz"] = (None if m.doublet is None else
+                                             tuple(d.frequency_hz for d in m.doublet))
+            rows.append(row)
+        return pd.DataFrame(rows)
+
+    def to_dict(self) -> dict:
+        """Return a JSON-ready dict."""
+        return {
+            "method": self.method,
+            "noise_std": self.noise_std,
+            "fs_hz": self.fs_hz,
+            "warnings": list(self.warnings),
+            "n_hits": len(self.hits),
+            "modes": [m.to_dict() for m in self.modes],
+        }
+
+
+# ---------------------------------------------------------------------------- parameters
+
+
+@dataclass
+class _Component:
+    """Full-rate real parameters of one damped sinusoid (internal)."""
+
+    f: float
+    z: float
+    a: float
+    p: float
+
+
+def _from_pole(lam: complex) -> tuple[float, float]:
+    """(frequency_hz, damping_ratio) of a continuous pole, Eq. (12)."""
+    w = abs(lam)
+    return w / (2 * np.pi), -lam.real / w
+
+
+# ------------------------------------------------------------------------ spectral peaks
+
+
+def _spectrum(x: np.ndarray, fs: float, pad: int = 4):
+    nfft = int(2 ** math.ceil(math.log2(max(16, x.size * pad))))
+    spec = np.abs(np.fft.rfft(x, nfft)) ** 2
+    return np.fft.rfftfreq(nfft, 1 / fs), spec
+
+
+def _find_peaks(x, fs, f_range, max_peaks=6):
+    """Prominent spectral peaks in ``f_range``: list of (frequency_hz, power), by frequency.
+
+    The falling half of a Blackman-Harris window (1 at the impact, 0 at the end) tapers the
+    truncation of the decay, so its sidelobes do not pose as peaks, without erasing the start
+    of a fast decay as a symmetric window would; the prominence is taken in dB so that it
+    means the same for strong and weak modes.
+    """
+    half = sps.windows.blackmanharris(2 * x.size)[x.size:]
+    freqs, spec = _spectrum(x * half, fs, pad=2)
+    lo, hi = f_range
+    sel = (freqs >= lo) & (freqs <= hi)
+    if not np.any(sel):
+        return []
+    db = 10 * np.log10(spec + 1e-300)
+    floor = float(np.median(db[1:]))
+    idx, _ = sps.find_peaks(db, height=floor + _PEAK_DB, prominence=_PROMINENCE_DB)
+    idx = idx[sel[idx]]
+    if idx.size == 0:
+        # A weaker but still clear local peak (never a band edge on a neighbour's flank).
+        idx, _ = sps.find_peaks(db, height=floor + _PEAK_DB / 2, prominence=_PROMINENCE_DB / 2)
+        idx = idx[sel[idx]]
+    idx = idx[np.argsort(spec[idx])[::-1][:max_peaks]]
+    return sorted((float(freqs[i]), float(spec[i])) for i in idx)
+
+
+def _halfpower_peak(x, fs, f0, window_tau_s=None, pad=8):
+    """Half-power estimate of the peak nearest ``f0``: (f_hz, zeta, amplitude, ok)."""
+    n = x.size
+    t = np.arange(n) / fs
+    w = np.ones(n) if window_tau_s is None else np.exp(-t / window_tau_s)
+    freqs, spec = _spectrum(x * w, fs, pad=pad)
+    df = freqs[1]
+    i0 = int(round(f0 / df))
+    span = max(3, int(round(0.02 * f0 / df)))
+    lo, hi = max(1, i0 - span), min(spec.size - 2, i0 + span)
+    i = lo + int(np.argmax(spec[lo:hi + 1]))
+    # Sub-bin peak: parabola through the log-power of the three top bins.
+    y0, y1, y2 = np.log(spec[i - 1:i + 2] + 1e-300)
+    den = y0 - 2 * y1 + y2
+    delta = 0.5 * (y0 - y2) / den if den < 0 else 0.0
+    f_pk = (i + delta) * df
+    p_pk = math.exp(y1 - 0.25 * (y0 - y2) * delta)
+    half = 0.5 * p_pk
+    j = i
+    while j > 0 and spec[j] > half:
+        j -= 1
+    k = i
+    while k < spec.size - 1 and spec[k] > half:
+        k += 1
+    ok = j > 0 and k < spec.size - 1
+    fl = freqs[j] + (half - spec[j]) / (spec[j + 1] - spec[j]) * df
+    fr = freqs[k - 1] + (spec[k - 1] - half) / (spec[k - 1] - spec[k]) * df
+    zeta = (fr - fl) / (2 * f_pk)
+    if window_tau_s is not None:
+        # The exponential window adds the decay rate 1/tau_w: subtract its damping.
+        zeta -= 1.0 / (2 * np.pi * f_pk * window_tau_s)
+    # Amplitude from the peak height of a Lorentzian: |X| ~ A / (2 a) * fs for decay rate a.
+    a_rate = 2 * np.pi * f_pk * max(zeta, 1e-12) + (0 if window_tau_s is None
+                                                     else 1 / window_tau_s)
+    amp = math.sqrt(p_pk) * 2 * a_rate / fs
+    return float(f_pk), float(zeta), float(amp), ok
+
+
+# --------------------------------------------------------------- band-limit and decimate
+
+
+def _baseband(x, fs, fc, decimation, n_taps):
+    """Mix to ``fc``, low-pass with an anti-causal FIR and decimate.
+
+    Output m is ``sum_j h[j] x[m D + j] exp(-i wc (m D + j) / fs)``: it only uses samples at or
+    after ``m D``, so a free decay starting at sample 0 stays an exact sum of exponentials with
+    poles ``(z exp(-i wc / fs))^D``. Returns (y, h).
+    """
+    cutoff = 0.8 / decimation
+    h = sps.firwin(n_taps, cutoff, window=("kaiser", 6.0)) if decimation > 1 else np.ones(1)
+    n = np.arange(x.size)
+    xm = x * np.exp(-2j * np.pi * fc / fs * n)
+    if decimation > 1:
+        # Only every D-th output is needed: windows times taps (8x faster than convolving
+        # at the full rate and discarding), equal to convolve(xm, h[::-1], "valid")[::D].
+        y = np.lib.stride_tricks.sliding_window_view(xm, h.size)[::decimation] @ h
+    else:
+        y = xm
+    return y, h
+
+
+# ---------------------------------------------------------------------- subspace methods
+
+
+def _hankel(y, L):
+    return linalg.hankel(y[:y.size - L], y[y.size - L - 1:])
+
+
+def _model_order(s, noise_var, rows, cols, max_order):
+    edge = math.sqrt(noise_var) * (math.sqrt(rows) + math.sqrt(cols))
+    k = int(np.count_nonzero(s > _ORDER_THRESHOLD * edge))
+    return int(min(max(k, 1), max_order))
+
+
+def _subspace_poles(y, noise_var, method, order=None, max_order=_MAX_ORDER):
+    """Discrete poles of the decimated segment by ESPRIT, matrix pencil or Prony."""
+    m = y.size
+    L = m // 3
+    H = _hankel(y, L)
+    if method == "prony":
+        s = linalg.svdvals(H)
+        k = order or _model_order(s, noise_var, *H.shape, max_order)
+        # Least-squares linear prediction of order k (forward).
+        A = linalg.hankel(y[:m - k], y[m - k - 1:m - 1])
+        coef = linalg.lstsq(A, y[k:])[0]
+        return np.roots(np.r_[1.0, -coef[::-1]])
+    # Right singular vectors from the small Gram matrix (cheaper than a full SVD); the row
+    # space of a Hankel matrix of exponentials has the same shift invariance as its columns.
+    w, vec = linalg.eigh(H.conj().T @ H)
+    w, vec = w[::-1], vec[:, ::-1]
+    s = np.sqrt(np.maximum(w, 0.0))
+    k = order or _model_order(s, noise_var, *H.shape, max_order)
+    v = vec[:, :k].conj()
+    if method == "esprit":
+        # TLS-ESPRIT: total least squares on the shifted subspaces.
+        c = np.hstack([v[:-1], v[1:]])
+        _, _, wh = linalg.svd(c, full_matrices=False)
+        e = wh.conj().T
+        v12, v22 = e[:k, k:], e[k:, k:]
+        return linalg.eigvals(-v12 @ linalg.inv(v22))
+    # Matrix pencil (Hua & Sarkar): least-squares pencil of the right singular vectors.
+    return linalg.eigvals(linalg.lstsq(v[:-1], v[1:])[0])
+
+
+def _vandermonde_fit(y, poles):
+    V = poles[None, :] ** np.arange(y.size)[:, None]
+    c = linalg.lstsq(V, y)[0]
+    return c, V @ c
+
+
+# ---------------------------------------------------------------- full-rate refinement
+
+
+def _params(comps):
+    return np.array([[c.a, c.p, c.f, c.z] for c in comps], float).ravel()
+
+
+def _unpack(theta):
+    return [_Component(f=t[2], z=t[3], a=t[0], p=t[1]) for t in theta.reshape(-1, 4)]
+
+
+def _model(n, fs, comps):
+    if not comps:
+        return np.zeros(n)
+    return crb.damped_sinusoids(n, fs, [c.f for c in comps], [c.z for c in comps],
+                                [c.a for c in comps], [c.p for c in comps])
+
+
+def _jacobian(n, fs, theta):
+    t = theta.reshape(-1, 4)
+    return crb.damped_sinusoids_jacobian(n, fs, t[:, 2], np.abs(t[:, 3]), t[:, 0], t[:, 1])
+
+
+def _refine(x, fs, comps, n_iter=8, rtol=1e-9):
+    """Levenberg-Marquardt least squares of the real model on the full-rate record."""
+    n = x.size
+    theta = _params(comps)
+    r = x - _model(n, fs, _unpack(theta))
+    cost = float(r @ r)
+    lam = 1e-3
+    for _ in range(n_iter):
+        J = _jacobian(n, fs, theta)
+        d = np.sqrt(np.sum(J * J, axis=0)) + 1e-300
+        Js = J / d
+        g = Js.T @ r
+        A = Js.T @ Js
+        improved = False
+        for _ in range(8):
+            try:
+                step = linalg.solve(A + lam * np.diag(np.diag(A)), g, assume_a="pos") / d
+            except (linalg.LinAlgError, ValueError):
+                lam *= 10
+                continue
+            cand = theta + step
+            tq = cand.reshape(-1, 4)
+            if np.any(tq[:, 2] <= 0) or np.any(np.abs(tq[:, 3]) >= 1):
+                lam *= 10
+                continue
+            tq[:, 3] = np.abs(tq[:, 3])
+            rc = x - _model(n, fs, _unpack(cand))
+            cc = float(rc @ rc)
+            if cc <= cost:
+                theta, r, improved = cand, rc, True
+                rel = (cost - cc) / max(cost, 1e-300)
+                cost = cc
+                lam = max(lam / 10, 1e-9)
+                break
+            lam *= 10
+        if not improved or rel < rtol:
+            break
+    comps = _unpack(theta)
+    for c in comps:
+        if c.a < 0:
+            c.a, c.p = -c.a, c.p + np.pi
+        c.p = float((c.p + np.pi) % (2 * np.pi) - np.pi)
+    return comps
+
+
+# -------------------------------------------------------------------- band estimation
+
+
+@dataclass
+class _BandFit:
+    comps: list
+    residual: float
+    method: str
+    window: int
+
+
+def _fit_band(x, fs, fc, tau0, f_keep, noise_std, method, refine, spread_hz=0.0):
+    """Identify the poles near ``fc``; returns _BandFit on the first ``window`` samples.
+
+    ``spread_hz`` is the largest distance of a grouped peak from ``fc``: the passband must
+    hold every peak of the group, or a real mode at the group's edge is filtered away and
+    the fit locks onto a weaker neighbour (seen with a sidelobe 9 % below a 3.4 kHz mode).
+    """
+    n_win = int(min(x.size, max(64, _WINDOW_TIME_CONSTANTS * tau0 * fs)))
+    xw = x[:n_win]
+    dec = max(1, int(n_win // (_DECIMATED_SAMPLES * 1.08)))
+    # The passband (0.4 fs/D each side) must hold the band of interest.
+    # (a doublet within _PASSBAND_REL of fc, and the mode's own Lorentzian width).
+    half_band = max(_PASSBAND_REL * fc, 8 / (2 * np.pi * tau0), 1.2 * spread_hz)
+    dec = max(1, min(dec, int(0.4 * fs / max(half_band, 1e-9))))
+    n_taps = _TAPS_PER_DECIMATION * dec + 1 if dec > 1 else 1
+    if n_win - n_taps < 16 * dec:
+        dec = max(1, (n_win // 32))
+        n_taps = _TAPS_PER_DECIMATION * dec + 1 if dec > 1 else 1
+        if n_win - n_taps < 16:
+            dec, n_taps = 1, 1
+    y, h = _baseband(xw, fs, fc, dec, n_taps)
+    noise_var = noise_std**2 * float(np.sum(h**2))
+    poles = _subspace_poles(y, noise_var, method)
+    fs_d = fs / dec
+    comps = []
+    lam = np.log(poles.astype(complex)) * fs_d + 2j * np.pi * fc
+    c, yhat = _vandermonde_fit(y, poles)
+    # Amplitude at the full rate: undo the filter gain at the pole and the 1/2 of cos.
+    for lk, ck in zip(lam, c, strict=True):
+        if not np.isfinite(lk) or lk.imag <= 0:
+            continue
+        f, z = _from_pole(lk)
+        if not (f_keep[0] <= f <= f_keep[1]) or z <= -1e-3 or z >= 0.5:
+            continue
+        zf = np.exp(lk / fs) * np.exp(-2j * np.pi * fc / fs)
+        gain = np.sum(h * zf ** np.arange(h.size)) if dec > 1 else 1.0
+        amp = 2 * ck / gain
+        comps.append(_Component(f=f, z=max(z, 1e-7), a=float(abs(amp)),
+                                p=float(np.angle(amp))))
+    if not comps:
+        return _BandFit([], math.inf, method, n_win)
+    # Drop components below the noise: each must carry SNR > 0 dB at the full rate.
+    comps = [cp for cp in comps if cp.a > noise_std] or [max(comps, key=lambda cp: cp.a)]
+    if refine:
+        try:
+            comps = _refine(x[:n_win], fs, comps)
+        except (linalg.LinAlgError, ValueError, FloatingPointError):
+            logger.debug("refinement failed; keeping the subspace estimate")
+        comps = [cp for cp in comps if f_keep[0] <= cp.f <= f_keep[1]]
+    comps.sort(key=lambda cp: cp.f)
+    # Band residual on the decimated data.
+    if comps:
+        model = _model(n_win, fs, comps)
+        ym, _ = _baseband(model, fs, fc, dec, n_taps)
+        resid = float(np.linalg.norm(y - ym) / max(np.linalg.norm(y), 1e-300))
+    else:
+        resid = math.inf
+    return _BandFit(comps, resid, method, n_win)
+
+
+def _crb_std(comps, n, fs, noise_std):
+    try:
+        b = crb.cramer_rao_bound(n, fs, [c.f for c in comps], [c.z for c in comps],
+                                 [c.a for c in comps], noise_std, [c.p for c in comps])
+        return b.frequency_std_hz, b.damping_ratio_std
+    except ValueError:
+        return np.full(len(comps), np.inf), np.full(len(comps), np.inf)
+
+
+# ----------------------------------------------------------------------- one segment
+
+
+def _band_edges(peaks, fs, f_range, rel=0.15):
+    """Group nearby peaks; return [(fc, (lo, hi))] with keep-bands between groups."""
+    groups: list[list[tuple[float, float]]] = []
+    for p in peaks:
+        if groups and p[0] - groups[-1][-1][0] < rel * p[0]:
+            groups[-1].append(p)
+        else:
+            groups.append([p])
+    out = []
+    for gp in groups:
+        g = [p[0] for p in gp]
+        fc = 0.5 * (g[0] + g[-1])
+        lo = max(f_range[0], g[0] * (1 - rel / 2))
+        hi = min(f_range[1], g[-1] * (1 + rel / 2))
+        strongest = max(gp, key=lambda p: p[1])[0]
+        out.append((fc, (lo, hi), g, strongest))
+    return out
+
+
+def _identify_one(x, fs, noise_std, f_range, method, refine, doublet_rel_tol, rng,
+                  n_bootstrap):
+    warns: list[str] = []
+    refine = refine and method not in ("prony", "halfpower")  # prony is shown as it is
+    # Model every strong peak, report those in f_range: a strong mode outside the range would
+    # otherwise leak into the full-rate fit of the modes inside it.
+    full = (min(f_range[0], 20.0), max(f_range[1], 0.45 * fs))
+    peaks = _find_peaks(x, fs, full)
+    if not any(f_range[0] <= p[0] <= f_range[1] for p in peaks):
+        peaks = sorted(peaks + _find_peaks(x, fs, f_range))
+    if not peaks:
+        return [], warns
+    bands = _band_edges(peaks, fs, full)
+    results: list[Mode] = []
+    fits = []
+    for fc, keep, group, strongest in bands:
+        inside = keep[1] >= f_range[0] and keep[0] <= f_range[1]
+        if not inside and (method == "halfpower" or not refine):
+            continue
+        f0, z0, _, ok = _halfpower_peak(x, fs, strongest, pad=2)
+        tau_rec = x.size / fs
+        z0 = max(z0, 1.0 / (2 * np.pi * f0 * tau_rec), 1e-6)
+        tau0 = 1.0 / (2 * np.pi * f0 * z0)
+        if method == "halfpower":
+            fit = _halfpower_band(x, fs, group, keep, noise_std, rng, n_bootstrap, warns)
+            results.extend(fit)
+            continue
+        names = ("esprit", "pencil") if method == "auto" else (method,)
+        best = None
+        # With several bands, the maximum-likelihood polish runs once, in the second pass
+        # below (each band with the others subtracted); polishing here too doubled the cost
+        # for no measurable gain.
+        polish_now = refine and inside and len(bands) == 1
+        for name in names:
+            # auto: ESPRIT, and the matrix pencil only when ESPRIT fails or finds nothing.
+            try:
+                best = _fit_band(x, fs, fc, tau0, keep, noise_std, name, polish_now,
+                                 spread_hz=max(abs(g - fc) for g in group))
+            except (linalg.LinAlgError, ValueError) as exc:
+                logger.debug("%s failed in band %.1f Hz: %s", name, fc, exc)
+                continue
+            if best.comps:
+                break
+        if best is not None and best.comps:
+            fits.append((best, fc, tau0, keep, inside))
+    if refine and len(fits) > 1:
+        # Each band again with the other bands' modes subtracted (their leakage would bias it).
+        for i, (fit, *_rest, inside) in enumerate(fits):
+            if not inside:
+                continue
+            others = [c for j, (g, *_r) in enumerate(fits) if j != i for c in g.comps]
+            xi = x[:fit.window] - _model(fit.window, fs, others)
+            fit.comps = sorted(_refine(xi, fs, fit.comps), key=lambda cp: cp.f)
+    for best, fc, tau0, keep, inside in fits:
+        best.comps = [c for c in best.comps if f_range[0] <= c.f <= f_range[1]]
+        if not inside or not best.comps:
+            continue
+        if best.method == "prony":
+            fstd, zstd = _bootstrap_std(x, fs, best, noise_std, fc, tau0, keep, "prony",
+                                        rng, n_bootstrap)
+        else:
+            fstd, zstd = _crb_std(best.comps, best.window, fs, noise_std)
+        used = "auto:" + best.method if method == "auto" else best.method
+        for cp, fs_, zs_ in zip(best.comps, fstd, zstd, strict=True):
+            results.append(Mode(frequency_hz=float(cp.f), damping_ratio=float(cp.z),
+                                frequency_std_hz=float(fs_), damping_ratio_std=float(zs_),
+                                amplitude=float(cp.a),
+                                snr_db=float(20 * np.log10(cp.a / noise_std)),
+                                residual=float(best.residual), method=used,
+                                phase_rad=float(cp.p)))
+    results = [m for m in results if f_range[0] <= m.frequency_hz <= f_range[1]]
+    # A pole damped faster than _MAX_DAMPING_RATIO is not a structural mode: it is the fit
+    # absorbing the impact transient or a spectral sidelobe (seen at zeta ~ 0.75).
+    # Likewise a pole whose initial amplitude is below the noise std (SNR < 0 dB) in a band
+    # the fit cannot explain: a noise peak, not a mode.
+    junk = [m for m in results if m.damping_ratio > _MAX_DAMPING_RATIO or m.snr_db < 0.0]
+    if junk:
+        logger.debug("dropped %d spurious poles: %s", len(junk),
+                     [(round(m.frequency_hz, 1), round(m.damping_ratio, 3), round(m.snr_db, 1))
+                      for m in junk])
+        results = [m for m in results if m not in junk]
+    results.sort(key=lambda m: m.frequency_hz)
+    return _merge_doublets(results, doublet_rel_tol), warns
+
+
+def _bootstrap_std(x, fs, fit, noise_std, fc, tau0, keep, method, rng, n_boot):
+    n = x.size
+    base = _model(n, fs, fit.comps)
+    fv, zv = [], []
+    for _ in range(n_boot):
+        xb = base + rng.normal(0.0, noise_std, n)
+        try:
+            fb = _fit_band(xb, fs, fc, tau0, keep, noise_std, method, False)
+        except (linalg.LinAlgError, ValueError):
+            continue
+        if len(fb.comps) != len(fit.comps):
+            continue
+        fv.append([c.f for c in fb.comps])
+        zv.append([c.z for c in fb.comps])
+    if len(fv) < 3:
+        return np.full(len(fit.comps), np.inf), np.full(len(fit.comps), np.inf)
+    fv, zv = np.array(fv), np.array(zv)
+    f0 = np.array([c.f for c in fit.comps])
+    z0 = np.array([c.z for c in fit.comps])
+    # RMS about the fitted value: includes the estimator's bias, not only its spread.
+    return np.sqrt(np.mean((fv - f0) ** 2, axis=0)), np.sqrt(np.mean((zv - z0) ** 2, axis=0))
+
+
+def _halfpower_band(x, fs, group, keep, noise_std, rng, n_boot, warns):
+    out = []
+    for fpk in group:
+        f0, z0, a0, ok = _halfpower_peak(x, fs, fpk)
+        if not ok or z0 <= 0:
+            continue
+        tau = 1.0 / (2 * np.pi * f0 * z0)
+        window = None
+        if x.size / fs < 4 * tau:
+            msg = (f"half-power at {f0:.1f} Hz: the record ({x.size / fs:.3g} s) is shorter "
+                   f"than 4 decay time constants ({4 * tau:.3g} s); the estimate is biased. "
+                   "An exponential window was applied and its damping subtracted.")
+            warns.append(msg)
+            logger.warning(msg)
+            window = x.size / fs / math.log(100.0)
+            f0, z0, a0, ok = _halfpower_peak(x, fs, fpk, window_tau_s=window)
+            if not ok:
+                continue
+        comps = [_Component(f=f0, z=max(z0, 1e-7), a=a0, p=0.0)]
+        # Parametric bootstrap of the half-power estimator at the measured noise level.
+        base = _model(x.size, fs, comps)
+        fv, zv = [], []
+        for _ in range(n_boot):
+            fb, zb, _, okb = _halfpower_peak(base + rng.normal(0.0, noise_std, x.size), fs,
+                                             f0, window_tau_s=window)
+            if okb:
+                fv.append(fb)
+                zv.append(zb)
+        fstd = float(np.sqrt(np.mean((np.array(fv) - f0) ** 2))) if len(fv) > 2 else math.inf
+        zstd = float(np.sqrt(np.mean((np.array(zv) - z0) ** 2))) if len(zv) > 2 else math.inf
+        # Half-power cannot split a doublet: both FFT peaks may land on one estimate.
+        duplicate = any(abs(m.frequency_hz - f0) < 1e-9 * f0 for m in out)
+        if keep[0] <= f0 <= keep[1] and not duplicate:
+            out.append(Mode(frequency_hz=f0, damping_ratio=float(z0), frequency_std_hz=fstd,
+                            damping_ratio_std=zstd, amplitude=a0,
+                            snr_db=float(20 * np.log10(a0 / noise_std)), residual=math.nan,
+                            method="halfpower"))
+    return out
+
+
+def _merge_doublets(modes, rel_tol):
+    out: list[Mode] = []
+    i = 0
+    while i < len(modes):
+        m = modes[i]
+        if (i + 1 < len(modes) and
+                modes[i + 1].frequency_hz - m.frequency_hz < rel_tol * m.frequency_hz):
+            out.append(_combine_doublet(m, modes[i + 1]))
+            i += 2
+        else:
+            out.append(m)
+            i += 1
+    return out
+
+
+def _combine_doublet(m1: Mode, m2: Mode) -> Mode:
+    """Amplitude-weighted mean of the two peaks (the value the inversion uses)."""
+    w1, w2 = m1.amplitude, m2.amplitude
+    w1, w2 = w1 / (w1 + w2), w2 / (w1 + w2)
+    return replace(
+        m1,
+        frequency_hz=w1 * m1.frequency_hz + w2 * m2.frequency_hz,
+        damping_ratio=w1 * m1.damping_ratio + w2 * m2.damping_ratio,
+        frequency_std_hz=math.hypot(w1 * m1.frequency_std_hz, w2 * m2.frequency_std_hz),
+        damping_ratio_std=math.hypot(w1 * m1.damping_ratio_std, w2 * m2.damping_ratio_std),
+        amplitude=m1.amplitude + m2.amplitude,
+        snr_db=float(20 * np.log10(10 ** (m1.snr_db / 20) + 10 ** (m2.snr_db / 20))),
+        residual=max(m1.residual, m2.residual),
+        doublet=(m1, m2),
+    )
+
+
+# -------------------------------------------------------------------------- combining
+
+
+def _combine_hits(per_hit: list[list[Mode]], rel_tol: float) -> list[Mode]:
+    """Inverse-variance weighted mean per mode over the hits, Birge-ratio inflated."""
+    flat = sorted((m for modes in per_hit for m in modes), key=lambda m: m.frequency_hz)
+    groups: list[list[Mode]] = []
+    for m in flat:
+        if groups and m.frequency_hz - groups[-1][-1].frequency_hz < rel_tol * m.frequency_hz:
+            groups[-1].append(m)
+        else:
+            groups.append([m])
+    out = []
+    for g in groups:
+        if len(g) == 1:
+            out.append(g[0])
+            continue
+        f, fstd, fsc = _weighted([m.frequency_hz for m in g], [m.frequency_std_hz for m in g])
+        z, zstd, zsc = _weighted([m.damping_ratio for m in g],
+                                 [m.damping_ratio_std for m in g])
+        best = max(g, key=lambda m: m.snr_db)
+        out.append(replace(
+            best, frequency_hz=f, frequency_std_hz=fstd, damping_ratio=z, damping_ratio_std=zstd,
+            amplitude=float(np.mean([m.amplitude for m in g])),
+            snr_db=float(np.mean([m.snr_db for m in g])),
+            residual=float(np.mean([m.residual for m in g])), n_hits=len(g),
+            frequency_scatter_hz=fsc, damping_ratio_scatter=zsc))
+    return out
+
+
+def _weighted(values, stds):
+    v = np.asarray(values, float)
+    s = np.asarray(stds, float)
+    scatter = float(np.std(v, ddof=1))
+    if not np.all(np.isfinite(s)) or np.any(s <= 0):
+        return float(np.mean(v)), scatter / math.sqrt(v.size), scatter
+    w = 1 / s**2
+    mean = float(np.sum(w * v) / np.sum(w))
+    std = float(1 / math.sqrt(np.sum(w)))
+    birge2 = float(np.sum(w * (v - mean) ** 2) / (v.size - 1))
+    # The scatter says the per-hit stds are too small: inflate (never deflate).
+    return mean, std * math.sqrt(max(1.0, birge2)), scatter
+
+
+# ------------------------------------------------------------------------- public API
+
+
+def _check_method(method):
+    if method not in METHODS:
+        raise IdentificationError(f"method must be one of {METHODS}, got {method!r}")
+    return method
+
+
+def _check_range(f_range_hz, fs):
+    if f_range_hz is None:
+        return (20.0, 0.45 * fs)
+    lo, hi = as_range(f_range_hz, "f_range_hz", error=IdentificationError)
+    if lo < 0 or hi > fs / 2:
+        raise IdentificationError(f"f_range_hz must lie in [0, fs/2 = {fs / 2:g}] Hz, "
+                                  f"got ({lo:g}, {hi:g})")
+    return lo, hi
+
+
+def identify_segment(samples, fs, noise_std, f_range_hz=None, method="auto", *,
+                     refine=True, doublet_rel_tol=0.02, rng=None,
+                     n_bootstrap=_N_BOOTSTRAP) -> list[Mode]:
+    """Identify the modes of one DC-free free decay that starts at sample 0.
+
+    Parameters
+    ----------
+    samples : array_like
+        The decay, signal units, starting at the impact.
+    fs : float
+        Sampling rate, Hz.
+    noise_std : float
+        White-noise std, signal units.
+    f_range_hz : (float, float), optional
+        Band searched, Hz; default 20 Hz to 0.45 fs.
+    method : str
+        One of :data:`METHODS`.
+    refine : bool
+        Polish the subspace estimate by full-rate least squares (maximum likelihood).
+    doublet_rel_tol : float
+        Two poles closer than this fraction of their frequency form a doublet.
+    rng : numpy.random.Generator, optional
+        For the bootstrap of ``"halfpower"`` and ``"prony"``; default seeded 0.
+    n_bootstrap : int
+        Bootstrap replicas.
+
+    Returns
+    -------
+    list of Mode
+        Ascending frequency (may be empty).
+    """
+    x = as_finite_array(samples, "samples", error=SignalError)
+    fs = as_positive(fs, "fs", error=SignalError)
+    sigma = as_positive(noise_std, "noise_std", error=SignalError)
+    modes, _ = _identify_one(x, fs, sigma, _check_range(f_range_hz, fs), _check_method(method),
+                             refine, doublet_rel_tol, rng or np.random.default_rng(0),
+                             n_bootstrap)
+    return modes
+
+
+def identify(signal, fs, f_range_hz=None, method="auto", *, force=None, refine=True,
+             doublet_rel_tol=0.02, hit_match_rel_tol=0.01, rng=None,
+             n_bootstrap=_N_BOOTSTRAP, segmentation_kwargs=None,
+             impact_guard_s=_IMPACT_GUARD_S) -> Identification:
+    """Identify the modes of a tap-test recording.
+
+    Parameters
+    ----------
+    signal : array_like or Recording
+        Samples (1-D), signal units; an object with a ``samples`` attribute is accepted.
+    fs : float
+        Sampling rate, Hz.
+    f_range_hz : (float, float), optional
+        Band in which modes are returned, Hz; default 20 Hz to 0.45 fs.
+    method : {"auto", "esprit", "pencil", "prony", "halfpower"}
+        ``"auto"`` runs ESPRIT and falls back to the matrix pencil when ESPRIT fails or fits
+        clearly worse than the noise allows.
+    force : array_like, optional
+        Hammer force channel used to find the hits (see :func:`estimator.signal.hits.segment_hits`).
+    refine : bool
+        Polish the subspace estimate by full-rate least squares (maximum likelihood).
+    doublet_rel_tol : float
+        Two poles closer than this fraction of their frequency are one doublet mode.
+    hit_match_rel_tol : float
+        Modes of different hits closer than this fraction are the same mode.
+    rng : numpy.random.Generator, optional
+        For the bootstraps of ``"halfpower"`` and ``"prony"``; default seeded 0.
+    n_bootstrap : int
+        Bootstrap replicas.
+    segmentation_kwargs : dict, optional
+        Extra keywords for :func:`estimator.signal.hits.segment_hits`.
+    impact_guard_s : float
+        Time skipped after each hit's onset before the free decay is fitted, s. The onset
+        pick lands inside the hammer pulse, where the response is forced, not free; fitting
+        those samples gave the lowest mode of a 3.5 kHz bolt a damping ratio 200 times too
+        large in a synthetic test. The default 0.5 ms covers a steel to a plastic tip.
+
+    Returns
+    -------
+    Identification
+        Sequence of :class:`Mode` in ascending frequency.
+
+    Raises
+    ------
+    SignalError
+        If the signal is invalid or holds no hit.
+    IdentificationError
+        If the method or band is invalid, or no mode is found in the band.
+    """
+    if hasattr(signal, "samples"):
+        signal = signal.samples
+    fs = as_positive(fs, "fs", error=SignalError)
+    method = _check_method(method)
+    band = _check_range(f_range_hz, fs)
+    rng = rng or np.random.default_rng(0)
+    seg = segment_hits(signal, fs, force=force, **(segmentation_kwargs or {}))
+    warns = list(seg.warnings)
+    per_hit, hits = [], []
+    guard = int(round(as_nonnegative(impact_guard_s, "impact_guard_s", error=SignalError)
+                      * fs))
+    for s in seg.segments:
+        samples = s.samples[guard:] if s.samples.size > 4 * guard else s.samples
+        modes, w = _identify_one(samples, fs, s.noise_std, band, method, refine,
+                                 doublet_rel_tol, rng, n_bootstrap)
+        warns.extend(w)
+        per_hit.append(modes)
+        hits.append(HitIdentification(modes=tuple(modes), start_index=s.start_index,
+                                      stop_index=s.stop_index, noise_std=s.noise_std,
+                                      warnings=tuple(w)))
+    modes = _combine_hits([m for m in per_hit if m], hit_match_rel_tol)
+    if not modes:
+        raise IdentificationError(f"no mode found in the band {band[0]:.1f}-{band[1]:.1f} Hz")
+    resolved = modes[0].method if method == "auto" else method
+    return Identification(modes=tuple(sorted(modes, key=lambda m: m.frequency_hz)),
+                          method=resolved, hits=tuple(hits), warnings=tuple(warns),
+                          noise_std=seg.noise_std, fs_hz=fs)
+
+
+def select_bolt_mode(identification, band_hz) -> Mode:
+    """Pick the bolt's lowest bending mode: the lowest mode inside the predicted band.
+
+    Peaks outside ``band_hz`` (the structure, the axial mode, higher bending modes) are
+    rejected. Take the band from ``BoltModel.frequency_band_hz(mode=1)``: the model's first
+    bending frequency over the config's tension range, widened by a margin.
+
+    Parameters
+    ----------
+    identification : Identification or sequence of Mode
+        Identified modes.
+    band_hz : (float, float)
+        Predicted band of the first bending mode, Hz.
+
+    Returns
+    -------
+    Mode
+        The lowest mode in the band (a doublet's combined value when split).
+
+    Raises
+    ------
+    IdentificationError
+        If no identified mode lies in ``band_hz`` (the message names the band).
+    """
+    lo, hi = as_range(band_hz, "band_hz", error=IdentificationError)
+    inside = [m for m in identification if lo <= m.frequency_hz <= hi]
+    if not inside:
+        found = ", ".join(f"{m.frequency_hz:.1f}" for m in identification) or "none"
+        raise IdentificationError(f"no mode in the bolt's band {lo:.1f}-{hi:.1f} Hz "
+                                  f"(found: {found} Hz)")
+    return min(inside, key=lambda m: m.frequency_hz)
+
+
