@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 export OMP_NUM_THREADS ?= 1
 export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: demo test bench figures samples training clean
+.PHONY: demo test test-fast bench figures samples training clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -21,6 +21,11 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check estimator calibration tests benchmarks scripts
 	$(BIN)/python -m pytest -q
+
+# Everything but the tests marked slow (Monte Carlo coverage, Table 1, packaging): under 60 s.
+test-fast: $(STAMP)
+	$(BIN)/ruff check estimator calibration tests benchmarks scripts
+	$(BIN)/python -m pytest -q -m "not slow"
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py
