@@ -30,7 +30,7 @@ import math
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from estimator.model.beam import solve_modes_many
+from estimator.model.beam import damping_ratio_eq19, solve_modes_many
 from estimator.model.bolt import normal_stiffness
 
 __all__ = ["ModalTable", "DirectEvaluator", "modal_quantities", "damping_ratio"]
@@ -42,12 +42,12 @@ _STEP = 0.1  # grid step in s = ln k_n; gives ~1e-8 relative error in f (see tes
 
 
 def damping_ratio(omega, b_u, b_theta, k_n, c_u, c_theta, cbar_u, cbar_theta, d_e, d_i):
-    """Eq. (19) with Eqs. (21), (23); every argument nondimensional (Eq. 6).
-
-    zeta = d_e/(2w) + w d_i/2 + (cbar_u c_u k_n b_u + cbar_theta c_theta k_n b_theta)/(2w).
-    """
-    boundary = k_n * (cbar_u * c_u * b_u + cbar_theta * c_theta * b_theta)
-    return d_e / (2 * omega) + omega * d_i / 2 + boundary / (2 * omega)
+    """Eq. (19) with Eqs. (21), (23): end dampers d_u = cbar_u c_u k_n, d_theta = cbar_theta
+    c_theta k_n; every argument nondimensional (Eq. 6). Eq. (19) itself is
+    :func:`estimator.model.beam.damping_ratio_eq19`."""
+    d_u = cbar_u * c_u * k_n  # Eqs. (21), (23)
+    d_theta = cbar_theta * c_theta * k_n
+    return damping_ratio_eq19(omega, b_u, b_theta, d_u, d_theta, d_e, d_i)
 
 
 def _param(params: dict, name: str, shape):

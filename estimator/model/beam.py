@@ -46,6 +46,7 @@ from estimator.validation import as_nonnegative, as_positive_int
 __all__ = [
     "BeamModes",
     "DampedModes",
+    "damping_ratio_eq19",
     "frequency_equation",
     "omega_from_alpha",
     "alpha_from_omega",
@@ -564,6 +565,35 @@ def _energy_term(k, value_sq):
     return np.where(np.isinf(k), 0.0, np.where(np.isinf(k), 0.0, k) * value_sq)
 
 
+def damping_ratio_eq19(omega, boundary_u, boundary_theta, d_u, d_theta, d_e, d_i):
+    """Modal damping ratio of Eq. (19), the one implementation the package uses.
+
+    zeta = d_e / (2 w) + w d_i / 2 + (d_u b_u + d_theta b_theta) / (2 w), everything
+    nondimensional (Eq. 6); an infinite damper at a rigid end (b = 0) does no work.
+
+    Parameters
+    ----------
+    omega : array_like
+        Nondimensional natural frequency w of the mode (Eq. 16), > 0.
+    boundary_u, boundary_theta : array_like
+        Boundary integrals b_u = phi(0)^2 + phi(1)^2 and b_theta = phi'(0)^2 + phi'(1)^2 of
+        the mass-normalised mode shape (dimensionless).
+    d_u, d_theta : array_like
+        Nondimensional transverse and rotational end dampers (Eq. 6).
+    d_e, d_i : array_like
+        Nondimensional external (viscous) and internal (Kelvin-Voigt) damping; paper-notes:
+        d_i is the d_b of Eq. (6).
+
+    Returns
+    -------
+    numpy.ndarray
+        Damping ratio zeta (dimensionless), broadcast over the arguments.
+    """
+    omega = np.asarray(omega, dtype=float)
+    boundary = _energy_term(d_u, boundary_u) + _energy_term(d_theta, boundary_theta)
+    return d_e / (2 * omega) + omega * d_i / 2 + boundary / (2 * omega)  # Eq. (19)
+
+
 def _solve_rows(p, k_u, k_theta, d_u, d_theta, d_e, d_i, n_modes):
     """Undamped modes and Eq. (19) damping for many parameter rows (1-D arrays, length n).
 
@@ -612,11 +642,9 @@ def _solve_rows(p, k_u, k_theta, d_u, d_theta, d_e, d_i, n_modes):
     b_u = 2 * phi_end**2
     b_t = 2 * dphi_end**2
     omega2_r = int_strain + _energy_term(KU, b_u) + _energy_term(KT, b_t)  # Eq. (18)
-    # Eq. (19); paper-notes: d_i is the internal damping d_b of Eq. (6).
     DU = np.broadcast_to(np.asarray(d_u, dtype=float)[..., None], alpha.shape)
     DT = np.broadcast_to(np.asarray(d_theta, dtype=float)[..., None], alpha.shape)
-    zeta = (d_e / (2 * omega) + omega * d_i / 2
-            + (_energy_term(DU, b_u) + _energy_term(DT, b_t)) / (2 * omega))
+    zeta = damping_ratio_eq19(omega, b_u, b_t, DU, DT, d_e, d_i)
     return dict(alpha=alpha, beta=beta, omega=omega, omega_rayleigh=np.sqrt(omega2_r),
                 zeta=zeta, boundary_u=b_u, boundary_theta=b_t,
                 strain_fraction=int_strain / omega2_r, symmetric=family == 0,
