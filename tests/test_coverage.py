@@ -1,4 +1,4 @@
-"""Simulation-based validation of the whole pipeline on SYNTHETIC taps (issue: main job).
+"""Tests of estimator.sim.coverage: simulation-based coverage of the whole pipeline."""
 
 Taps at known tensions, generated with a model discrepancy equal to the calibration
 scatter, go through segmentation, identification, mode selection and inversion; the 90 %
