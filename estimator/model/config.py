@@ -16,6 +16,7 @@ Schema (all SI unless the key says otherwise)::
       damping_log_std: 0.10               #   sigma of ln(zeta)
     calibration: {...}                    # optional: see CALIBRATION_KEYS
     posterior: {samples_file: ..., predictive_file: ...}   # optional: written by calibrate-bolt
+    population: {...}                     # optional: the type as a population (see Population)
     provenance: {...}                     # optional, free-form: written by calibrate-bolt
 
 Every coefficient is nondimensional as in Eq. (6) (paper-notes: c1..c4 act on p = N l^2/EI).
@@ -33,9 +34,11 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from estimator.atomic import write_text_atomic
+from estimator.constants import LOSS_NAMES, N_PER_KN
 from estimator.exceptions import ConfigError
 
 __all__ = [
@@ -44,6 +47,7 @@ __all__ = [
     "Boundary",
     "Damping",
     "Discrepancy",
+    "Population",
     "BoltConfig",
     "load_config",
     "parse_config",
@@ -51,6 +55,9 @@ __all__ = [
     "shipped_bolts",
     "shipped_config_path",
     "PARAMETER_NAMES",
+    "POPULATION_KEYS",
+    "parse_population",
+    "population_observables",
 ]
 
 
@@ -100,6 +107,251 @@ class Discrepancy:
     damping_log_std: float = 0.10
 
 
+#: Keys of the ``population`` section (interface 1 of the population issue).
+POPULATION_KEYS = ("n_bolts", "modes", "observables", "tension_kN", "between_bolt_cov",
+                   "mean_cov", "tap_std", "default_between_bolt", "method")
+#: Fewest tension points of the population grid.
+POPULATION_MIN_GRID = 8
+_PSD_RTOL = 1e-9  # eigenvalues down to -1e-9 x the largest count as zero (rounding)
+
+
+def population_observables(modes, has_damping: bool) -> tuple[str, ...]:
+    """Names of the covariance axes: ``ln_f<k>`` of each mode, then ``ln_zeta1``.
+
+    Parameters
+    ----------
+    modes : sequence of int
+        Bending modes (1-based) the training data held.
+    has_damping : bool
+        Whether the mode-1 damping ratio is an observable.
+    """
+    return tuple(f"ln_f{k}" for k in modes) + (("ln_zeta1",) if has_damping else ())
+
+
+@dataclass(frozen=True, eq=False)
+class Population:
+    """A bolt type as a population: the spread of a NEW bolt about the type's mean curves.
+
+    The mean curves are the calibrated forward model itself (``BoltModel.frequency_hz(N,
+    mode=k)``, ``damping_ratio(N)``); this holds the covariances about them, on the axes
+    ``observables`` (ln f of each mode in Hz, then ln zeta of mode 1), at the tensions
+    ``tension_kN``.
+
+    Attributes
+    ----------
+    n_bolts : int
+        Distinct bolts (``test`` values) in the training data.
+    modes : tuple of int
+        Bending modes the training data held (ascending, starting at 1).
+    observables : tuple of str
+        Order of the covariance axes (see :func:`population_observables`).
+    tension_kN : ndarray, shape (m,)
+        Ascending tension grid (kN), m >= 8.
+    between_bolt_cov : ndarray, shape (m, d, d)
+        Covariance of the observables of a new bolt about the type's mean curves (log units
+        squared): the bolt-to-bolt random effect projected to the observables.
+    mean_cov : ndarray, shape (m, d, d)
+        The calibration's own uncertainty of the mean curves, same axes (log units squared).
+    tap_std : ndarray, shape (d,)
+        Tap-to-tap repeatability std of each observable (log units).
+    default_between_bolt : bool
+        True when the training data held one bolt: ``between_bolt_cov`` is the documented
+        conservative default from tolerances, not fitted.
+    method : str
+        One line: how it was estimated.
+    """
+
+    n_bolts: int
+    modes: tuple[int, ...]
+    observables: tuple[str, ...]
+    tension_kN: np.ndarray
+    between_bolt_cov: np.ndarray
+    mean_cov: np.ndarray
+    tap_std: np.ndarray
+    default_between_bolt: bool = False
+    method: str = ""
+
+    def __post_init__(self):
+        for name in ("tension_kN", "between_bolt_cov", "mean_cov", "tap_std"):
+            arr = np.array(getattr(self, name), dtype=float)
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+        object.__setattr__(self, "modes", tuple(int(m) for m in self.modes))
+        object.__setattr__(self, "observables", tuple(str(o) for o in self.observables))
+
+    def __eq__(self, other):
+        if not isinstance(other, Population):
+            return NotImplemented
+        return (self.n_bolts == other.n_bolts and self.modes == other.modes
+                and self.observables == other.observables
+                and self.default_between_bolt == other.default_between_bolt
+                and self.method == other.method
+                and all(np.array_equal(getattr(self, k), getattr(other, k))
+                        for k in ("tension_kN", "between_bolt_cov", "mean_cov", "tap_std")))
+
+    __hash__ = None
+
+    @property
+    def tension_N(self) -> np.ndarray:
+        """The tension grid in newtons."""
+        return self.tension_kN * N_PER_KN
+
+    @property
+    def observable_modes(self) -> tuple[int, ...]:
+        """The bending modes whose ln f are covariance axes (1-based)."""
+        return tuple(int(o[4:]) for o in self.observables if o.startswith("ln_f"))
+
+    @property
+    def has_damping(self) -> bool:
+        """Whether ln zeta of mode 1 is an axis (the damping was calibrated)."""
+        return "ln_zeta1" in self.observables
+
+    @property
+    def tap_cov(self) -> np.ndarray:
+        """Diagonal tap-to-tap covariance (d, d), log units squared."""
+        return np.diag(self.tap_std**2)
+
+    def covariance_at(self, tension_N):
+        """Between-bolt and mean-curve covariances at ``tension_N``.
+
+        Linear interpolation in tension, elementwise on the matrices, then symmetrised;
+        clamped at the ends of the grid.
+
+        Parameters
+        ----------
+        tension_N : float or array_like
+            Tension (N).
+
+        Returns
+        -------
+        between, mean : ndarray, shape (d, d), or (n, d, d) for an array of n tensions
+            Log units squared.
+        """
+        t = np.asarray(tension_N, dtype=float)
+        grid = self.tension_N
+        out = []
+        for cov in (self.between_bolt_cov, self.mean_cov):
+            flat = cov.reshape(cov.shape[0], -1)
+            vals = np.stack([np.interp(t.ravel(), grid, flat[:, j])
+                             for j in range(flat.shape[1])], axis=-1)
+            d = cov.shape[1]
+            vals = vals.reshape(t.shape + (d, d))
+            out.append(0.5 * (vals + np.swapaxes(vals, -1, -2)))
+        return out[0], out[1]
+
+    def to_dict(self) -> dict[str, Any]:
+        """YAML-ready plain data (lists and floats)."""
+        return {"n_bolts": int(self.n_bolts), "modes": list(self.modes),
+                "observables": list(self.observables),
+                "tension_kN": [float(v) for v in self.tension_kN],
+                "between_bolt_cov": self.between_bolt_cov.tolist(),
+                "mean_cov": self.mean_cov.tolist(),
+                "tap_std": [float(v) for v in self.tap_std],
+                "default_between_bolt": bool(self.default_between_bolt),
+                "method": str(self.method)}
+
+
+def _population_error(source, key, problem):
+    return ConfigError(f"{_where(source)}: field 'population.{key}' {problem}")
+
+
+def _float_array(value, key, source, ndim):
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise _population_error(source, key, "must hold numbers only") from None
+    if arr.ndim != ndim:
+        raise _population_error(source, key, f"must be a {ndim}-D array, got {arr.ndim}-D")
+    if not np.all(np.isfinite(arr)):
+        raise _population_error(source, key, "must be finite")
+    return arr
+
+
+def _positive_int(value, key, source, low=1):
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise _population_error(source, key, f"must be an integer >= {low}, got {value!r}")
+    return value
+
+
+def parse_population(raw, source=None, n_modes: int = 10) -> Population | None:
+    """Validate a ``population`` section (parsed YAML) and return a :class:`Population`.
+
+    Parameters
+    ----------
+    raw : mapping or None
+        The section; None gives None.
+    source : path, optional
+        The config file, for error messages.
+    n_modes : int
+        The config's ``n_modes``: every listed mode must be <= it.
+
+    Raises
+    ------
+    ConfigError
+        Naming the field (``population.<key>``) and the file.
+    """
+    if raw is None:
+        return None
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{_where(source)}: field 'population' must be a mapping")
+    _reject_unknown(raw, POPULATION_KEYS, "population.", source)
+    for key in POPULATION_KEYS[:7]:
+        if key not in raw:
+            raise ConfigError(f"{_where(source)}: missing field 'population.{key}'")
+    n_bolts = _positive_int(raw["n_bolts"], "n_bolts", source)
+    modes = raw["modes"]
+    if (not isinstance(modes, list) or not modes
+            or any(isinstance(m, bool) or not isinstance(m, int) for m in modes)):
+        raise _population_error(source, "modes", f"must be a list of mode numbers, got "
+                                f"{modes!r}")
+    if modes[0] != 1 or any(np.diff(modes) <= 0) or modes[-1] > n_modes:
+        raise _population_error(source, "modes", f"must ascend from 1 and stay <= n_modes "
+                                f"({n_modes}), got {modes!r}")
+    obs = raw["observables"]
+    if not isinstance(obs, list) or not all(isinstance(o, str) for o in obs):
+        raise _population_error(source, "observables", "must be a list of names")
+    allowed = [list(population_observables(modes, d)) for d in (True, False)]
+    if obs not in allowed:
+        raise _population_error(source, "observables", f"must be {allowed[0]} or "
+                                f"{allowed[1]} for modes {modes}, got {obs!r}")
+    d = len(obs)
+    grid = _float_array(raw["tension_kN"], "tension_kN", source, 1)
+    if grid.size < POPULATION_MIN_GRID:
+        raise _population_error(source, "tension_kN", f"needs >= {POPULATION_MIN_GRID} "
+                                f"points, got {grid.size}")
+    if grid[0] < 0 or np.any(np.diff(grid) <= 0):
+        raise _population_error(source, "tension_kN", "must be >= 0 and strictly ascending")
+    covs = {}
+    for key in ("between_bolt_cov", "mean_cov"):
+        cov = _float_array(raw[key], key, source, 3)
+        if cov.shape != (grid.size, d, d):
+            raise _population_error(source, key, f"must have shape ({grid.size}, {d}, {d}) "
+                                    f"(tension_kN x observables x observables), got "
+                                    f"{cov.shape}")
+        if not np.allclose(cov, np.swapaxes(cov, 1, 2), rtol=1e-8, atol=0.0):
+            raise _population_error(source, key, "must be symmetric")
+        eig = np.linalg.eigvalsh(0.5 * (cov + np.swapaxes(cov, 1, 2)))
+        if np.any(eig[:, 0] < -_PSD_RTOL * np.maximum(eig[:, -1], 1e-300)):
+            i = int(np.argmin(eig[:, 0]))
+            raise _population_error(source, key, f"is not positive semi-definite at "
+                                    f"{grid[i]:g} kN (eigenvalue {eig[i, 0]:.3g})")
+        covs[key] = cov
+    tap = _float_array(raw["tap_std"], "tap_std", source, 1)
+    if tap.size != d or np.any(tap <= 0):
+        raise _population_error(source, "tap_std", f"must hold {d} values > 0, got "
+                                f"{tap.tolist()}")
+    default = raw.get("default_between_bolt", False)
+    if not isinstance(default, bool):
+        raise _population_error(source, "default_between_bolt", "must be true or false")
+    method = raw.get("method", "")
+    if not isinstance(method, str):
+        raise _population_error(source, "method", "must be a string")
+    return Population(n_bolts=n_bolts, modes=tuple(modes), observables=tuple(obs),
+                      tension_kN=grid, between_bolt_cov=covs["between_bolt_cov"],
+                      mean_cov=covs["mean_cov"], tap_std=tap, default_between_bolt=default,
+                      method=method)
+
+
 _SECTIONS: dict[str, tuple[type, tuple[str, ...], dict[str, str]]] = {
     # section: (class, required keys, {key: constraint}) with constraint ">0" or ">=0"
     "geometry": (Geometry, ("length_m", "diameter_m"), {"length_m": ">0", "diameter_m": ">0"}),
@@ -125,7 +377,7 @@ CALIBRATION_KEYS = {
     "training_data": "path of the training CSV or folder, relative to the config file",
     "free_parameters": "mapping name -> {initial: x, bounds: [lo, hi]}; names from "
                        "PARAMETER_NAMES",
-    "loss": "least-squares loss: linear, soft_l1, huber or cauchy",
+    "loss": "least-squares loss: " + ", ".join(LOSS_NAMES),
     "multistart": "number of least-squares starts (int >= 1)",
     "noise_model": "mapping {frequency: relative, damping: lognormal}",
     "joint": "fit frequency and damping jointly (bool)",
@@ -135,7 +387,7 @@ CALIBRATION_KEYS = {
 
 _TOP_KEYS = {"name", "description", "synthetic", "geometry", "material", "boundary",
              "damping", "tension_range_kN", "n_modes", "discrepancy", "calibration",
-             "posterior", "provenance"}
+             "posterior", "population", "provenance"}
 _POSTERIOR_KEYS = {"samples_file", "predictive_file", "n_samples", "converged"}
 
 
@@ -156,13 +408,14 @@ class BoltConfig:
     calibration: dict | None = None
     posterior: dict | None = None
     provenance: dict | None = None
+    population: Population | None = None
     source: Path | None = field(default=None, compare=False)
 
     @property
     def tension_range_N(self) -> tuple[float, float]:
         """The calibrated tension range in newtons."""
         lo, hi = self.tension_range_kN
-        return lo * 1e3, hi * 1e3
+        return lo * N_PER_KN, hi * N_PER_KN
 
     def parameters(self) -> dict[str, float]:
         """All model coefficients by name (see :data:`PARAMETER_NAMES`)."""
@@ -201,10 +454,14 @@ class BoltConfig:
         out["n_modes"] = int(self.n_modes)
         out["discrepancy"] = {k: float(v) for k, v in
                               dataclasses.asdict(self.discrepancy).items()}
-        for key in ("calibration", "posterior", "provenance"):
+        for key in ("calibration", "posterior"):
             val = getattr(self, key)
             if val is not None:
                 out[key] = val
+        if self.population is not None:
+            out["population"] = self.population.to_dict()
+        if self.provenance is not None:
+            out["provenance"] = self.provenance
         return out
 
 
@@ -291,9 +548,9 @@ def _validate_calibration(raw, source) -> dict | None:
                 if not lo < hi:
                     raise ConfigError(f"{_where(source)}: field '{where}.bounds' must have "
                                       f"low < high, got {b!r}")
-    if "loss" in raw and raw["loss"] not in ("linear", "soft_l1", "huber", "cauchy"):
-        raise ConfigError(f"{_where(source)}: field 'calibration.loss' must be one of linear, "
-                          f"soft_l1, huber, cauchy; got {raw['loss']!r}")
+    if "loss" in raw and raw["loss"] not in LOSS_NAMES:
+        raise ConfigError(f"{_where(source)}: field 'calibration.loss' must be one of "
+                          f"{', '.join(LOSS_NAMES)}; got {raw['loss']!r}")
     for key in ("multistart", "seed"):
         if key in raw and (isinstance(raw[key], bool) or not isinstance(raw[key], int)
                            or raw[key] < (1 if key == "multistart" else 0)):
@@ -364,6 +621,7 @@ def parse_config(data: Any, source: str | os.PathLike | None = None) -> BoltConf
         calibration=_validate_calibration(data.get("calibration"), src),
         posterior=dict(posterior) if posterior is not None else None,
         provenance=dict(provenance) if provenance is not None else None,
+        population=parse_population(data.get("population"), src, n_modes),
         source=src,
     )
 
