@@ -35,7 +35,7 @@ from .evaluator import DirectEvaluator, ModalTable, modal_quantities
 __all__ = ["BayesResult", "sample_posterior", "posterior_predictive", "save_samples",
            "save_predictive", "TAU_FACTOR"]
 
-log = logging.getLogger(__name__)
+logger = logging.getLogger(__name__)
 
 TAU_FACTOR = 50  # run at least this many autocorrelation times
 TAU_RTOL = 0.05  # tau estimate must be stable to this fraction between checks
@@ -178,7 +178,7 @@ def sample_posterior(result, *, rng=None, n_walkers: int | None = None,
         raise CalibrationError("no identified parameter to sample")
     free_map = {f.name: f for f in result.free}
     if problem.slow:
-        log.warning("c_u or c_theta is free: every posterior evaluation solves the beam "
+        logger.warning("c_u or c_theta is free: every posterior evaluation solves the beam "
                     "directly; sampling will be very slow")
     k = len(names)
     ndim = k + 2
@@ -223,7 +223,7 @@ def sample_posterior(result, *, rng=None, n_walkers: int | None = None,
         long_enough = steps >= TAU_FACTOR * np.max(tau)
         if progress is not None:
             progress(steps, max_steps, f"tau max {np.max(tau):.0f} steps")
-        log.info("emcee: %d steps, tau max %.1f, acceptance %.2f", steps, np.max(tau),
+        logger.info("emcee: %d steps, tau max %.1f, acceptance %.2f", steps, np.max(tau),
                  np.mean(sampler.acceptance_fraction))
         if long_enough and stable:
             converged_tau = True
@@ -252,7 +252,7 @@ def sample_posterior(result, *, rng=None, n_walkers: int | None = None,
                       messages=messages, fixed=fixed, elapsed_s=time.perf_counter() - t0,
                       chain_log=chain)
     for msg in messages:
-        log.warning("emcee: %s", msg)
+        logger.warning("emcee: %s", msg)
     return out
 
 

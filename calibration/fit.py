@@ -61,7 +61,7 @@ __all__ = [
     "UNIDENTIFIED_LOG_STD",
 ]
 
-log = logging.getLogger(__name__)
+logger = logging.getLogger(__name__)
 
 FREQUENCY_PARAMETERS = ("c1", "c2", "c3", "c4", "c_u", "c_theta")
 DAMPING_PARAMETERS = ("cbar_u", "cbar_theta", "d_e", "d_i")
@@ -163,7 +163,7 @@ class CalibrationProblem:
         zero = data.tension_N <= 0
         if zero.any():
             i = int(np.argmax(zero))
-            raise CalibrationError(f"{data._where()}: row {data._row(i)}: column "
+            raise CalibrationError(f"{data.where()}: row {data.row(i)}: column "
                                    "'tension_kN': tension 0 has free ends in the model (Eq. 20: "
                                    "k_n(0) = 0); remove zero-tension points")
         self.config, self.data, self.free = config, data, list(free)
@@ -176,7 +176,7 @@ class CalibrationProblem:
         self.slow = any(n in ("c_u", "c_theta") for n in self.names)
         t0 = time.perf_counter()
         if self.slow:
-            log.warning("c_u or c_theta is free: the beam is solved directly at every "
+            logger.warning("c_u or c_theta is free: the beam is solved directly at every "
                         "evaluation (slow, seconds per iteration)")
             self.evaluator = DirectEvaluator(self.p)
         else:
@@ -308,7 +308,7 @@ def _least_squares(fun_many, names, free_map, x0_list, loss, max_nfev=2000):
                                 f_scale=ROBUST_F_SCALE if loss != "linear" else 1.0,
                                 x_scale=1.0, max_nfev=max_nfev, method="trf")
         except ValueError as exc:  # non-finite residuals at a start
-            log.debug("start %s failed: %s", x0, exc)
+            logger.debug("start %s failed: %s", x0, exc)
             costs.append(np.inf)
             continue
         nfev += res.nfev
@@ -358,7 +358,7 @@ def _fit_identifiable(fun_factory, names, free_map, loss, rng, n_starts, values)
             name = active.pop(worst)
             fixed.append(name)
             values[name] = free_map[name].initial
-            log.info("%s is not constrained by the data (log std %.3g): fixed at its "
+            logger.info("%s is not constrained by the data (log std %.3g): fixed at its "
                      "initial value %.6g", name, log_std[worst], free_map[name].initial)
             x_current = np.delete(best.x, worst)
             continue
@@ -629,5 +629,5 @@ def calibrate(config: BoltConfig, data: TrainingData, *, free=None, loss=None,
         method="least squares" + (" (joint)" if joint else " (frequency, then damping)"),
         loss=loss, elapsed_s=time.perf_counter() - t_start, problem=problem,
         residual_log_f=rf, residual_log_zeta=rz)
-    log.info("least-squares calibration done in %.2f s", result.elapsed_s)
+    logger.info("least-squares calibration done in %.2f s", result.elapsed_s)
     return result
