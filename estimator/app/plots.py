@@ -1,27 +1,59 @@
-"""Pictures for the main job: a signal's spectrum with its identified peak, and the tension
-track of a tightening sequence with credible bands."""
+"""Pictures for the main job: a recording's spectrum with its identified peak, and the
+tension track of a tightening sequence with credible bands.
+
+Both are drawn with the one plotting helper, :mod:`estimator.plotting`, and written as PNGs
+of 7 x 4 in at 110 dpi (about 770 x 440 px).
+"""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
 
+from estimator.constants import N_PER_KN
+from estimator.exceptions import ArgumentError
 from estimator.plotting import pyplot, save_png
 
-__all__ = ["plot_spectrum", "plot_track"]
+__all__ = ["plot_spectrum", "plot_track", "SPECTRUM_MAX_POINTS"]
+
+#: The drawn spectrum is reduced to about this many points, keeping each group's maximum.
+SPECTRUM_MAX_POINTS = 3000
+_FIGSIZE_IN = (7, 4)
+_DPI = 110
 
 
-def plot_spectrum(estimate, path) -> Path:
+def plot_spectrum(estimate, path: str | os.PathLike) -> Path:
     """Amplitude spectrum of the recording with the bolt's band and the identified modes.
+
+    The spectrum is that of the Hann-windowed record (its pre-trigger mean removed), zero
+    padded 4x, in dB relative to its maximum, up to 1.3x the highest identified mode or the
+    band's top (at most the Nyquist frequency).
 
     Parameters
     ----------
     estimate : SignalEstimate
-        A successful estimate that still holds its recording.
-    path : path
+        A successful estimate that still holds its recording (``estimate.recording``,
+        ``band_hz`` in Hz, ``identification``, ``mode`` and ``posterior`` in N).
+    path : str or os.PathLike
         PNG to write (atomically).
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+
+    Raises
+    ------
+    ArgumentError
+        If the estimate failed or holds no recording.
+    OSError
+        If the file cannot be written.
     """
+    if not getattr(estimate, "ok", False) or estimate.recording is None:
+        raise ArgumentError(f"{getattr(estimate, 'file', estimate)}: no spectrum to plot "
+                            "(the estimate failed or holds no recording)")
     plt = pyplot()
     rec = estimate.recording
     x = np.asarray(rec.samples, dtype=float)
@@ -33,15 +65,15 @@ def plot_spectrum(estimate, path) -> Path:
     lo, hi = estimate.band_hz
     top = max(hi, max((m.frequency_hz for m in estimate.identification), default=hi)) * 1.3
     top = min(top, rec.fs_hz / 2)
-    # Peak-preserving reduction to ~3000 points: a lightly damped mode is a few bins wide,
-    # and drawing 10^5 points lets the renderer shave it off.
+    # Peak-preserving reduction: a lightly damped mode is a few bins wide, and drawing 10^5
+    # points lets the renderer shave it off.
     keep = freq <= top
     freq, db = freq[keep], db[keep]
-    step = max(1, freq.size // 3000)
+    step = max(1, freq.size // SPECTRUM_MAX_POINTS)
     m = freq.size // step * step
     freq = freq[:m].reshape(-1, step)[:, 0]
     db = db[:m].reshape(-1, step).max(axis=1)
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = plt.subplots(figsize=_FIGSIZE_IN)
     ax.plot(freq, db, lw=0.7, color="0.3", zorder=3)
     ax.axvspan(lo, hi, color="tab:blue", alpha=0.08, label="model band, mode 1")
     for mode in estimate.identification:
@@ -54,33 +86,51 @@ def plot_spectrum(estimate, path) -> Path:
     ax.set_xlabel("frequency (Hz)")
     ax.set_ylabel("amplitude (dB re max)")
     p = estimate.posterior
-    ax.set_title(f"{estimate.file}: tension {p.median_N / 1e3:.2f} kN "
-                 f"[{p.ci90_N[0] / 1e3:.2f}, {p.ci90_N[1] / 1e3:.2f}] (90 %)", fontsize=9)
+    ax.set_title(f"{estimate.file}: tension {p.median_N / N_PER_KN:.2f} kN "
+                 f"[{p.ci90_N[0] / N_PER_KN:.2f}, {p.ci90_N[1] / N_PER_KN:.2f}] (90 %)",
+                 fontsize=9)
     ax.legend(fontsize=8, loc="upper right")
-    return save_png(fig, path, dpi=110)
+    return save_png(fig, path, dpi=_DPI)
 
 
-def plot_track(result, path, truth_kN=None) -> Path:
+def plot_track(result, path: str | os.PathLike, truth_kN=None) -> Path:
     """Tension against step: per-step medians with 90 % intervals, filtered and smoothed
     track with +-2 std bands.
 
     Parameters
     ----------
     result : SequenceResult
-        One tracked sequence.
-    path : path
+        One sequence (``estimates`` with ``step`` and ``posterior`` in N; ``track`` with
+        ``filtered_mean_N``, ``filtered_std_N``, ``smoothed_mean_N``, ``smoothed_std_N``
+        and ``track_steps``, or ``track=None`` for an untracked sequence).
+    path : str or os.PathLike
         PNG to write (atomically).
     truth_kN : sequence of float, optional
-        Known tensions per estimate (synthetic data), drawn as crosses.
+        Known tensions (kN) per successful estimate (synthetic data), drawn as crosses.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+
+    Raises
+    ------
+    ArgumentError
+        If ``truth_kN`` does not hold one value per successful estimate.
+    OSError
+        If the file cannot be written.
     """
-    plt = pyplot()
     ests = [e for e in result.estimates if e.ok]
-    fig, ax = plt.subplots(figsize=(7, 4))
+    if truth_kN is not None and len(truth_kN) != len(ests):
+        raise ArgumentError(f"truth_kN must hold one tension per successful estimate "
+                            f"({len(ests)}), got {len(truth_kN)}")
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=_FIGSIZE_IN)
     if ests:
         steps = np.array([e.step for e in ests], dtype=float)
-        med = np.array([e.posterior.median_N for e in ests]) / 1e3
-        lo = np.array([e.posterior.ci90_N[0] for e in ests]) / 1e3
-        hi = np.array([e.posterior.ci90_N[1] for e in ests]) / 1e3
+        med = np.array([e.posterior.median_N for e in ests]) / N_PER_KN
+        lo = np.array([e.posterior.ci90_N[0] for e in ests]) / N_PER_KN
+        hi = np.array([e.posterior.ci90_N[1] for e in ests]) / N_PER_KN
         ax.errorbar(steps, med, yerr=[med - lo, hi - med], fmt="o", ms=4, capsize=3,
                     color="tab:blue", label="per-step median, 90 % interval")
     if result.track is not None:
@@ -89,13 +139,14 @@ def plot_track(result, path, truth_kN=None) -> Path:
         for mean, std, colour, label in (
                 (t.filtered_mean_N, t.filtered_std_N, "tab:orange", "filtered (UKF)"),
                 (t.smoothed_mean_N, t.smoothed_std_N, "tab:green", "smoothed (RTS)")):
-            ax.plot(s, mean / 1e3, "-", color=colour, label=f"{label} +-2 std")
-            ax.fill_between(s, (mean - 2 * std) / 1e3, (mean + 2 * std) / 1e3, color=colour,
-                            alpha=0.15)
+            ax.plot(s, mean / N_PER_KN, "-", color=colour, label=f"{label} +-2 std")
+            ax.fill_between(s, (mean - 2 * std) / N_PER_KN, (mean + 2 * std) / N_PER_KN,
+                            color=colour, alpha=0.15)
     if truth_kN is not None and ests:
         ax.plot([e.step for e in ests], truth_kN, "x", color="k", label="true (synthetic)")
     ax.set_xlabel("tightening step")
     ax.set_ylabel("tension (kN)")
     ax.set_title(f"{result.sequence.name}: tension track", fontsize=10)
-    ax.legend(fontsize=8)
-    return save_png(fig, path, dpi=110)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
+    return save_png(fig, path, dpi=_DPI)

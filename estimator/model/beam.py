@@ -24,8 +24,10 @@ symmetry) gives a 2x2 determinant per family; each row is scaled by 1/(1 + k), s
 The eigenvalues of a beam on non-negative elastic supports are simple (oscillation
 theory of Gantmacher and Krein), so within one family the determinant changes sign at
 every root. The roots are bracketed on a dense alpha grid (geometric below 1, step
-0.05 above), refined all at once by a vectorised Illinois iteration, and the two families
-are merged: near-coincident roots of different symmetry, and mode crossings, never
+0.05 above) and refined all at once by a vectorised safeguarded secant iteration: a secant
+step through the two latest iterates, replaced by the bracket's midpoint whenever it would
+leave the sign-change bracket, which shrinks at every step. The two families are then
+merged, so near-coincident roots of different symmetry, and mode crossings, never
 interfere with each other. Exact zero-frequency rigid-body modes (only possible when
 k_u = 0) make the determinant vanish at alpha = 0 itself and are never bracketed. A
 spring-supported rigid-like mode with w^2 < 1e-16 is below what the determinant can
@@ -67,6 +69,7 @@ _QW = 0.5 * _QW
 # Stable primitives (all accept real or complex arrays)
 # ---------------------------------------------------------------------------
 def _small(z) -> np.ndarray:
+    """Where |z| < 0.1, the range in which the Taylor series below are used."""
     return np.abs(z) < 0.1
 
 
@@ -154,7 +157,7 @@ def _weights(alpha, beta):
     return np.where(zero, 0.5, a2 / s_safe), np.where(zero, 0.5, b2 / s_safe)
 
 
-def _basis(alpha, beta, p, xi, family: int):
+def _basis(alpha, beta, xi, family: int):
     """Values of the two basis functions of a symmetry family at ``xi``.
 
     Returns ``(u, du, ddu, shear)``, each of shape ``(2,) + broadcast shape``, where
@@ -198,8 +201,9 @@ def _row_weights(k):
     """(a, b) with a*force_term + b*value_term; scaled by 1/(1+k), and (0, 1) for k = inf."""
     k = np.asarray(k, dtype=float)
     inf = np.isinf(k)
-    s = 1.0 + np.where(inf, 0.0, k)
-    return np.where(inf, 0.0, 1.0 / s), np.where(inf, 1.0, np.where(inf, 0.0, k) / s)
+    k_finite = np.where(inf, 0.0, k)
+    s = 1.0 + k_finite
+    return np.where(inf, 0.0, 1.0 / s), np.where(inf, 1.0, k_finite / s)
 
 
 def _end_values(alpha, beta, family):
@@ -236,6 +240,7 @@ def _end_values(alpha, beta, family):
 
 
 def _end_rows(values, k_u, k_theta, weights=None):
+    """The two boundary rows at x = 1 (force and moment balance) from the end values."""
     u, du, ddu, shear = values
     (au, bu), (at, bt) = weights or (_row_weights(k_u), _row_weights(k_theta))
     r1 = (au * shear[0] - bu * u[0], au * shear[1] - bu * u[1])
@@ -243,12 +248,12 @@ def _end_rows(values, k_u, k_theta, weights=None):
     return r1, r2
 
 
-def _end_matrix(alpha, beta, p, k_u, k_theta, family, weights=None):
+def _end_matrix(alpha, beta, k_u, k_theta, family, weights=None):
     """2x2 boundary matrix at x = 1 (xi = 1/2), entries broadcast over alpha.
 
     Rows: corrected Eq. (10), -phi''' + p phi' = -k_u phi, written as
     (phi''' - p phi') - k_u phi = 0; and Eq. (11), phi'' + k_theta phi' = 0
-    (paper-notes: the damper terms enter as k -> k + d lambda).
+    (docs/assumptions.md#eqs-8-11: the damper terms enter as k -> k + d lambda).
     """
     weights = weights or (_row_weights(k_u), _row_weights(k_theta))
     if family == "both":
@@ -264,6 +269,7 @@ def _det(r1, r2):
 
 
 def _beta(alpha, p):
+    """beta = sqrt(alpha^2 + p), Eq. (14)."""
     return np.sqrt(alpha * alpha + p)  # Eq. (14): beta^2 = alpha^2 + p
 
 
@@ -282,25 +288,52 @@ def frequency_equation(alpha, p, k_u, k_theta):
     Returns
     -------
     (g_symmetric, g_antisymmetric) : tuple of ndarray
-        The determinants of the symmetric and antisymmetric families; the natural
-        frequencies are the positive roots of either.
+        The determinants of the symmetric and antisymmetric families (dimensionless, each
+        boundary row scaled by 1/(1 + k)); the natural frequencies are the positive roots
+        of either.
     """
     alpha = np.asarray(alpha, dtype=float)
     beta = _beta(alpha, p)
     out = []
     for family in (0, 1):
-        out.append(_det(*_end_matrix(alpha, beta, p, k_u, k_theta, family))[0])
+        out.append(_det(*_end_matrix(alpha, beta, k_u, k_theta, family))[0])
     return out[0], out[1]
 
 
 def omega_from_alpha(alpha, p):
-    """Nondimensional natural frequency w = alpha^2 sqrt(1 + p/alpha^2), Eq. (16)."""
+    """Nondimensional natural frequency w = alpha^2 sqrt(1 + p/alpha^2), Eq. (16).
+
+    Parameters
+    ----------
+    alpha : float or array_like
+        Root variable alpha of Eq. (14), dimensionless, >= 0.
+    p : float or array_like
+        Nondimensional tension p = N l^2 / EI (Eq. 6), >= 0.
+
+    Returns
+    -------
+    numpy.ndarray
+        w = alpha beta (nondimensional; the frequency in Hz is w0 w / 2 pi, Eq. 6).
+    """
     alpha = np.asarray(alpha, dtype=float)
-    return alpha * _beta(alpha, p)  # = alpha * beta, paper-notes Eq. (14)/(16)
+    return alpha * _beta(alpha, p)  # = alpha * beta, docs/assumptions.md#eq-14-16
 
 
 def alpha_from_omega(omega, p):
-    """Invert Eq. (16): alpha^2 = sqrt(p^2/4 + w^2) - p/2, in a cancellation-free form."""
+    """Invert Eq. (16): alpha^2 = sqrt(p^2/4 + w^2) - p/2, in a cancellation-free form.
+
+    Parameters
+    ----------
+    omega : float or array_like
+        Nondimensional natural frequency w (Eq. 16), >= 0.
+    p : float or array_like
+        Nondimensional tension p = N l^2 / EI (Eq. 6), >= 0.
+
+    Returns
+    -------
+    numpy.ndarray
+        alpha of Eq. (14), dimensionless, >= 0.
+    """
     omega = np.asarray(omega, dtype=float)
     return np.sqrt(2 * omega**2 / (p + np.sqrt(p * p + 4 * omega**2)))
 
@@ -311,11 +344,13 @@ def alpha_from_omega(omega, p):
 def _bracketed_roots(fun, a, b, fa, fb, xtol=1e-13, maxiter=60):
     """Vectorised safeguarded secant on brackets [a, b] with fa*fb < 0.
 
-    Secant steps from the two latest iterates (order ~1.6), replaced by bisection when a
-    step would leave the current bracket, which is updated every iteration; it stops once
-    the last step is below ``xtol`` relative or the residual is rounding noise (``fun``
-    returns the value and the magnitude of the terms it cancelled), typically after 4
-    iterations from a 0.05-wide bracket.
+    Each iteration takes the secant step through the two latest iterates (order ~1.6; not
+    Illinois: no function value is down-weighted), replaced by the bracket's midpoint when
+    the step is not finite or would leave the current bracket, and then shrinks the
+    bracket to the side whose sign differs from ``fx``. A root stops (is frozen) once its
+    step is below ``xtol * (1 + |x|)`` or its residual is rounding noise,
+    ``|fx| <= 4e-16 * mag`` (``fun`` returns the value and the magnitude of the terms it
+    cancelled); all stop after at most ``maxiter`` iterations. Returns the latest iterate.
     """
     lo, hi, flo = (np.array(v, dtype=float) for v in (a, b, fa))
     x0, f0, x1, f1 = lo.copy(), flo.copy(), hi.copy(), np.array(fb, dtype=float)
@@ -341,6 +376,7 @@ def _bracketed_roots(fun, a, b, fa, fb, xtol=1e-13, maxiter=60):
 
 
 def _scan_grid(alpha_lo: float, alpha_hi: float) -> np.ndarray:
+    """Root-scan grid: geometric from ``alpha_lo`` to 1, then steps of ``_GRID_STEP``."""
     n_lo = max(2, int(math.ceil(math.log(1.0 / alpha_lo) / 0.15)) + 1)
     lo = np.geomspace(alpha_lo, 1.0, n_lo)
     hi = np.arange(1.0, alpha_hi + _GRID_STEP, _GRID_STEP)
@@ -395,7 +431,7 @@ def _all_roots(p, k_u, k_theta, alpha_hi):
         rigid_rows.append(rig)
     grid = _scan_grid(float(min(lo_rows[0].min(), lo_rows[1].min())), alpha_hi)
     P, G = p[:, None], grid[None, :]
-    both = _end_matrix(G, _beta(G, P), P, k_u[:, None], k_theta[:, None], "both",
+    both = _end_matrix(G, _beta(G, P), k_u[:, None], k_theta[:, None], "both",
                        (_row_weights(k_u[:, None]), _row_weights(k_theta[:, None])))
     rows, a_lo, a_hi, g_lo, g_hi, fams = [], [], [], [], [], []
     for fam in (0, 1):
@@ -415,7 +451,7 @@ def _all_roots(p, k_u, k_theta, alpha_hi):
         wts = (_row_weights(kur), _row_weights(ktr))
 
         def fun(a):
-            m0, m1 = _end_matrix(a, _beta(a, pr), pr, kur, ktr, "both", wts)
+            m0, m1 = _end_matrix(a, _beta(a, pr), kur, ktr, "both", wts)
             (g0, mag0), (g1, mag1) = _det(*m0), _det(*m1)
             return np.where(sym, g0, g1), np.where(sym, mag0, mag1)
 
@@ -471,6 +507,8 @@ class BeamModes:
 
     Attributes
     ----------
+    p, k_u, k_theta, d_u, d_theta, d_e, d_i : float
+        The arguments of :func:`solve_modes` (nondimensional, Eq. 6).
     alpha, beta : ndarray
         Roots of Eq. (15) and beta = sqrt(alpha^2 + p) (Eq. 14).
     omega : ndarray
@@ -487,6 +525,10 @@ class BeamModes:
         w^2 int phi^2 (the rest is stored in the end springs).
     symmetric : ndarray of bool
         Whether each mode is symmetric about midspan.
+    coefficients : ndarray, shape (n_modes, 2)
+        Weights of the two basis functions of the mode's symmetry family (normalised).
+    rigid_like : ndarray of bool
+        Modes below double-precision resolution, taken from their rigid shape.
     """
 
     p: float
@@ -510,6 +552,7 @@ class BeamModes:
 
     @property
     def n_modes(self) -> int:
+        """Number of modes held."""
         return int(self.alpha.size)
 
     def shape(self, x, mode: int = 1, derivative: int = 0) -> np.ndarray:
@@ -522,22 +565,37 @@ class BeamModes:
         mode : int
             Mode number, 1-based.
         derivative : int
-            0, 1 or 2 for phi, phi', phi''.
+            0, 1 or 2 for phi, phi', phi'' (derivatives with respect to x).
+
+        Returns
+        -------
+        numpy.ndarray
+            The shape (dimensionless, mass-normalised) at ``x``.
+
+        Raises
+        ------
+        ModelError
+            If ``mode`` or ``derivative`` is out of range.
         """
         if not 1 <= mode <= self.n_modes:
-            raise ValueError(f"mode must be in 1..{self.n_modes}, got {mode}")
+            raise ModelError(f"mode must be in 1..{self.n_modes}, got {mode}")
         if derivative not in (0, 1, 2):
-            raise ValueError(f"derivative must be 0, 1 or 2, got {derivative}")
+            raise ModelError(f"derivative must be 0, 1 or 2, got {derivative}")
         i = mode - 1
         xi = np.asarray(x, dtype=float) - _H
         fam = 0 if self.symmetric[i] else 1
         a = 0.0 if self.rigid_like is not None and self.rigid_like[i] else self.alpha[i]
-        vals = _basis(a, self.beta[i], self.p, xi, fam)[derivative]
+        vals = _basis(a, self.beta[i], xi, fam)[derivative]
         c = self.coefficients[i]
         return c[0] * vals[0] + c[1] * vals[1]
 
     def to_pandas(self):
-        """One row per mode."""
+        """One row per mode: the nondimensional ``alpha``, ``beta``, ``omega``, ``zeta``, ...
+
+        Returns
+        -------
+        pandas.DataFrame
+        """
         import pandas as pd
 
         return pd.DataFrame({
@@ -548,28 +606,31 @@ class BeamModes:
 
 
 def _validate(p, k_u, k_theta, d_u, d_theta, d_e, d_i, n_modes):
-    p = as_nonnegative(p, "p")
-    k_u = as_nonnegative(k_u, "k_u", allow_inf=True)
-    k_theta = as_nonnegative(k_theta, "k_theta", allow_inf=True)
-    d_u = as_nonnegative(d_u, "d_u", allow_inf=True)
-    d_theta = as_nonnegative(d_theta, "d_theta", allow_inf=True)
-    d_e = as_nonnegative(d_e, "d_e")
-    d_i = as_nonnegative(d_i, "d_i")
-    n_modes = as_positive_int(n_modes, "n_modes")
+    """Checked scalar arguments of :func:`solve_modes`; raises :class:`ModelError`."""
+    err = ModelError
+    p = as_nonnegative(p, "p", error=err)
+    k_u = as_nonnegative(k_u, "k_u", allow_inf=True, error=err)
+    k_theta = as_nonnegative(k_theta, "k_theta", allow_inf=True, error=err)
+    d_u = as_nonnegative(d_u, "d_u", allow_inf=True, error=err)
+    d_theta = as_nonnegative(d_theta, "d_theta", allow_inf=True, error=err)
+    d_e = as_nonnegative(d_e, "d_e", error=err)
+    d_i = as_nonnegative(d_i, "d_i", error=err)
+    n_modes = as_positive_int(n_modes, "n_modes", error=err)
     return p, k_u, k_theta, d_u, d_theta, d_e, d_i, n_modes
 
 
 def _energy_term(k, value_sq):
     """k * value^2 with the convention inf * 0 = 0 (a rigid support does no work)."""
     k = np.asarray(k, dtype=float)
-    return np.where(np.isinf(k), 0.0, np.where(np.isinf(k), 0.0, k) * value_sq)
+    return np.where(np.isinf(k), 0.0, k) * value_sq
 
 
 def damping_ratio_eq19(omega, boundary_u, boundary_theta, d_u, d_theta, d_e, d_i):
     """Modal damping ratio of Eq. (19), the one implementation the package uses.
 
     zeta = d_e / (2 w) + w d_i / 2 + (d_u b_u + d_theta b_theta) / (2 w), everything
-    nondimensional (Eq. 6); an infinite damper at a rigid end (b = 0) does no work.
+    nondimensional (Eq. 6); an infinite damper at a rigid end (b = 0) does no work. The
+    w d_i / 2 term is kept as the paper writes it (docs/assumptions.md#eq-19).
 
     Parameters
     ----------
@@ -581,8 +642,8 @@ def damping_ratio_eq19(omega, boundary_u, boundary_theta, d_u, d_theta, d_e, d_i
     d_u, d_theta : array_like
         Nondimensional transverse and rotational end dampers (Eq. 6).
     d_e, d_i : array_like
-        Nondimensional external (viscous) and internal (Kelvin-Voigt) damping; paper-notes:
-        d_i is the d_b of Eq. (6).
+        Nondimensional external (viscous) and internal (Kelvin-Voigt) damping; d_i is the
+        d_b of Eq. (6) (docs/assumptions.md#eq-6).
 
     Returns
     -------
@@ -624,7 +685,7 @@ def _solve_rows(p, k_u, k_theta, d_u, d_theta, d_e, d_i, n_modes):
         use_r1 = np.hypot(r1[0], r1[1]) >= np.hypot(r2[0], r2[1])
         c1 = np.where(rigid[sel], 1.0, np.where(use_r1, r1[1], r2[1]))
         c2 = np.where(rigid[sel], 0.0, np.where(use_r1, -r1[0], -r2[0]))
-        u, du, ddu, _ = _basis(a[:, None], b[:, None], ps[:, None], xi_q[None, :], fam)
+        u, du, ddu, _ = _basis(a[:, None], b[:, None], xi_q[None, :], fam)
         phi = c1[:, None] * u[0] + c2[:, None] * u[1]
         dphi = c1[:, None] * du[0] + c2[:, None] * du[1]
         ddphi = c1[:, None] * ddu[0] + c2[:, None] * ddu[1]
@@ -674,10 +735,17 @@ def solve_modes(p, k_u, k_theta, d_u=0.0, d_theta=0.0, d_e=0.0, d_i=0.0, n_modes
     BeamModes
         ``.alpha`` (roots of Eq. 15), ``.omega`` (Eq. 16), ``.zeta`` (Eq. 19), and more.
 
+    Raises
+    ------
+    ModelError
+        If an argument is negative, NaN or not a number (``p``, ``d_e``, ``d_i`` must also
+        be finite), or ``n_modes`` is not a positive integer.
+
     Notes
     -----
     Spring-supported rigid-like modes are modes and are returned in order; exact
-    zero-frequency rigid-body modes (which need k_u = 0) are not.
+    zero-frequency rigid-body modes (which need k_u = 0) are not
+    (docs/assumptions.md#lowest-mode).
     """
     p, k_u, k_theta, d_u, d_theta, d_e, d_i, n_modes = _validate(
         p, k_u, k_theta, d_u, d_theta, d_e, d_i, n_modes)
@@ -705,18 +773,34 @@ def solve_modes_many(p, k_u, k_theta, d_u=0.0, d_theta=0.0, d_e=0.0, d_i=0.0, n_
     dict of ndarray
         The fields of :class:`BeamModes` (``alpha``, ``omega``, ``zeta``, ...), each of
         shape (n, n_modes).
+
+    Raises
+    ------
+    ModelError
+        If an argument is not numeric, negative or NaN, ``p`` is infinite, the arrays do
+        not broadcast, or ``n_modes`` is not a positive integer.
     """
-    arrs = np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, dtype=float))
-                                 for v in (p, k_u, k_theta, d_u, d_theta)))
     names = ("p", "k_u", "k_theta", "d_u", "d_theta")
+    values = (p, k_u, k_theta, d_u, d_theta)
+    arrs = []
+    for name, value in zip(names, values, strict=True):
+        try:
+            arrs.append(np.atleast_1d(np.asarray(value, dtype=float)))
+        except (TypeError, ValueError):
+            raise ModelError(f"{name} must be numeric, got {value!r}") from None
+    try:
+        arrs = np.broadcast_arrays(*arrs)
+    except ValueError:
+        shapes = ", ".join(f"{n} {a.shape}" for n, a in zip(names, arrs, strict=True))
+        raise ModelError(f"arguments do not broadcast to one shape: {shapes}") from None
     for name, arr in zip(names, arrs, strict=True):
         if np.isnan(arr).any() or (arr < 0).any():
-            raise ValueError(f"{name} must be >= 0 and not NaN")
+            raise ModelError(f"{name} must be >= 0 and not NaN")
     if not np.isfinite(arrs[0]).all():
-        raise ValueError("p must be finite")
-    d_e = as_nonnegative(d_e, "d_e")
-    d_i = as_nonnegative(d_i, "d_i")
-    n_modes = as_positive_int(n_modes, "n_modes")
+        raise ModelError("p must be finite")
+    d_e = as_nonnegative(d_e, "d_e", error=ModelError)
+    d_i = as_nonnegative(d_i, "d_i", error=ModelError)
+    n_modes = as_positive_int(n_modes, "n_modes", error=ModelError)
     flat = [a.ravel() for a in arrs]
     return _solve_rows(*flat, d_e, d_i, n_modes)
 
@@ -733,11 +817,13 @@ class DampedModes:
     lam : ndarray of complex
         Eigenvalues lambda = -zeta w + i w sqrt(1 - zeta^2) (Eq. 12), nondimensional.
     omega : ndarray
-        |lambda|, the undamped-equivalent natural frequency.
+        |lambda|, the undamped-equivalent natural frequency (nondimensional).
     zeta : ndarray
-        -Re(lambda)/|lambda|, the exact damping ratio.
+        -Re(lambda)/|lambda|, the exact damping ratio (dimensionless).
     zeta_eq19 : ndarray
-        The approximation of Eq. (19) for comparison.
+        The approximation of Eq. (19) for comparison (dimensionless).
+    undamped : BeamModes
+        The undamped modes the iterations started from.
     """
 
     lam: np.ndarray
@@ -748,7 +834,9 @@ class DampedModes:
 
 
 def _damped_det(lam, p, k_u, k_theta, d_u, d_theta, d_e, d_i, family):
-    # Eq. (7): (1 + d_i lam)(phi'''' - p phi'') + (lam^2 + d_e lam) phi = 0, so
+    """Boundary determinant of one symmetry family of the damped problem at complex lam."""
+    # Eq. (7), with the prime where docs/assumptions.md#eq-7 puts it:
+    # (1 + d_i lam)(phi'''' - p phi'') + (lam^2 + d_e lam) phi = 0, so
     # phi'''' - p phi'' - W^2 phi = 0 with W^2 = -(lam^2 + d_e lam)/(1 + d_i lam).
     w2 = -(lam * lam + d_e * lam) / (1 + d_i * lam)
     root = np.sqrt(p * p / 4 + w2)
@@ -756,7 +844,8 @@ def _damped_det(lam, p, k_u, k_theta, d_u, d_theta, d_e, d_i, family):
     beta = np.sqrt(root + p / 2)
     u, du, ddu, shear = _end_values(np.complex128(alpha), np.complex128(beta), family)
     rows = []
-    # Corrected Eqs. (10)-(11) with k -> k + d lambda: shear - k_eff phi = 0 and
+    # Corrected Eqs. (10)-(11) with k -> k + d lambda (docs/assumptions.md#eqs-8-11):
+    # shear - k_eff phi = 0 and
     # phi'' + k_eff phi' = 0; a rigid support (k or d infinite) is phi(1) = 0 or phi'(1) = 0.
     for k, d, force, value, sign in ((k_u, d_u, shear, u, -1.0),
                                      (k_theta, d_theta, ddu, du, 1.0)):
@@ -776,8 +865,26 @@ def solve_damped_modes(p, k_u, k_theta, d_u=0.0, d_theta=0.0, d_e=0.0, d_i=0.0, 
     Goes beyond the paper, which calls this hard: the damper terms ``d lambda`` of the
     corrected Eqs. (8)-(11) and the internal/external damping of Eq. (7) are kept, and each
     root is found by a complex secant iteration started from the undamped mode and the
-    damping ratio of Eq. (19). Parameters are as for :func:`solve_modes` (nondimensional,
-    Eq. 6).
+    damping ratio of Eq. (19).
+
+    Parameters
+    ----------
+    p, k_u, k_theta, d_u, d_theta, d_e, d_i : float
+        As for :func:`solve_modes` (nondimensional, Eq. 6).
+    n_modes : int
+        Number of modes, >= 1.
+
+    Returns
+    -------
+    DampedModes
+        Complex eigenvalues ``.lam`` (nondimensional), exact ``.zeta`` and Eq. (19)'s
+        ``.zeta_eq19`` per mode.
+
+    Raises
+    ------
+    ModelError
+        On an invalid argument (as :func:`solve_modes`), or when the secant iteration does
+        not converge (damping so heavy that the undamped start is too far from the root).
     """
     from scipy.optimize import newton
 
@@ -792,8 +899,13 @@ def solve_damped_modes(p, k_u, k_theta, d_u=0.0, d_theta=0.0, d_e=0.0, d_i=0.0, 
             return complex(_damped_det(lmb, und.p, und.k_u, und.k_theta, und.d_u,
                                        und.d_theta, und.d_e, und.d_i, fam))
 
-        lam[i] = newton(fun, guess, x1=guess * (1 + 1e-6) + 1e-9j, tol=1e-13 * abs(guess),
-                        maxiter=200)
+        try:
+            lam[i] = newton(fun, guess, x1=guess * (1 + 1e-6) + 1e-9j,
+                            tol=1e-13 * abs(guess), maxiter=200)
+        except (RuntimeError, ZeroDivisionError, OverflowError) as exc:
+            raise ModelError(f"damped mode {i + 1} did not converge (p={und.p}, "
+                             f"k_u={und.k_u}, k_theta={und.k_theta}, d_u={und.d_u}, "
+                             f"d_theta={und.d_theta}): {exc}") from None
     omega = np.abs(lam)
     return DampedModes(lam=lam, omega=omega, zeta=-lam.real / omega, zeta_eq19=und.zeta,
                        undamped=und)

@@ -1,7 +1,10 @@
 """Model figures reproducing the curves of the paper's Figs. 2, 3, 4 and 5.
 
-Only model curves are drawn: the experimental markers of Figs. 3 and 5 (reference [4]) are
-not public, and each caption says so.
+Fig. 2 compares the root of the frequency equation (15) through Eq. (16) with the Rayleigh
+quotient of Eq. (18); Figs. 3 and 5 are the first-mode frequency and Eq. (19) damping ratio
+against tension; Fig. 4 the lowest mode shape, Eq. (13). Only model curves are drawn: the
+experimental markers of Figs. 3 and 5 (reference [4]) are not public, and each caption says
+so (docs/assumptions.md#synthetic-data). Drawn with :mod:`estimator.plotting`.
 """
 
 from __future__ import annotations
@@ -12,11 +15,17 @@ from pathlib import Path
 
 import numpy as np
 
+from estimator.constants import N_PER_KN
+from estimator.exceptions import ArgumentError
 from estimator.plotting import pyplot, save_png
+from estimator.validation import as_positive_int
 
-__all__ = ["write_model_figures"]
+__all__ = ["write_model_figures", "FIG4_TENSIONS_KN"]
 
-log = logging.getLogger(__name__)
+logger = logging.getLogger(__name__)
+
+#: Tensions (kN) of the three mode shapes of Fig. 4: near zero, mid-range, the paper's 42 kN.
+FIG4_TENSIONS_KN = (1.6, 10.0, 42.0)
 
 _NOTE = "model curves only: the measured data of ref. [4] are not public"
 
@@ -27,15 +36,37 @@ def write_model_figures(out_dir: str | os.PathLike, bolts=("M12x260", "M12x140")
 
     Parameters
     ----------
-    out_dir : path
+    out_dir : str or os.PathLike
         Output folder (created if needed).
     bolts : sequence of str or BoltModel
-        The long and the short bolt (Figs. a and b).
+        The long and the short bolt (Figs. a and b), by shipped name or config path; the
+        first one also draws Figs. 2 and 4. One bolt draws the "a" figures only.
     n_points : int
-        Tension samples per curve.
+        Tension samples per curve, over the bolt's ``tension_range_N``.
+
+    Returns
+    -------
+    list of pathlib.Path
+        ``fig2_eq16_vs_eq18.png``; per bolt ``fig3<a|b>_frequency_<bolt>.png`` and
+        ``fig5<a|b>_damping_<bolt>.png``; then ``fig4a_mode_shapes.png`` and
+        ``fig4b_mode_shapes_zoom.png``. Each is 6 x 4 in at the helper's resolution.
+
+    Raises
+    ------
+    ArgumentError
+        If ``bolts`` holds no bolt or more than two, or ``n_points`` is not a positive
+        integer.
+    ConfigError
+        If a bolt name or config cannot be loaded.
     """
     from estimator.model.bolt import BoltModel, load_bolt
 
+    n_points = as_positive_int(n_points, "n_points")
+    if isinstance(bolts, (str, os.PathLike, BoltModel)):
+        bolts = (bolts,)
+    bolts = tuple(bolts)
+    if not 1 <= len(bolts) <= 2:
+        raise ArgumentError(f"bolts must name one or two bolts (Figs. a, b), got {len(bolts)}")
     plt = pyplot()
     out = Path(out_dir)
     models = [b if isinstance(b, BoltModel) else load_bolt(b) for b in bolts]
@@ -49,9 +80,9 @@ def write_model_figures(out_dir: str | os.PathLike, bolts=("M12x260", "M12x140")
     res = long_bolt.modes(t, 1)
     scale = long_bolt.section.omega0_rad_s / (2 * np.pi)
     fig, ax = plt.subplots(figsize=(6, 4))
-    ax.plot(t / 1e3, res.frequency_hz[0], "-", label="Eq. (16): root of Eq. (15)")
+    ax.plot(t / N_PER_KN, res.frequency_hz[0], "-", label="Eq. (16): root of Eq. (15)")
     every = max(1, n_points // 25)
-    ax.plot(t[::every] / 1e3, res.beam["omega_rayleigh"][::every, 0] * scale, "o", mfc="none",
+    ax.plot(t[::every] / N_PER_KN, res.beam["omega_rayleigh"][::every, 0] * scale, "o", mfc="none",
             label="Eq. (18): Rayleigh quotient")
     ax.set_xlabel("tension N (kN)")
     ax.set_ylabel("first-mode frequency (Hz)")
@@ -64,14 +95,14 @@ def write_model_figures(out_dir: str | os.PathLike, bolts=("M12x260", "M12x140")
         t = np.linspace(hi / n_points, hi, n_points)
         res = bolt.modes(t, 1)
         fig, ax = plt.subplots(figsize=(6, 4))
-        ax.plot(t / 1e3, res.frequency_hz[0], "-")
+        ax.plot(t / N_PER_KN, res.frequency_hz[0], "-")
         ax.set_xlabel("tension N (kN)")
         ax.set_ylabel("first-mode frequency (Hz)")
         ax.set_title(f"Fig. 3{letter} - {bolt.name}\n({_NOTE})", fontsize=9)
         written.append(save_png(fig, out / f"fig3{letter}_frequency_{bolt.name}.png"))
 
         fig, ax = plt.subplots(figsize=(6, 4))
-        ax.semilogy(t / 1e3, res.damping_ratio[0], "-")
+        ax.semilogy(t / N_PER_KN, res.damping_ratio[0], "-")
         ax.set_xlabel("tension N (kN)")
         ax.set_ylabel("first-mode damping ratio (-)")
         ax.set_title(f"Fig. 5{letter} - {bolt.name}\n({_NOTE})", fontsize=9)
@@ -79,14 +110,13 @@ def write_model_figures(out_dir: str | os.PathLike, bolts=("M12x260", "M12x140")
 
     # Fig. 4: lowest mode shapes of the long bolt at three tensions, and a zoom at x = 1.
     x = np.linspace(0.0, 1.0, 801)
-    tensions = (1.6e3, 10e3, 42e3)
     styles = (":", "--", "-")
     fig_a, ax_a = plt.subplots(figsize=(6, 4))
     fig_b, ax_b = plt.subplots(figsize=(6, 4))
-    for tn, st in zip(tensions, styles, strict=True):
-        sol = long_bolt.solve(tn, 1)
-        phi = sol.shape(x, 1)
-        label = f"N = {tn / 1e3:g} kN (p = {sol.p:.2f})"
+    for tension_kN, st in zip(FIG4_TENSIONS_KN, styles, strict=True):
+        sol = long_bolt.solve(tension_kN * N_PER_KN, 1)
+        phi = sol.shape(x, 1)  # Eq. (13), normalised
+        label = f"N = {tension_kN:g} kN (p = {sol.p:.2f})"
         ax_a.plot(x, phi, st, label=label)
         zoom = x >= 0.9
         ax_b.plot(x[zoom], phi[zoom], st, label=label)
@@ -98,5 +128,5 @@ def write_model_figures(out_dir: str | os.PathLike, bolts=("M12x260", "M12x140")
         ax.legend()
     written.append(save_png(fig_a, out / "fig4a_mode_shapes.png"))
     written.append(save_png(fig_b, out / "fig4b_mode_shapes_zoom.png"))
-    log.info("wrote %d figures to %s", len(written), out)
+    logger.info("wrote %d figures to %s", len(written), out)
     return written
