@@ -1,0 +1,294 @@
+"""The numerical work of the service; runs in the ``--workers`` processes.
+
+Everything here is a plain module-level function of picklable arguments, so that it runs in
+a :class:`concurrent.futures.ProcessPoolExecutor` worker (or, in tests, a thread). The event
+loop of the server never does numerical work.
+
+The results are exactly those of ``estimate-tension --json`` (and the batch CSV): the per-file
+pipeline, the random stream of each file (derived from the seed and the file's display name),
+the tracking and the JSON/CSV come from :mod:`estimator.app.batch` and
+:mod:`estimator.cli.estimate_tension`; nothing is re-implemented here. Interface 5 of the
+coordination notes (``estimate_paths``/``results_json``/``results_table``) replaces the
+adapter :func:`_run_sequences` once it accepts display names (uploaded names are never paths).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from estimator.constants import N_PER_KN
+
+__all__ = ["Upload", "RunParams", "init_worker", "estimate_uploads", "run_job"]
+
+log = logging.getLogger(__name__)
+
+_BOLTS: dict = {}
+SPECTRUM_POINTS = 1200
+DENSITY_BINS = 60
+
+
+@dataclass(frozen=True)
+class Upload:
+    """A stored recording: ``path`` on disk, display ``name`` (the ``file`` of the result)."""
+
+    path: str
+    name: str
+    sha256: str | None = None
+
+
+@dataclass(frozen=True)
+class RunParams:
+    """What the CLI options of ``estimate-tension`` say, for one request.
+
+    Attributes
+    ----------
+    bolt_source : str
+        A shipped bolt name or the path of a config YAML.
+    method, inversion : str
+        Identification method; ``"emcee"`` or ``"grid"`` (``auto`` resolved by the caller).
+    use_damping, use_higher_modes : bool
+        ``--no-damping`` and ``--lowest-mode-only`` negated.
+    prior_kN : (float, float) or None
+        Gaussian prior (mean, std), kN.
+    channel, force_channel : int or str or None
+        Channels of the recording.
+    fs_hz : float or None
+        Sampling rate (Hz) for CSV files without one.
+    seed : int
+        Random seed.
+    sequence : bool
+        Several files are one tightening sequence, in the order given.
+    increment_kN : float or None
+        Tracker increment scale, kN.
+    monotone : bool
+        Tightening-only tracker prior.
+    """
+
+    bolt_source: str
+    method: str = "auto"
+    inversion: str = "emcee"
+    use_damping: bool = True
+    use_higher_modes: bool = True
+    prior_kN: tuple[float, float] | None = None
+    channel: int | str | None = None
+    force_channel: int | str | None = None
+    fs_hz: float | None = None
+    seed: int = 0
+    sequence: bool = False
+    increment_kN: float | None = None
+    monotone: bool = True
+
+    def options(self):
+        from estimator.app.pipeline import EstimateOptions
+
+        return EstimateOptions(method=self.method, inversion=self.inversion,
+                               use_damping=self.use_damping,
+                               use_higher_modes=self.use_higher_modes,
+                               prior_kN=self.prior_kN, channel=self.channel,
+                               force_channel=self.force_channel, fs_hz=self.fs_hz)
+
+
+def init_worker(bolt_sources=()) -> None:
+    """Process initializer: quiet library logging, one BLAS thread, bolts loaded and warm."""
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+    logging.getLogger("estimator").setLevel(logging.ERROR)
+    for src in bolt_sources:
+        try:
+            _bolt(src)
+        except Exception as exc:  # a bad extra config must not stop the workers
+            log.warning("bolt %s not preloaded: %s", src, exc)
+
+
+def _bolt(source: str):
+    bolt = _BOLTS.get(source)
+    if bolt is None:
+        from estimator.model.bolt import load_bolt
+
+        bolt = load_bolt(source)
+        bolt.surrogate()
+        _BOLTS[source] = bolt
+    return bolt
+
+
+def _json_text(payload) -> str:
+    # results_json holds only JSON types (NaN already None), as the CLI prints it.
+    return json.dumps(payload, allow_nan=False)
+
+
+def _run_sequences(sequences, names, params: RunParams, progress=None):
+    """Adapter over :mod:`estimator.app.batch` with display names that are not paths.
+
+    It does what :func:`estimator.app.batch.run_sequences` does in one process (the same
+    :func:`~estimator.app.batch.run_file_task` per file, so the same random stream for the
+    same name and seed; the same assembly and tracker), with ``names[path]`` as each file's
+    reported name. Returns the results and the page's plot data of each file by name.
+    """
+    from estimator.app import batch
+
+    bolt = _bolt(params.bolt_source)
+    options = params.options()
+    tasks = [batch.FileTask((si, fi), str(Path(path).resolve()), names[str(path)])
+             for si, seq in enumerate(sequences) for fi, path in enumerate(seq.files)]
+    done, plots = {}, {}
+    for i, task in enumerate(tasks):
+        est = batch.run_file_task(task, bolt, options, params.seed)
+        _hide_path(est, task.path, task.display)
+        plots[task.display] = plot_data(est, task.path, options)
+        done[task.key] = est
+        if progress is not None:
+            progress(i + 1, len(tasks))
+    out = batch._assemble(sequences, done, bolt.name)
+    increment = params.increment_kN * N_PER_KN if params.increment_kN else None
+    for res in out:
+        if res.sequence.tracked and len(res.sequence.files) > 1:
+            batch._track(res, bolt, options, increment, params.monotone)
+    return out, plots
+
+
+def _hide_path(est, path: str, name: str) -> None:
+    """Error and warning texts name the upload, never the server's storage path."""
+    est.message = est.message.replace(path, name)
+    est.warnings = [w.replace(path, name) for w in est.warnings]
+
+
+def plot_data(est, path: str, options) -> dict | None:
+    """What the page draws for one estimate: the spectrum (dB re max, peak-preserving
+    reduction to ~1200 points), the identified modes, the model band of mode 1 and the
+    tension posterior as a density (kN)."""
+    if not est.ok:
+        return None
+    from estimator.signal.recording import read_recording
+
+    try:  # the batch drops the recording from its results: read it again (a few ms)
+        rec = read_recording(Path(path), channel=options.channel,
+                             force_channel=options.force_channel, fs_hz=options.fs_hz)
+    except (OSError, ValueError):
+        return None
+    x = np.asarray(rec.samples, dtype=float)
+    x = x - np.mean(x[: max(16, x.size // 50)])
+    n = int(2 ** np.ceil(np.log2(2 * x.size)))
+    spec = np.abs(np.fft.rfft(x * np.hanning(x.size), n))
+    freq = np.fft.rfftfreq(n, 1.0 / rec.fs_hz)
+    db = 20 * np.log10(spec / max(spec.max(), 1e-300) + 1e-12)
+    lo, hi = est.band_hz
+    top = max(hi, max((m.frequency_hz for m in est.identification), default=hi)) * 1.3
+    top = min(top, rec.fs_hz / 2)
+    keep = freq <= top
+    freq, db = freq[keep], db[keep]
+    step = max(1, freq.size // SPECTRUM_POINTS)
+    m = freq.size // step * step
+    freq = freq[:m].reshape(-1, step)[:, 0]
+    db = np.maximum(db[:m].reshape(-1, step).max(axis=1), -120.0)
+    used = {round(x.frequency_hz, 6): x.mode for x in est.measurements}
+    modes = [{"frequency_hz": float(md.frequency_hz), "damping_ratio": float(md.damping_ratio),
+              "snr_db": float(md.snr_db),
+              "bending_mode": used.get(round(md.frequency_hz, 6))}
+             for md in est.identification]
+    samples = np.asarray(est.posterior.samples_N, dtype=float) / N_PER_KN
+    samples = samples[np.isfinite(samples)]
+    density = None
+    if samples.size > 1 and np.ptp(samples) > 0:
+        hist, edges = np.histogram(samples, bins=DENSITY_BINS, density=True)
+        density = {"tension_kN": ((edges[:-1] + edges[1:]) / 2).round(5).tolist(),
+                   "density_per_kN": hist.round(6).tolist()}
+    return {"spectrum": {"frequency_hz": freq.round(3).tolist(), "db": db.round(2).tolist()},
+            "band_hz": [float(lo), float(hi)], "modes": modes, "density": density}
+
+
+def _rows(payload, plots, shas) -> list[dict]:
+    items = payload if isinstance(payload, list) else [payload]
+    return [{"name": it.get("file"), "sha256": shas.get(it.get("file")), "result": it,
+             "plot": plots.get(it.get("file"))} for it in items]
+
+
+def _upload_sequences(uploads: list[Upload], sequence: bool):
+    """Uploaded files as the CLI groups named files (issue 15): one tracked sequence in the
+    order given with ``sequence``, else independent files."""
+    from estimator.app.batch import SignalSequence
+
+    paths = [Path(u.path) for u in uploads]
+    if sequence and len(uploads) > 1:
+        return [SignalSequence("files", paths, list(range(1, len(paths) + 1)))]
+    name = "files" if len(uploads) > 1 else Path(uploads[0].name).stem
+    return [SignalSequence(name, paths, [None] * len(paths), tracked=False)]
+
+
+def estimate_uploads(uploads: list[Upload], params: RunParams) -> dict:
+    """Estimate uploaded recordings, as ``estimate-tension FILES --json`` does.
+
+    Several files are one sequence only with ``params.sequence`` (issue 15); otherwise each
+    file is estimated on its own.
+
+    Returns
+    -------
+    dict
+        ``json``: the JSON text the CLI prints; ``rows``: one dict per file (``name``,
+        ``sha256``, ``result``, ``plot``) for the store.
+    """
+    from estimator.app.batch import results_json
+
+    names = {u.path: u.name for u in uploads}
+    results, plots = _run_sequences(_upload_sequences(uploads, params.sequence), names, params)
+    text = _json_text(results_json(results))
+    return {"json": text, "rows": _rows(json.loads(text), plots,
+                                        {u.name: u.sha256 for u in uploads})}
+
+
+def _sha256(path) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def run_job(job_id: str, db_path: str, kind: str, inputs: list, root: str,
+            params: RunParams) -> dict:
+    """Run a batch job and write its ``results.csv`` beside its inputs.
+
+    Parameters
+    ----------
+    kind : str
+        ``"zip"``: ``root`` is the checked extraction of a campaign folder, estimated as
+        ``estimate-tension FOLDER`` does (folders follow the batch rules); ``"files"``:
+        ``inputs`` are ``[path, name, sha256]`` triples.
+    """
+    from estimator.app.batch import (
+        discover_sequences,
+        results_json,
+        results_table,
+        write_results_csv,
+    )
+    from estimator.service.store import set_job_progress
+
+    root_path = Path(root)
+    if kind == "zip":
+        entries = sorted(root_path.iterdir())
+        folders = [p for p in entries if p.is_dir()]
+        given = folders if folders and len(folders) == len(entries) else [root_path]
+        seqs = discover_sequences([str(p) for p in given],
+                                  sequences=True if params.sequence else None)
+        names = {str(f): os.path.relpath(f, root_path) for s in seqs for f in s.files}
+        shas = {names[str(f)]: _sha256(f) for s in seqs for f in s.files}
+    else:
+        ups = [Upload(*item) for item in inputs]
+        names = {u.path: u.name for u in ups}
+        shas = {u.name: u.sha256 for u in ups}
+        seqs = _upload_sequences(ups, params.sequence)
+
+    def progress(done, total):
+        set_job_progress(db_path, job_id, done, total)
+
+    results, _ = _run_sequences(seqs, names, params, progress=progress)
+    write_results_csv(results_table(results), root_path.parent / "results.csv")
+    rows = _rows(json.loads(_json_text(results_json(results))), {}, shas)
+    return {"rows": rows, "total": sum(len(s.files) for s in seqs)}
