@@ -1,13 +1,15 @@
-"""Many recordings: tightening sequences, batch folders, tracking, the results table.
+"""Many recordings: estimate every file, track every tightening sequence.
 
-- Files given together are one tightening sequence, in the order given.
-- A folder is a batch: it is searched recursively, and every folder that holds recordings
-  is one sequence, ordered by its ``manifest.csv`` (columns ``file`` and optionally
-  ``step``) when it has one, else by a natural sort of the names.
-- Files that share a manifest step are repeated taps of the same state: the tracker sees
-  their inverse-variance combination.
-- Every file gets its own random stream, derived from the seed and the file's name, so the
-  results are identical for any number of parallel jobs.
+The unit of work is one file (read, identify, invert); a sequence's tracking runs afterwards,
+in the calling process, on the sequence's finished estimates. The files can run in this
+process (``jobs=1``), in a pool of local processes (``jobs > 1``) or on a Dask cluster
+(``scheduler=``, :mod:`estimator.app.cluster`); the results are identical row for row,
+because every file gets its own random stream, derived from the seed and the file's name,
+never from the worker that ran it.
+
+Which files form a sequence is decided by :mod:`estimator.app.sequences`; the table and JSON
+are built by :mod:`estimator.app.results`. ``estimate-tension`` and ``tension-server`` both go
+through :func:`estimate_paths`.
 """
 
 from __future__ import annotations
@@ -16,182 +18,175 @@ import logging
 import math
 import os
 import re
+import time
 import zlib
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from estimator.app.pipeline import EstimateOptions, SignalEstimate, estimate_file
+from estimator.app.results import (
+    RESULTS_COLUMNS,
+    results_json,
+    results_table,
+    write_results_csv,
+)
+from estimator.app.sequences import (
+    SIGNAL_EXTENSIONS,
+    SignalSequence,
+    discover_sequences,
+    natural_key,
+)
+from estimator.constants import N_PER_KN
 from estimator.exceptions import BoltTensionError
 
-__all__ = ["SIGNAL_EXTENSIONS", "SignalSequence", "SequenceResult", "discover_sequences",
-           "run_sequences", "results_table", "combine_measurements", "natural_key"]
+__all__ = ["SIGNAL_EXTENSIONS", "RESULTS_COLUMNS", "SignalSequence", "SequenceResult",
+           "FileTask", "discover_sequences", "estimate_paths", "run_sequences",
+           "results_json", "results_table", "write_results_csv", "combine_measurements",
+           "default_increment_scale", "file_rng", "run_file_task", "track_sequence",
+           "track_plot_path", "natural_key"]
 
-log = logging.getLogger(__name__)
+logger = logging.getLogger(__name__)
 
-SIGNAL_EXTENSIONS = (".wav", ".csv", ".txt", ".uff", ".unv")
-MANIFEST_NAME = "manifest.csv"
-RESULTS_COLUMNS = ["file", "sequence", "step", "frequency_hz", "frequency_std_hz",
-                   "damping_ratio", "damping_ratio_std", "tension_kN_median",
-                   "tension_kN_mean", "tension_kN_std", "tension_kN_ci90_low",
-                   "tension_kN_ci90_high", "tracked_tension_kN", "tracked_tension_kN_std",
-                   "filtered_tension_kN", "filtered_tension_kN_std", "status", "message"]
-
-
-def natural_key(text: str):
-    """Sort key that orders ``step_2`` before ``step_10``."""
-    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", text)]
+#: Seconds between two rewrites of the partial results CSV during a batch.
+PARTIAL_WRITE_INTERVAL_S = 5.0
+_NOT_ONE_BOLT = ("the files do not look like one bolt being tightened: {n} of {m} measured "
+                 "steps are inconsistent with the monotone tracking model; estimate them as "
+                 "independent files (no step column, no --sequences), or give each bolt its "
+                 "own sequence (a 'bolt' column in the manifest)")
+_TRACKER_STEP_WARNING = re.compile(r"^step \d+\b")
 
 
-@dataclass
-class SignalSequence:
-    """Recordings of one bolt in tightening order; ``steps[i]`` is the step of ``files[i]``."""
-
-    name: str
-    files: list[Path]
-    steps: list[int]
-    missing: list[str] = field(default_factory=list)
-
-
-def _is_signal(path: Path) -> bool:
-    name = path.name
-    return (path.is_file() and not name.startswith(".") and name.lower() != MANIFEST_NAME
-            and path.suffix.lower() in SIGNAL_EXTENSIONS and "tension_results" not in name)
-
-
-def _read_manifest(folder: Path):
-    import pandas as pd
-
-    path = folder / MANIFEST_NAME
-    try:
-        table = pd.read_csv(path, comment="#", skipinitialspace=True)
-    except (OSError, ValueError) as exc:
-        raise BoltTensionError(f"{path}: cannot read the manifest ({exc})") from None
-    if "file" not in table.columns:
-        raise BoltTensionError(f"{path}: the manifest has no 'file' column")
-    files = [str(f).strip() for f in table["file"]]
-    if "step" in table.columns:
-        steps = pd.to_numeric(table["step"], errors="coerce")
-        if steps.isna().any():
-            row = int(np.nonzero(steps.isna().to_numpy())[0][0]) + 2
-            raise BoltTensionError(f"{path}: row {row}, column 'step': not a number")
-        steps = [int(s) for s in steps]
-    else:
-        steps = list(range(1, len(files) + 1))
-    return files, steps
-
-
-def _folder_sequence(folder: Path, root: Path) -> SignalSequence | None:
-    signals = sorted((p for p in folder.iterdir() if _is_signal(p)),
-                     key=lambda p: natural_key(p.name))
-    if not signals:
-        return None
-    name = str(folder.relative_to(root)) if folder != root else folder.name
-    if (folder / MANIFEST_NAME).is_file():
-        listed, steps = _read_manifest(folder)
-        order = sorted(range(len(listed)), key=lambda i: (steps[i], i))
-        files, out_steps, missing = [], [], []
-        for i in order:
-            path = folder / listed[i]
-            if path.is_file():
-                files.append(path)
-                out_steps.append(steps[i])
-            else:
-                missing.append(listed[i])
-        extra = [p for p in signals if p.name not in set(listed)]
-        if extra:
-            log.warning("%s: %d recordings not in the manifest are appended after it",
-                        folder, len(extra))
-            last = max(out_steps, default=0)
-            files.extend(extra)
-            out_steps.extend(range(last + 1, last + 1 + len(extra)))
-        return SignalSequence(name, files, out_steps, missing)
-    return SignalSequence(name, signals, list(range(1, len(signals) + 1)))
-
-
-def discover_sequences(paths) -> list[SignalSequence]:
-    """Turn command-line paths into tightening sequences.
+def file_rng(seed: int, name: str) -> np.random.Generator:
+    """The random stream of one file: from the base seed and the file's display name.
 
     Parameters
     ----------
-    paths : sequence of path
-        Files (one sequence, in the order given) and folders (searched recursively; each
-        folder holding recordings is one sequence).
+    seed : int
+        Base seed of the run.
+    name : str
+        The file's name as reported (relative to the working folder of the caller).
 
-    Raises
-    ------
-    BoltTensionError
-        For a path that does not exist, or a folder without recordings.
+    Returns
+    -------
+    numpy.random.Generator
+        The same stream whichever process or machine runs the file.
     """
-    files: list[Path] = []
-    sequences: list[SignalSequence] = []
-    for raw in paths:
-        path = Path(raw)
-        if path.is_dir():
-            found = []
-            for folder, dirs, _ in os.walk(path):
-                dirs[:] = sorted((d for d in dirs if not d.startswith(".")), key=natural_key)
-                seq = _folder_sequence(Path(folder), path)
-                if seq is not None:
-                    found.append(seq)
-            if not found:
-                raise BoltTensionError(
-                    f"{path}: no recordings found (looked for {', '.join(SIGNAL_EXTENSIONS)} "
-                    "files, recursively)")
-            sequences.extend(found)
-        elif path.exists():
-            files.append(path)
-        else:
-            raise BoltTensionError(f"{path}: no such file or folder")
-    if files:
-        name = "files" if len(files) > 1 else files[0].stem
-        sequences.insert(0, SignalSequence(name, files, list(range(1, len(files) + 1))))
-    return sequences
-
-
-def _file_rng(seed: int, name: str) -> np.random.Generator:
     return np.random.default_rng([seed, zlib.crc32(name.encode("utf-8"))])
 
 
-# --- worker side -----------------------------------------------------------------------
-_WORKER: dict = {}
+@dataclass(frozen=True)
+class FileTask:
+    """One file to estimate: what a worker needs, and nothing large (no samples).
+
+    Attributes
+    ----------
+    key : tuple of int
+        (sequence index, file index) in the batch.
+    path : str
+        Absolute path of the recording (workers share the filesystem).
+    display : str
+        The name reported in the results (and hashed into the file's seed).
+    plot_path : str or None
+        Where to write the file's spectrum plot (PNG), or None.
+    """
+
+    key: tuple[int, int]
+    path: str
+    display: str
+    plot_path: str | None = None
 
 
-def _init_worker(bolt_source, options, seed, plot_dir):
-    from estimator.model.bolt import load_bolt
+def run_file_task(task: FileTask, bolt, options: EstimateOptions, seed: int) -> SignalEstimate:
+    """Estimate one file (and write its spectrum plot): the work of every backend.
 
-    _WORKER.update(bolt=load_bolt(bolt_source), options=options, seed=seed, plot_dir=plot_dir)
-    logging.getLogger("estimator").setLevel(logging.ERROR)
+    Parameters
+    ----------
+    task : FileTask
+        The file.
+    bolt : BoltModel
+        The bolt type.
+    options : EstimateOptions
+        Pipeline options.
+    seed : int
+        Base seed (see :func:`file_rng`).
 
-
-def _work(task):
-    index, path, display = task
-    bolt, options = _WORKER["bolt"], _WORKER["options"]
-    est = estimate_file(path, bolt, rng=_file_rng(_WORKER["seed"], display), options=options,
-                        display_name=display)
-    if _WORKER.get("plot_dir") is not None and est.ok:
+    Returns
+    -------
+    SignalEstimate
+        Without its recording (results travel between processes); a failure of the file
+        itself is a ``status="error"`` estimate, never an exception.
+    """
+    try:
+        est = estimate_file(task.path, bolt, rng=file_rng(seed, task.display),
+                            options=options, display_name=task.display)
+    except Exception as exc:  # noqa: BLE001 - a batch reports the failed file and carries on
+        logger.debug("unexpected failure on %s", task.display, exc_info=True)
+        return SignalEstimate(file=task.display, bolt=bolt.name, status="error",
+                              message=f"{task.display}: internal error "
+                                      f"({type(exc).__name__}: {exc})")
+    if task.plot_path is not None and est.ok:
         from estimator.app.plots import plot_spectrum
 
         try:
-            plot_spectrum(est, Path(_WORKER["plot_dir"]) / f"spectrum_{_slug(display)}.png")
+            plot_spectrum(est, task.plot_path)
         except (OSError, ValueError) as exc:  # a plot never costs the result
             est.warnings.append(f"spectrum plot not written: {exc}")
     est.recording = None  # keep results small across processes
-    return index, est
+    return est
 
 
-def _slug(text: str) -> str:
-    return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_") or "signal"
+# --- local process pool ----------------------------------------------------------------------
+_WORKER: dict = {}
 
 
-# --- tracking ------------------------------------------------------------------------------
+def _init_worker(bolt_source, options, seed):
+    """Pool initializer: load the bolt once per worker process."""
+    from estimator.model.bolt import load_bolt
+
+    _WORKER.update(bolt=load_bolt(bolt_source), options=options, seed=seed)
+    logging.getLogger("estimator").setLevel(logging.ERROR)
+
+
+def _pool_work(task: FileTask):
+    """Pool task: one file in a worker process."""
+    return task.key, run_file_task(task, _WORKER["bolt"], _WORKER["options"], _WORKER["seed"])
+
+
+def _run_local(tasks, bolt_source, options, seed, jobs) -> Iterator[tuple]:
+    """Yield ``(key, estimate)`` in this process or a process pool, as files finish."""
+    if jobs > 1 and len(tasks) > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker,
+                                 initargs=(bolt_source, options, seed)) as pool:
+            yield from pool.map(_pool_work, tasks, chunksize=1)
+    else:
+        from estimator.model.bolt import load_bolt
+
+        bolt = load_bolt(bolt_source)
+        for task in tasks:
+            yield task.key, run_file_task(task, bolt, options, seed)
+
+
+# --- tracking --------------------------------------------------------------------------------
 def combine_measurements(measurements):
     """Inverse-variance combination of repeated measurements of the same mode.
 
     The measurement variances shrink; the model discrepancy, added later by the tracker,
     does not (it is common to all taps of one state).
+
+    Parameters
+    ----------
+    measurements : sequence of ModalMeasurement
+        Modes identified on the taps of one step (frequency in Hz, damping dimensionless).
+
+    Returns
+    -------
+    list of ModalMeasurement
+        One per mode, in mode order.
     """
     from estimator.inference.inversion import ModalMeasurement
 
@@ -220,8 +215,21 @@ def combine_measurements(measurements):
 
 
 def default_increment_scale(estimates: list[SignalEstimate], tension_range_N) -> float:
-    """Tracker increment scale (N) from a sequence's successful per-step estimates; see
-    :func:`estimator.inference.tracking.increment_scale_from_estimates`."""
+    """Tracker increment scale from a sequence's successful per-step estimates.
+
+    Parameters
+    ----------
+    estimates : list of SignalEstimate
+        The sequence's estimates (errors are skipped).
+    tension_range_N : (float, float)
+        The bolt's calibrated range, N.
+
+    Returns
+    -------
+    float
+        Scale s of the half-normal increment prior, N; see
+        :func:`estimator.inference.tracking.increment_scale_from_estimates`.
+    """
     from estimator.inference.tracking import increment_scale_from_estimates
 
     ok = [e for e in estimates if e.ok]
@@ -232,20 +240,95 @@ def default_increment_scale(estimates: list[SignalEstimate], tension_range_N) ->
 
 @dataclass
 class SequenceResult:
-    """Estimates of one sequence, with the tracked tension when it has two or more steps."""
+    """Estimates of one sequence (or group of independent files), with its track.
+
+    Attributes
+    ----------
+    sequence : SignalSequence
+        What was estimated.
+    estimates : list of SignalEstimate
+        One per file, in the sequence's order, then the manifest's missing files.
+    track : TrackResult or None
+        The tracked tension, for a tracked sequence with two or more measured steps.
+    track_steps : list of int
+        The step number of each of the track's steps.
+    warnings : list of str
+        Sequence-wide tracking warnings.
+    step_warnings : dict
+        Step number -> warnings about that step (an inconsistent innovation).
+    """
 
     sequence: SignalSequence
     estimates: list[SignalEstimate]
     track: object = None
     track_steps: list[int] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    step_warnings: dict = field(default_factory=dict)
+
+    def warnings_for(self, step) -> list[str]:
+        """Tracking warnings that concern ``step``: its own, then the sequence-wide ones."""
+        own = [f"tracking: {w}" for w in self.step_warnings.get(step, [])]
+        return own + [f"tracking: {w}" for w in self.warnings]
+
+    def all_warnings(self) -> list[str]:
+        """Every tracking warning of the sequence, step warnings first."""
+        return [w for s in self.track_steps for w in self.step_warnings.get(s, [])] + \
+            list(self.warnings)
 
 
-def _track(seq_result: SequenceResult, bolt, options: EstimateOptions, increment_scale_N,
-           monotone: bool):
+def _step_checks(res: SequenceResult) -> None:
+    """Per-step warnings from the tracker's innovation check, naming the step and its files."""
+    track = res.track
+    status = getattr(track, "step_status", None)
+    nis = getattr(track, "nis", None)
+    threshold = getattr(track, "nis_threshold", None)
+    others = [w for w in track.warnings if not _TRACKER_STEP_WARNING.match(w)]
+    if status is None:
+        res.warnings.extend(track.warnings)
+        return
+    n_bad = 0
+    for i, step in enumerate(res.track_steps):
+        if status[i] != "inconsistent":
+            continue
+        n_bad += 1
+        names = ", ".join(Path(e.file).name for e in res.estimates if e.step == step)
+        text = f"step {step} ({names}): innovation"
+        if nis is not None and threshold is not None:
+            text += f" NIS {float(nis[i]):.1f} > {float(threshold[i]):.1f} (99.9 %)"
+        text += ": implausible under the monotone tightening model"
+        res.step_warnings.setdefault(step, []).append(text)
+    n_measured = sum(1 for s in status if s)
+    res.warnings.extend(others)
+    if n_measured and n_bad > n_measured / 2 and not any("one bolt" in w for w in others):
+        res.warnings.append(_NOT_ONE_BOLT.format(n=n_bad, m=n_measured))
+
+
+def track_sequence(res: SequenceResult, bolt, *, options: EstimateOptions | None = None,
+                   increment_scale_N: float | None = None, monotone: bool = True) -> None:
+    """Track one sequence's finished estimates and attach the track to them, in place.
+
+    Taps that share a step are combined (:func:`combine_measurements`); a sequence with
+    fewer than two measured steps is left untracked. Sets ``res.track``, ``res.track_steps``,
+    the per-step and sequence warnings (an inconsistent innovation names its step and files)
+    and each estimate's ``tracked`` tensions (kN).
+
+    Parameters
+    ----------
+    res : SequenceResult
+        A sequence's estimates, steps set.
+    bolt : BoltModel
+        The bolt type.
+    options : EstimateOptions, optional
+        Pipeline options (``use_damping``).
+    increment_scale_N : float, optional
+        Tracker increment scale, N (default: :func:`default_increment_scale`).
+    monotone : bool
+        Tightening-only tracker prior.
+    """
     from estimator.inference.tracking import track_tension
 
-    ests = seq_result.estimates
+    options = options or EstimateOptions()
+    ests = [e for e in res.estimates if e.step is not None]
     steps = sorted({e.step for e in ests})
     items = []
     for s in steps:
@@ -257,20 +340,91 @@ def _track(seq_result: SequenceResult, bolt, options: EstimateOptions, increment
              else default_increment_scale(ests, bolt.tension_range_N))
     track = track_tension(bolt, items, increment_scale_N=scale, monotone=monotone,
                           use_damping=options.use_damping)
-    seq_result.track = track
-    seq_result.track_steps = steps
-    seq_result.warnings.extend(track.warnings)
+    res.track = track
+    res.track_steps = steps
+    _step_checks(res)
     for e in ests:
         i = steps.index(e.step)
-        e.tracked = {"mean": track.smoothed_mean_N[i] / 1e3, "std": track.smoothed_std_N[i] / 1e3,
-                     "filtered_mean": track.filtered_mean_N[i] / 1e3,
-                     "filtered_std": track.filtered_std_N[i] / 1e3}
+        e.tracked = {"mean": track.smoothed_mean_N[i] / N_PER_KN,
+                     "std": track.smoothed_std_N[i] / N_PER_KN,
+                     "filtered_mean": track.filtered_mean_N[i] / N_PER_KN,
+                     "filtered_std": track.filtered_std_N[i] / N_PER_KN}
+
+
+# --- the batch -------------------------------------------------------------------------------
+def _display_name(path: Path) -> str:
+    """The name reported for ``path``: relative to the working folder when possible."""
+    try:
+        return os.path.relpath(path)
+    except ValueError:
+        return str(path)
+
+
+def _plot_paths(sequences: list[SignalSequence], plot_dir) -> dict:
+    """Spectrum plot path of every file: ``<plot_dir>/<folder>/spectrum_<file name>.png``.
+
+    The recording's own name (``step_06.csv`` -> ``spectrum_step_06.csv.png``) in a sub-folder
+    mirroring the input folder; named files from different folders that share a name get
+    ``-2``, ``-3``...
+    """
+    out, used = {}, set()
+    for si, seq in enumerate(sequences):
+        for fi, path in enumerate(seq.files):
+            base = Path(plot_dir) / seq.folder / f"spectrum_{Path(path).name}"
+            target, k = base.with_name(base.name + ".png"), 2
+            while target in used:
+                target = base.with_name(f"{base.name}-{k}.png")
+                k += 1
+            used.add(target)
+            out[(si, fi)] = str(target)
+    return out
+
+
+def track_plot_path(seq: SignalSequence, plot_dir) -> Path:
+    """Track plot of a sequence: ``<plot_dir>/<folder>/track_<bolt or folder>.png``.
+
+    Parameters
+    ----------
+    seq : SignalSequence
+        A tracked sequence.
+    plot_dir : str or path
+        The plot folder.
+
+    Returns
+    -------
+    Path
+        The PNG's path.
+    """
+    label = seq.name.rsplit("/", 1)[-1] if seq.folder else seq.name
+    label = re.sub(r"[^A-Za-z0-9._-]+", "_", label).strip("_") or "sequence"
+    return Path(plot_dir) / seq.folder / f"track_{label}.png"
+
+
+def _assemble(sequences, done: dict, bolt_name: str) -> list[SequenceResult]:
+    """Results of the files finished so far, in batch order, steps set, not tracked."""
+    out = []
+    for si, seq in enumerate(sequences):
+        ests = []
+        for fi, step in enumerate(seq.steps):
+            est = done.get((si, fi))
+            if est is not None:
+                est.step = step
+                ests.append(est)
+        for path in seq.missing:
+            name = _display_name(Path(path))
+            ests.append(SignalEstimate(file=name, bolt=bolt_name, status="error",
+                                       message=f"{name}: listed in the manifest but missing"))
+        out.append(SequenceResult(seq, ests))
+    return out
 
 
 def run_sequences(sequences: list[SignalSequence], bolt_source, *, options: EstimateOptions,
                   seed: int = 0, jobs: int = 1, plot_dir=None, progress=None,
-                  increment_scale_N=None, monotone: bool = True) -> list[SequenceResult]:
-    """Estimate every recording of every sequence, then track each sequence.
+                  increment_scale_N=None, monotone: bool = True, scheduler=None,
+                  on_partial: Callable | None = None,
+                  partial_interval_s: float = PARTIAL_WRITE_INTERVAL_S
+                  ) -> list[SequenceResult]:
+    """Estimate every recording of every sequence, then track each tracked sequence.
 
     Parameters
     ----------
@@ -283,92 +437,132 @@ def run_sequences(sequences: list[SignalSequence], bolt_source, *, options: Esti
     seed : int
         Base seed; each file's stream is derived from it and the file's name.
     jobs : int
-        Worker processes (1: in this process).
+        Worker processes (1: in this process); with ``scheduler="local"``, the number of
+        Dask workers.
     plot_dir : path, optional
-        Write a spectrum plot per signal there.
+        Write a spectrum plot per signal and a track plot per sequence there.
     progress : callable, optional
-        ``progress(iterable, total) -> iterable`` wrapper (a progress bar).
+        ``progress(iterable, total) -> iterable`` wrapper (a progress bar), fed as files
+        finish.
     increment_scale_N : float, optional
         Tracker increment scale (N); default from each sequence (see
         :func:`default_increment_scale`).
     monotone : bool
         Use the tightening-only (half-normal increment) prior in the tracker.
+    scheduler : str, optional
+        A Dask scheduler address (``tcp://host:8786``) or ``"local"``; see
+        :mod:`estimator.app.cluster`. None: ``jobs`` local processes.
+    on_partial : callable, optional
+        Called as ``on_partial(results)`` with the (untracked) results of the files finished
+        so far, at most every ``partial_interval_s`` seconds during the batch.
+    partial_interval_s : float
+        Seconds between two ``on_partial`` calls.
+
+    Returns
+    -------
+    list of SequenceResult
+        In the order of ``sequences``.
+
+    Raises
+    ------
+    BoltTensionError
+        When the bolt cannot be loaded or the scheduler cannot be reached.
     """
     from estimator.model.bolt import load_bolt
 
-    tasks = []
-    for si, seq in enumerate(sequences):
-        for fi, path in enumerate(seq.files):
-            tasks.append(((si, fi), path, _display_name(path)))
-    results: dict = {}
-    wrap = progress or (lambda it, total: it)
-    if jobs > 1 and len(tasks) > 1:
-        with ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker,
-                                 initargs=(bolt_source, options, seed, plot_dir)) as pool:
-            for key, est in wrap(pool.map(_work, tasks, chunksize=1), len(tasks)):
-                results[key] = est
-    else:
-        _init_worker(bolt_source, options, seed, plot_dir)
-        for task in wrap(tasks, len(tasks)):
-            key, est = _work(task)
-            results[key] = est
     bolt = load_bolt(bolt_source)
-    out = []
-    for si, seq in enumerate(sequences):
-        ests = [results[(si, fi)] for fi in range(len(seq.files))]
-        for est, step in zip(ests, seq.steps, strict=True):
-            est.step = step
-        for name in seq.missing:
-            ests.append(SignalEstimate(file=str(Path(seq.name) / name), bolt=bolt.name,
-                                       status="error",
-                                       message=f"{name}: listed in the manifest but missing"))
-        res = SequenceResult(seq, ests)
-        if len(seq.files) > 1:
-            _track(res, bolt, options, increment_scale_N, monotone)
-        out.append(res)
+    plots = _plot_paths(sequences, plot_dir) if plot_dir is not None else {}
+    tasks = [FileTask((si, fi), str(Path(path).resolve()), _display_name(Path(path)),
+                      plots.get((si, fi)))
+             for si, seq in enumerate(sequences) for fi, path in enumerate(seq.files)]
+    if scheduler is not None:
+        from estimator.app.cluster import run_on_cluster
+
+        stream = run_on_cluster(tasks, bolt_source, options, seed, scheduler=scheduler,
+                                n_workers=jobs, bolt_name=bolt.name)
+    else:
+        stream = _run_local(tasks, bolt_source, options, seed, jobs)
+    wrap = progress or (lambda it, total: it)
+    done: dict = {}
+    last = time.monotonic()
+    for key, est in wrap(stream, len(tasks)):
+        done[key] = est
+        if on_partial is not None and time.monotonic() - last >= partial_interval_s \
+                and len(done) < len(tasks):
+            on_partial(_assemble(sequences, done, bolt.name))
+            last = time.monotonic()
+
+    out = _assemble(sequences, done, bolt.name)
+    for res in out:
+        if res.sequence.tracked and len(res.sequence.files) > 1:
+            track_sequence(res, bolt, options=options, increment_scale_N=increment_scale_N,
+                           monotone=monotone)
+        if plot_dir is not None and res.track is not None:
+            from estimator.app.plots import plot_track
+
+            plot_track(res, track_plot_path(res.sequence, plot_dir))
     return out
 
 
-def _display_name(path: Path) -> str:
-    try:
-        return os.path.relpath(path)
-    except ValueError:
-        return str(path)
+def estimate_paths(paths, bolt_source, *, options: EstimateOptions, seed: int = 0,
+                   sequence: bool | None = None, jobs: int = 1, progress=None,
+                   scheduler=None, plot_dir=None, increment_scale_N=None,
+                   monotone: bool = True, partial_csv=None) -> list[SequenceResult]:
+    """Estimate recordings and folders of recordings: the one entry point of CLI and service.
 
+    Parameters
+    ----------
+    paths : sequence of str or path
+        Files (several files named together are one sequence, in the order given) and
+        folders (a sequence only with a manifest ``step`` column or ``sequence=True``; see
+        :mod:`estimator.app.sequences`).
+    bolt_source : str, path or BoltConfig
+        The bolt type: shipped name, config path or config.
+    options : EstimateOptions
+        Pipeline options.
+    seed : int
+        Base seed (each file's stream comes from it and the file's name).
+    sequence : bool or None
+        None: the rules above. True: folders without steps are sequences too. False: every
+        file is independent (no tracking).
+    jobs : int
+        Local worker processes, or Dask workers with ``scheduler="local"``.
+    progress : callable, optional
+        ``progress(iterable, total) -> iterable`` progress-bar wrapper.
+    scheduler : str, optional
+        Dask scheduler address or ``"local"`` (see :func:`run_sequences`).
+    plot_dir : path, optional
+        Folder for spectrum and track plots (PNG).
+    increment_scale_N : float, optional
+        Tracker increment scale, N.
+    monotone : bool
+        Tightening-only tracker prior.
+    partial_csv : path, optional
+        Rewrite this CSV atomically with the rows finished so far while the batch runs (the
+        caller writes the final table). It must not be one of the inputs.
 
-def _finite_or_none(value):
-    """``value`` as float, or None when it is not finite (an empty CSV cell)."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        return None
-    return v if math.isfinite(v) else None
+    Returns
+    -------
+    list of SequenceResult
+        Feed to :func:`results_table`, :func:`results_json`.
 
+    Raises
+    ------
+    BoltTensionError
+        For a missing path, a folder without recordings, a bad manifest, an unknown bolt,
+        an unreachable scheduler, or a ``partial_csv`` that is an input.
+    """
+    sequences = discover_sequences(paths, sequences=sequence)
+    on_partial = None
+    if partial_csv is not None:
+        from estimator.atomic import guard_not_input
 
-def results_table(results: list[SequenceResult]):
-    """One row per signal with the columns of :data:`RESULTS_COLUMNS` (tension in kN)."""
-    import pandas as pd
+        guard_not_input(partial_csv, [f for s in sequences for f in s.files],
+                        error=BoltTensionError)
 
-    rows = []
-    for res in results:
-        for e in res.estimates:
-            row = dict.fromkeys(RESULTS_COLUMNS)
-            row.update(file=e.file, sequence=res.sequence.name, step=e.step, status=e.status,
-                       message=e.message)
-            if e.ok:
-                m, p = e.mode, e.posterior
-                row.update(frequency_hz=m.frequency_hz, frequency_std_hz=m.frequency_std_hz,
-                           damping_ratio=m.damping_ratio,
-                           damping_ratio_std=m.damping_ratio_std,
-                           tension_kN_median=p.median_N / 1e3, tension_kN_mean=p.mean_N / 1e3,
-                           tension_kN_std=p.std_N / 1e3,
-                           tension_kN_ci90_low=p.ci90_N[0] / 1e3,
-                           tension_kN_ci90_high=p.ci90_N[1] / 1e3)
-            if e.tracked is not None:
-                row.update(tracked_tension_kN=e.tracked["mean"],
-                           tracked_tension_kN_std=e.tracked["std"],
-                           filtered_tension_kN=e.tracked["filtered_mean"],
-                           filtered_tension_kN_std=e.tracked["filtered_std"])
-            rows.append({k: (_finite_or_none(v) if isinstance(v, float) else v)
-                         for k, v in row.items()})
-    return pd.DataFrame(rows, columns=RESULTS_COLUMNS)
+        def on_partial(results):
+            write_results_csv(results_table(results), partial_csv)
+    return run_sequences(sequences, bolt_source, options=options, seed=seed, jobs=jobs,
+                         plot_dir=plot_dir, progress=progress,
+                         increment_scale_N=increment_scale_N, monotone=monotone,
+                         scheduler=scheduler, on_partial=on_partial)

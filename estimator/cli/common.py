@@ -1,4 +1,27 @@
-"""Shared CLI plumbing: one-line errors, ``--debug`` tracebacks, logging, progress."""
+"""The command-line toolkit shared by ``estimate-tension``, ``bolt-model``, ``calibrate-bolt``
+and ``tension-server``.
+
+Every command is ``main(argv=None) -> int`` around a ``body(argv)`` that raises on failure:
+
+- :func:`run_main` turns expected errors into one line on stderr and an exit code (2 for a
+  :class:`UsageError`, 1 for a :class:`~estimator.exceptions.BoltTensionError`, ``OSError``
+  or ``ValueError``), re-raising with ``--debug``; it also asks BLAS for one thread;
+- :class:`ArgumentParser` raises :class:`UsageError` instead of exiting;
+- :func:`add_common_options` (``--debug``, ``--quiet``), :func:`add_bolt_options`
+  (``--bolt`` / ``--config``, read back with :func:`bolt_source`) and
+  :func:`add_parallel_options` (``--jobs``, ``--scheduler``) keep the options alike;
+- :func:`configure_logging` routes library logging to stderr;
+- :func:`progress` draws the progress bar of anything that takes more than a few seconds.
+
+Example
+-------
+>>> def body(argv):
+...     args = build_parser().parse_args(argv)
+...     configure_logging(args.debug, args.quiet)
+...     return 0
+>>> def main(argv=None):
+...     return run_main("my-command", body, argv)
+"""
 
 from __future__ import annotations
 
@@ -10,6 +33,10 @@ from collections.abc import Callable, Iterable, Iterator
 from typing import TypeVar
 
 from estimator.exceptions import BoltTensionError
+
+__all__ = ["EXIT_FAILURE", "EXIT_USAGE", "ArgumentParser", "UsageError", "add_common_options",
+           "add_bolt_options", "bolt_source", "add_parallel_options", "configure_logging",
+           "single_threaded_blas", "run_main", "progress"]
 
 T = TypeVar("T")
 
@@ -33,6 +60,71 @@ def add_common_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--debug", action="store_true",
                         help="show full tracebacks and debug logging")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def add_bolt_options(parser: argparse.ArgumentParser, *, required: bool = True) -> None:
+    """Add the bolt-type options ``--bolt NAME`` and ``--config PATH`` to ``parser``.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The command's parser.
+    required : bool
+        Whether :func:`bolt_source` insists on one of them.
+    """
+    group = parser.add_argument_group("bolt type")
+    group.add_argument("--bolt", help="shipped bolt type, e.g. M12x260")
+    group.add_argument("--config", help="path of a bolt config YAML (instead of --bolt)")
+    parser.set_defaults(_bolt_required=required)
+
+
+def bolt_source(args: argparse.Namespace) -> str | None:
+    """What :func:`estimator.load_bolt` takes, from ``--bolt`` / ``--config``.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed arguments of a parser given :func:`add_bolt_options`.
+
+    Returns
+    -------
+    str or None
+        The shipped name, or the config's absolute path (workers in other folders can read
+        it); None when neither is given and they are optional.
+
+    Raises
+    ------
+    UsageError
+        When both are given, or neither and one is required.
+    """
+    if args.bolt and args.config:
+        raise UsageError("give either --bolt NAME or --config PATH, not both")
+    if args.config:
+        return os.path.abspath(args.config)
+    if args.bolt:
+        return args.bolt
+    if getattr(args, "_bolt_required", True):
+        raise UsageError("the bolt type is required: --bolt NAME or --config PATH")
+    return None
+
+
+def add_parallel_options(parser: argparse.ArgumentParser) -> None:
+    """Add ``--jobs N`` and ``--scheduler ADDRESS|local`` (a dask.distributed cluster).
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The command's parser. ``--jobs`` defaults to None (the caller decides: 1 locally,
+        the number of cores for ``--scheduler local``).
+    """
+    group = parser.add_argument_group("parallel runs")
+    group.add_argument("--jobs", type=int,
+                       help="parallel worker processes (default 1; with --scheduler local: "
+                            "Dask workers, default the number of cores)")
+    group.add_argument("--scheduler", metavar="ADDRESS",
+                       help="run the files on a dask.distributed cluster: a scheduler "
+                            "address (tcp://host:8786), or 'local' to start one on this "
+                            "machine")
 
 
 def configure_logging(debug: bool = False, quiet: bool = False) -> None:

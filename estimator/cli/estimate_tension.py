@@ -3,6 +3,7 @@
     estimate-tension signal.wav --bolt M12x260           one file: a readable summary
     estimate-tension s1.wav s2.wav s3.wav --bolt M12x260  one tightening sequence, tracked
     estimate-tension campaign/ --bolt M12x260 --jobs 2    a batch folder -> results CSV
+    estimate-tension campaign/ --bolt M12x260 --scheduler tcp://10.0.0.5:8786   on Dask
 
 The exit code is 0 when at least one input gave a tension, 1 when every input failed, and
 2 for a usage error.
@@ -14,27 +15,46 @@ import json
 import logging
 import math
 import sys
+from argparse import RawDescriptionHelpFormatter
 from pathlib import Path
 
 from estimator.cli.common import (
     ArgumentParser,
     UsageError,
+    add_bolt_options,
     add_common_options,
+    add_parallel_options,
+    bolt_source,
     configure_logging,
     progress,
     run_main,
 )
+from estimator.constants import N_PER_KN
 
 PROG = "estimate-tension"
+
+EPILOG = """\
+which recordings are one tightening sequence (tracked across steps):
+  - several files named on the command line are one sequence, in the order given;
+  - a folder (searched recursively) is a sequence only when its manifest.csv has a 'step'
+    column, or --sequences is given; otherwise every file in it is independent (empty
+    'sequence' and tracked cells in the results);
+  - a manifest with a 'bolt' (or 'sequence') column holds several bolts: one track per
+    bolt, steps ordered by 'step'.
+  The 'tracking' column flags a step whose innovation is implausible under the monotone
+  tightening model (NIS beyond its 99.9 % chi-square point).
+
+on a Dask cluster (--scheduler): workers need the same filesystem paths (a shared mount)
+and the same bolt-tension version; the results CSV is identical to --jobs 1.
+"""
 
 
 def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog=PROG, description="Estimate bolt tension (preload) from tap-test "
-                       "recordings (WAV, CSV, UFF 58), with credible intervals.")
+                       "recordings (WAV, CSV, UFF 58), with credible intervals.",
+                       epilog=EPILOG, formatter_class=RawDescriptionHelpFormatter)
     p.add_argument("inputs", nargs="+", help="recordings, or folders of recordings")
-    src = p.add_argument_group("bolt type")
-    src.add_argument("--bolt", help="shipped bolt type, e.g. M12x260")
-    src.add_argument("--config", help="path of a bolt config YAML (instead of --bolt)")
+    add_bolt_options(p)
     sig = p.add_argument_group("signal")
     sig.add_argument("--channel", help="response channel (index, or CSV column name)")
     sig.add_argument("--force-channel", help="hammer force channel used to find the hits")
@@ -59,13 +79,16 @@ def build_parser() -> ArgumentParser:
                           "the sequence)")
     inv.add_argument("--not-monotone", action="store_true",
                      help="tracker: allow the tension to fall between steps")
+    inv.add_argument("--sequences", action="store_true",
+                     help="treat every folder as one tightening sequence (in manifest or "
+                          "natural-sort order) even without a manifest 'step' column")
     inv.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     out = p.add_argument_group("output")
     out.add_argument("--json", action="store_true", help="print JSON instead of text")
     out.add_argument("--out", help="results CSV (default for a folder: "
                                    "./<folder>_tension_results.csv)")
     out.add_argument("--plot", metavar="DIR", help="write spectra and tension tracks as PNG")
-    out.add_argument("--jobs", type=int, default=1, help="parallel worker processes")
+    add_parallel_options(p)
     add_common_options(p)
     return p
 
@@ -82,6 +105,13 @@ def _fmt(x, spec, unit=""):
     return f"{x:{spec}}{unit}"
 
 
+def _model_check_line(e, out):
+    """Print the per-signal model check's message when it says inconsistent."""
+    check = getattr(e, "model_check", None)
+    if isinstance(check, dict) and check.get("status") == "inconsistent":
+        out.write(f"  model check: {check.get('message', 'inconsistent')}\n")
+
+
 def _print_single(e, out):
     if not e.ok:
         return
@@ -94,116 +124,137 @@ def _print_single(e, out):
         a, b = m.doublet
         out.write(f"             doublet: {a.frequency_hz:.3f} and {b.frequency_hz:.3f} Hz\n")
     out.write(f"  damping    {m.damping_ratio:.3e} +- {m.damping_ratio_std:.2g}\n")
-    out.write(f"  tension    {p.median_N / 1e3:.2f} kN   90 % interval "
-              f"[{p.ci90_N[0] / 1e3:.2f}, {p.ci90_N[1] / 1e3:.2f}] kN   "
-              f"(mean {p.mean_N / 1e3:.2f}, std {p.std_N / 1e3:.2f}, "
-              f"MAP {p.map_N / 1e3:.2f} kN)\n")
+    out.write(f"  tension    {p.median_N / N_PER_KN:.2f} kN   90 % interval "
+              f"[{p.ci90_N[0] / N_PER_KN:.2f}, {p.ci90_N[1] / N_PER_KN:.2f}] kN   "
+              f"(mean {p.mean_N / N_PER_KN:.2f}, std {p.std_N / N_PER_KN:.2f}, "
+              f"MAP {p.map_N / N_PER_KN:.2f} kN)\n")
     used = [x.mode for x in e.measurements]
     if len(used) > 1:
         out.write(f"  modes used: {', '.join(map(str, used))} (joint likelihood)\n")
     if e.tracked is not None:
         out.write(f"  tracked    {e.tracked['mean']:.2f} +- {e.tracked['std']:.2f} kN "
                   f"(smoothed)\n")
+    _model_check_line(e, out)
     out.write("  warnings:  " + ("; ".join(e.warnings) if e.warnings else "none") + "\n")
 
 
 def _print_table(res, out):
-    out.write(f"\nsequence {res.sequence.name}: {len(res.estimates)} recordings\n")
+    from estimator.app.results import tracking_of
+
+    kind = "sequence" if res.sequence.tracked else "independent recordings in"
+    out.write(f"\n{kind} {res.sequence.name}: {len(res.estimates)} recordings\n")
     out.write(f"{'step':>4}  {'file':<34} {'f_hz':>10} {'zeta':>9} {'tension_kN':>10} "
               f"{'ci90_kN':>15} {'filtered_kN':>13} {'smoothed_kN':>13}  status\n")
     for e in res.estimates:
         name = e.file if len(e.file) <= 34 else "..." + e.file[-31:]
+        step = _fmt(e.step, "4d") if e.step is not None else ""
         if e.ok:
             p = e.posterior
-            ci = f"[{p.ci90_N[0] / 1e3:5.2f},{p.ci90_N[1] / 1e3:6.2f}]"
+            ci = f"[{p.ci90_N[0] / N_PER_KN:5.2f},{p.ci90_N[1] / N_PER_KN:6.2f}]"
             filt = smooth = ""
             if e.tracked is not None:
                 filt = f"{e.tracked['filtered_mean']:6.2f}+-{e.tracked['filtered_std']:.2f}"
                 smooth = f"{e.tracked['mean']:6.2f}+-{e.tracked['std']:.2f}"
-            out.write(f"{_fmt(e.step, '4d')}  {name:<34} {e.mode.frequency_hz:10.2f} "
-                      f"{e.mode.damping_ratio:9.2e} {p.median_N / 1e3:10.2f} {ci:>15} "
-                      f"{filt:>13} {smooth:>13}  {e.status}\n")
+            status = e.status
+            check = tracking_of(res, e)
+            if check is not None and check["status"] == "inconsistent":
+                status += ", tracking inconsistent"
+            out.write(f"{step:>4}  {name:<34} {e.mode.frequency_hz:10.2f} "
+                      f"{e.mode.damping_ratio:9.2e} {p.median_N / N_PER_KN:10.2f} {ci:>15} "
+                      f"{filt:>13} {smooth:>13}  {status}\n")
+            _model_check_line(e, out)
         else:
-            out.write(f"{_fmt(e.step, '4d')}  {name:<34} {'':>10} {'':>9} {'':>10} {'':>15} "
+            out.write(f"{step:>4}  {name:<34} {'':>10} {'':>9} {'':>10} {'':>15} "
                       f"{'':>13} {'':>13}  error: {e.message}\n")
-    for w in res.warnings:
+    for w in res.all_warnings():
         out.write(f"  tracking: {w}\n")
 
 
-def _body(argv) -> int:
-    args = build_parser().parse_args(argv)
-    configure_logging(args.debug, args.quiet)
-    if not args.debug:
-        # Flags are part of every result; do not repeat them as log lines.
-        for name in ("estimator.inference.inversion", "estimator.inference.tracking",
-                     "estimator.signal.modal", "estimator.signal.hits",
-                     "estimator.signal.recording"):
-            logging.getLogger(name).setLevel(logging.ERROR)
-    if args.bolt and args.config:
-        raise UsageError("give either --bolt NAME or --config PATH, not both")
-    if not (args.bolt or args.config):
-        raise UsageError("the bolt type is required: --bolt NAME or --config PATH")
-    if args.jobs < 1:
-        raise UsageError(f"--jobs must be >= 1, got {args.jobs}")
-    if args.prior_kN is not None and not args.prior_kN[1] > 0:
-        raise UsageError("--prior-kN STD must be > 0")
-    if args.increment_kN is not None and not args.increment_kN > 0:
-        raise UsageError("--increment-kN must be > 0")
+def _quiet_libraries(debug: bool) -> None:
+    """Flags are part of every result: do not repeat them as log lines (unless --debug)."""
+    if debug:
+        return
+    for name in ("estimator.inference.inversion", "estimator.inference.tracking",
+                 "estimator.signal.modal", "estimator.signal.hits",
+                 "estimator.signal.recording", "distributed"):
+        logging.getLogger(name).setLevel(logging.ERROR)
 
-    from estimator.app.batch import discover_sequences, results_table, run_sequences
+
+def _options(args, folders):
+    """Pipeline options from the command line."""
     from estimator.app.pipeline import EstimateOptions
-    from estimator.atomic import guard_not_input, write_text_atomic
-    from estimator.model.bolt import load_bolt
 
-    bolt_source = args.config or args.bolt
-    bolt = load_bolt(bolt_source)  # validates the config before any work
-    folders = [Path(p) for p in args.inputs if Path(p).is_dir()]
     inversion = args.inversion
     if inversion == "auto":
         inversion = "grid" if folders else "emcee"
-    options = EstimateOptions(
+    return EstimateOptions(
         method=args.method, inversion=inversion, use_damping=not args.no_damping,
         use_higher_modes=not args.lowest_mode_only,
         prior_kN=tuple(args.prior_kN) if args.prior_kN else None,
         channel=_channel(args.channel), force_channel=_channel(args.force_channel),
         fs_hz=args.fs_hz)
-    sequences = discover_sequences(args.inputs)
-    all_files = [f for s in sequences for f in s.files]
+
+
+def _check_usage(args) -> None:
+    """Usage errors that argparse cannot see."""
+    if args.jobs is not None and args.jobs < 1:
+        raise UsageError(f"--jobs must be >= 1, got {args.jobs}")
+    if args.prior_kN is not None and not args.prior_kN[1] > 0:
+        raise UsageError("--prior-kN STD must be > 0")
+    if args.increment_kN is not None and not args.increment_kN > 0:
+        raise UsageError("--increment-kN must be > 0")
+    if args.scheduler is not None and not args.scheduler.strip():
+        raise UsageError("--scheduler needs an address (tcp://host:8786) or 'local'")
+
+
+def _body(argv) -> int:
+    args = build_parser().parse_args(argv)
+    configure_logging(args.debug, args.quiet)
+    _quiet_libraries(args.debug)
+    _check_usage(args)
+
+    from estimator.app.batch import (
+        estimate_paths,
+        results_json,
+        results_table,
+        write_results_csv,
+    )
+    from estimator.atomic import guard_not_input
+    from estimator.model.bolt import load_bolt
+
+    source = bolt_source(args)
+    bolt = load_bolt(source)  # validates the config before any work
+    folders = [Path(p) for p in args.inputs if Path(p).is_dir()]
+    options = _options(args, folders)
     csv_path = args.out
     if csv_path is None and folders:
         csv_path = f"{folders[0].resolve().name}_tension_results.csv"
-    if csv_path is not None:
-        guard_not_input(csv_path, all_files + ([bolt.config.source] if bolt.config.source
-                                               else []))
+    if csv_path is not None and bolt.config.source:
+        guard_not_input(csv_path, [bolt.config.source])
     plot_dir = Path(args.plot) if args.plot else None
-    show = not args.quiet and not args.json and len(all_files) > 1
+    jobs = args.jobs
+    if jobs is None:
+        jobs = None if args.scheduler == "local" else 1
 
     def bar(it, total):
-        return progress(it, total=total, label="estimating", enabled=show)
+        return progress(it, total=total, label="estimating",
+                        enabled=not args.quiet and not args.json and total > 1)
 
-    bolt.surrogate()  # build (or load) once, before workers need it from the disk cache
-    results = run_sequences(
-        sequences, bolt_source if args.config is None else str(Path(args.config).resolve()),
-        options=options, seed=args.seed, jobs=args.jobs, plot_dir=plot_dir, progress=bar,
-        increment_scale_N=args.increment_kN * 1e3 if args.increment_kN else None,
-        monotone=not args.not_monotone)
+    if args.scheduler is None:
+        bolt.surrogate()  # build (or load) once, before workers need it from the disk cache
+    results = estimate_paths(
+        args.inputs, source, options=options, seed=args.seed,
+        sequence=True if args.sequences else None, jobs=jobs, progress=bar,
+        scheduler=args.scheduler, plot_dir=plot_dir,
+        increment_scale_N=args.increment_kN * N_PER_KN if args.increment_kN else None,
+        monotone=not args.not_monotone, partial_csv=csv_path)
     estimates = [e for r in results for e in r.estimates]
-
-    if plot_dir is not None:
-        from estimator.app.plots import plot_track
-
-        for r in results:
-            if r.track is not None:
-                plot_track(r, plot_dir / f"track_{r.sequence.name.replace('/', '_')}.png")
     if csv_path is not None:
-        table = results_table(results)
-        write_text_atomic(csv_path, table.to_csv(index=False))
+        write_results_csv(results_table(results), csv_path)
 
     out = sys.stdout
     if args.json:
-        payload = [e.to_dict() for e in estimates]
-        json.dump(payload[0] if len(payload) == 1 else payload, out, indent=2,
-                  default=_json_default)
+        json.dump(results_json(results), out, indent=2)
         out.write("\n")
     elif len(estimates) == 1:
         _print_single(estimates[0], out)
@@ -221,18 +272,6 @@ def _body(argv) -> int:
     if plot_dir is not None and not args.json:
         out.write(f"plots written to {plot_dir}/\n")
     return 1 if len(failed) == len(estimates) else 0
-
-
-def _json_default(obj):
-    import numpy as np
-
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
 def main(argv: list[str] | None = None) -> int:

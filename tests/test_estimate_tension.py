@@ -1,4 +1,4 @@
-"""The command-line front ends, called through ``main(argv)``."""
+"""``estimate-tension`` end to end, called through ``main(argv)``."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 import yaml
 
-from estimator.cli import bolt_model, estimate_tension
+from estimator.cli import estimate_tension
 from estimator.model.config import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -191,63 +191,3 @@ class TestEstimateTensionErrors:
     def test_debug_shows_the_traceback(self, tmp_path):
         with pytest.raises(Exception, match="M99"):
             estimate_tension.main([str(SAMPLES / "step_05.wav"), "--bolt", "M99", "--debug"])
-
-
-class TestBoltModelCli:
-    def test_predict_json_matches_the_model(self, capsys):
-        import estimator
-
-        code, out, err = run(bolt_model.main, ["predict", "--bolt", "M12x140", "--tension-kN",
-                                               "5", "20", "--modes", "2", "--json"], capsys)
-        assert code == 0, err
-        rows = json.loads(out)["predictions"]
-        bolt = estimator.load_bolt("M12x140")
-        assert len(rows) == 4
-        assert rows[2]["frequency_hz"] == pytest.approx(bolt.frequency_hz(20e3), rel=1e-12)
-        assert rows[3]["damping_ratio"] == pytest.approx(bolt.damping_ratio(20e3, 2),
-                                                         rel=1e-12)
-
-    def test_predict_table(self, capsys):
-        code, out, _ = run(bolt_model.main, ["predict", "--tension-kN", "10"], capsys)
-        assert code == 0 and "f1_hz" in out and "882.9" in out
-
-    def test_figures(self, tmp_path, capsys):
-        code, out, _ = run(bolt_model.main, ["figures", "--out", str(tmp_path)], capsys)
-        assert code == 0
-        names = {p.name for p in tmp_path.glob("*.png")}
-        assert {"fig2_eq16_vs_eq18.png", "fig4a_mode_shapes.png",
-                "fig4b_mode_shapes_zoom.png"} <= names
-        assert len(names) == 7
-
-    @pytest.mark.parametrize("argv, code, text", [
-        (["predict", "--tension-kN", "-5"], 1, "--tension-kN"),
-        (["predict", "--modes", "0"], 1, "--modes"),
-        (["predict", "--bolt", "M1"], 1, "unknown bolt"),
-        (["predict", "--bolt", "M12x260", "--config", "x.yaml"], 2, "not both"),
-        (["nonsense"], 2, "usage"),
-    ])
-    def test_errors(self, capsys, argv, code, text):
-        got, out, err = run(bolt_model.main, argv, capsys)
-        assert got == code and text in err and "Traceback" not in err
-
-
-class TestProgress:
-    def test_bar_draws_and_yields_everything(self):
-        import io
-
-        from estimator.cli.common import progress
-
-        buf = io.StringIO()
-        got = list(progress(iter(range(25)), total=25, label="x", stream=buf))
-        assert got == list(range(25))
-        lines = buf.getvalue().splitlines()
-        assert 10 <= len(lines) <= 13 and lines[-1].endswith("25/25")
-
-    def test_disabled_and_empty(self):
-        import io
-
-        from estimator.cli.common import progress
-
-        buf = io.StringIO()
-        assert list(progress([1, 2], enabled=False, stream=buf)) == [1, 2]
-        assert list(progress([], stream=buf)) == [] and buf.getvalue() == ""
