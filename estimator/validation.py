@@ -175,6 +175,8 @@ def as_finite_array(value, name: str, *, nonnegative: bool = False,
         entry when ``nonnegative``.
     """
     try:
+        if value is None:  # np.asarray(None, dtype=float) would be a NaN
+            raise TypeError
         complex_input = np.iscomplexobj(value)
         arr = None if complex_input else np.asarray(value, dtype=float)
     except (TypeError, ValueError):
