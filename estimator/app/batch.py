@@ -422,8 +422,7 @@ def run_sequences(sequences: list[SignalSequence], bolt_source, *, options: Esti
                   seed: int = 0, jobs: int = 1, plot_dir=None, progress=None,
                   increment_scale_N=None, monotone: bool = True, scheduler=None,
                   on_partial: Callable | None = None,
-                  partial_interval_s: float = PARTIAL_WRITE_INTERVAL_S
-                  ) -> list[SequenceResult]:
+                  partial_interval_s: float | None = None) -> list[SequenceResult]:
     """Estimate every recording of every sequence, then track each tracked sequence.
 
     Parameters
@@ -455,8 +454,9 @@ def run_sequences(sequences: list[SignalSequence], bolt_source, *, options: Esti
     on_partial : callable, optional
         Called as ``on_partial(results)`` with the (untracked) results of the files finished
         so far, at most every ``partial_interval_s`` seconds during the batch.
-    partial_interval_s : float
-        Seconds between two ``on_partial`` calls.
+    partial_interval_s : float, optional
+        Seconds between two ``on_partial`` calls (default
+        :data:`PARTIAL_WRITE_INTERVAL_S`).
 
     Returns
     -------
@@ -483,11 +483,12 @@ def run_sequences(sequences: list[SignalSequence], bolt_source, *, options: Esti
     else:
         stream = _run_local(tasks, bolt_source, options, seed, jobs)
     wrap = progress or (lambda it, total: it)
+    interval = PARTIAL_WRITE_INTERVAL_S if partial_interval_s is None else partial_interval_s
     done: dict = {}
     last = time.monotonic()
     for key, est in wrap(stream, len(tasks)):
         done[key] = est
-        if on_partial is not None and time.monotonic() - last >= partial_interval_s \
+        if on_partial is not None and time.monotonic() - last >= interval \
                 and len(done) < len(tasks):
             on_partial(_assemble(sequences, done, bolt.name))
             last = time.monotonic()

@@ -99,12 +99,13 @@ def results_table(results):
             row = dict.fromkeys(RESULTS_COLUMNS)
             row.update(file=e.file, sequence=res.sequence.table_name, step=e.step,
                        status=e.status, message=e.message, model_check=model_check_status(e))
-            if e.ok:
-                m, p = e.mode, e.posterior
+            m, p = (e.mode, e.posterior) if e.ok else (None, None)
+            if m is not None:
                 row.update(frequency_hz=m.frequency_hz, frequency_std_hz=m.frequency_std_hz,
                            damping_ratio=m.damping_ratio,
-                           damping_ratio_std=m.damping_ratio_std,
-                           tension_kN_median=p.median_N / N_PER_KN,
+                           damping_ratio_std=m.damping_ratio_std)
+            if p is not None:
+                row.update(tension_kN_median=p.median_N / N_PER_KN,
                            tension_kN_mean=p.mean_N / N_PER_KN,
                            tension_kN_std=p.std_N / N_PER_KN,
                            tension_kN_ci90_low=p.ci90_N[0] / N_PER_KN,
