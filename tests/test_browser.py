@@ -1,0 +1,112 @@
+"""The web page in headless Chromium (Debian's chromium + chromium-driver, via Selenium).
+
+The server runs in a thread of this process on a free loopback port; the test chooses a
+shipped SYNTHETIC sample, reads the tension, then chooses a garbage file and expects an error.
+Skipped, with the reason, where Chromium or its driver is not installed.
+"""
+
+from __future__ import annotations
+
+import shutil
+import socket
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+DRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
+if not (Path(CHROMIUM).is_file() and Path(DRIVER).is_file()):
+    pytest.skip("browser test needs Debian's chromium and chromium-driver "
+                "(apt-get install -y chromium chromium-driver); not found",
+                allow_module_level=True)
+webdriver = pytest.importorskip("selenium.webdriver", reason="selenium is not installed")
+uvicorn = pytest.importorskip("uvicorn")
+
+from selenium.webdriver.common.by import By  # noqa: E402
+from selenium.webdriver.support import expected_conditions as EC  # noqa: E402
+from selenium.webdriver.support.ui import Select, WebDriverWait  # noqa: E402
+
+from estimator.service.app import Settings, create_app  # noqa: E402
+
+SAMPLE = Path(__file__).resolve().parents[1] / "sample_signals" / "M12x260" / "step_05.wav"
+TRUE_KN = 15.0  # the SYNTHETIC sample's tension (sample_signals/M12x260/manifest.csv)
+WAIT_S = 90
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    app = create_app(Settings(data_dir=tmp_path_factory.mktemp("browser-data"), workers=0))
+    port = _free_port()
+    srv = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
+    thread = threading.Thread(target=srv.run, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 30
+    while not srv.started:
+        if time.monotonic() > deadline or not thread.is_alive():
+            raise RuntimeError("the test server did not start")
+        time.sleep(0.05)
+    yield f"http://127.0.0.1:{port}"
+    srv.should_exit = True
+    thread.join(timeout=10)
+
+
+@pytest.fixture(scope="module")
+def browser(tmp_path_factory):
+    from selenium.webdriver.chrome.options import Options
+    from selenium.webdriver.chrome.service import Service
+
+    opts = Options()
+    opts.binary_location = CHROMIUM
+    for flag in ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                 "--no-first-run", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync",
+                 "--disable-dev-shm-usage", "--window-size=1200,1600",
+                 f"--user-data-dir={tmp_path_factory.mktemp('chromium-profile')}"):
+        opts.add_argument(flag)
+    drv = webdriver.Chrome(service=Service(DRIVER), options=opts)
+    drv.set_page_load_timeout(WAIT_S)
+    yield drv
+    drv.quit()
+
+
+def test_page_estimates_a_sample_and_shows_errors(server, browser, tmp_path):
+    browser.get(server + "/")
+    wait = WebDriverWait(browser, WAIT_S)
+    wait.until(lambda d: len(Select(d.find_element(By.NAME, "bolt")).options) >= 2)
+    Select(browser.find_element(By.NAME, "bolt")).select_by_value("M12x260")
+    # choosing a file starts the estimate (the "estimate" button runs it again)
+    browser.find_element(By.CSS_SELECTOR, "input[type=file]").send_keys(str(SAMPLE))
+    tension = wait.until(EC.visibility_of_element_located(
+        (By.CSS_SELECTOR, '[data-testid="tension"]')))
+    wait.until(lambda d: "kN" in tension.text)
+    value = float(tension.text.split()[0])
+    assert value == pytest.approx(TRUE_KN, abs=0.5)
+    # the spectrum marks mode 1 and the density has its shaded interval
+    wait.until(lambda d: d.find_elements(By.CSS_SELECTOR, "#spectrum .mode-label"))
+    assert "mode 1" in browser.find_element(By.CSS_SELECTOR, "#spectrum .mode-label").text
+    assert browser.find_elements(By.CSS_SELECTOR, "#density polygon.ci90")
+    assert "Model check" in browser.find_element(
+        By.CSS_SELECTOR, '[data-testid="model-check"]').text or browser.find_element(
+        By.CSS_SELECTOR, '[data-testid="model-check"]').text.startswith("Estimated")
+    wait.until(lambda d: d.find_elements(By.CSS_SELECTOR, "#history tbody tr"))
+    browser.save_screenshot(str(tmp_path / "page_result.png"))
+    assert (tmp_path / "page_result.png").stat().st_size > 10_000
+
+    garbage = tmp_path / "garbage.wav"
+    garbage.write_bytes(b"this is not a recording")
+    picker = browser.find_element(By.CSS_SELECTOR, "input[type=file]")
+    browser.execute_script("arguments[0].value = '';", picker)
+    picker.send_keys(str(garbage))
+    err = wait.until(EC.visibility_of_element_located((By.CSS_SELECTOR,
+                                                       '[data-testid="error"]')))
+    wait.until(lambda d: "garbage.wav" in err.text)
+    browser.save_screenshot(str(tmp_path / "page_error.png"))
+    assert (tmp_path / "page_error.png").is_file()
