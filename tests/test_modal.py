@@ -78,10 +78,14 @@ class TestIdentify:
         assert hi.frequency_hz == pytest.approx(1008.0, rel=1e-6)
         assert lo.damping_ratio == pytest.approx(1e-3, rel=1e-2)
         assert hi.damping_ratio == pytest.approx(1.2e-3, rel=1e-2)
-        # Combined value: amplitude-weighted mean.
-        w = lo.amplitude / (lo.amplitude + hi.amplitude)
-        assert m.frequency_hz == pytest.approx(
-            w * lo.frequency_hz + (1 - w) * hi.frequency_hz, rel=1e-12)
+        # The value the inversion uses: the plain mean of the pair (DOUBLET_CHOICE).
+        assert m.frequency_hz == pytest.approx(0.5 * (lo.frequency_hz + hi.frequency_hz),
+                                               rel=1e-12)
+        assert m.damping_ratio == pytest.approx(0.5 * (lo.damping_ratio + hi.damping_ratio),
+                                                rel=1e-12)
+        assert m.doublet_split_hz == pytest.approx(8.0, rel=1e-5)
+        # Its std comes from the two-mode bound; never above the larger peak's own std.
+        assert 0 < m.frequency_std_hz <= max(lo.frequency_std_hz, hi.frequency_std_hz)
         assert m.to_dict()["doublet"][1]["frequency_hz"] == pytest.approx(1008.0, rel=1e-6)
 
     @pytest.mark.parametrize("method", PARAMETRIC)

@@ -19,18 +19,26 @@ segment starts after the rebound, where the response is again a free decay.
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from estimator.constants import CLIP_COUNT
 from estimator.exceptions import SignalError
-from estimator.validation import as_finite_array, as_nonnegative, as_positive
+from estimator.validation import as_finite_array, as_float, as_nonnegative, as_positive
 
 __all__ = ["HitSegment", "HitSegmentation", "segment_hits"]
 
 logger = logging.getLogger(__name__)
 
 _MIN_SEGMENT_SAMPLES = 32
+_MIN_PRE_TRIGGER_SAMPLES = 64
+
+#: A clipped hit whose ring after its last clipped sample peaks less than this over the noise
+#: std is rejected, dB: the identification's stds stop being honest near 10 dB of peak SNR
+#: (docs/frontend.md, low-SNR Monte Carlo).
+MIN_UNCLIPPED_SNR_DB = 20.0
 
 
 @dataclass(frozen=True)
@@ -54,8 +62,12 @@ class HitSegment:
     double_hit : bool
         True when a rebound was detected (the segment then starts after it).
     clipped : bool
-        True when three or more samples sit at the largest absolute value (full scale), or the
-        caller said so.
+        True when ``CLIP_COUNT`` or more samples of the record sit at a rail (its largest or
+        smallest value) and some lie in this hit, or the caller said so.
+    impact_index : int
+        Sample of the impact; ``start_index`` is later when the start of the ring is clipped.
+    clipped_samples : int
+        Samples skipped from the impact to just after the last clipped sample (0: none).
     """
 
     start_index: int
@@ -67,6 +79,8 @@ class HitSegment:
     decay_time_s: float
     double_hit: bool = False
     clipped: bool = False
+    impact_index: int = -1
+    clipped_samples: int = 0
 
     @property
     def duration_s(self) -> float:
@@ -98,7 +112,11 @@ class HitSegmentation:
     fs_hz : float
         Sampling rate, Hz.
     warnings : tuple of str
-        Quality notes (short pre-trigger, clipping, double hits).
+        Quality notes (short pre-trigger, clipping, double hits, rejected hits).
+    rejected : tuple of str
+        One message per hit that could not be used (names the hit and why).
+    noise_source : str
+        Where the noise level was measured (the pre-trigger, or the record's tail).
     """
 
     segments: tuple[HitSegment, ...]
@@ -108,6 +126,8 @@ class HitSegmentation:
     double_hits: int
     fs_hz: float
     warnings: tuple[str, ...] = field(default_factory=tuple)
+    rejected: tuple[str, ...] = field(default_factory=tuple)
+    noise_source: str = "pre-trigger"
 
     def __len__(self) -> int:
         return len(self.segments)
@@ -133,6 +153,7 @@ class HitSegmentation:
             "decay_time_s": s.decay_time_s,
             "double_hit": s.double_hit,
             "clipped": s.clipped,
+            "clipped_samples": s.clipped_samples,
         } for s in self.segments])
 
 
@@ -213,8 +234,8 @@ def _onsets(rms: np.ndarray, runmax: np.ndarray, threshold: float, regrowth: flo
 def segment_hits(signal, fs_hz, *, force=None, threshold_db: float = 6.0,
                  min_separation_s: float = 0.05, double_hit_window_s: float = 0.02,
                  regrowth_db: float = 3.0, decay_time_constants: float = 8.0,
-                 envelope_window_s: float = 4e-3, clipped: bool | None = None
-                 ) -> HitSegmentation:
+                 envelope_window_s: float = 4e-3, clipped: bool | None = None,
+                 min_unclipped_snr_db: float = MIN_UNCLIPPED_SNR_DB) -> HitSegmentation:
     """Find the hits in a tap-test recording and return their DC-free decays.
 
     Parameters
@@ -243,30 +264,91 @@ def segment_hits(signal, fs_hz, *, force=None, threshold_db: float = 6.0,
         Window of the causal envelopes, s; should span one period of the lowest mode
         (4 ms covers modes above 250 Hz).
     clipped : bool, optional
-        Clipping flag from the reader; when None, clipping is detected as three or more samples
-        at the largest absolute value of the segment.
+        Clipping flag from the reader. None: detect it (``CLIP_COUNT`` or more samples at the
+        record's largest or smallest value, the converter's rails). False: never treat a hit
+        as clipped.
+    min_unclipped_snr_db : float
+        A clipped hit whose ring after the last clipped sample peaks less than this over the
+        noise std is rejected (listed in ``HitSegmentation.rejected``), dB.
 
     Returns
     -------
     HitSegmentation
+        A clipped hit's segment starts after its last clipped sample
+        (``HitSegment.impact_index`` keeps the impact).
 
     Raises
     ------
     SignalError
-        If the signal is not a finite 1-D array, is too short, or holds no hit.
+        If the signal is not a finite 1-D array, is too short, holds no hit, or every hit
+        was rejected (the message names each hit and why).
     """
+    p = _settings(signal, fs_hz, force, threshold_db, min_separation_s, double_hit_window_s,
+                  regrowth_db, decay_time_constants, envelope_window_s, min_unclipped_snr_db)
+    x, trig = p.x, (p.x if p.force is None else p.force)
+    notes: list[str] = []
+    level = _noise_level(x, trig, p, notes)
+    rms, runmax = _envelopes(level.trig_d, p.block, p.window)
+    onsets = _onsets(rms, runmax, p.thr * level.trig_noise, p.regrow,
+                     settle=max(1, p.window // p.block))
+    if not onsets and level.starts_at_zero:
+        onsets = [(0, False)]
+    if not onsets:
+        raise SignalError(f"no hit found: the envelope never exceeds {threshold_db:g} dB "
+                          "over the pre-trigger noise")
+    hits = _group_onsets(onsets, int(np.ceil(p.dh_win * p.fs / p.block)),
+                         max(1, int(round(p.min_sep * p.fs / p.block))))
+    rails = _rails(x) if clipped is not False else None
+    segments, rejected = [], []
+    n_double = 0
+    for k, group in enumerate(hits):
+        next_onset = hits[k + 1][0] if k + 1 < len(hits) else None
+        seg, problem = _cut_segment(k, group, next_onset, p, level, rails, clipped, notes)
+        n_double += len(group) > 1
+        if problem:
+            rejected.append(problem)
+            notes.append(problem)
+        else:
+            segments.append(seg)
+    for note in notes:
+        logger.warning(note)
+    if not segments:
+        raise SignalError("; ".join(rejected))
+    return HitSegmentation(segments=tuple(segments), noise_std=level.noise_std,
+                           dc_offset=level.dc, pre_trigger_noise=level.pre,
+                           double_hits=int(n_double), fs_hz=p.fs, warnings=tuple(notes),
+                           rejected=tuple(rejected), noise_source=level.source)
+
+
+@dataclass(frozen=True)
+class _Settings:
+    """Validated arguments of :func:`segment_hits`."""
+
+    x: np.ndarray
+    force: np.ndarray | None
+    fs: float
+    thr: float
+    threshold_db: float
+    min_sep: float
+    dh_win: float
+    regrow: float
+    n_tau: float
+    window: int
+    block: int
+    min_unclipped: float
+
+
+def _settings(signal, fs_hz, force, threshold_db, min_separation_s, double_hit_window_s,
+              regrowth_db, decay_time_constants, envelope_window_s, min_unclipped_snr_db
+              ) -> _Settings:
+    """Validate the arguments of :func:`segment_hits` (SignalError naming the argument)."""
     x = as_finite_array(signal, "signal", error=SignalError)
     if x.ndim != 1:
         raise SignalError(f"signal must be 1-D, got shape {x.shape}")
     fs = as_positive(fs_hz, "fs_hz", error=SignalError)
-    thr = 10 ** (as_nonnegative(threshold_db, "threshold_db", error=SignalError) / 20)
-    min_sep = as_positive(min_separation_s, "min_separation_s", error=SignalError)
-    dh_win = as_nonnegative(double_hit_window_s, "double_hit_window_s", error=SignalError)
-    regrow = 10 ** (as_positive(regrowth_db, "regrowth_db", error=SignalError) / 20)
-    n_tau = as_positive(decay_time_constants, "decay_time_constants", error=SignalError)
+    thr_db = as_nonnegative(threshold_db, "threshold_db", error=SignalError)
     window = max(2, int(round(as_positive(envelope_window_s, "envelope_window_s",
                                           error=SignalError) * fs)))
-    block = max(1, window // 8)
     if x.size < 2 * window or x.size < 2 * _MIN_SEGMENT_SAMPLES:
         raise SignalError(f"signal is too short ({x.size} samples) to segment")
     f_chan = None
@@ -275,52 +357,85 @@ def segment_hits(signal, fs_hz, *, force=None, threshold_db: float = 6.0,
         if f_chan.shape != x.shape:
             raise SignalError(f"force must have the shape of signal {x.shape}, "
                               f"got {f_chan.shape}")
-    notes: list[str] = []
-    trig = x if f_chan is None else f_chan
+    return _Settings(
+        x=x, force=f_chan, fs=fs, thr=10 ** (thr_db / 20), threshold_db=thr_db,
+        min_sep=as_positive(min_separation_s, "min_separation_s", error=SignalError),
+        dh_win=as_nonnegative(double_hit_window_s, "double_hit_window_s", error=SignalError),
+        regrow=10 ** (as_positive(regrowth_db, "regrowth_db", error=SignalError) / 20),
+        n_tau=as_positive(decay_time_constants, "decay_time_constants", error=SignalError),
+        window=window, block=max(1, window // 8),
+        min_unclipped=10 ** (as_float(min_unclipped_snr_db, "min_unclipped_snr_db",
+                                      error=SignalError) / 20))
 
+
+@dataclass(frozen=True)
+class _NoiseLevel:
+    """DC offset and noise level of a record, and where they were measured."""
+
+    dc: float
+    pre: np.ndarray
+    noise_std: float
+    trig_d: np.ndarray
+    trig_noise: float
+    source: str
+    starts_at_zero: bool
+
+
+def _noise_level(x, trig, p: _Settings, notes: list[str]) -> _NoiseLevel:
+    """DC and noise std from the pre-trigger, or from the record's quiet tail without one."""
+    block, window = p.block, p.window
     # First pass: the noise of the quietest blocks locates the first trigger.
     rms0, _ = _envelopes(trig - np.median(trig), block, window)
-    noise0 = float(np.median(np.sort(rms0)[: max(3, rms0.size // 20)]))
+    quiet_n = max(3, rms0.size // 20)
+    noise0 = float(np.median(np.sort(rms0)[:quiet_n]))
     if noise0 == 0.0:
         noise0 = float(np.max(rms0)) * 1e-9
     if noise0 == 0.0:
         raise SignalError("no hit found: the signal is constant")
-    first = np.flatnonzero(rms0 > thr * noise0)
-    if first.size == 0:
-        raise SignalError(f"no hit found: the envelope never exceeds {threshold_db:g} dB "
-                          "over the noise")
+    first = np.flatnonzero(rms0 > p.thr * noise0)
+    # A record that is loudest in its first envelope window starts with a hit (no
+    # pre-trigger), even when its slow decay never falls threshold_db below its start.
+    starts_at_zero = bool(int(np.argmax(rms0)) <= max(1, window // block) + 1)
+    if first.size == 0 and not starts_at_zero:
+        raise SignalError(f"no hit found: the envelope never exceeds {p.threshold_db:g} dB "
+                          "over the noise, and the record does not start with a hit")
+    first_block = int(first[0]) if first.size else 0
     # Second pass: DC and noise from the pre-trigger proper (ends a window before the trigger).
-    pre_stop = max(0, (int(first[0]) + 1) * block - 2 * window)
-    if pre_stop >= 64:
+    pre_stop = max(0, (first_block + 1) * block - 2 * window)
+    f_chan = p.force
+    if pre_stop >= _MIN_PRE_TRIGGER_SAMPLES:
+        source = f"pre-trigger (first {pre_stop / p.fs:.3g} s)"
         dc = float(np.mean(x[:pre_stop]))
         pre = x[:pre_stop] - dc
-        trig_pre = trig[:pre_stop] - np.mean(trig[:pre_stop])
         trig_dc = float(np.mean(trig[:pre_stop]))
+        trig_pre = trig[:pre_stop] - trig_dc
     else:
-        notes.append("pre-trigger shorter than 64 samples: noise level and DC taken from the "
-                     "quietest blocks of the record")
+        # The quietest blocks of a record that starts with its hit are its tail.
+        quiet = np.sort(np.argsort(rms0)[:quiet_n])
+        t_from = (int(quiet[0]) + 1) * block / p.fs
+        source = f"record's tail (quietest {quiet_n * block / p.fs:.3g} s, from {t_from:.3g} s)"
+        notes.append(f"no pre-trigger (the first hit is at {first_block * block / p.fs:.4f} s): "
+                     f"noise level and DC taken from the {source}; if the tail still rings, "
+                     "the noise and the stds are overestimated")
         dc = float(np.median(x))
-        quiet = np.sort(np.argsort(rms0)[: max(3, rms0.size // 20)])
-        pre = np.concatenate([x[max(0, (i + 1) * block - window):(i + 1) * block]
-                              for i in quiet]) - dc
+        pieces = [slice(max(0, (i + 1) * block - window), (i + 1) * block) for i in quiet]
+        pre = np.concatenate([x[s] for s in pieces]) - dc
         trig_dc = float(np.median(trig))
-        trig_pre = pre if f_chan is None else np.concatenate(
-            [trig[max(0, (i + 1) * block - window):(i + 1) * block] for i in quiet]) - trig_dc
+        trig_pre = pre if f_chan is None else np.concatenate([trig[s] for s in pieces]) - trig_dc
     noise_std = float(np.std(pre))
-    xd = x - dc
     if noise_std == 0.0:
-        noise_std = float(np.max(np.abs(xd))) * 1e-9 or 1e-300
+        noise_std = float(np.max(np.abs(x - dc))) * 1e-9 or 1e-300
         notes.append("pre-trigger noise is exactly zero")
-    trig_d = xd if f_chan is None else trig - trig_dc
+    trig_d = x - dc if f_chan is None else trig - trig_dc
     trig_noise = noise_std if f_chan is None else (
         float(np.std(trig_pre)) or float(np.max(np.abs(trig_d))) * 1e-9)
-    rms, runmax = _envelopes(trig_d, block, window)
-    onsets = _onsets(rms, runmax, thr * trig_noise, regrow, settle=max(1, window // block))
-    if not onsets:
-        raise SignalError(f"no hit found: the envelope never exceeds {threshold_db:g} dB "
-                          "over the pre-trigger noise")
-    dh_blocks = int(np.ceil(dh_win * fs / block))
-    min_gap = max(1, int(round(min_sep * fs / block)))
+    return _NoiseLevel(dc=dc, pre=pre, noise_std=noise_std, trig_d=trig_d,
+                       trig_noise=trig_noise, source=source,
+                       starts_at_zero=starts_at_zero and pre_stop < _MIN_PRE_TRIGGER_SAMPLES)
+
+
+def _group_onsets(onsets, dh_blocks: int, min_gap: int) -> list[list[int]]:
+    """Group onset blocks into hits: rebounds join their impact, near repeats are dropped."""
     hits: list[list[int]] = []
     for b, _regrowth in onsets:
         if hits and b - hits[-1][0] <= dh_blocks:
@@ -329,65 +444,109 @@ def segment_hits(signal, fs_hz, *, force=None, threshold_db: float = 6.0,
             continue
         else:
             hits.append([b])
+    return hits
 
-    segments = []
-    n_double = 0
-    for k, group in enumerate(hits):
-        double = len(group) > 1
-        n_double += double
-        ob = group[-1]
-        # The causal RMS crosses within one window after the impact: pick it in there.
-        lo = max(0, (ob + 1) * block - window - 2 * block)
-        if double:
-            lo = max(lo, (group[-2] + 1) * block)
-        hi = min(x.size, (ob + 2) * block + window // 2)
-        if f_chan is None:
-            start = lo + _aic_pick(xd[lo:hi])
-        else:
-            seg_f = np.abs(trig_d[lo:min(x.size, hi + int(0.01 * fs))])
-            ipk = int(np.argmax(seg_f))
-            # End of the force pulse: back under a tenth of its peak.
-            below = np.flatnonzero(seg_f[ipk:] < max(0.1 * seg_f[ipk], 4 * trig_noise))
-            start = lo + ipk + (int(below[0]) if below.size else 0)
-        next_start = ((hits[k + 1][0] + 1) * block - window - 2 * block if k + 1 < len(hits)
-                      else x.size)
-        next_start = max(next_start, start + 1)
-        # Decay time constant from the log-envelope between the peak and the noise floor.
-        eb, _ = _envelopes(xd[start:next_start], block, window)
-        eb = eb[max(0, window // block - 1):]  # skip the filling window
-        tau = np.inf
-        if eb.size >= 3:
-            ipk = int(np.argmax(eb[: max(1, min(eb.size, 8))]))
-            below = np.flatnonzero(eb[ipk:] < 2.0 * noise_std)
-            n_use = int(below[0]) if below.size else eb.size - ipk
-            if n_use >= 3:
-                tt = np.arange(n_use) * block / fs
-                slope = np.polyfit(tt, np.log(np.maximum(eb[ipk:ipk + n_use], 1e-300)), 1)[0]
-                tau = -1.0 / slope if slope < 0 else np.inf
-            else:
-                tau = window / fs
-        stop = next_start if not np.isfinite(tau) else min(
-            next_start, start + max(_MIN_SEGMENT_SAMPLES, int(np.ceil(n_tau * tau * fs))))
-        stop = min(stop, x.size)
-        if stop - start < _MIN_SEGMENT_SAMPLES:
-            raise SignalError(f"hit {k + 1} at sample {start} is too short to analyse "
-                              f"({stop - start} samples)")
-        seg = xd[start:stop].copy()
-        peak = float(np.max(np.abs(seg)))
-        raw = np.abs(x[start:stop])
-        is_clipped = bool(clipped) if clipped is not None else bool(
-            np.count_nonzero(raw >= np.max(raw) * (1 - 1e-9)) >= 3)
-        if is_clipped:
-            notes.append(f"hit {k + 1} at {start / fs:.4f} s is clipped")
-        if double:
-            notes.append(f"hit {k + 1} at {start / fs:.4f} s is a double hit; the segment "
-                         "starts after the rebound")
-        segments.append(HitSegment(
-            start_index=int(start), stop_index=int(stop), samples=seg, fs_hz=fs,
-            noise_std=noise_std, peak_amplitude=peak, decay_time_s=float(tau),
-            double_hit=double, clipped=is_clipped))
-    for note in notes:
-        logger.warning(note)
-    return HitSegmentation(segments=tuple(segments), noise_std=noise_std, dc_offset=dc,
-                           pre_trigger_noise=pre, double_hits=int(n_double), fs_hz=fs,
-                           warnings=tuple(notes))
+
+def _impact_index(group, p: _Settings, level: _NoiseLevel) -> int:
+    """Sample where the free decay of a hit starts (AIC pick, or end of the force pulse)."""
+    block, window, n = p.block, p.window, p.x.size
+    ob = group[-1]
+    # The causal RMS crosses within one window after the impact: pick it in there.
+    lo = max(0, (ob + 1) * block - window - 2 * block)
+    if len(group) > 1:
+        lo = max(lo, (group[-2] + 1) * block)
+    hi = min(n, (ob + 2) * block + window // 2)
+    if ob == 0 and len(group) == 1 and level.starts_at_zero:
+        return 0
+    if p.force is None:
+        return lo + _aic_pick(level.trig_d[lo:hi])
+    seg_f = np.abs(level.trig_d[lo:min(n, hi + int(0.01 * p.fs))])
+    ipk = int(np.argmax(seg_f))
+    # End of the force pulse: back under a tenth of its peak.
+    below = np.flatnonzero(seg_f[ipk:] < max(0.1 * seg_f[ipk], 4 * level.trig_noise))
+    return lo + ipk + (int(below[0]) if below.size else 0)
+
+
+def _decay_time(xd, p: _Settings, noise_std: float) -> float:
+    """Envelope decay time constant of a decay (log-envelope slope to the noise floor), s."""
+    block, window = p.block, p.window
+    eb, _ = _envelopes(xd, block, window) if xd.size >= block else (np.zeros(0), None)
+    eb = eb[max(0, window // block - 1):]  # skip the filling window
+    if eb.size < 3:
+        return math.inf
+    ipk = int(np.argmax(eb[: max(1, min(eb.size, 8))]))
+    below = np.flatnonzero(eb[ipk:] < 2.0 * noise_std)
+    n_use = int(below[0]) if below.size else eb.size - ipk
+    if n_use < 3:
+        return window / p.fs
+    tt = np.arange(n_use) * block / p.fs
+    slope = np.polyfit(tt, np.log(np.maximum(eb[ipk:ipk + n_use], 1e-300)), 1)[0]
+    return -1.0 / slope if slope < 0 else math.inf
+
+
+def _rails(x: np.ndarray) -> tuple[float | None, float | None]:
+    """The converter's rails: the record's max and min when CLIP_COUNT samples sit there."""
+    hi, lo = float(np.max(x)), float(np.min(x))
+    tol = 1e-9 * max(hi - lo, 1e-300)
+    top = hi if np.count_nonzero(x >= hi - tol) >= CLIP_COUNT else None
+    bottom = lo if np.count_nonzero(x <= lo + tol) >= CLIP_COUNT else None
+    return top, bottom
+
+
+def _last_clipped(raw: np.ndarray, rails) -> int:
+    """Index after the last sample of ``raw`` at a rail (0 when none is)."""
+    if rails is None:
+        return 0
+    top, bottom = rails
+    at = np.zeros(raw.size, bool)
+    tol = 1e-9 * max(abs(top or 0.0), abs(bottom or 0.0), 1e-300)
+    if top is not None:
+        at |= raw >= top - tol
+    if bottom is not None:
+        at |= raw <= bottom + tol
+    idx = np.flatnonzero(at)
+    return int(idx[-1]) + 1 if idx.size else 0
+
+
+def _cut_segment(k, group, next_onset, p: _Settings, level: _NoiseLevel, rails, clipped,
+                 notes) -> tuple[HitSegment | None, str | None]:
+    """Cut hit ``k``'s free decay: (segment, None), or (None, why it is rejected)."""
+    block, window, fs, n = p.block, p.window, p.fs, p.x.size
+    impact = _impact_index(group, p, level)
+    next_start = (next_onset + 1) * block - window - 2 * block if next_onset is not None else n
+    next_start = max(next_start, impact + 1)
+    # Fit only the ring inside the converter's range: start after the last clipped sample.
+    n_clip = _last_clipped(p.x[impact:next_start], rails)
+    start = impact + n_clip
+    is_clipped = bool(clipped) if clipped is not None else n_clip > 0
+    name = f"hit {k + 1} at {impact / fs:.4f} s"
+    if start >= next_start - _MIN_SEGMENT_SAMPLES:
+        return None, (f"{name} is clipped to its end ({n_clip} samples at full scale): "
+                      "no unclipped ring left to fit")
+    xd = p.x[start:next_start] - level.dc
+    tau = _decay_time(xd, p, level.noise_std)
+    stop = next_start if not np.isfinite(tau) else min(
+        next_start, start + max(_MIN_SEGMENT_SAMPLES, int(np.ceil(p.n_tau * tau * fs))))
+    stop = min(stop, n)
+    if stop - start < _MIN_SEGMENT_SAMPLES:
+        raise SignalError(f"{name} is too short to analyse ({stop - start} samples)")
+    seg = xd[: stop - start].copy()
+    peak = float(np.max(np.abs(seg)))
+    if n_clip:
+        snr = 20 * np.log10(max(peak, 1e-300) / level.noise_std)
+        if peak < p.min_unclipped * level.noise_std:
+            return None, (f"{name} is clipped for {n_clip / fs:.3g} s and the ring left after "
+                          f"it peaks {snr:.1f} dB over the noise (< "
+                          f"{20 * np.log10(p.min_unclipped):.0f} dB): too little unclipped "
+                          "ring to fit")
+        notes.append(f"{name} is clipped for {n_clip / fs:.3g} s: the fit starts after the "
+                     f"last clipped sample ({start / fs:.4f} s), and its stds count only the "
+                     "unclipped ring")
+    elif is_clipped:
+        notes.append(f"{name} is clipped")
+    if len(group) > 1:
+        notes.append(f"{name} is a double hit; the segment starts after the rebound")
+    return HitSegment(start_index=int(start), stop_index=int(stop), samples=seg, fs_hz=fs,
+                      noise_std=level.noise_std, peak_amplitude=peak, decay_time_s=float(tau),
+                      double_hit=len(group) > 1, clipped=is_clipped,
+                      impact_index=int(impact), clipped_samples=int(n_clip)), None

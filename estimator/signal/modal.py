@@ -30,9 +30,19 @@ Pipeline of :func:`identify`:
 Poles are converted by paper Eq. (12): ``lambda = -zeta w + i w sqrt(1 - zeta^2)``, i.e.
 ``w = |lambda|``, ``zeta = -Re(lambda) / |lambda|``.
 
-For a doublet (two poles within ``doublet_rel_tol`` of each other) the :class:`Mode` reports
-the *combined* value the inversion uses -- the amplitude-weighted mean of the two frequencies
-and of the two damping ratios -- and both peaks in ``Mode.doublet``.
+For a doublet (two poles within ``doublet_rel_tol`` of each other: the two bending planes of a
+slightly asymmetric bolt) the :class:`Mode` reports the value the inversion uses -- the plain
+mean of the two frequencies and of the two damping ratios, with its std from the two-mode
+Cramér–Rao bound (correlation included) -- and both peaks in ``Mode.doublet``. Why the plain
+mean (:data:`DOUBLET_CHOICE`): the forward model is axisymmetric, and a stiffness split
+``k (1 +/- e)`` between the planes moves the two frequencies by ``+/- e/2`` to first order, so
+their mean is the model's frequency; an amplitude-weighted mean would move with where the
+hammer struck (the planes' shares of the tap), and the lower peak is biased low by half the split.
+
+A mode whose peak SNR (initial amplitude over the noise std) is below :data:`LOW_SNR_WARN_DB`
+is reported with a warning; below :data:`LOW_SNR_ERROR_DB`, where the Monte Carlo of
+``benchmarks/bench_frontend.py`` shows the reported std no longer covers the scatter, it is
+left out of that hit (an error for the hit, named in the warnings).
 """
 
 from __future__ import annotations
@@ -46,6 +56,7 @@ import numpy as np
 from scipy import linalg
 from scipy import signal as sps
 
+from estimator.constants import BAND_FLOOR_HZ, BAND_TOP_FRACTION_OF_FS
 from estimator.exceptions import IdentificationError, SignalError
 from estimator.signal import crb
 from estimator.signal.hits import segment_hits
@@ -59,6 +70,10 @@ __all__ = [
     "identify",
     "identify_segment",
     "select_bolt_mode",
+    "check_band_below_nyquist",
+    "LOW_SNR_WARN_DB",
+    "LOW_SNR_ERROR_DB",
+    "DOUBLET_CHOICE",
 ]
 
 logger = logging.getLogger(__name__)
@@ -78,6 +93,14 @@ _MAX_DAMPING_RATIO = 0.1     # poles damped faster than this are not modes
 _IMPACT_GUARD_S = 5e-4       # skipped after each onset: the forced part of the hammer pulse
 _PASSBAND_REL = 0.03          # passband half-width of the decimated band, fraction of fc
 
+#: A mode whose peak SNR (initial amplitude over the noise std) is below this warns, dB.
+LOW_SNR_WARN_DB = 10.0
+#: Below this peak SNR the reported std no longer covers the scatter of the estimates (Monte
+#: Carlo in benchmarks/bench_frontend.py, docs/frontend.md): the mode is left out of its hit, dB.
+LOW_SNR_ERROR_DB = 3.0
+#: What the inversion gets for a doublet (Mode.frequency_hz / damping_ratio).
+DOUBLET_CHOICE = "mean of the pair"
+
 
 @dataclass(frozen=True)
 class Mode:
@@ -86,9 +109,10 @@ class Mode:
     Attributes
     ----------
     frequency_hz : float
-        Undamped natural frequency, Hz (for a doublet: amplitude-weighted mean of its peaks).
+        Undamped natural frequency, Hz; for a doublet the mean of its two peaks, the value
+        the inversion uses (:data:`DOUBLET_CHOICE`).
     damping_ratio : float
-        Damping ratio, dimensionless (doublet: amplitude-weighted mean).
+        Damping ratio, dimensionless (doublet: mean of its peaks).
     frequency_std_hz, damping_ratio_std : float
         One-sigma uncertainties, Hz and dimensionless.
     amplitude : float
@@ -107,6 +131,8 @@ class Mode:
         Std of the per-hit values (NaN for one hit), Hz and dimensionless.
     doublet : tuple of Mode, optional
         The two peaks of a doublet, ascending; None for a single peak.
+    doublet_split_hz : float
+        Distance between a doublet's peaks, Hz (NaN for a single peak).
     """
 
     frequency_hz: float
@@ -122,6 +148,7 @@ class Mode:
     frequency_scatter_hz: float = math.nan
     damping_ratio_scatter: float = math.nan
     doublet: tuple[Mode, Mode] | None = None
+    doublet_split_hz: float = math.nan
 
     @property
     def is_doublet(self) -> bool:
@@ -521,18 +548,19 @@ def _fit_band(x, fs, fc, tau0, f_keep, noise_std, method, refine, spread_hz=0.0)
 
 
 def _crb_std(comps, n, fs, noise_std):
+    """CRB stds (frequency Hz, damping ratio) of a band's components, and the full bound."""
     try:
         b = crb.cramer_rao_bound(n, fs, [c.f for c in comps], [c.z for c in comps],
                                  [c.a for c in comps], noise_std, [c.p for c in comps])
-        return b.frequency_std_hz, b.damping_ratio_std
+        return b.frequency_std_hz, b.damping_ratio_std, b.covariance
     except ValueError:
-        return np.full(len(comps), np.inf), np.full(len(comps), np.inf)
+        return np.full(len(comps), np.inf), np.full(len(comps), np.inf), None
 
 
 # ----------------------------------------------------------------------- one segment
 
 
-def _band_edges(peaks, fs, f_range, rel=0.15):
+def _band_edges(peaks, f_range, rel=0.15):
     """Group nearby peaks; return [(fc, (lo, hi))] with keep-bands between groups."""
     groups: list[list[tuple[float, float]]] = []
     for p in peaks:
@@ -557,14 +585,15 @@ def _identify_one(x, fs, noise_std, f_range, method, refine, doublet_rel_tol, rn
     refine = refine and method not in ("prony", "halfpower")  # prony is shown as it is
     # Model every strong peak, report those in f_range: a strong mode outside the range would
     # otherwise leak into the full-rate fit of the modes inside it.
-    full = (min(f_range[0], 20.0), max(f_range[1], 0.45 * fs))
+    full = (min(f_range[0], BAND_FLOOR_HZ), max(f_range[1], BAND_TOP_FRACTION_OF_FS * fs))
     peaks = _find_peaks(x, fs, full)
     if not any(f_range[0] <= p[0] <= f_range[1] for p in peaks):
         peaks = sorted(peaks + _find_peaks(x, fs, f_range))
     if not peaks:
         return [], warns
-    bands = _band_edges(peaks, fs, full)
+    bands = _band_edges(peaks, full)
     results: list[Mode] = []
+    band_cov: dict[int, tuple[np.ndarray, int]] = {}  # id(Mode) -> (its band's CRB, index)
     fits = []
     for fc, keep, group, strongest in bands:
         inside = keep[1] >= f_range[0] and keep[0] <= f_range[1]
@@ -608,19 +637,21 @@ def _identify_one(x, fs, noise_std, f_range, method, refine, doublet_rel_tol, rn
         best.comps = [c for c in best.comps if f_range[0] <= c.f <= f_range[1]]
         if not inside or not best.comps:
             continue
+        cov = None
         if best.method == "prony":
             fstd, zstd = _bootstrap_std(x, fs, best, noise_std, fc, tau0, keep, "prony",
                                         rng, n_bootstrap)
         else:
-            fstd, zstd = _crb_std(best.comps, best.window, fs, noise_std)
+            fstd, zstd, cov = _crb_std(best.comps, best.window, fs, noise_std)
         used = "auto:" + best.method if method == "auto" else best.method
-        for cp, fs_, zs_ in zip(best.comps, fstd, zstd, strict=True):
-            results.append(Mode(frequency_hz=float(cp.f), damping_ratio=float(cp.z),
-                                frequency_std_hz=float(fs_), damping_ratio_std=float(zs_),
-                                amplitude=float(cp.a),
-                                snr_db=float(20 * np.log10(cp.a / noise_std)),
-                                residual=float(best.residual), method=used,
-                                phase_rad=float(cp.p)))
+        for k, (cp, fs_, zs_) in enumerate(zip(best.comps, fstd, zstd, strict=True)):
+            mode = Mode(frequency_hz=float(cp.f), damping_ratio=float(cp.z),
+                        frequency_std_hz=float(fs_), damping_ratio_std=float(zs_),
+                        amplitude=float(cp.a), snr_db=float(20 * np.log10(cp.a / noise_std)),
+                        residual=float(best.residual), method=used, phase_rad=float(cp.p))
+            results.append(mode)
+            if cov is not None:
+                band_cov[id(mode)] = (cov, k)
     results = [m for m in results if f_range[0] <= m.frequency_hz <= f_range[1]]
     # A pole damped faster than _MAX_DAMPING_RATIO is not a structural mode: it is the fit
     # absorbing the impact transient or a spectral sidelobe (seen at zeta ~ 0.75).
@@ -633,7 +664,7 @@ def _identify_one(x, fs, noise_std, f_range, method, refine, doublet_rel_tol, rn
                       for m in junk])
         results = [m for m in results if m not in junk]
     results.sort(key=lambda m: m.frequency_hz)
-    return _merge_doublets(results, doublet_rel_tol), warns
+    return _merge_doublets(results, doublet_rel_tol, band_cov), warns
 
 
 def _bootstrap_std(x, fs, fit, noise_std, fc, tau0, keep, method, rng, n_boot):
@@ -699,14 +730,17 @@ def _halfpower_band(x, fs, group, keep, noise_std, rng, n_boot, warns):
     return out
 
 
-def _merge_doublets(modes, rel_tol):
+def _merge_doublets(modes, rel_tol, band_cov=None):
+    """Pair adjacent modes closer than ``rel_tol`` into doublets (see :func:`_combine_doublet`)."""
+    band_cov = band_cov or {}
     out: list[Mode] = []
     i = 0
     while i < len(modes):
         m = modes[i]
         if (i + 1 < len(modes) and
                 modes[i + 1].frequency_hz - m.frequency_hz < rel_tol * m.frequency_hz):
-            out.append(_combine_doublet(m, modes[i + 1]))
+            out.append(_combine_doublet(m, modes[i + 1], band_cov.get(id(m)),
+                                        band_cov.get(id(modes[i + 1]))))
             i += 2
         else:
             out.append(m)
@@ -714,20 +748,32 @@ def _merge_doublets(modes, rel_tol):
     return out
 
 
-def _combine_doublet(m1: Mode, m2: Mode) -> Mode:
-    """Amplitude-weighted mean of the two peaks (the value the inversion uses)."""
-    w1, w2 = m1.amplitude, m2.amplitude
-    w1, w2 = w1 / (w1 + w2), w2 / (w1 + w2)
+def _combine_doublet(m1: Mode, m2: Mode, cov1=None, cov2=None) -> Mode:
+    """The mean of a doublet's two peaks (the value the inversion uses), see DOUBLET_CHOICE.
+
+    With both peaks from one band fit, the stds of the means come from the two-mode
+    Cramér-Rao bound including the correlation of the peaks (``cov1``/``cov2``: the band's
+    covariance and each peak's index in it); otherwise the peaks are taken as independent.
+    """
+    fvar = 0.25 * (m1.frequency_std_hz**2 + m2.frequency_std_hz**2)
+    zvar = 0.25 * (m1.damping_ratio_std**2 + m2.damping_ratio_std**2)
+    if cov1 is not None and cov2 is not None and cov1[0] is cov2[0]:
+        c, i, j = cov1[0], cov1[1], cov2[1]
+        # Parameter order (A, phi, f, zeta) per component (estimator.signal.crb).
+        fi, fj, zi, zj = 4 * i + 2, 4 * j + 2, 4 * i + 3, 4 * j + 3
+        fvar = 0.25 * (c[fi, fi] + c[fj, fj] + 2 * c[fi, fj])
+        zvar = 0.25 * (c[zi, zi] + c[zj, zj] + 2 * c[zi, zj])
     return replace(
         m1,
-        frequency_hz=w1 * m1.frequency_hz + w2 * m2.frequency_hz,
-        damping_ratio=w1 * m1.damping_ratio + w2 * m2.damping_ratio,
-        frequency_std_hz=math.hypot(w1 * m1.frequency_std_hz, w2 * m2.frequency_std_hz),
-        damping_ratio_std=math.hypot(w1 * m1.damping_ratio_std, w2 * m2.damping_ratio_std),
+        frequency_hz=0.5 * (m1.frequency_hz + m2.frequency_hz),
+        damping_ratio=0.5 * (m1.damping_ratio + m2.damping_ratio),
+        frequency_std_hz=float(math.sqrt(max(fvar, 0.0))),
+        damping_ratio_std=float(math.sqrt(max(zvar, 0.0))),
         amplitude=m1.amplitude + m2.amplitude,
         snr_db=float(20 * np.log10(10 ** (m1.snr_db / 20) + 10 ** (m2.snr_db / 20))),
         residual=max(m1.residual, m2.residual),
         doublet=(m1, m2),
+        doublet_split_hz=m2.frequency_hz - m1.frequency_hz,
     )
 
 
@@ -785,13 +831,44 @@ def _check_method(method):
 
 
 def _check_range(f_range_hz, fs):
+    """Validated search band, Hz (default BAND_FLOOR_HZ to BAND_TOP_FRACTION_OF_FS * fs)."""
     if f_range_hz is None:
-        return (20.0, 0.45 * fs)
+        return (BAND_FLOOR_HZ, BAND_TOP_FRACTION_OF_FS * fs)
     lo, hi = as_range(f_range_hz, "f_range_hz", error=IdentificationError)
-    if lo < 0 or hi > fs / 2:
-        raise IdentificationError(f"f_range_hz must lie in [0, fs/2 = {fs / 2:g}] Hz, "
-                                  f"got ({lo:g}, {hi:g})")
+    if lo < 0:
+        raise IdentificationError(f"f_range_hz must not be negative, got ({lo:g}, {hi:g})")
+    if lo >= BAND_TOP_FRACTION_OF_FS * fs:
+        check_band_below_nyquist((lo, hi), fs)
+    if hi > fs / 2:
+        raise IdentificationError(f"f_range_hz ({lo:g}, {hi:g}) Hz reaches above the Nyquist "
+                                  f"frequency {fs / 2:g} Hz of a {fs:g} Hz recording")
     return lo, hi
+
+
+def check_band_below_nyquist(band_hz, fs_hz) -> None:
+    """Check that a record's rate can hold a band (8 and 16 kHz phone rates hold low bolts).
+
+    Parameters
+    ----------
+    band_hz : (float, float)
+        Band that must be observed, Hz.
+    fs_hz : float
+        Sampling rate, Hz.
+
+    Raises
+    ------
+    IdentificationError
+        When the band's low edge lies above ``BAND_TOP_FRACTION_OF_FS * fs_hz`` (where the
+        converter's anti-alias filter removes it); the message names the band and the rate.
+    """
+    lo, hi = band_hz
+    top = BAND_TOP_FRACTION_OF_FS * fs_hz
+    if lo >= top:
+        need = lo / BAND_TOP_FRACTION_OF_FS
+        raise IdentificationError(
+            f"the band {lo:.0f}-{hi:.0f} Hz lies above what a {fs_hz:g} Hz recording holds "
+            f"(its anti-alias filter cuts at about {top:.0f} Hz, Nyquist {fs_hz / 2:.0f} Hz): "
+            f"record at {need:.0f} Hz or more")
 
 
 def identify_segment(samples, fs, noise_std, f_range_hz=None, method="auto", *,
@@ -849,8 +926,8 @@ def identify(signal, fs, f_range_hz=None, method="auto", *, force=None, refine=T
     f_range_hz : (float, float), optional
         Band in which modes are returned, Hz; default 20 Hz to 0.45 fs.
     method : {"auto", "esprit", "pencil", "prony", "halfpower"}
-        ``"auto"`` runs ESPRIT and falls back to the matrix pencil when ESPRIT fails or fits
-        clearly worse than the noise allows.
+        ``"auto"`` runs ESPRIT in each band and the matrix pencil only where ESPRIT fails
+        (a linear-algebra error) or finds no pole in the band.
     force : array_like, optional
         Hammer force channel used to find the hits (see :func:`estimator.signal.hits.segment_hits`).
     refine : bool
@@ -898,6 +975,7 @@ def identify(signal, fs, f_range_hz=None, method="auto", *, force=None, refine=T
         samples = s.samples[guard:] if s.samples.size > 4 * guard else s.samples
         modes, w = _identify_one(samples, fs, s.noise_std, band, method, refine,
                                  doublet_rel_tol, rng, n_bootstrap)
+        modes = _screen_low_snr(modes, f"hit {len(hits) + 1} at {s.start_index / fs:.4f} s", w)
         warns.extend(w)
         per_hit.append(modes)
         hits.append(HitIdentification(modes=tuple(modes), start_index=s.start_index,
@@ -905,11 +983,32 @@ def identify(signal, fs, f_range_hz=None, method="auto", *, force=None, refine=T
                                       warnings=tuple(w)))
     modes = _combine_hits([m for m in per_hit if m], hit_match_rel_tol)
     if not modes:
-        raise IdentificationError(f"no mode found in the band {band[0]:.1f}-{band[1]:.1f} Hz")
+        why = [w for w in warns if "no longer honest" in w]
+        raise IdentificationError(f"no mode found in the band {band[0]:.1f}-{band[1]:.1f} Hz"
+                                  + (": " + "; ".join(why) if why else ""))
     resolved = modes[0].method if method == "auto" else method
     return Identification(modes=tuple(sorted(modes, key=lambda m: m.frequency_hz)),
                           method=resolved, hits=tuple(hits), warnings=tuple(warns),
                           noise_std=seg.noise_std, fs_hz=fs)
+
+
+def _screen_low_snr(modes: list[Mode], hit: str, warns: list[str]) -> list[Mode]:
+    """Warn on modes under LOW_SNR_WARN_DB; drop (with a message) those under LOW_SNR_ERROR_DB."""
+    kept = []
+    for m in modes:
+        if m.snr_db < LOW_SNR_ERROR_DB:
+            msg = (f"{hit}: the mode at {m.frequency_hz:.1f} Hz has SNR {m.snr_db:.1f} dB, "
+                   f"below {LOW_SNR_ERROR_DB:g} dB where its std is no longer honest; left out")
+            warns.append(msg)
+            logger.warning(msg)
+            continue
+        if m.snr_db < LOW_SNR_WARN_DB:
+            msg = (f"{hit}: the mode at {m.frequency_hz:.1f} Hz has a low SNR "
+                   f"({m.snr_db:.1f} dB < {LOW_SNR_WARN_DB:g} dB)")
+            warns.append(msg)
+            logger.warning(msg)
+        kept.append(m)
+    return kept
 
 
 def select_bolt_mode(identification, band_hz) -> Mode:

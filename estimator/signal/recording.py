@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from estimator.atomic import atomic_path
+from estimator.constants import CLIP_COUNT
 from estimator.exceptions import SignalError
 from estimator.validation import as_positive
 
@@ -51,10 +52,7 @@ logger = logging.getLogger(__name__)
 MIN_SAMPLES = 64
 #: A recording shorter than this duration (s) is rejected.
 MIN_DURATION_S = 0.010
-#: This many samples at full scale or more make a recording "clipped".
-CLIP_COUNT = 3
-
-#: PCM sample formats: name -> (bits per sample, numpy dtype of the stored code).
+#: PCM sample formats: name -> bits per sample.
 PCM_FORMATS = {"uint8": 8, "int16": 16, "int24": 24, "int32": 32}
 #: Float sample formats: name -> bits per sample.
 FLOAT_FORMATS = {"float32": 32, "float64": 64}
@@ -102,9 +100,15 @@ class Recording:
     full_scale : float or None
         Full-scale value in ``unit`` (1.0 for WAV), or None when the file does not say.
     clipped : bool
-        True when three or more samples sit at full scale.
+        True when ``CLIP_COUNT`` (3) or more samples sit at full scale.
     quality_flags : tuple of str
         Quality notes, e.g. ``("clipped",)``.
+    kept_ranges : tuple of (int, int), optional
+        For a long record read block by block (:mod:`estimator.signal.stream`): the frame
+        ranges ``[start, stop)`` of the file that ``samples`` holds back to back; None when
+        ``samples`` is the whole record.
+    source_n_samples : int, optional
+        Frames in the file when only ``kept_ranges`` were read.
     """
 
     samples: np.ndarray
@@ -116,6 +120,8 @@ class Recording:
     full_scale: float | None = None
     clipped: bool = False
     quality_flags: tuple[str, ...] = field(default_factory=tuple)
+    kept_ranges: tuple[tuple[int, int], ...] | None = None
+    source_n_samples: int | None = None
 
     def __post_init__(self):
         samples = np.array(self.samples, dtype=np.float64)
@@ -165,49 +171,112 @@ class Recording:
             "has_force": self.force is not None,
             "clipped": self.clipped,
             "quality_flags": list(self.quality_flags),
+            "kept_ranges": None if self.kept_ranges is None else [list(r) for r in
+                                                                  self.kept_ranges],
         }
+
+    def file_index(self, index: int) -> int:
+        """Frame of the file that sample ``index`` of ``samples`` came from.
+
+        Parameters
+        ----------
+        index : int
+            Index into ``samples``.
+
+        Returns
+        -------
+        int
+            The same index for a whole record; mapped through ``kept_ranges`` otherwise.
+        """
+        if self.kept_ranges is None:
+            return int(index)
+        offset = 0
+        for start, stop in self.kept_ranges:
+            if index < offset + stop - start:
+                return int(start + index - offset)
+            offset += stop - start
+        raise IndexError(f"index {index} beyond the {offset} kept samples")
 
 
 # --------------------------------------------------------------------------- entry point
 
 
-def read_recording(path, *, channel=None, force_channel=None, fs_hz=None) -> Recording:
+def read_recording(path, *, channel=None, force_channel=None, fs_hz=None, progress=None,
+                   stream_min_duration_s=None) -> Recording:
     """Read a tap-test recording, choosing the reader from the file extension.
+
+    WAV files of ``stream_min_duration_s`` or more, and FLAC, OGG and MP3 files as long, are
+    read block by block: only the windows around their hits are kept
+    (:func:`estimator.signal.stream.read_condensed`), so memory does not grow with the file.
 
     Parameters
     ----------
     path : str or os.PathLike
-        ``.wav``; ``.csv`` or ``.txt``; ``.uff``, ``.unv`` or ``.uf`` (UFF dataset 58/58b).
+        ``.wav``; ``.flac``, ``.ogg``, ``.oga``, ``.opus``, ``.mp3`` (via libsndfile);
+        ``.csv`` or ``.txt``; ``.uff``, ``.unv`` or ``.uf`` (UFF dataset 58/58b).
     channel : int or str, optional
-        Response channel: an index (WAV, CSV data columns, UFF time records) or a name
+        Response channel: an index (WAV, audio, CSV data columns, UFF time records) or a name
         (CSV column name, UFF ID line 1 or response entity name). Default: the first.
     force_channel : int or str, optional
         Hammer (force) channel, same conventions; returned as ``Recording.force``.
     fs_hz : float, optional
         Sampling rate in Hz. Needed for a CSV without a time column or ``fs`` header;
         for other files it must agree with the file.
+    progress : callable, optional
+        ``progress(done_frames, total_frames)`` while a long file is scanned.
+    stream_min_duration_s : float, optional
+        Records at least this long are read block by block, s; default
+        :data:`estimator.signal.stream.STREAM_MIN_DURATION_S` (60 s).
 
     Returns
     -------
     Recording
+        ``kept_ranges`` is set when only the hit windows of a long record were read.
 
     Raises
     ------
     SignalError
         The message starts with the path and names the problem.
     """
+    from estimator.signal import formats, stream
+
     path = Path(path)
     ext = path.suffix.lower()
+    long_s = (stream.STREAM_MIN_DURATION_S if stream_min_duration_s is None
+              else as_positive(stream_min_duration_s, "stream_min_duration_s",
+                               error=SignalError))
+    if ext in (".wav", *formats.AUDIO_EXTENSIONS) and _is_long(path, ext, long_s):
+        return stream.read_condensed(path, channel=channel, force_channel=force_channel,
+                                     fs_hz=fs_hz, progress=progress)
     if ext == ".wav":
         return read_wav(path, channel=channel, force_channel=force_channel, fs_hz=fs_hz)
+    if ext in formats.AUDIO_EXTENSIONS:
+        return formats.read_audio(path, channel=channel, force_channel=force_channel,
+                                  fs_hz=fs_hz)
     if ext in (".csv", ".txt"):
         return read_csv(path, channel=channel, force_channel=force_channel, fs_hz=fs_hz)
     if ext in (".uff", ".unv", ".uf"):
         return read_uff(path, channel=channel, force_channel=force_channel, fs_hz=fs_hz)
     raise SignalError(
-        f"{path}: unsupported file extension {path.suffix!r}; "
-        "expected .wav, .csv, .txt, .uff or .unv"
+        f"{path}: unsupported file extension {path.suffix!r}; expected .wav, .flac, .ogg, "
+        ".mp3, .csv, .txt, .uff or .unv"
     )
+
+
+def _is_long(path: Path, ext: str, min_duration_s: float) -> bool:
+    """True when an audio file's header says it lasts ``min_duration_s`` or more."""
+    from estimator.signal import formats
+
+    if not path.is_file():
+        return False
+    # A WAV below 16-bit stereo at 48 kHz for that long cannot be long: skip opening it.
+    if ext == ".wav" and path.stat().st_size < min_duration_s * 8000:
+        return False
+    try:
+        info = formats.audio_info(path)
+    except SignalError:
+        return False  # the whole-file reader gives the precise message
+    return info.duration_s >= min_duration_s
 
 
 # --------------------------------------------------------------------------- shared checks
@@ -234,7 +303,25 @@ def _check_fs(path: Path, fs_hz) -> float:
         raise SignalError(f"{path}: {exc}") from None
 
 
-def _check_fs_agrees(path: Path, file_fs: float, fs_hz, what: str) -> None:
+def check_fs_agrees(path: Path, file_fs: float, fs_hz, what: str) -> None:
+    """Check a caller's sampling rate against the file's.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        File named in the message.
+    file_fs : float
+        Sampling rate the file states, Hz.
+    fs_hz : float or None
+        Rate the caller expects, Hz (None: nothing to check).
+    what : str
+        Where the file states it (ends the message, e.g. ``"in the WAV header"``).
+
+    Raises
+    ------
+    SignalError
+        ``fs_hz`` is invalid or differs from ``file_fs`` by more than 1 ppm.
+    """
     if fs_hz is None:
         return
     given = _check_fs(path, fs_hz)
@@ -285,8 +372,43 @@ def _clip_count(x: np.ndarray, full_scale: float | None, pcm_bits: int | None) -
     return int(np.count_nonzero(np.abs(x) >= peak * (1.0 - 1e-12)))
 
 
-def _finish(path: Path, x: np.ndarray, fs: float, *, unit: str, channel, force=None,
-            full_scale=None, pcm_bits=None, flags=()) -> Recording:
+def make_recording(path: Path, x: np.ndarray, fs: float, *, unit: str, channel, force=None,
+                   full_scale=None, pcm_bits=None, flags=(), kept_ranges=None,
+                   source_n_samples=None) -> Recording:
+    """Check the samples read from a file and wrap them, flagging clipping.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The file (named in every message).
+    x : numpy.ndarray
+        Response samples, ``unit``.
+    fs : float
+        Sampling rate, Hz.
+    unit : str
+        Unit of the samples.
+    channel : int or str
+        Response channel index or name.
+    force : numpy.ndarray, optional
+        Hammer channel, same length.
+    full_scale : float, optional
+        Full-scale value, ``unit`` (1.0 for audio files).
+    pcm_bits : int, optional
+        Bits per PCM sample (sets the rails for the clip count).
+    flags : sequence of str
+        Quality flags so far.
+    kept_ranges, source_n_samples : optional
+        See :class:`Recording` (a long record read block by block).
+
+    Returns
+    -------
+    Recording
+
+    Raises
+    ------
+    SignalError
+        Non-finite, too short, all-zero or DC-only samples.
+    """
     _check_samples(path, x, fs)
     if force is not None:
         _check_samples(path, force, fs, what="force samples")
@@ -298,11 +420,34 @@ def _finish(path: Path, x: np.ndarray, fs: float, *, unit: str, channel, force=N
                        path, n_clip, channel)
         flags.append("clipped")
     return Recording(samples=x, fs_hz=fs, unit=unit, source=path, channel=channel, force=force,
-                     full_scale=full_scale, clipped=clipped, quality_flags=tuple(flags))
+                     full_scale=full_scale, clipped=clipped, quality_flags=tuple(flags),
+                     kept_ranges=kept_ranges, source_n_samples=source_n_samples)
 
 
-def _index(path: Path, value, n: int, name: str) -> int:
-    """Validate an integer channel index (negative counts from the end)."""
+def channel_index(path: Path, value, n: int, name: str) -> int:
+    """Validate an integer channel index (negative counts from the end).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        File named in the message.
+    value : int
+        Index given by the caller.
+    n : int
+        Number of channels in the file.
+    name : str
+        Argument name for the message (``"channel"``, ``"force_channel"``).
+
+    Returns
+    -------
+    int
+        Index in ``0..n-1``.
+
+    Raises
+    ------
+    SignalError
+        Not an integer, or out of range.
+    """
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
         raise SignalError(f"{path}: {name} must be an integer index, got {value!r}")
     if not -n <= value < n:
@@ -422,15 +567,15 @@ def read_wav(path, *, channel=None, force_channel=None, fs_hz=None) -> Recording
         x = np.frombuffer(raw, f"<f{width}").astype(np.float64)
     x = x.reshape(n_frames, nch)
 
-    ch = _index(path, 0 if channel is None else channel, nch, "channel")
+    ch = channel_index(path, 0 if channel is None else channel, nch, "channel")
     force = None
     if force_channel is not None:
-        fch = _index(path, force_channel, nch, "force_channel")
+        fch = channel_index(path, force_channel, nch, "force_channel")
         if fch == ch:
             raise SignalError(f"{path}: force_channel and channel are both {ch}")
         force = x[:, fch].copy()
-    _check_fs_agrees(path, float(fs), fs_hz, "in the WAV header")
-    return _finish(path, x[:, ch].copy(), float(fs), unit="FS", channel=ch, force=force,
+    check_fs_agrees(path, float(fs), fs_hz, "in the WAV header")
+    return make_recording(path, x[:, ch].copy(), float(fs), unit="FS", channel=ch, force=force,
                    full_scale=1.0, pcm_bits=pcm_bits)
 
 
@@ -450,10 +595,15 @@ def to_pcm_codes(samples, sample_format: str) -> np.ndarray:
     numpy.ndarray of int64
         Signed codes in ``[-2**(bits-1), 2**(bits-1) - 1]`` (uint8 included: the
         128 offset is applied when writing).
+
+    Raises
+    ------
+    SignalError
+        If ``sample_format`` is not a PCM format.
     """
     if sample_format not in PCM_FORMATS:
-        raise ValueError(f"sample_format must be one of {tuple(PCM_FORMATS)}, "
-                         f"got {sample_format!r}")
+        raise SignalError(f"sample_format must be one of {tuple(PCM_FORMATS)}, "
+                          f"got {sample_format!r}")
     bits = PCM_FORMATS[sample_format]
     scale = 2.0 ** (bits - 1)
     codes = np.rint(np.asarray(samples, dtype=np.float64) * scale)
@@ -590,7 +740,7 @@ def _resolve_column(path: Path, value, names: list[str] | None, n: int, what: st
         return lowered.index(key)
     if isinstance(value, str):
         value = int(value)
-    return _index(path, value, n, what)
+    return channel_index(path, value, n, what)
 
 
 def read_csv(path, *, channel=None, force_channel=None, fs_hz=None) -> Recording:
@@ -734,7 +884,7 @@ def read_csv(path, *, channel=None, force_channel=None, fs_hz=None) -> Recording
         slope = np.polyfit(idx, t, 1)[0]
         fs = 1.0 / slope
         if fs_hz is not None:
-            _check_fs_agrees(path, fs, fs_hz, "implied by the time column")
+            check_fs_agrees(path, fs, fs_hz, "implied by the time column")
             fs = _check_fs(path, fs_hz)
     elif fs_hz is not None:
         fs = _check_fs(path, fs_hz)
@@ -755,7 +905,7 @@ def read_csv(path, *, channel=None, force_channel=None, fs_hz=None) -> Recording
             raise SignalError(f"{path}: force_channel and channel are the same column")
         force = values[:, data_idx[fch]].copy()
     label = ch if data_names is None else data_names[ch]
-    return _finish(path, values[:, data_idx[ch]].copy(), float(fs), unit=unit, channel=label,
+    return make_recording(path, values[:, data_idx[ch]].copy(), float(fs), unit=unit, channel=label,
                    force=force)
 
 
@@ -798,7 +948,7 @@ def _uff_pick(path: Path, records: list[dict], value, what: str) -> int:
                 return i
         ids = [str(r.get("id1", "")).strip() for r in records]
         raise SignalError(f"{path}: no time record named {value!r} for {what}; records: {ids}")
-    return _index(path, value, len(records), what)
+    return channel_index(path, value, len(records), what)
 
 
 def read_uff(path, *, channel=None, force_channel=None, fs_hz=None) -> Recording:
@@ -885,7 +1035,7 @@ def read_uff(path, *, channel=None, force_channel=None, fs_hz=None) -> Recording
         if force.size != y.size or abs(_uff_fs(path, records[fch]) - fs) > 1e-6 * fs:
             raise SignalError(f"{path}: force record and response record differ in length "
                               "or sampling rate")
-    _check_fs_agrees(path, fs, fs_hz, "in the UFF record")
+    check_fs_agrees(path, fs, fs_hz, "in the UFF record")
     label = str(rec.get("id1", "")).strip()
     channel_id = ch if channel is None or not isinstance(channel, str) else label
-    return _finish(path, y, fs, unit=_uff_unit(rec), channel=channel_id, force=force)
+    return make_recording(path, y, fs, unit=_uff_unit(rec), channel=channel_id, force=force)

@@ -184,52 +184,11 @@ def tap_response(frequencies_hz, damping_ratios, amplitudes, *, fs_hz, duration_
     n = int(round(duration * fs))
     if n < 2:
         raise ValueError(f"duration_s={duration_s} gives fewer than 2 samples at fs_hz={fs}")
-    f = np.atleast_1d(as_finite_array(frequencies_hz, "frequencies_hz")).astype(float)
-    z = np.atleast_1d(as_finite_array(damping_ratios, "damping_ratios")).astype(float)
-    a = np.atleast_1d(as_finite_array(amplitudes, "amplitudes")).astype(float)
-    if f.ndim != 1 or f.size == 0:
-        raise ValueError("frequencies_hz must be a non-empty 1-D sequence")
-    if z.shape != f.shape or a.shape != f.shape:
-        raise ValueError(f"frequencies_hz, damping_ratios and amplitudes must have the same "
-                         f"length, got {f.size}, {z.size}, {a.size}")
-    kinds = [f"bending-{k + 1}" for k in range(f.size)]
-    f1_nominal, z1_nominal = float(f[0]), float(z[0])
-    if doublet_split_hz is not None:
-        split = as_positive(doublet_split_hz, "doublet_split_hz")
-        if split / 2 >= f[0]:
-            raise ValueError(f"doublet_split_hz={split} must be < 2 * f1 = {2 * f[0]}")
-        f = np.concatenate([[f[0] - split / 2, f[0] + split / 2], f[1:]])
-        z = np.concatenate([[z[0], z[0]], z[1:]])
-        a = np.concatenate([[a[0] / 2, a[0] / 2], a[1:]])
-        kinds = ["bending-1a", "bending-1b"] + kinds[1:]
-    for i, peak in enumerate(foreign_peaks):
-        try:
-            pf, pz, pa = peak
-        except (TypeError, ValueError):
-            raise ValueError(f"foreign_peaks[{i}] must be (f_hz, zeta, amplitude), "
-                             f"got {peak!r}") from None
-        f = np.append(f, as_positive(pf, f"foreign_peaks[{i}] f_hz"))
-        z = np.append(z, as_positive(pz, f"foreign_peaks[{i}] zeta"))
-        a = np.append(a, as_float(pa, f"foreign_peaks[{i}] amplitude"))
-        kinds.append("foreign")
-    if np.any(f <= 0) or np.any(f >= fs / 2):
-        raise ValueError(f"frequencies_hz must lie in (0, fs_hz/2 = {fs / 2:g}), got {f}")
-    if np.any(z <= 0) or np.any(z >= 1):
-        raise ValueError(f"damping_ratios must lie in (0, 1), got {z}")
-    if not np.any(a != 0):
-        raise ValueError("amplitudes must not all be zero")
-
-    pre = as_nonnegative(pre_trigger_s, "pre_trigger_s")
-    hits = (np.array([pre]) if hit_times_s is None
-            else np.atleast_1d(as_finite_array(hit_times_s, "hit_times_s")).astype(float))
-    if hits.size == 0 or np.any(hits < 0) or np.any(hits >= duration):
-        raise ValueError(f"hit_times_s must lie in [0, duration_s={duration}), got {hits}")
-    hit_amp = (np.ones(hits.size) if hit_amplitudes is None
-               else np.atleast_1d(as_finite_array(hit_amplitudes, "hit_amplitudes")).astype(float))
-    if hit_amp.shape != hits.shape:
-        raise ValueError("hit_amplitudes must have one entry per hit time")
-    order = np.argsort(hits, kind="stable")
-    hits, hit_amp = hits[order], hit_amp[order]
+    f, z, a, kinds = _mode_table(frequencies_hz, damping_ratios, amplitudes, doublet_split_hz,
+                                 foreign_peaks, fs)
+    f1_nominal, z1_nominal = float(np.atleast_1d(frequencies_hz)[0]), float(
+        np.atleast_1d(damping_ratios)[0])
+    hits, hit_amp = _hit_table(pre_trigger_s, hit_times_s, hit_amplitudes, duration)
     T = as_positive(pulse_duration_s, "pulse_duration_s")
     peak_amp = as_positive(peak_amplitude, "peak_amplitude")
     dc = as_float(dc_offset, "dc_offset")
@@ -240,18 +199,7 @@ def tap_response(frequencies_hz, damping_ratios, amplitudes, *, fs_hz, duration_
     # Poles s_k = w_k (-zeta_k + i sqrt(1 - zeta_k^2)) (paper-notes: f is the natural freq.)
     w = 2 * math.pi * f
     s = (w * (-z + 1j * np.sqrt(1 - z**2)))[:, None]
-    t = np.arange(n) / fs
-    clean = np.zeros(n)
-    force = np.zeros(n)
-    for th, ah in zip(hits, hit_amp, strict=True):
-        tau = t - th
-        on = tau >= 0
-        tt = tau[on]
-        # Impulse response convolved with the half-sine pulse: Im(A e^{s tau} J(min(tau, T)))
-        J = _pulse_integral(s, np.minimum(tt, T), T)
-        clean[on] += ah * np.imag(a[:, None] * np.exp(s * tt) * J).sum(axis=0)
-        in_pulse = on & (tau <= T)
-        force[in_pulse] += ah * np.sin(math.pi * tau[in_pulse] / T)
+    clean, force = _hammer_response(s, a, hits, hit_amp, T, n, fs)
     peak_raw = float(np.max(np.abs(clean)))
     if peak_raw == 0.0:
         raise ValueError("the response is identically zero (check amplitudes and hit times)")
@@ -284,6 +232,77 @@ def tap_response(frequencies_hz, damping_ratios, amplitudes, *, fs_hz, duration_
     }
     return SyntheticTap(samples=samples, force=force, fs_hz=fs, truth=truth,
                         noise_std=noise_std, clean=clean)
+
+
+def _mode_table(frequencies_hz, damping_ratios, amplitudes, doublet_split_hz, foreign_peaks,
+                fs):
+    """Validated (f_hz, zeta, amplitude, kind) arrays: bending modes, doublet halves, foreign."""
+    f = np.atleast_1d(as_finite_array(frequencies_hz, "frequencies_hz")).astype(float)
+    z = np.atleast_1d(as_finite_array(damping_ratios, "damping_ratios")).astype(float)
+    a = np.atleast_1d(as_finite_array(amplitudes, "amplitudes")).astype(float)
+    if f.ndim != 1 or f.size == 0:
+        raise ValueError("frequencies_hz must be a non-empty 1-D sequence")
+    if z.shape != f.shape or a.shape != f.shape:
+        raise ValueError(f"frequencies_hz, damping_ratios and amplitudes must have the same "
+                         f"length, got {f.size}, {z.size}, {a.size}")
+    kinds = [f"bending-{k + 1}" for k in range(f.size)]
+    if doublet_split_hz is not None:
+        split = as_positive(doublet_split_hz, "doublet_split_hz")
+        if split / 2 >= f[0]:
+            raise ValueError(f"doublet_split_hz={split} must be < 2 * f1 = {2 * f[0]}")
+        f = np.concatenate([[f[0] - split / 2, f[0] + split / 2], f[1:]])
+        z = np.concatenate([[z[0], z[0]], z[1:]])
+        a = np.concatenate([[a[0] / 2, a[0] / 2], a[1:]])
+        kinds = ["bending-1a", "bending-1b"] + kinds[1:]
+    for i, peak in enumerate(foreign_peaks):
+        try:
+            pf, pz, pa = peak
+        except (TypeError, ValueError):
+            raise ValueError(f"foreign_peaks[{i}] must be (f_hz, zeta, amplitude), "
+                             f"got {peak!r}") from None
+        f = np.append(f, as_positive(pf, f"foreign_peaks[{i}] f_hz"))
+        z = np.append(z, as_positive(pz, f"foreign_peaks[{i}] zeta"))
+        a = np.append(a, as_float(pa, f"foreign_peaks[{i}] amplitude"))
+        kinds.append("foreign")
+    if np.any(f <= 0) or np.any(f >= fs / 2):
+        raise ValueError(f"frequencies_hz must lie in (0, fs_hz/2 = {fs / 2:g}), got {f}")
+    if np.any(z <= 0) or np.any(z >= 1):
+        raise ValueError(f"damping_ratios must lie in (0, 1), got {z}")
+    if not np.any(a != 0):
+        raise ValueError("amplitudes must not all be zero")
+    return f, z, a, kinds
+
+
+def _hit_table(pre_trigger_s, hit_times_s, hit_amplitudes, duration):
+    """Validated hit times (s) and relative forces, in time order."""
+    pre = as_nonnegative(pre_trigger_s, "pre_trigger_s")
+    hits = (np.array([pre]) if hit_times_s is None
+            else np.atleast_1d(as_finite_array(hit_times_s, "hit_times_s")).astype(float))
+    if hits.size == 0 or np.any(hits < 0) or np.any(hits >= duration):
+        raise ValueError(f"hit_times_s must lie in [0, duration_s={duration}), got {hits}")
+    hit_amp = (np.ones(hits.size) if hit_amplitudes is None
+               else np.atleast_1d(as_finite_array(hit_amplitudes, "hit_amplitudes")).astype(float))
+    if hit_amp.shape != hits.shape:
+        raise ValueError("hit_amplitudes must have one entry per hit time")
+    order = np.argsort(hits, kind="stable")
+    return hits[order], hit_amp[order]
+
+
+def _hammer_response(s, a, hits, hit_amp, pulse_s, n, fs):
+    """Closed-form response to the half-sine pulses, and the sampled force (unscaled)."""
+    t = np.arange(n) / fs
+    clean = np.zeros(n)
+    force = np.zeros(n)
+    for th, ah in zip(hits, hit_amp, strict=True):
+        tau = t - th
+        on = tau >= 0
+        tt = tau[on]
+        # Impulse response convolved with the half-sine pulse: Im(A e^{s tau} J(min(tau, T)))
+        J = _pulse_integral(s, np.minimum(tt, pulse_s), pulse_s)
+        clean[on] += ah * np.imag(a[:, None] * np.exp(s * tt) * J).sum(axis=0)
+        in_pulse = on & (tau <= pulse_s)
+        force[in_pulse] += ah * np.sin(math.pi * tau[in_pulse] / pulse_s)
+    return clean, force
 
 
 def quantize(samples, sample_format: str) -> np.ndarray:

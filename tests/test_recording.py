@@ -650,10 +650,16 @@ class TestReadRecording:
         np.testing.assert_array_equal(read_recording(uff).samples, x)
 
     def test_unknown_extension(self, tmp_path):
-        path = tmp_path / "a.mp3"
-        path.write_bytes(b"ID3")
+        path = tmp_path / "a.aiff"
+        path.write_bytes(b"FORM")
         with pytest.raises(SignalError, match=in_path(path) + ": unsupported file extension "
-                           "'.mp3'"):
+                           "'.aiff'"):
+            read_recording(path)
+
+    def test_garbage_mp3_names_file_and_format(self, tmp_path):
+        path = tmp_path / "a.mp3"
+        path.write_bytes(b"ID3" + bytes(40))
+        with pytest.raises(SignalError, match=in_path(path) + ": not a readable MP3 file"):
             read_recording(path)
 
     def test_wrong_content_for_extension(self, tmp_path):

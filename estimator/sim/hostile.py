@@ -1,0 +1,267 @@
+"""SYNTHETIC hostile recordings: what field records add to a clean tap (not measurements).
+
+Each function takes samples (e.g. :attr:`estimator.sim.taps.SyntheticTap.samples`) and returns a
+new array with one ordinary field problem added, with an explicit ``rng`` where randomness is
+involved, so that every test and benchmark built on them is seeded:
+
+- :func:`clip_at` -- a converter that saturates (the rails at +/- a level);
+- :func:`clip_level_for` -- the level at which a decay clips for its first ``clip_s`` seconds;
+- :func:`mains_hum` -- 50 or 60 Hz mains pick-up and its harmonics;
+- :func:`pink_noise` -- 1/f noise (microphone and amplifier flicker, room rumble);
+- :func:`dc_drift` -- a slow baseline drift (AC-coupling recovery, temperature);
+- :func:`two_mode_doublet` -- a doublet with unequal peaks and its two-mode Cramér-Rao bound;
+- :func:`write_long_wav` -- a long record written block by block, for the streaming benchmark.
+
+A fixture mode just outside the band is :func:`estimator.sim.taps.tap_response`'s
+``foreign_peaks``.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from estimator.signal import crb
+from estimator.validation import as_nonnegative, as_positive
+
+__all__ = ["clip_at", "clip_level_for", "dc_drift", "mains_hum", "pink_noise",
+           "two_mode_doublet", "write_long_wav"]
+
+
+def clip_at(samples, level: float) -> np.ndarray:
+    """Saturate samples at ``+/- level`` (a converter's rails).
+
+    Parameters
+    ----------
+    samples : array_like
+        Samples, signal units.
+    level : float
+        Rail, signal units (> 0).
+
+    Returns
+    -------
+    numpy.ndarray
+    """
+    lv = as_positive(level, "level")
+    return np.clip(np.asarray(samples, dtype=np.float64), -lv, lv)
+
+
+def clip_level_for(peak_amplitude: float, frequency_hz: float, damping_ratio: float,
+                   clip_s: float) -> float:
+    """Rail at which a single-mode decay clips for its first ``clip_s`` seconds.
+
+    Parameters
+    ----------
+    peak_amplitude : float
+        Initial amplitude of the decay, signal units.
+    frequency_hz : float
+        Natural frequency, Hz.
+    damping_ratio : float
+        Damping ratio, dimensionless.
+    clip_s : float
+        Clipped time after the impact, s.
+
+    Returns
+    -------
+    float
+        The envelope ``A exp(-zeta w clip_s)``, signal units.
+    """
+    w = 2 * math.pi * as_positive(frequency_hz, "frequency_hz")
+    return float(as_positive(peak_amplitude, "peak_amplitude")
+                 * math.exp(-as_positive(damping_ratio, "damping_ratio") * w
+                            * as_nonnegative(clip_s, "clip_s")))
+
+
+def mains_hum(n: int, fs_hz: float, *, amplitude: float, mains_hz: float = 50.0,
+              n_harmonics: int = 7, rng) -> np.ndarray:
+    """Mains pick-up: the fundamental and its harmonics, amplitude falling as 1/k.
+
+    Parameters
+    ----------
+    n : int
+        Number of samples.
+    fs_hz : float
+        Sampling rate, Hz.
+    amplitude : float
+        Amplitude of the fundamental, signal units.
+    mains_hz : float
+        50 or 60 Hz.
+    n_harmonics : int
+        Harmonics included (1 = fundamental only); those at or above Nyquist are left out.
+    rng : numpy.random.Generator
+        Draws each harmonic's phase.
+
+    Returns
+    -------
+    numpy.ndarray
+    """
+    fs = as_positive(fs_hz, "fs_hz")
+    t = np.arange(int(n)) / fs
+    out = np.zeros(t.size)
+    for k in range(1, int(n_harmonics) + 1):
+        if k * mains_hz >= fs / 2:
+            break
+        out += amplitude / k * np.cos(2 * math.pi * k * mains_hz * t + rng.uniform(0, 2 * math.pi))
+    return out
+
+
+def pink_noise(n: int, *, std: float, rng, f_min_fraction: float = 1e-4) -> np.ndarray:
+    """Gaussian 1/f noise of a given std (white noise shaped by 1/sqrt(f) in the FFT domain).
+
+    Parameters
+    ----------
+    n : int
+        Number of samples.
+    std : float
+        Standard deviation of the result, signal units.
+    rng : numpy.random.Generator
+        Source of the noise.
+    f_min_fraction : float
+        Below this fraction of the sampling rate the spectrum is flat (no infinite DC power).
+
+    Returns
+    -------
+    numpy.ndarray
+    """
+    n = int(n)
+    spec = np.fft.rfft(rng.standard_normal(n))
+    f = np.fft.rfftfreq(n)
+    spec /= np.sqrt(np.maximum(f, f_min_fraction))
+    spec[0] = 0.0
+    x = np.fft.irfft(spec, n)
+    return x * (as_positive(std, "std") / np.std(x))
+
+
+def dc_drift(n: int, fs_hz: float, *, span: float, period_s: float = 20.0) -> np.ndarray:
+    """A slow baseline drift: a quarter of a sine of period ``period_s``, rising by ``span``.
+
+    Parameters
+    ----------
+    n : int
+        Number of samples.
+    fs_hz : float
+        Sampling rate, Hz.
+    span : float
+        Total rise over a quarter period, signal units.
+    period_s : float
+        Period of the drift, s (a record shorter than a quarter of it sees part of the rise).
+
+    Returns
+    -------
+    numpy.ndarray
+    """
+    t = np.arange(int(n)) / as_positive(fs_hz, "fs_hz")
+    return span * np.sin(2 * math.pi * t / as_positive(period_s, "period_s"))
+
+
+def two_mode_doublet(fs_hz: float, duration_s: float, frequency_hz: float, split_rel: float,
+                     damping_ratio: float, snr_db: float, *, rng, amplitude_ratio: float = 0.6,
+                     pre_trigger_s: float = 0.05):
+    """A SYNTHETIC doublet: two close modes of unequal amplitude, and its two-mode CRB.
+
+    Parameters
+    ----------
+    fs_hz : float
+        Sampling rate, Hz.
+    duration_s : float
+        Record length, s.
+    frequency_hz : float
+        Centre of the pair (the mean the identification must return), Hz.
+    split_rel : float
+        Split over the centre frequency, dimensionless (0.0005 to 0.01 for 0.05-1 %).
+    damping_ratio : float
+        Damping ratio of both peaks, dimensionless.
+    snr_db : float
+        Peak amplitude of the stronger peak over the noise std, dB.
+    rng : numpy.random.Generator
+        Source of the noise and of the phases.
+    amplitude_ratio : float
+        Amplitude of the upper peak over the lower, dimensionless.
+    pre_trigger_s : float
+        Noise before the decay, s.
+
+    Returns
+    -------
+    (samples, truth) : (numpy.ndarray, dict)
+        ``truth`` holds ``frequency_hz`` (both peaks), ``mean_frequency_hz``,
+        ``damping_ratio``, ``noise_std``, ``start_index`` and ``crb_mean_frequency_std_hz``
+        and ``crb_mean_damping_std``: the std bound of the pair's mean from the two-mode model.
+    """
+    fs = as_positive(fs_hz, "fs_hz")
+    n = int(round(as_positive(duration_s, "duration_s") * fs))
+    pre = int(round(as_nonnegative(pre_trigger_s, "pre_trigger_s") * fs))
+    fc = as_positive(frequency_hz, "frequency_hz")
+    f = np.array([fc * (1 - split_rel / 2), fc * (1 + split_rel / 2)])
+    z = np.full(2, as_positive(damping_ratio, "damping_ratio"))
+    a = np.array([1.0, amplitude_ratio])
+    p = rng.uniform(-math.pi, math.pi, 2)
+    sigma = 1.0 / 10 ** (snr_db / 20)
+    x = rng.normal(0.0, sigma, n)
+    x[pre:] += crb.damped_sinusoids(n - pre, fs, f, z, a, p)
+    b = crb.cramer_rao_bound(n - pre, fs, f, z, a, sigma, p)
+    c = b.covariance
+    truth = {
+        "synthetic": True, "frequency_hz": f, "mean_frequency_hz": fc, "damping_ratio": z,
+        "noise_std": sigma, "start_index": pre,
+        "crb_mean_frequency_std_hz": 0.5 * math.sqrt(c[2, 2] + c[6, 6] + 2 * c[2, 6]),
+        "crb_mean_damping_std": 0.5 * math.sqrt(c[3, 3] + c[7, 7] + 2 * c[3, 7]),
+    }
+    return x, truth
+
+
+def write_long_wav(path, duration_s: float, *, fs_hz: float = 48000.0,
+                   hit_times_s=(30.0,), frequency_hz: float = 3000.0,
+                   damping_ratio: float = 1.27e-4, snr_db: float = 50.0, rng,
+                   block_s: float = 10.0) -> Path:
+    """Write a long SYNTHETIC 16-bit WAV (noise with a few taps) block by block.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Output file (benchmarks write it in a temporary directory: it is never committed).
+    duration_s : float
+        Record length, s.
+    fs_hz : float
+        Sampling rate, Hz.
+    hit_times_s : sequence of float
+        Tap times, s.
+    frequency_hz, damping_ratio : float
+        The tapped mode, Hz and dimensionless.
+    snr_db : float
+        Tap amplitude (0.5 of full scale) over the noise std, dB.
+    rng : numpy.random.Generator
+        Source of the noise.
+    block_s : float
+        Samples generated and written per step, s (memory scales with it).
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    import soundfile as sf
+
+    fs = as_positive(fs_hz, "fs_hz")
+    n = int(round(as_positive(duration_s, "duration_s") * fs))
+    amp = 0.5
+    sigma = amp / 10 ** (snr_db / 20)
+    step = int(block_s * fs)
+    hits = [int(round(t * fs)) for t in hit_times_s]
+    w = 2 * math.pi * frequency_hz
+    wd = w * math.sqrt(1 - damping_ratio**2)
+    path = Path(path)
+    with sf.SoundFile(str(path), "w", samplerate=int(fs), channels=1, subtype="PCM_16",
+                      format="WAV") as f:
+        for b0 in range(0, n, step):
+            m = min(step, n - b0)
+            x = rng.normal(0.0, sigma, m)
+            idx = np.arange(b0, b0 + m)
+            for h in hits:
+                on = idx >= h
+                # Past 50 decay time constants the ring is far below one code: skip it.
+                if np.any(on) and (b0 - h) * damping_ratio * w / fs < 50:
+                    t = (idx[on] - h) / fs
+                    x[on] += amp * np.exp(-damping_ratio * w * t) * np.sin(wd * t)
+            f.write(x)
+    return path
