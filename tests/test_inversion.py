@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
 from fakes import RANGE_N, FakeBolt
+from scipy import stats
 
 from estimator.exceptions import InversionError
 from estimator.inference.inversion import (
@@ -16,6 +18,8 @@ from estimator.inference.inversion import (
     grid_posterior,
     log_posterior_function,
 )
+from estimator.inference.likelihood import DEFAULT_DOF, t_scale2
+from estimator.model.config import Population
 
 F_STD_HZ = 0.2  # identification std of the synthetic frequencies
 ZETA_REL_STD = 0.05  # identification std of zeta, relative
@@ -29,10 +33,10 @@ class BimodalBolt(FakeBolt):
         return self.f0 * mode ** 2 * (1 + ((n - 22.5e3) / 30e3) ** 2)
 
 
-def exact_measurement(bolt, tension_N, mode=1, *, f_std=F_STD_HZ, damping=True):
+def exact_measurement(bolt, tension_N, mode=1, *, f_std=F_STD_HZ, damping=True, scale=1.0):
     zeta = float(bolt.damping_ratio(tension_N, mode))
     return ModalMeasurement(
-        frequency_hz=float(bolt.frequency_hz(tension_N, mode)), frequency_std_hz=f_std,
+        frequency_hz=scale * float(bolt.frequency_hz(tension_N, mode)), frequency_std_hz=f_std,
         damping_ratio=zeta if damping else None,
         damping_ratio_std=ZETA_REL_STD * zeta if damping else None, mode=mode)
 
@@ -46,6 +50,29 @@ def synthetic_measurement(bolt, tension_N, rng, mode=1):
     zeta_meas = zeta * math.exp(bolt.lnstd * e[2] + ZETA_REL_STD * e[3])
     return ModalMeasurement(frequency_hz=f, frequency_std_hz=F_STD_HZ, damping_ratio=zeta_meas,
                             damping_ratio_std=ZETA_REL_STD * zeta_meas, mode=mode)
+
+
+def population_from_cov(cov, names=None, tap=1e-6):
+    """A Population with the same between-bolt covariance (log units) at every tension."""
+    d = cov.shape[0]
+    grid = np.linspace(0.0, 45.0, 9)
+    return Population(n_bolts=10, modes=tuple(range(1, d + 1)),
+                      observables=names or tuple(f"ln_f{k}" for k in range(1, d + 1)),
+                      tension_kN=grid, between_bolt_cov=np.repeat(cov[None], grid.size, 0),
+                      mean_cov=np.zeros((grid.size, d, d)), tap_std=np.full(d, tap),
+                      method="test")
+
+
+def diagonal_population(stds):
+    return population_from_cov(np.diag(np.square(stds)))
+
+
+class PopulationBolt(FakeBolt):
+    """FakeBolt whose type carries a population section."""
+
+    def __init__(self, population, **kwargs):
+        super().__init__(**kwargs)
+        self.population = population
 
 
 @pytest.fixture()
@@ -77,7 +104,9 @@ class TestModalMeasurement:
 
 class TestGridPosterior:
     def test_linearised_std(self, bolt):
-        # Frequency only, small noise: posterior ~ Normal(N, sigma_f / |df/dN|).
+        # Frequency only, small noise: the likelihood is a Student-t in N of scale
+        # c sigma (c^2 = t_scale2(dof)), sigma = sigma_f / |df/dN|: its 90 % interval is the
+        # Gaussian's +-1.645 sigma, its std sigma sqrt(c^2 dof / (dof - 2)).
         n_true = 20e3
         m = exact_measurement(bolt, n_true, damping=False)
         post = grid_posterior(bolt, m, use_damping=False)
@@ -86,29 +115,74 @@ class TestGridPosterior:
         assert post.method == "grid" and post.converged
         assert post.map_N == pytest.approx(n_true, abs=1e-3 * sigma)
         assert post.median_N == pytest.approx(n_true, abs=0.02 * sigma)
-        assert post.std_N == pytest.approx(sigma, rel=0.02)
+        c2, nu = t_scale2(DEFAULT_DOF), DEFAULT_DOF
+        t_std = sigma * math.sqrt(c2 * nu / (nu - 2))
+        assert post.std_N == pytest.approx(t_std, rel=0.02)
         assert post.ci90_N[0] == pytest.approx(n_true - 1.6449 * sigma, abs=0.03 * sigma)
         assert post.ci90_N[1] == pytest.approx(n_true + 1.6449 * sigma, abs=0.03 * sigma)
-        assert post.ci68_N[1] - post.ci68_N[0] == pytest.approx(2 * 0.9945 * sigma, rel=0.02)
+        half68 = math.sqrt(c2) * stats.t.ppf(0.84, nu) * sigma
+        assert post.ci68_N[1] - post.ci68_N[0] == pytest.approx(2 * half68, rel=0.02)
         assert post.flags == ()
         assert post.samples_N.size == 2000
-        assert np.std(post.samples_N) == pytest.approx(sigma, rel=0.02)
+        assert np.std(post.samples_N) == pytest.approx(t_std, rel=0.03)
 
-    def test_damping_narrows(self, bolt):
+    def test_damping_narrows(self):
+        bolt = FakeBolt(lnstd=0.01)  # an informative damping curve
         m = exact_measurement(bolt, 10e3)
         with_d = grid_posterior(bolt, m, use_damping=True)
         without = grid_posterior(bolt, m, use_damping=False)
         assert with_d.std_N < without.std_N
 
-    def test_higher_mode_joint_likelihood(self, bolt):
+    def test_higher_mode_left_out_without_population(self, bolt):
         m1 = exact_measurement(bolt, 25e3, 1, damping=False)
         m2 = exact_measurement(bolt, 25e3, 2, damping=False)
         one = grid_posterior(bolt, [m1], use_damping=False)
         both = grid_posterior(bolt, [m1, m2], use_damping=False)
-        s2 = grid_posterior(bolt, [m2], use_damping=False).std_N
-        # Independent Gaussian-like likelihoods: precisions add.
-        assert both.std_N == pytest.approx((one.std_N ** -2 + s2 ** -2) ** -0.5, rel=0.03)
+        assert "mode_not_calibrated" in both.flags and both.observables == ("frequency_1",)
+        assert both.median_N == pytest.approx(one.median_N, rel=1e-12)
+
+    def test_forced_higher_mode_is_wide_and_marked(self, bolt):
+        m1 = exact_measurement(bolt, 25e3, 1, damping=False)
+        m2 = exact_measurement(bolt, 25e3, 2, damping=False)
+        one = grid_posterior(bolt, [m1], use_damping=False)
+        forced = grid_posterior(bolt, [m1, m2], use_damping=False, force_higher_modes=True)
+        assert "forced_mode" in forced.flags
+        assert forced.observables == ("frequency_1", "frequency_2")
+        # 5 % on ln f2 (sigma_N ~ 26 kN) against 0.11 % on ln f1: mode 2 carries almost no
+        # information. (A second observable that fits exactly still narrows a multivariate t
+        # by its extra degree of freedom, sqrt(dof / (dof + 1)) ~ 0.91, hence 0.8.)
+        width = np.diff(one.ci90_N)[0]
+        assert 0.8 * width < np.diff(forced.ci90_N)[0] <= 1.02 * width
+
+    def test_higher_mode_joint_likelihood_with_population(self, bolt):
+        # An independent (diagonal) population: the precisions of the two modes add.
+        m1 = exact_measurement(bolt, 25e3, 1, damping=False)
+        m2 = exact_measurement(bolt, 25e3, 2, damping=False)
+        pop = diagonal_population([bolt.rel, bolt.rel])
+        pbolt = PopulationBolt(pop)
+        one = grid_posterior(pbolt, [m1], use_damping=False)
+        both = grid_posterior(pbolt, [m1, m2], use_damping=False)
+        two = grid_posterior(pbolt, [m2], use_damping=False)
+        assert both.observables == ("frequency_1", "frequency_2")
+        w1, w2, w12 = (np.diff(p.ci90_N)[0] for p in (one, two, both))
+        # Gaussian: precisions add. The 2-D t of exact data is ~9 % narrower (one more dof).
+        assert w12 == pytest.approx((w1 ** -2 + w2 ** -2) ** -0.5, rel=0.15)
+        assert w12 < min(w1, w2)
         assert both.median_N == pytest.approx(25e3, abs=0.05 * both.std_N)
+
+    def test_common_mode_population_uses_the_ratio(self, bolt):
+        # Fully common-mode spread of 1 % in ln f: mode 1 alone is 1 % uncertain, but a
+        # common offset cancels in f2 / f1. Truth at 25 kN, this bolt 1 % stiffer.
+        s = 0.01
+        pop = population_from_cov(np.full((2, 2), s * s) + np.diag([1e-10, 1e-10]))
+        pbolt = PopulationBolt(pop)
+        m1 = exact_measurement(bolt, 25e3, 1, damping=False, scale=1.01)
+        m2 = exact_measurement(bolt, 25e3, 2, damping=False, scale=1.01)
+        one = grid_posterior(pbolt, [m1], use_damping=False)
+        both = grid_posterior(pbolt, [m1, m2], use_damping=False)
+        assert both.std_N < 0.5 * one.std_N
+        assert both.ci90_N[0] < 25e3 < both.ci90_N[1]
+        assert abs(both.median_N - 25e3) < abs(one.median_N - 25e3)
 
     def test_uncovered_mode_flagged(self, bolt):
         m1 = exact_measurement(bolt, 25e3, 1)
@@ -164,7 +238,8 @@ class TestGridPosterior:
         post = grid_posterior(bolt, m, use_damping=False)
         assert "multimodal" in post.flags and "flat" not in post.flags
         msg = post.warnings[post.flags.index("multimodal")]
-        assert "10.00 kN" in msg and "35.00 kN" in msg
+        locs = [float(x) for x in re.findall(r"([0-9.]+) kN \(", msg)]
+        assert locs == pytest.approx([10.0, 35.0], abs=0.03)
 
     def test_unimodal_not_multimodal(self, bolt):
         for n in (5e3, 20e3, 40e3):
@@ -213,7 +288,9 @@ class TestEstimateTension:
         k = 4.0  # Monte Carlo standard errors allowed
         assert abs(mc.mean_N - grid.mean_N) < k * s / math.sqrt(ess)
         assert abs(mc.median_N - grid.median_N) < k * 1.2533 * s / math.sqrt(ess)
-        assert abs(mc.std_N - grid.std_N) < k * s / math.sqrt(2 * ess)
+        # The Student-t posterior has heavy tails: its sample std converges slowly (the
+        # Gaussian standard error s / sqrt(2 ess) does not apply); 15 % is allowed.
+        assert abs(mc.std_N - grid.std_N) < 0.15 * s
         for lo_hi in (0, 1):
             # quantile s.e. sqrt(p(1-p)/ess)/pdf(q); 2.11 s/sqrt(ess) for p = 0.05 (Gaussian)
             assert abs(mc.ci90_N[lo_hi] - grid.ci90_N[lo_hi]) < k * 2.11 * s / math.sqrt(ess)

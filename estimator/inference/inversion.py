@@ -4,21 +4,15 @@ The paper (Section 4) fits the tension by matching the lowest bending frequency;
 same forward model (:mod:`estimator.model.bolt`, evaluated through its tabulated surrogate) is
 inverted in a Bayesian way, with every source of uncertainty in the likelihood:
 
-- measurement: ``frequency_std_hz`` and ``damping_ratio_std`` from the identification;
-- model discrepancy and calibration-parameter uncertainty: ``bolt.model_uncertainty(N, mode)``
-  gives the relative frequency std and the std of ln zeta (the calibration posterior, when it
-  exists, is already propagated there);
+- likelihood: :class:`estimator.inference.likelihood.TensionLikelihood`, the one shared with
+  the tracker: observables ``(ln f_1, ..., ln f_m, ln zeta_1)``, full covariance
+  (identification + between-bolt population + calibration uncertainty; the config's
+  discrepancy on mode 1 when the config has no population), multivariate Student-t with a
+  leave-one-out outlier mixture. Higher modes join only where the calibration covers them;
 - prior: uniform over the config's tension range, or one the user gives, truncated to it.
 
-Likelihood per measured mode m (independent modes)::
-
-    f_meas ~ Normal(f_m(N), frequency_std_hz**2 + (sigma_f_rel(N) * f_m(N))**2)
-    ln zeta_meas ~ Normal(ln zeta_m(N), (damping_ratio_std / damping_ratio)**2
-                                        + sigma_lnzeta(N)**2)
-
-Both variances depend on N, so their log-determinant terms are kept. Higher modes enter the
-joint likelihood when they are identified and the config's model covers them (this goes
-beyond the paper, which uses the lowest mode only).
+Every posterior carries a model check (``model_check``: standardized residuals, a
+posterior-predictive p-value, ``ok``/``inconsistent``).
 
 Two methods share this posterior:
 
@@ -45,8 +39,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from estimator.constants import N_PER_KN
 from estimator.exceptions import InversionError
-from estimator.validation import as_float, as_nonnegative, as_positive, as_positive_int
+from estimator.inference.likelihood import ModalMeasurement, TensionLikelihood
+from estimator.validation import as_float, as_positive, as_positive_int
 
 __all__ = [
     "ModalMeasurement",
@@ -68,10 +64,11 @@ FLAG_CODES = {
     "not_converged": "the MCMC chain did not reach 50 autocorrelation times",
     "acceptance": "the MCMC acceptance fraction is outside 0.2-0.5",
     "mode_ignored": "a measured mode is not covered by the model and was ignored",
+    "mode_not_calibrated": "an identified higher mode is not covered by the calibration: left out",
+    "forced_mode": "a higher mode the calibration does not cover was forced in, wide uncertainty",
     "damping_model_invalid": "the model's damping ratio is invalid where the posterior lies",
 }
 
-_KN = 1e-3  # newtons to kilonewtons
 _UNREACHABLE_SIGMA = 4.0  # measured f this many sigma outside [min f, max f] is unreachable
 _EDGE_BAND = 0.005  # fraction of the range width counted as "at the edge"
 _EDGE_MASS = 0.05  # posterior mass inside the edge band that raises the edge flag
@@ -80,51 +77,6 @@ _MODE_MASS = 0.05  # minimum mass of each mode for the multimodal flag
 _VALLEY_RATIO = 0.5  # valley / lower peak density below which two peaks are separated
 _ACCEPTANCE_RANGE = (0.2, 0.5)
 _N_UNCERTAINTY_NODES = 513  # nodes of the tabulated model_uncertainty (smooth in N)
-
-
-@dataclass(frozen=True, kw_only=True)
-class ModalMeasurement:
-    """One identified mode of a tap test.
-
-    Parameters
-    ----------
-    frequency_hz : float
-        Identified natural frequency, Hz.
-    frequency_std_hz : float
-        Standard deviation of the identified frequency, Hz (>= 0).
-    damping_ratio : float, optional
-        Identified modal damping ratio, dimensionless (> 0). ``None`` if not identified.
-    damping_ratio_std : float, optional
-        Standard deviation of the damping ratio, dimensionless (>= 0). ``None`` counts as 0
-        (only the model's ln-zeta discrepancy then enters the likelihood).
-    mode : int
-        Bending-mode number, 1 for the lowest mode.
-    """
-
-    frequency_hz: float
-    frequency_std_hz: float
-    damping_ratio: float | None = None
-    damping_ratio_std: float | None = None
-    mode: int = 1
-
-    def __post_init__(self):
-        object.__setattr__(self, "frequency_hz",
-                           as_positive(self.frequency_hz, "frequency_hz", error=InversionError))
-        object.__setattr__(self, "frequency_std_hz", as_nonnegative(
-            self.frequency_std_hz, "frequency_std_hz", error=InversionError))
-        if self.damping_ratio is not None:
-            object.__setattr__(self, "damping_ratio", as_positive(
-                self.damping_ratio, "damping_ratio", error=InversionError))
-        if self.damping_ratio_std is not None:
-            object.__setattr__(self, "damping_ratio_std", as_nonnegative(
-                self.damping_ratio_std, "damping_ratio_std", error=InversionError))
-        object.__setattr__(self, "mode", as_positive_int(self.mode, "mode", error=InversionError))
-
-    def to_dict(self) -> dict:
-        """Plain-JSON dict of the measurement (SI units)."""
-        return {"mode": self.mode, "frequency_hz": self.frequency_hz,
-                "frequency_std_hz": self.frequency_std_hz, "damping_ratio": self.damping_ratio,
-                "damping_ratio_std": self.damping_ratio_std}
 
 
 @dataclass(frozen=True)
@@ -160,6 +112,10 @@ class TensionPosterior:
         One clear message per flag, same order.
     tension_range_N : tuple of float
         The calibrated range the prior was truncated to, N.
+    model_check : dict or None
+        :meth:`estimator.inference.likelihood.ModelCheck.to_dict` of this signal.
+    observables : tuple of str
+        Observables in the likelihood (``frequency_<k>``, ``damping_ratio``).
     """
 
     median_N: float
@@ -178,17 +134,19 @@ class TensionPosterior:
     flags: tuple[str, ...] = ()
     warnings: tuple[str, ...] = ()
     tension_range_N: tuple[float, float] = (math.nan, math.nan)
+    model_check: dict | None = None
+    observables: tuple[str, ...] = ()
 
     def to_dict(self) -> dict:
         """User-facing JSON-ready dict; tensions in kN under ``"tension_kN"``."""
         return {
             "tension_kN": {
-                "median": self.median_N * _KN,
-                "mean": self.mean_N * _KN,
-                "std": self.std_N * _KN,
-                "ci90": [self.ci90_N[0] * _KN, self.ci90_N[1] * _KN],
-                "ci68": [self.ci68_N[0] * _KN, self.ci68_N[1] * _KN],
-                "map": self.map_N * _KN,
+                "median": self.median_N / N_PER_KN,
+                "mean": self.mean_N / N_PER_KN,
+                "std": self.std_N / N_PER_KN,
+                "ci90": [self.ci90_N[0] / N_PER_KN, self.ci90_N[1] / N_PER_KN],
+                "ci68": [self.ci68_N[0] / N_PER_KN, self.ci68_N[1] / N_PER_KN],
+                "map": self.map_N / N_PER_KN,
             },
             "method": self.method,
             "converged": bool(self.converged),
@@ -199,6 +157,8 @@ class TensionPosterior:
             "n_samples": int(self.samples_N.size),
             "flags": list(self.flags),
             "warnings": list(self.warnings),
+            "observables": list(self.observables),
+            "model_check": self.model_check,
         }
 
     def to_pandas(self):
@@ -206,14 +166,14 @@ class TensionPosterior:
         import pandas as pd
 
         return pd.Series({
-            "tension_kN_median": self.median_N * _KN,
-            "tension_kN_mean": self.mean_N * _KN,
-            "tension_kN_std": self.std_N * _KN,
-            "tension_kN_ci68_low": self.ci68_N[0] * _KN,
-            "tension_kN_ci68_high": self.ci68_N[1] * _KN,
-            "tension_kN_ci90_low": self.ci90_N[0] * _KN,
-            "tension_kN_ci90_high": self.ci90_N[1] * _KN,
-            "tension_kN_map": self.map_N * _KN,
+            "tension_kN_median": self.median_N / N_PER_KN,
+            "tension_kN_mean": self.mean_N / N_PER_KN,
+            "tension_kN_std": self.std_N / N_PER_KN,
+            "tension_kN_ci68_low": self.ci68_N[0] / N_PER_KN,
+            "tension_kN_ci68_high": self.ci68_N[1] / N_PER_KN,
+            "tension_kN_ci90_low": self.ci90_N[0] / N_PER_KN,
+            "tension_kN_ci90_high": self.ci90_N[1] / N_PER_KN,
+            "tension_kN_map": self.map_N / N_PER_KN,
             "method": self.method,
             "converged": bool(self.converged),
             "tau": self.tau,
@@ -221,6 +181,7 @@ class TensionPosterior:
             "chain_length": self.chain_length,
             "flags": ";".join(self.flags),
             "warnings": " | ".join(self.warnings),
+            "model_check": None if self.model_check is None else self.model_check["status"],
         })
 
 
@@ -232,40 +193,6 @@ def _as_n_grid(n_grid) -> int:
     if n_grid < 101:
         raise InversionError(f"n_grid must be >= 101, got {n_grid}")
     return n_grid
-
-
-def _as_measurements(measurements, name: str = "measurements", allow_empty: bool = False
-                     ) -> tuple[ModalMeasurement, ...]:
-    """Validate one ModalMeasurement or a sequence of them (distinct mode numbers)."""
-    if isinstance(measurements, ModalMeasurement):
-        measurements = (measurements,)
-    try:
-        items = tuple(measurements)
-    except TypeError:
-        raise InversionError(
-            f"{name} must be a ModalMeasurement or a sequence of them, got "
-            f"{type(measurements).__name__}") from None
-    if not items and not allow_empty:
-        raise InversionError(f"{name} must hold at least one ModalMeasurement")
-    for item in items:
-        if not isinstance(item, ModalMeasurement):
-            raise InversionError(
-                f"{name} must hold ModalMeasurement objects, got {type(item).__name__}")
-    modes = [m.mode for m in items]
-    if len(set(modes)) != len(modes):
-        raise InversionError(f"{name} has a repeated mode number: {modes}")
-    return items
-
-
-def _surrogate_of(bolt):
-    try:
-        surrogate = bolt.surrogate()
-        low, high = (float(v) for v in bolt.tension_range_N)
-    except AttributeError:
-        raise InversionError(
-            "bolt must be a BoltModel (with .surrogate() and .tension_range_N), got "
-            f"{type(bolt).__name__}") from None
-    return surrogate, (low, high)
 
 
 def _as_prior(prior, tension_range_N) -> Callable[[np.ndarray], np.ndarray] | None:
@@ -302,90 +229,32 @@ def _as_prior(prior, tension_range_N) -> Callable[[np.ndarray], np.ndarray] | No
 
 
 class _Problem:
-    """The vectorised log posterior of N for one set of measurements."""
+    """The vectorised log posterior of N for one set of measurements (likelihood x prior)."""
 
-    def __init__(self, bolt, measurements, prior, use_damping):
-        self.measurements_all = _as_measurements(measurements)
-        self.surrogate, self.tension_range_N = _surrogate_of(bolt)
-        low, high = self.tension_range_N
-        if not high > low:
-            raise InversionError(f"bolt.tension_range_N must be increasing, got {(low, high)}")
+    def __init__(self, bolt, measurements, prior, use_damping, force_higher_modes=False):
+        self.likelihood = TensionLikelihood(bolt, measurements, use_damping=use_damping,
+                                            force_higher_modes=force_higher_modes)
+        self.tension_range_N = self.likelihood.tension_range_N
+        self.measurements = self.likelihood.measurements
         self.log_prior_fn = _as_prior(prior, self.tension_range_N)
-        self.use_damping = bool(use_damping)
-        self.flags: list[tuple[str, str]] = []
-
-        probe_f, _ = self.surrogate.evaluate(np.array([low, high]))
-        n_model_modes = int(np.shape(probe_f)[0])
-        used = []
-        for meas in self.measurements_all:
-            if meas.mode > n_model_modes:
-                self._flag("mode_ignored",
-                           f"mode {meas.mode} (f = {meas.frequency_hz:.2f} Hz) is not covered by "
-                           f"the bolt model ({n_model_modes} modes) and was ignored")
-            else:
-                used.append(meas)
-        if not used:
-            raise InversionError(
-                f"measurements: no mode is covered by the bolt model ({n_model_modes} modes)")
-        self.measurements = tuple(used)
-        self.rows = np.array([m.mode - 1 for m in used])
-        self.f_meas = np.array([m.frequency_hz for m in used])
-        self.var_f_meas = np.array([m.frequency_std_hz for m in used]) ** 2
-        self.damped = np.array([self.use_damping and m.damping_ratio is not None for m in used])
-        self.lnz_meas = np.array([math.log(m.damping_ratio) if d else 0.0
-                                  for m, d in zip(used, self.damped, strict=True)])
-        self.var_lnz_meas = np.array([
-            ((m.damping_ratio_std or 0.0) / m.damping_ratio) ** 2 if d else 0.0
-            for m, d in zip(used, self.damped, strict=True)])
-
-        # model_uncertainty is smooth in N: tabulate once, interpolate per call (speed).
-        self.nodes_N = np.linspace(low, high, _N_UNCERTAINTY_NODES)
-        rel, lnstd = [], []
-        for meas in used:
-            r, s = bolt.model_uncertainty(self.nodes_N, mode=meas.mode)
-            rel.append(np.broadcast_to(np.asarray(r, dtype=float), self.nodes_N.shape))
-            lnstd.append(np.broadcast_to(np.asarray(s, dtype=float), self.nodes_N.shape))
-        self.rel_table = np.array(rel)
-        self.lnstd_table = np.array(lnstd)
+        self.flags: list[tuple[str, str]] = list(self.likelihood.flags)
 
     def _flag(self, code, message):
+        """Record a flag (code, message)."""
         self.flags.append((code, message))
-
-    def model_sigmas(self, tension_N):
-        """(relative f std, ln-zeta std) per used mode, shape (n_used, n)."""
-        rel = np.array([np.interp(tension_N, self.nodes_N, t) for t in self.rel_table])
-        lnstd = np.array([np.interp(tension_N, self.nodes_N, t) for t in self.lnstd_table])
-        return rel, lnstd
 
     def log_likelihood(self, tension_N):
         """Log likelihood at tensions inside the range, shape (n,)."""
-        f_model, z_model = self.surrogate.evaluate(tension_N)
-        f_model = np.asarray(f_model)[self.rows]
-        rel, lnstd = self.model_sigmas(tension_N)
-        var_f = self.var_f_meas[:, None] + (rel * f_model) ** 2
-        out = -0.5 * np.sum((self.f_meas[:, None] - f_model) ** 2 / var_f + np.log(var_f), axis=0)
-        if np.any(self.damped):
-            d = self.damped
-            z_used = np.asarray(z_model, dtype=float)[self.rows][d]
-            valid = np.isfinite(z_used) & (z_used > 0)
-            with np.errstate(invalid="ignore", divide="ignore"):
-                lnz_model = np.log(np.where(valid, z_used, 1.0))
-            var_lnz = self.var_lnz_meas[d, None] + lnstd[d] ** 2
-            term = (self.lnz_meas[d, None] - lnz_model) ** 2 / var_lnz + np.log(var_lnz)
-            # Where the model gives no valid damping ratio, the damping term is left out
-            # (frequency-only likelihood there); _check_damping_model flags it.
-            out -= 0.5 * np.sum(np.where(valid, term, 0.0), axis=0)
-        return out
+        return self.likelihood.log_likelihood(tension_N)
 
     def damping_invalid(self, tension_N):
-        """True where a used mode's model damping ratio is not a positive finite number."""
-        if not np.any(self.damped):
+        """True where the model's mode-1 damping ratio is not a positive finite number."""
+        if not self.likelihood.has_damping:
             return np.zeros(np.shape(tension_N), dtype=bool)
-        _, z_model = self.surrogate.evaluate(tension_N)
-        z_used = np.asarray(z_model, dtype=float)[self.rows][self.damped]
-        return np.any(~(np.isfinite(z_used) & (z_used > 0)), axis=0)
+        return ~np.isfinite(self.likelihood.mean(tension_N)[-1])
 
     def log_prior(self, tension_N):
+        """Log prior (0 for uniform) at tensions inside the range."""
         if self.log_prior_fn is None:
             return np.zeros_like(tension_N)
         return self.log_prior_fn(tension_N)
@@ -505,42 +374,33 @@ def _prior_std(problem: _Problem) -> float:
 def _check_reach(problem: _Problem):
     """Flag measured frequencies outside (or far outside) the model's reach over the range."""
     low, high = problem.tension_range_N
-    n = np.linspace(low, high, 2001)
-    f_model, _ = problem.surrogate.evaluate(n)
-    f_model = np.asarray(f_model)[problem.rows]
-    rel, _ = problem.model_sigmas(n)
-    for k, meas in enumerate(problem.measurements):
-        i_lo, i_hi = int(np.argmin(f_model[k])), int(np.argmax(f_model[k]))
-        f_lo, f_hi = f_model[k, i_lo], f_model[k, i_hi]
-        f = meas.frequency_hz
-        if f_lo <= f <= f_hi:
+    for item in problem.likelihood.reach():
+        if item["kind"] != "f":
             continue
-        edge = i_lo if f < f_lo else i_hi
-        f_edge = f_model[k, edge]
-        sigma = math.sqrt(meas.frequency_std_hz ** 2 + (rel[k, edge] * f_edge) ** 2)
-        n_sigma = abs(f - f_edge) / sigma if sigma > 0 else math.inf
-        side = "below" if f < f_lo else "above"
-        span = f"[{f_lo:.2f}, {f_hi:.2f}] Hz over {low * _KN:.1f}-{high * _KN:.1f} kN"
+        f, side, n_sigma = item["value"], item["side"], item["n_sigma"]
+        span = (f"[{item['low']:.2f}, {item['high']:.2f}] Hz over {low / N_PER_KN:.1f}-"
+                f"{high / N_PER_KN:.1f} kN")
         if n_sigma > _UNREACHABLE_SIGMA:
             problem._flag("unreachable",
-                          f"mode {meas.mode}: measured f = {f:.2f} Hz is {n_sigma:.1f} sigma "
+                          f"mode {item['mode']}: measured f = {f:.2f} Hz is {n_sigma:.1f} sigma "
                           f"{side} what the model can reach {span}; the tension estimate is "
                           "bounded by the range, not by the data (wrong bolt type or wrong mode?)")
         else:
             problem._flag("outside_range",
-                          f"mode {meas.mode}: measured f = {f:.2f} Hz is {side} the model's "
+                          f"mode {item['mode']}: measured f = {f:.2f} Hz is {side} the model's "
                           f"frequencies {span} ({n_sigma:.1f} sigma)")
 
 
-def _posterior_flags(problem: _Problem, grid: _Grid, median, std):
+def _posterior_flags(problem: _Problem, grid: _Grid, std):
+    """Flags from the grid posterior: invalid damping, edge, multimodal, flat."""
     low, high = problem.tension_range_N
     bad = problem.damping_invalid(grid.tension_N)
     if np.any(bad & (grid.density > 1e-6 * grid.density.max())):
         where = grid.tension_N[bad]
         problem._flag("damping_model_invalid",
                       "the model's damping ratio is not positive between "
-                      f"{where.min() * _KN:.2f} and {where.max() * _KN:.2f} kN, inside the "
-                      "posterior's support: the damping was left out of the likelihood there")
+                      f"{where.min() / N_PER_KN:.2f} and {where.max() / N_PER_KN:.2f} kN, "
+                      "inside the posterior's support: the damping carries no information there")
     band = _EDGE_BAND * (high - low)
     mass_low = float(np.interp(low + band, grid.tension_N, grid.cdf, left=0.0, right=1.0))
     mass_high = 1.0 - float(np.interp(high - band, grid.tension_N, grid.cdf, left=0.0, right=1.0))
@@ -548,13 +408,13 @@ def _posterior_flags(problem: _Problem, grid: _Grid, median, std):
         if mass > _EDGE_MASS:
             problem._flag("edge",
                           f"{100 * mass:.0f} % of the posterior lies within "
-                          f"{band * _KN:.2f} kN of the {name} edge of the calibrated range "
-                          f"({edge * _KN:.1f} kN): the tension may be outside the range; "
+                          f"{band / N_PER_KN:.2f} kN of the {name} edge of the calibrated range "
+                          f"({edge / N_PER_KN:.1f} kN): the tension may be outside the range; "
                           "the estimate is bounded by the prior, not by the data")
     modes = _modes_of(grid)
     significant = [(loc, m) for loc, m in modes if m >= _MODE_MASS]
     if len(significant) >= 2:
-        desc = ", ".join(f"{loc * _KN:.2f} kN ({100 * m:.0f} %)" for loc, m in significant)
+        desc = ", ".join(f"{loc / N_PER_KN:.2f} kN ({100 * m:.0f} %)" for loc, m in significant)
         problem._flag("multimodal",
                       f"the posterior is multimodal with modes at {desc}: the measurement is "
                       "explained by distinct tensions; median and intervals span the modes")
@@ -562,12 +422,17 @@ def _posterior_flags(problem: _Problem, grid: _Grid, median, std):
     # A separated bimodal posterior is wide too, but it is reported as multimodal, not flat.
     if std > _FLAT_RATIO * prior_std and len(significant) < 2:
         problem._flag("flat",
-                      f"the posterior is nearly flat (std {std * _KN:.2f} kN vs prior std "
-                      f"{prior_std * _KN:.2f} kN): the measurement hardly constrains the tension")
+                      f"the posterior is nearly flat (std {std / N_PER_KN:.2f} kN vs prior std "
+                      f"{prior_std / N_PER_KN:.2f} kN): the measurement hardly constrains the "
+                      "tension")
 
 
 def _summary(problem, grid, samples, method, median, mean, std, ci68, ci90, map_N, **extra):
-    _posterior_flags(problem, grid, median, std)
+    """Flags, model check and the TensionPosterior."""
+    _posterior_flags(problem, grid, std)
+    check = problem.likelihood.model_check(float(median), samples)
+    if check.status != "ok":
+        logger.warning("%s", check.message)
     for code, message in problem.flags:
         logger.warning("inversion flag %s: %s", code, message)
     return TensionPosterior(
@@ -575,13 +440,15 @@ def _summary(problem, grid, samples, method, median, mean, std, ci68, ci90, map_
         ci68_N=(float(ci68[0]), float(ci68[1])), ci90_N=(float(ci90[0]), float(ci90[1])),
         map_N=float(map_N), samples_N=np.asarray(samples, dtype=float), method=method,
         flags=tuple(c for c, _ in problem.flags), warnings=tuple(m for _, m in problem.flags),
-        tension_range_N=problem.tension_range_N, **extra)
+        tension_range_N=problem.tension_range_N, model_check=check.to_dict(),
+        observables=problem.likelihood.names, **extra)
 
 
 # --------------------------------------------------------------------------- public API
 
 
-def log_posterior_function(bolt, measurements, *, prior=None, use_damping=True):
+def log_posterior_function(bolt, measurements, *, prior=None, use_damping=True,
+                           force_higher_modes=False):
     """Return the vectorised unnormalised log posterior of the tension.
 
     Parameters
@@ -596,17 +463,20 @@ def log_posterior_function(bolt, measurements, *, prior=None, use_damping=True):
         the range.
     use_damping : bool
         Include the damping ratio in the likelihood.
+    force_higher_modes : bool
+        Let identified higher modes that the calibration does not cover join the likelihood,
+        with a wide, flagged uncertainty (``forced_mode``); by default they are left out.
 
     Returns
     -------
     callable
         ``log_post(tension_N) -> ndarray`` (tension in N; -inf outside the range).
     """
-    return _Problem(bolt, measurements, prior, use_damping).log_posterior
+    return _Problem(bolt, measurements, prior, use_damping, force_higher_modes).log_posterior
 
 
 def grid_posterior(bolt, measurements, *, prior=None, use_damping=True, n_grid=2001,
-                   n_samples=2000) -> TensionPosterior:
+                   n_samples=2000, force_higher_modes=False) -> TensionPosterior:
     """Deterministic grid posterior of the tension (the cross-check of the sampler).
 
     The posterior is evaluated on ``2 * n_grid + 1`` points over the range, then on
@@ -626,6 +496,9 @@ def grid_posterior(bolt, measurements, *, prior=None, use_damping=True, n_grid=2
         Points of the refined grid (>= 101).
     n_samples : int
         Number of stratified quantile samples returned in ``samples_N``.
+    force_higher_modes : bool
+        Let identified higher modes that the calibration does not cover join the likelihood,
+        with a wide, flagged uncertainty (``forced_mode``); by default they are left out.
 
     Returns
     -------
@@ -634,7 +507,7 @@ def grid_posterior(bolt, measurements, *, prior=None, use_damping=True, n_grid=2
     """
     n_grid = _as_n_grid(n_grid)
     n_samples = as_positive_int(n_samples, "n_samples", error=InversionError)
-    problem = _Problem(bolt, measurements, prior, use_damping)
+    problem = _Problem(bolt, measurements, prior, use_damping, force_higher_modes)
     _check_reach(problem)
     grid = _grid(problem, n_grid)
     samples = grid.quantile((np.arange(n_samples) + 0.5) / n_samples)
@@ -645,7 +518,8 @@ def grid_posterior(bolt, measurements, *, prior=None, use_damping=True, n_grid=2
 
 def estimate_tension(bolt, measurements, *, rng=None, prior=None, method="emcee",
                      use_damping=True, n_walkers=32, moves=None, chunk_steps=50,
-                     max_steps=5000, n_grid=2001, tau_factor=50.0) -> TensionPosterior:
+                     max_steps=5000, n_grid=2001, tau_factor=50.0,
+                     force_higher_modes=False) -> TensionPosterior:
     """Posterior of the bolt tension from identified modes.
 
     Parameters
@@ -676,6 +550,9 @@ def estimate_tension(bolt, measurements, *, rng=None, prior=None, method="emcee"
         Points of the grid used to find the MAP start and the flags.
     tau_factor : float
         Required kept chain length in autocorrelation times (50 per emcee's guide).
+    force_higher_modes : bool
+        Let identified higher modes that the calibration does not cover join the likelihood,
+        with a wide, flagged uncertainty (``forced_mode``); by default they are left out.
 
     Returns
     -------
@@ -685,7 +562,7 @@ def estimate_tension(bolt, measurements, *, rng=None, prior=None, method="emcee"
         raise InversionError(f"method must be 'emcee' or 'grid', got {method!r}")
     if method == "grid":
         return grid_posterior(bolt, measurements, prior=prior, use_damping=use_damping,
-                              n_grid=n_grid)
+                              n_grid=n_grid, force_higher_modes=force_higher_modes)
     if not isinstance(rng, np.random.Generator):
         raise InversionError(
             f"rng must be a numpy.random.Generator for method='emcee', got {type(rng).__name__}")
@@ -699,7 +576,7 @@ def estimate_tension(bolt, measurements, *, rng=None, prior=None, method="emcee"
 
     import emcee
 
-    problem = _Problem(bolt, measurements, prior, use_damping)
+    problem = _Problem(bolt, measurements, prior, use_damping, force_higher_modes)
     _check_reach(problem)
     grid = _grid(problem, n_grid)
     low, high = problem.tension_range_N

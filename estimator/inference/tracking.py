@@ -73,12 +73,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from estimator.exceptions import InversionError
-from estimator.inference.inversion import (
-    ModalMeasurement,
-    _as_measurements,
-    _surrogate_of,
-    grid_posterior,
-)
+from estimator.inference.inversion import grid_posterior
+from estimator.inference.likelihood import ModalMeasurement, as_measurements, surrogate_of
 from estimator.validation import (
     as_finite_array,
     as_float,
@@ -288,7 +284,7 @@ def _as_step(item, k) -> tuple[ModalMeasurement, ...] | None:
     """One step: None or an empty sequence (predict only), else validated measurements."""
     if item is None:
         return None
-    items = _as_measurements(item, name=f"steps[{k}]", allow_empty=True)
+    items = as_measurements(item, name=f"steps[{k}]", allow_empty=True)
     return items or None
 
 
@@ -362,7 +358,7 @@ def track_tension(bolt, steps: Sequence, *, increment_scale_N=None, monotone=Tru
     """
     from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
-    surrogate, tension_range_N = _surrogate_of(bolt)
+    surrogate, tension_range_N = surrogate_of(bolt)
     low, high = tension_range_N
     if state not in STATES:
         raise InversionError(f"state must be one of {STATES}, got {state!r}")

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from estimator.constants import N_PER_KN
 from estimator.exceptions import ModelError
 from estimator.model.beam import BeamModes, solve_modes, solve_modes_many
 from estimator.model.config import BoltConfig, load_config
@@ -77,19 +78,19 @@ def section_properties(length_m: float, diameter_m: float, youngs_modulus_pa: fl
     return SectionProperties(ei, rho_a, length_m, omega0)
 
 
-def nondimensional_tension(tension_n, length_m: float, bending_stiffness_nm2: float):
+def nondimensional_tension(tension_N, length_m: float, bending_stiffness_nm2: float):
     """p = N l^2 / EI (Eq. 6).
 
     Parameters
     ----------
-    tension_n : float or array_like
+    tension_N : float or array_like
         Axial tension N (N).
     length_m : float
         Effective length l (m).
     bending_stiffness_nm2 : float
         EI (N m^2).
     """
-    return np.asarray(tension_n, dtype=float) * length_m**2 / bending_stiffness_nm2
+    return np.asarray(tension_N, dtype=float) * length_m**2 / bending_stiffness_nm2  # Eq. (6)
 
 
 def normal_stiffness(p, c1: float, c2: float, c3: float, c4: float):
@@ -161,7 +162,7 @@ class BoltModes:
 
         n_modes, n = self.frequency_hz.shape
         return pd.DataFrame({
-            "tension_kN": np.tile(self.tension_N / 1e3, n_modes),
+            "tension_kN": np.tile(self.tension_N / N_PER_KN, n_modes),
             "mode": np.repeat(np.arange(1, n_modes + 1), n),
             "frequency_hz": self.frequency_hz.ravel(),
             "damping_ratio": self.damping_ratio.ravel(),
@@ -174,10 +175,19 @@ class BoltModel:
     Use :func:`load_bolt` to make one. Direct methods solve the beam at every tension
     (about a millisecond each); :meth:`surrogate` gives a cached tabulation for
     inversion and tracking.
+
+    Parameters
+    ----------
+    config : BoltConfig
+        The validated bolt-type config.
+    population : Population, optional
+        The type as a population (interface 1); default: the config's ``population``
+        section. Lets synthetic worlds attach one without writing a config file.
     """
 
-    def __init__(self, config: BoltConfig):
+    def __init__(self, config: BoltConfig, population=None):
         self.config = config
+        self._population = population
         g, m = config.geometry, config.material
         self.section = section_properties(g.length_m, g.diameter_m, m.youngs_modulus_pa,
                                           m.density_kg_m3)
@@ -190,6 +200,13 @@ class BoltModel:
     @property
     def name(self) -> str:
         return self.config.name
+
+    @property
+    def population(self):
+        """The bolt type's :class:`~estimator.model.config.Population`, or None."""
+        if self._population is not None:
+            return self._population
+        return getattr(self.config, "population", None)
 
     @property
     def tension_range_N(self) -> tuple[float, float]:
