@@ -8,10 +8,18 @@ How the bolt's modes are chosen
 1. The lowest bending mode is the lowest identified mode inside the model's predicted
    band for mode 1 over the config's tension range (:meth:`BoltModel.frequency_band_hz`);
    peaks outside it (the structure, the axial mode) are rejected.
-2. The tension posterior from mode 1 predicts where modes 2..n must be. An identified mode
-   inside that prediction (90 % interval, widened by 5 sigma of the model discrepancy) that
-   rings clearly (zeta <= 0.01, SNR >= 20 dB) joins a joint likelihood, and the tension is
-   inverted again. This goes beyond the paper, which uses the lowest mode only.
+2. Higher modes are looked for only when the calibration covers them (the config's
+   ``population.modes``) or when they are forced (``force_higher_modes``, wide flagged
+   uncertainty, see :mod:`estimator.inference.likelihood`). The tension posterior from mode 1
+   predicts where modes 2..n must be. An identified mode inside that prediction (90 %
+   interval, widened by 5 sigma of the model and between-bolt spread) that rings clearly
+   (zeta <= 0.01, SNR >= 20 dB) joins the joint likelihood, and the tension is inverted
+   again. This goes beyond the paper, which uses the lowest mode only.
+3. Never less honest than mode 1 alone: when the joint posterior's 90 % interval does not
+   overlap mode 1's, the modes disagree; the result falls back to mode 1 with a warning.
+4. Every signal gets a model check (``model_check``: standardized residual of each
+   observable, posterior-predictive p-value, ``ok``/``inconsistent``); an identified mode
+   below 10 dB SNR gets a warning.
 """
 
 from __future__ import annotations
@@ -23,11 +31,12 @@ from pathlib import Path
 
 import numpy as np
 
+from estimator.constants import BAND_TOP_FRACTION_OF_FS, N_PER_KN
 from estimator.exceptions import BoltTensionError
 
 __all__ = ["SignalEstimate", "EstimateOptions", "estimate_signal", "estimate_file"]
 
-log = logging.getLogger(__name__)
+logger = logging.getLogger(__name__)
 
 _HIGHER_MODE_SIGMAS = 5.0  # widening of the predicted band of a higher mode, in sigma_f
 # A higher mode joins only when it rings long and clearly enough to be trusted: at zeta > 0.01
@@ -35,6 +44,7 @@ _HIGHER_MODE_SIGMAS = 5.0  # widening of the predicted band of a higher mode, in
 # was 1 % off, five times its reported std.
 _HIGHER_MODE_MAX_ZETA = 0.01
 _HIGHER_MODE_MIN_SNR_DB = 20.0
+_LOW_SNR_DB = 10.0  # an identified mode below this SNR gets a warning
 
 
 @dataclass(frozen=True)
@@ -50,7 +60,10 @@ class EstimateOptions:
     use_damping : bool
         Use the damping ratio in the likelihood as well as the frequency.
     use_higher_modes : bool
-        Add identified higher bending modes to a joint likelihood.
+        Add identified higher bending modes that the calibration covers to the joint
+        likelihood (``False``: ``--lowest-mode-only``).
+    force_higher_modes : bool
+        Also add higher modes the calibration does not cover, with wide flagged uncertainty.
     prior_kN : (float, float) or None
         Gaussian prior (mean, std) in kN, truncated to the config's range; None: uniform.
     channel, force_channel : int or str or None
@@ -65,6 +78,7 @@ class EstimateOptions:
     inversion: str = "emcee"
     use_damping: bool = True
     use_higher_modes: bool = True
+    force_higher_modes: bool = False
     prior_kN: tuple[float, float] | None = None
     channel: int | str | None = None
     force_channel: int | str | None = None
@@ -95,6 +109,9 @@ class SignalEstimate:
         Every warning, from reading, identification and inversion.
     step : int or None
         Position in a tightening sequence (set by the batch).
+    model_check : dict or None
+        ``{"status": "ok" | "inconsistent", "p_value", "residuals": {"frequency_1": r, ...,
+        "damping_ratio": r}, "message"}`` (None on error).
     """
 
     file: str
@@ -110,6 +127,7 @@ class SignalEstimate:
     step: int | None = None
     band_hz: tuple[float, float] | None = None
     tracked: dict | None = None
+    model_check: dict | None = None
 
     @property
     def ok(self) -> bool:
@@ -131,12 +149,14 @@ class SignalEstimate:
                                                [d.frequency_hz for d in m.doublet]))
             post = self.posterior.to_dict()
             out["tension_kN"] = post.pop("tension_kN")
+            post.pop("model_check", None)
             out["posterior"] = post
             out["modes_used"] = [
                 {"mode": x.mode, "frequency_hz": x.frequency_hz,
                  "frequency_std_hz": x.frequency_std_hz} for x in self.measurements]
         else:
             out["error"] = self.message
+        out["model_check"] = self.model_check
         if self.tracked is not None:
             out["tracked_tension_kN"] = self.tracked
         out["warnings"] = list(self.warnings)
@@ -147,7 +167,7 @@ def _prior(options: EstimateOptions):
     if options.prior_kN is None:
         return None
     mean, std = options.prior_kN
-    return (mean * 1e3, std * 1e3)
+    return (mean * N_PER_KN, std * N_PER_KN)
 
 
 def estimate_signal(recording, bolt, *, rng, options: EstimateOptions | None = None,
@@ -172,7 +192,7 @@ def estimate_signal(recording, bolt, *, rng, options: EstimateOptions | None = N
     BoltTensionError
         When no tension can be estimated (no mode in the band, bad signal...).
     """
-    from estimator.inference.inversion import ModalMeasurement, estimate_tension, grid_posterior
+    from estimator.inference.inversion import estimate_tension, grid_posterior
     from estimator.signal.modal import identify, select_bolt_mode
 
     options = options or EstimateOptions()
@@ -180,46 +200,91 @@ def estimate_signal(recording, bolt, *, rng, options: EstimateOptions | None = N
     warnings: list[str] = [f"recording: {flag}" for flag in recording.quality_flags]
     n_model = bolt.config.n_modes
     band1 = bolt.frequency_band_hz(1, margin=options.band_margin)
-    nyquist_band = 0.45 * recording.fs_hz
+    nyquist_band = BAND_TOP_FRACTION_OF_FS * recording.fs_hz
     if band1[0] >= nyquist_band:
         raise BoltTensionError(
             f"{name}: sampling rate {recording.fs_hz:g} Hz is too low for the bolt's first "
             f"bending band {band1[0]:.0f}-{band1[1]:.0f} Hz")
+    top_mode = _top_higher_mode(bolt, options, n_model)
     top = band1[1]
-    if options.use_higher_modes and n_model > 1:
-        top = bolt.frequency_band_hz(n_model, margin=options.band_margin)[1]
+    if top_mode > 1:
+        top = bolt.frequency_band_hz(top_mode, margin=options.band_margin)[1]
     f_range = (band1[0], min(top, nyquist_band))
     ident = identify(recording.samples, recording.fs_hz, f_range_hz=f_range,
                      method=options.method, force=recording.force, rng=rng)
     warnings.extend(ident.warnings)
     mode1 = select_bolt_mode(ident, band1)
-    meas = [ModalMeasurement(mode=1, frequency_hz=mode1.frequency_hz,
-                             frequency_std_hz=mode1.frequency_std_hz,
-                             damping_ratio=mode1.damping_ratio,
-                             damping_ratio_std=mode1.damping_ratio_std)]
+    meas = [_measurement(mode1, 1)]
     prior = _prior(options)
-    kwargs = dict(prior=prior, use_damping=options.use_damping)
-    if options.use_higher_modes and n_model > 1:
+    kwargs = dict(prior=prior, use_damping=options.use_damping,
+                  force_higher_modes=options.force_higher_modes)
+    first = None
+    if top_mode > 1:
         # Locate the tension from mode 1 on the (fast, deterministic) grid, then look for
         # the higher modes where that posterior says they must be.
         first = grid_posterior(bolt, meas, **kwargs)
-        meas.extend(_higher_modes(bolt, ident, mode1, first, n_model))
+        meas.extend(_higher_modes(bolt, ident, mode1, first, top_mode))
     posterior = estimate_tension(bolt, meas, rng=rng, method=options.inversion, **kwargs)
+    if first is not None and len(posterior.observables) > len(first.observables):
+        lo1, hi1 = first.ci90_N
+        lo, hi = posterior.ci90_N
+        if hi < lo1 or lo > hi1:
+            warnings.append(
+                f"modes disagree: the joint 90 % interval {lo / N_PER_KN:.2f}-"
+                f"{hi / N_PER_KN:.2f} kN misses mode 1's {lo1 / N_PER_KN:.2f}-"
+                f"{hi1 / N_PER_KN:.2f} kN; the result uses mode 1 only")
+            meas = meas[:1]
+            posterior = estimate_tension(bolt, meas, rng=rng, method=options.inversion,
+                                         **kwargs)
+    for m in meas:
+        if m.snr_db is not None and m.snr_db < _LOW_SNR_DB:
+            warnings.append(f"mode {m.mode} was identified at SNR {m.snr_db:.1f} dB "
+                            f"(< {_LOW_SNR_DB:g} dB): its frequency and damping may be biased")
     warnings.extend(posterior.warnings)
+    check = posterior.model_check
+    if check is not None and check["status"] != "ok":
+        warnings.append(check["message"])
     status = "warning" if warnings else "ok"
     return SignalEstimate(file=name, bolt=bolt.name, status=status,
                           message="; ".join(warnings), mode=mode1, identification=ident,
                           posterior=posterior, recording=recording, measurements=tuple(meas),
-                          warnings=warnings, band_hz=band1)
+                          warnings=warnings, band_hz=band1, model_check=check)
+
+
+def _measurement(mode, number):
+    """ModalMeasurement of an identified mode."""
+    from estimator.inference.likelihood import ModalMeasurement
+
+    return ModalMeasurement(mode=number, frequency_hz=mode.frequency_hz,
+                            frequency_std_hz=mode.frequency_std_hz,
+                            damping_ratio=mode.damping_ratio,
+                            damping_ratio_std=mode.damping_ratio_std,
+                            snr_db=getattr(mode, "snr_db", None))
+
+
+def _top_higher_mode(bolt, options, n_model) -> int:
+    """Highest mode worth looking for: calibrated ones, or all the model's when forced."""
+    if not options.use_higher_modes or n_model < 2:
+        return 1
+    if options.force_higher_modes:
+        return n_model
+    from estimator.inference.likelihood import population_of
+
+    pop = population_of(bolt)
+    if pop is None:
+        return 1
+    covered = [int(o[4:]) for o in pop.observables if str(o).startswith("ln_f")]
+    return min(max(covered, default=1), n_model)
 
 
 def _higher_modes(bolt, ident, mode1, posterior, n_model):
     """Identified modes 2..n that sit where the mode-1 posterior says they must be."""
-    from estimator.inference.inversion import ModalMeasurement
+    from estimator.inference.likelihood import population_of
 
     sur = bolt.surrogate()
     lo_n, hi_n = posterior.ci90_N
     grid = np.linspace(lo_n, hi_n, 33)
+    pop = population_of(bolt)
     used = {id(mode1)}
     out = []
     for m in range(2, min(n_model, sur.n_modes) + 1):
@@ -227,7 +292,13 @@ def _higher_modes(bolt, ident, mode1, posterior, n_model):
         if not np.all(np.isfinite(f)):
             continue
         rel, _ = bolt.model_uncertainty(grid, m)
-        widen = _HIGHER_MODE_SIGMAS * float(np.max(rel))
+        spread = float(np.max(rel))
+        name = f"ln_f{m}"
+        if pop is not None and name in pop.observables:
+            j = list(pop.observables).index(name)
+            between = np.asarray(pop.between_bolt_cov, dtype=float)[:, j, j]
+            spread = max(spread, float(np.sqrt(np.max(between))))
+        widen = _HIGHER_MODE_SIGMAS * spread
         lo, hi = float(f.min()) * (1 - widen), float(f.max()) * (1 + widen)
         cands = [x for x in ident if lo <= x.frequency_hz <= hi and id(x) not in used
                  and x.damping_ratio <= _HIGHER_MODE_MAX_ZETA
@@ -236,10 +307,7 @@ def _higher_modes(bolt, ident, mode1, posterior, n_model):
             continue  # none, or ambiguous: leave the mode out rather than guess
         x = cands[0]
         used.add(id(x))
-        out.append(ModalMeasurement(mode=m, frequency_hz=x.frequency_hz,
-                                    frequency_std_hz=x.frequency_std_hz,
-                                    damping_ratio=x.damping_ratio,
-                                    damping_ratio_std=x.damping_ratio_std))
+        out.append(_measurement(x, m))
     return out
 
 
@@ -272,5 +340,5 @@ def estimate_file(path: str | os.PathLike, bolt, *, rng, options: EstimateOption
         text = " ".join(str(exc).split()) or exc.__class__.__name__
         if not text.startswith(name) and os.fspath(path) not in text:
             text = f"{name}: {text}"
-        log.debug("failed on %s", name, exc_info=True)
+        logger.debug("failed on %s", name, exc_info=True)
         return SignalEstimate(file=name, bolt=bolt.name, status="error", message=text)
