@@ -18,8 +18,22 @@ Why the table is built the way it is
   zeta = (zeta f)/f would blow up.
 
 The table covers [0, 1.25 x the config's upper tension]; beyond it evaluation gives NaN
-(never a silent clamp). Tables are cached in memory per model and on disk, keyed by a hash
-of everything they depend on.
+(never a silent clamp).
+
+Caching
+-------
+Building a table costs 0.2-0.7 s (hundreds of direct solves), more than the rest of a
+one-file run, so tables are cached in memory per model and on disk (:func:`cache_dir`), in a
+file named by a hash of everything the table depends on: the config's geometry, material,
+boundary and damping sections, the tension range, the number of modes, the package version
+and the source code of the beam, bolt and surrogate modules. The key is stored inside the
+file as well. A cache file that cannot be read, holds another key or fails the sanity checks
+is rebuilt (with a debug log line); writes are atomic, so concurrent workers never read half
+a file.
+
+Evaluation is a Horner step on the spline's piecewise-cubic coefficients in numpy (one
+``searchsorted`` shared by all modes and both quantities): the inversion and the tracker call
+it hundreds of times per signal.
 """
 
 from __future__ import annotations
@@ -29,20 +43,24 @@ import io
 import json
 import logging
 import os
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from estimator.atomic import write_bytes_atomic
+from estimator.constants import N_PER_KN
+from estimator.exceptions import ModelError
 from estimator.validation import as_positive_int
 
-__all__ = ["BoltSurrogate", "build_surrogate", "cache_dir"]
+__all__ = ["BoltSurrogate", "build_surrogate", "cache_dir", "cache_key"]
 
-log = logging.getLogger(__name__)
+logger = logging.getLogger(__name__)
 
-_VERSION = 1  # bump when the tabulation changes, to invalidate disk caches
+_VERSION = 2  # bump when the tabulation changes, to invalidate disk caches
+# The table is a function of these modules' code: a change in any of them is a new cache key.
+_CODE_FILES = ("beam.py", "bolt.py", "surrogate.py")
 _TABLE_MARGIN = 1.25  # table extends to this multiple of the config's upper tension
 _U_MIN = 1e-4  # first node: N = 1e-8 N_table; below it the table holds the node's values
 _TOL_F = 2e-7
@@ -55,6 +73,11 @@ def cache_dir() -> Path | None:
 
     ``BOLT_TENSION_CACHE`` overrides it; ``BOLT_TENSION_CACHE=off`` disables it. The
     default is ``$XDG_CACHE_HOME/bolt-tension`` or ``~/.cache/bolt-tension``.
+
+    Returns
+    -------
+    Path or None
+        The folder (created on the first write), or None when the cache is off.
     """
     env = os.environ.get("BOLT_TENSION_CACHE")
     if env is not None:
@@ -92,27 +115,52 @@ class BoltSurrogate:
     zeta_f_nodes_hz: np.ndarray
 
     def __post_init__(self):
-        object.__setattr__(self, "_f", CubicSpline(self.u_nodes, self.frequency_nodes_hz))
-        object.__setattr__(self, "_z", CubicSpline(self.u_nodes, self.zeta_f_nodes_hz))
-        object.__setattr__(self, "_df", self._f.derivative())
+        from scipy.interpolate import CubicSpline  # only when a table is made or loaded
+
+        f = CubicSpline(self.u_nodes, self.frequency_nodes_hz)
+        z = CubicSpline(self.u_nodes, self.zeta_f_nodes_hz)
+        # Piecewise-cubic coefficients, shape (4, n_intervals, 2 * n_modes): f then zeta f.
+        object.__setattr__(self, "_coef", np.concatenate([f.c, z.c], axis=2))
 
     def _u(self, tension_N):
+        """u = sqrt(N / table_max_N) held at the first node, and the in-table mask."""
         t = np.asarray(tension_N, dtype=float)
         inside = (t >= 0) & (t <= self.table_max_N)
         u = np.sqrt(np.where(inside, t, 0.0) / self.table_max_N)
         return t, np.maximum(u, self.u_nodes[0]), inside
 
+    def _interval(self, u):
+        """Spline interval of each u and the offset in it."""
+        i = np.clip(np.searchsorted(self.u_nodes, u, side="right") - 1, 0,
+                    self.u_nodes.size - 2)
+        return i, u - self.u_nodes[i]
+
+    def _splines(self, u):
+        """f and zeta f (Hz) of every mode at ``u``: shape ``shape(u) + (n_modes,)`` each."""
+        i, dx = self._interval(u)
+        c = self._coef[:, i]
+        dx = dx[..., None]
+        out = ((c[0] * dx + c[1]) * dx + c[2]) * dx + c[3]
+        return out[..., :self.n_modes], out[..., self.n_modes:]
+
     def evaluate(self, tension_N):
-        """Frequencies (Hz) and damping ratios at ``tension_N`` (N).
+        """Frequencies and damping ratios of every mode at ``tension_N``.
+
+        Parameters
+        ----------
+        tension_N : float or array_like
+            Axial tension, N.
 
         Returns
         -------
-        (frequency_hz, damping_ratio) : tuple of ndarray, each of shape
-        ``(n_modes,) + shape(tension_N)``; NaN outside [0, table_max_N].
+        (frequency_hz, damping_ratio) : tuple of ndarray
+            Frequencies (Hz) and damping ratios (dimensionless), each of shape
+            ``(n_modes,) + shape(tension_N)``; NaN outside [0, table_max_N].
         """
         t, u, inside = self._u(tension_N)
-        f = np.moveaxis(self._f(u), -1, 0)
-        z = np.moveaxis(self._z(u), -1, 0)
+        f, z = self._splines(u)
+        f = np.moveaxis(f, -1, 0)
+        z = np.moveaxis(z, -1, 0)
         with np.errstate(divide="ignore", invalid="ignore"):
             zeta = z / f
         f = np.where(inside, f, np.nan)
@@ -120,33 +168,97 @@ class BoltSurrogate:
         return f, zeta
 
     def _check_mode(self, mode: int) -> int:
-        mode = as_positive_int(mode, "mode")
+        """``mode`` as an int in 1..n_modes, else ModelError."""
+        mode = as_positive_int(mode, "mode", error=ModelError)
         if mode > self.n_modes:
-            raise ValueError(f"mode must be in 1..{self.n_modes}, got {mode}")
+            raise ModelError(f"mode must be in 1..{self.n_modes}, got {mode}")
         return mode
 
     def frequency_hz(self, tension_N, mode: int = 1):
-        """Frequency (Hz) of ``mode`` at ``tension_N`` (N)."""
+        """Frequency of one mode.
+
+        Parameters
+        ----------
+        tension_N : float or array_like
+            Axial tension, N.
+        mode : int
+            Mode number, 1..n_modes.
+
+        Returns
+        -------
+        ndarray
+            Frequency, Hz (NaN outside the table).
+
+        Raises
+        ------
+        ModelError
+            For a mode outside 1..n_modes.
+        """
         return self.evaluate(tension_N)[0][self._check_mode(mode) - 1]
 
     def damping_ratio(self, tension_N, mode: int = 1):
-        """Damping ratio of ``mode`` at ``tension_N`` (N)."""
+        """Damping ratio of one mode.
+
+        Parameters
+        ----------
+        tension_N : float or array_like
+            Axial tension, N.
+        mode : int
+            Mode number, 1..n_modes.
+
+        Returns
+        -------
+        ndarray
+            Damping ratio, dimensionless (NaN outside the table).
+
+        Raises
+        ------
+        ModelError
+            For a mode outside 1..n_modes.
+        """
         return self.evaluate(tension_N)[1][self._check_mode(mode) - 1]
 
     def dfrequency_dtension(self, tension_N, mode: int = 1):
-        """df/dN (Hz/N) of ``mode`` at ``tension_N`` (N); steep near N = 0 for a rigid-like
-        mode (f ~ sqrt(N)), held at the first node's value below it."""
-        i = self._check_mode(mode) - 1
+        """Slope df/dN of one mode; steep near N = 0 for a rigid-like mode (f ~ sqrt(N)),
+        held at the first node's value below it.
+
+        Parameters
+        ----------
+        tension_N : float or array_like
+            Axial tension, N.
+        mode : int
+            Mode number, 1..n_modes.
+
+        Returns
+        -------
+        ndarray
+            df/dN, Hz/N (NaN outside the table).
+
+        Raises
+        ------
+        ModelError
+            For a mode outside 1..n_modes.
+        """
+        k = self._check_mode(mode) - 1
         t, u, inside = self._u(tension_N)
-        dfdu = np.moveaxis(self._df(u), -1, 0)[i]
+        i, dx = self._interval(u)
+        c = self._coef[:, i, k]
+        dfdu = (3 * c[0] * dx + 2 * c[1]) * dx + c[2]
         dudn = 0.5 / (u * self.table_max_N)  # u >= the first node, never 0
         return np.where(inside, dfdu * dudn, np.nan)
 
     def to_pandas(self):
-        """The nodes as a table (tension in kN)."""
+        """The nodes as a table.
+
+        Returns
+        -------
+        pandas.DataFrame
+            ``tension_kN`` and, per mode, ``frequency_hz_mode<k>`` (Hz) and
+            ``damping_ratio_mode<k>`` (dimensionless).
+        """
         import pandas as pd
 
-        cols = {"tension_kN": self.u_nodes**2 * self.table_max_N / 1e3}
+        cols = {"tension_kN": self.u_nodes**2 * self.table_max_N / N_PER_KN}
         for m in range(self.n_modes):
             cols[f"frequency_hz_mode{m + 1}"] = self.frequency_nodes_hz[:, m]
             cols[f"damping_ratio_mode{m + 1}"] = (self.zeta_f_nodes_hz[:, m]
@@ -154,24 +266,22 @@ class BoltSurrogate:
         return pd.DataFrame(cols)
 
 
-def _cache_key(bolt, n_modes: int, table_max_n: float) -> str:
-    cfg = bolt.config
-    payload = {
-        "v": _VERSION, "n_modes": n_modes, "table_max_N": table_max_n,
-        "geometry": vars(cfg.geometry), "material": vars(cfg.material),
-        "boundary": vars(cfg.boundary), "damping": vars(cfg.damping),
-    }
-    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:24]
+def _code_version() -> str:
+    """Package version and a hash of the modules the table depends on."""
+    import estimator
+
+    h = hashlib.sha256(estimator.__version__.encode())
+    here = Path(__file__).parent
+    for name in _CODE_FILES:
+        try:
+            h.update((here / name).read_bytes())
+        except OSError:  # a zipped install: fall back on the version alone
+            h.update(name.encode())
+    return h.hexdigest()[:16]
 
 
-def _direct(bolt, u, table_max_n, n_modes):
-    res = bolt.modes(u**2 * table_max_n, n_modes)
-    return res.frequency_hz.T, (res.damping_ratio * res.frequency_hz).T
-
-
-def build_surrogate(bolt, n_modes: int | None = None, *, disk_cache: bool = True
-                    ) -> BoltSurrogate:
-    """Tabulate ``bolt`` (a :class:`~estimator.model.bolt.BoltModel`) for ``n_modes`` modes.
+def cache_key(bolt, n_modes: int | None = None) -> str:
+    """The disk-cache key of a bolt's table: a hash of what the table depends on.
 
     Parameters
     ----------
@@ -179,24 +289,115 @@ def build_surrogate(bolt, n_modes: int | None = None, *, disk_cache: bool = True
         The bolt model.
     n_modes : int, optional
         Number of modes (default: the config's).
+
+    Returns
+    -------
+    str
+        24 hex digits: the config's geometry, material, boundary and damping, the tension
+        range, the number of modes, the tabulation version and :func:`_code_version`.
+    """
+    cfg = bolt.config
+    n_modes = as_positive_int(cfg.n_modes if n_modes is None else n_modes, "n_modes",
+                              error=ModelError)
+    payload = {
+        "v": _VERSION, "code": _code_version(), "n_modes": n_modes,
+        "table_max_N": _TABLE_MARGIN * bolt.tension_range_N[1],
+        "tension_range_N": list(bolt.tension_range_N),
+        "geometry": vars(cfg.geometry), "material": vars(cfg.material),
+        "boundary": vars(cfg.boundary), "damping": vars(cfg.damping),
+    }
+    return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()
+                          ).hexdigest()[:24]
+
+
+def _read_cache(path: Path, key: str, n_modes: int):
+    """The cached nodes (u, f, zeta f), or None (with a debug line) if corrupt or stale."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            stored = str(data["key"])
+            u, f, z = (np.array(data[k], dtype=float) for k in ("u", "f", "z"))
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        logger.debug("surrogate cache %s is unreadable (%s): rebuilding", path, exc)
+        return None
+    problem = None
+    if stored != key:
+        problem = "it was made for another config or code version"
+    elif u.ndim != 1 or u.size < 4 or f.shape != (u.size, n_modes) or z.shape != f.shape:
+        problem = "its arrays have the wrong shape"
+    elif not (np.all(np.isfinite(u)) and np.all(np.isfinite(f)) and np.all(np.isfinite(z))
+              and np.all(np.diff(u) > 0)):
+        problem = "its nodes are not finite and increasing"
+    if problem is not None:
+        logger.debug("surrogate cache %s is stale or corrupt (%s): rebuilding", path, problem)
+        return None
+    return u, f, z
+
+
+def _write_cache(path: Path, key: str, u, f, z) -> None:
+    """Write the nodes atomically; a read-only cache folder is not an error."""
+    try:
+        buf = io.BytesIO()
+        np.savez(buf, key=np.array(key), u=u, f=f, z=z)
+        write_bytes_atomic(path, buf.getvalue())
+    except OSError as exc:
+        logger.debug("surrogate cache not written: %s", exc)
+
+
+def _direct(bolt, u, table_max_n, n_modes):
+    """Direct solve at nodes ``u``: f and zeta f (Hz), shape (len(u), n_modes)."""
+    res = bolt.modes(u**2 * table_max_n, n_modes)
+    return res.frequency_hz.T, (res.damping_ratio * res.frequency_hz).T
+
+
+def build_surrogate(bolt, n_modes: int | None = None, *, disk_cache: bool = True
+                    ) -> BoltSurrogate:
+    """Tabulate ``bolt`` for ``n_modes`` modes, or load the table from the disk cache.
+
+    Parameters
+    ----------
+    bolt : BoltModel
+        The bolt model (:class:`~estimator.model.bolt.BoltModel`).
+    n_modes : int, optional
+        Number of modes (default: the config's).
     disk_cache : bool
         Read and write the on-disk cache (see :func:`cache_dir`).
+
+    Returns
+    -------
+    BoltSurrogate
+        The table over [0, 1.25 x the config's upper tension] (N).
+
+    Raises
+    ------
+    ModelError
+        For an invalid ``n_modes``.
     """
-    n_modes = as_positive_int(bolt.config.n_modes if n_modes is None else n_modes, "n_modes")
+    n_modes = as_positive_int(bolt.config.n_modes if n_modes is None else n_modes, "n_modes",
+                              error=ModelError)
     lo_n, hi_n = bolt.tension_range_N
     table_max_n = _TABLE_MARGIN * hi_n
-    key = _cache_key(bolt, n_modes, table_max_n)
     folder = cache_dir() if disk_cache else None
-    path = folder / f"{bolt.name}-{key}.npz" if folder is not None else None
-    if path is not None and path.is_file():
-        try:
-            with np.load(path) as data:
-                return BoltSurrogate(bolt.name, n_modes, (lo_n, hi_n), table_max_n,
-                                     data["u"], data["f"], data["z"])
-        except (OSError, KeyError, ValueError):
-            log.warning("ignoring unreadable surrogate cache %s", path)
+    key = path = None
+    if folder is not None:
+        key = cache_key(bolt, n_modes)
+        path = folder / f"{bolt.name}-{key}.npz"
+        if path.is_file():
+            cached = _read_cache(path, key, n_modes)
+            if cached is not None:
+                return BoltSurrogate(bolt.name, n_modes, (lo_n, hi_n), table_max_n, *cached)
 
-    log.info("building the %s surrogate (%d modes)", bolt.name, n_modes)
+    u, f, z = _tabulate(bolt, n_modes, table_max_n)
+    sur = BoltSurrogate(bolt.name, n_modes, (lo_n, hi_n), table_max_n, u, f, z)
+    if path is not None:
+        _write_cache(path, key, u, f, z)
+    return sur
+
+
+def _tabulate(bolt, n_modes: int, table_max_n: float):
+    """Adaptive nodes (u, f, zeta f) meeting the tolerances (see the module docstring)."""
+    from scipy.interpolate import CubicSpline
+
+    logger.info("building the %s surrogate (%d modes)", bolt.name, n_modes)
     # Denser start at low tension, where the rigid-like mode veers into bending.
     u = np.unique(np.concatenate([[_U_MIN], np.linspace(0.0, 0.3, 25)[1:],
                                   np.linspace(0.3, 1.0, 15)]))
@@ -237,15 +438,7 @@ def build_surrogate(bolt, n_modes: int | None = None, *, disk_cache: bool = True
         near = np.convolve(is_new.astype(float), np.ones(7), mode="same") > 0
         dirty = near[:-1] | near[1:]
     else:
-        log.warning("%s surrogate did not reach its tolerance in %d rounds", bolt.name,
-                    _MAX_ROUNDS)
-    log.info("%s surrogate: %d nodes", bolt.name, u.size)
-    sur = BoltSurrogate(bolt.name, n_modes, (lo_n, hi_n), table_max_n, u, f, z)
-    if path is not None:
-        try:
-            buf = io.BytesIO()
-            np.savez(buf, u=u, f=f, z=z)
-            write_bytes_atomic(path, buf.getvalue())
-        except OSError as exc:  # a read-only home is not an error
-            log.debug("surrogate cache not written: %s", exc)
-    return sur
+        logger.warning("%s surrogate did not reach its tolerance in %d rounds", bolt.name,
+                       _MAX_ROUNDS)
+    logger.info("%s surrogate: %d nodes", bolt.name, u.size)
+    return u, f, z
