@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from pngcheck import assert_png, colour_pixels
 
-from estimator.app.plots import plot_spectrum, plot_track
+from estimator.app.plots import SPECTRUM_FLOOR_DB, plot_spectrum, plot_track, spectrum_view
 from estimator.exceptions import ArgumentError
 
 FIGSIZE_IN, DPI = (7, 4), 110  # the writers' figure size and resolution
@@ -58,6 +58,46 @@ def fake_sequence(n=6, tracked=True, failed_step=None):
     return SimpleNamespace(estimates=estimates, track=track,
                            track_steps=steps if tracked else [],
                            sequence=SimpleNamespace(name="bolt-A"))
+
+
+class TestSpectrumView:
+    def test_peak_at_the_tone(self):
+        est = fake_estimate(f_hz=1200.0, fs_hz=48_000.0)
+        view = spectrum_view(est.recording.samples, 48_000.0, est.band_hz, [1200.0, 3720.0])
+        assert view.top_hz == pytest.approx(1.3 * 3720.0)
+        assert view.frequency_hz[-1] <= view.top_hz
+        peak = view.frequency_hz[np.argmax(view.level_db)]
+        # 0.5 s padded 4x to 2^17 points: bins of 0.37 Hz, reduced in groups of ~2.
+        assert abs(peak - 1200.0) < 1.0
+        assert view.level_db.max() == pytest.approx(0.0, abs=0.5)
+        assert view.level_db.min() >= SPECTRUM_FLOOR_DB
+
+    def test_reduction_keeps_the_peak(self):
+        est = fake_estimate(f_hz=1200.0)
+        full = spectrum_view(est.recording.samples, 48_000.0, est.band_hz, max_points=10**7)
+        small = spectrum_view(est.recording.samples, 48_000.0, est.band_hz, max_points=300)
+        assert 300 <= small.frequency_hz.size < 600
+        assert small.level_db.max() == full.level_db.max()  # the group maximum is kept
+
+    def test_top_is_capped_at_nyquist(self):
+        x = fake_estimate(f_hz=9_000.0, fs_hz=20_000.0).recording.samples
+        assert spectrum_view(x, 20_000.0, (8000.0, 9500.0)).top_hz == 10_000.0
+
+    def test_silent_record_is_flat_not_nan(self):
+        view = spectrum_view(np.zeros(1000), 1000.0, (10.0, 100.0))
+        assert np.all(np.isfinite(view.level_db))
+
+    @pytest.mark.parametrize("kwargs, match", [
+        (dict(samples=[]), "samples must not be empty"),
+        (dict(samples=[1.0, np.nan]), "samples must contain only finite"),
+        (dict(fs_hz=0.0), "fs_hz"),
+        (dict(band_hz=(100.0, 10.0)), "band_hz"),
+        (dict(padding=0), "padding"),
+    ])
+    def test_bad_arguments(self, kwargs, match):
+        args = dict(samples=np.ones(64), fs_hz=1000.0, band_hz=(10.0, 100.0)) | kwargs
+        with pytest.raises(ArgumentError, match=match):
+            spectrum_view(args.pop("samples"), args.pop("fs_hz"), args.pop("band_hz"), **args)
 
 
 class TestPlotSpectrum:

@@ -8,6 +8,7 @@ of 7 x 4 in at 110 dpi (about 770 x 440 px).
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -15,21 +16,97 @@ import numpy as np
 from estimator.constants import N_PER_KN
 from estimator.exceptions import ArgumentError
 from estimator.plotting import pyplot, save_png
+from estimator.validation import as_finite_array, as_positive, as_positive_int, as_range
 
-__all__ = ["plot_spectrum", "plot_track", "SPECTRUM_MAX_POINTS"]
+__all__ = ["SpectrumView", "spectrum_view", "plot_spectrum", "plot_track",
+           "SPECTRUM_MAX_POINTS", "SPECTRUM_FLOOR_DB"]
 
 #: The drawn spectrum is reduced to about this many points, keeping each group's maximum.
 SPECTRUM_MAX_POINTS = 3000
+#: Lowest level shown, dB re the maximum (below it is rounding noise of the FFT).
+SPECTRUM_FLOOR_DB = -120.0
 _FIGSIZE_IN = (7, 4)
 _DPI = 110
+_TOP_MARGIN = 1.3  # the view extends 30 % above the highest identified mode or band edge
+_PRE_TRIGGER_FRACTION = 50  # the first 1/50 of the record (>= 16 samples) sets its offset
+
+
+@dataclass(frozen=True)
+class SpectrumView:
+    """A recording's amplitude spectrum as drawn: ``frequency_hz`` (Hz), ``level_db`` (dB re
+    its maximum) and the top of the view ``top_hz`` (Hz)."""
+
+    frequency_hz: np.ndarray
+    level_db: np.ndarray
+    top_hz: float
+
+
+def spectrum_view(samples, fs_hz: float, band_hz, mode_frequencies_hz=(), *,
+                  max_points: int = SPECTRUM_MAX_POINTS, padding: int = 4,
+                  floor_db: float = SPECTRUM_FLOOR_DB) -> SpectrumView:
+    """The spectrum of a tap for display: the one computation behind every spectrum view.
+
+    The record's pre-trigger mean is removed, it is Hann-windowed and zero padded, and its
+    FFT magnitude is taken in dB re its maximum, from 0 Hz up to 1.3x the higher of the
+    band's top and the highest identified mode (at most the Nyquist frequency). It is then
+    reduced to about ``max_points`` points keeping each group's maximum: a lightly damped
+    mode is a few bins wide, and drawing 10^5 points lets a renderer shave it off.
+
+    Parameters
+    ----------
+    samples : array_like
+        The response record (any unit; the level is relative).
+    fs_hz : float
+        Sampling rate, Hz.
+    band_hz : (float, float)
+        The model's band for mode 1, Hz.
+    mode_frequencies_hz : sequence of float
+        Identified mode frequencies, Hz.
+    max_points : int
+        About this many points are kept.
+    padding : int
+        Zero-padding factor of the FFT (>= 1).
+    floor_db : float
+        Levels below this (dB re max) are raised to it.
+
+    Returns
+    -------
+    SpectrumView
+
+    Raises
+    ------
+    ArgumentError
+        If the samples are empty or not finite, or a number is out of range.
+    """
+    x = as_finite_array(samples, "samples").ravel()
+    if x.size == 0:
+        raise ArgumentError("samples must not be empty")
+    fs_hz = as_positive(fs_hz, "fs_hz")
+    max_points = as_positive_int(max_points, "max_points")
+    padding = as_positive_int(padding, "padding")
+    lo, hi = as_range(band_hz, "band_hz")
+    x = x - np.mean(x[: max(16, x.size // _PRE_TRIGGER_FRACTION)])
+    n = int(2 ** np.ceil(np.log2(padding * x.size)))
+    spec = np.abs(np.fft.rfft(x * np.hanning(x.size), n))
+    freq = np.fft.rfftfreq(n, 1.0 / fs_hz)
+    db = 20 * np.log10(spec / max(spec.max(), 1e-300) + 1e-12)  # an all-zero record: flat
+    top = max([hi, *(float(f) for f in mode_frequencies_hz)]) * _TOP_MARGIN
+    top = min(top, fs_hz / 2)
+    keep = freq <= top
+    freq, db = freq[keep], db[keep]
+    step = max(1, freq.size // max_points)
+    m = freq.size // step * step
+    freq = freq[:m].reshape(-1, step)[:, 0]
+    db = np.maximum(db[:m].reshape(-1, step).max(axis=1), floor_db)
+    return SpectrumView(freq, db, float(top))
 
 
 def plot_spectrum(estimate, path: str | os.PathLike) -> Path:
     """Amplitude spectrum of the recording with the bolt's band and the identified modes.
 
-    The spectrum is that of the Hann-windowed record (its pre-trigger mean removed), zero
-    padded 4x, in dB relative to its maximum, up to 1.3x the highest identified mode or the
-    band's top (at most the Nyquist frequency).
+    The spectrum is :func:`spectrum_view` of the recording: Hann-windowed, zero padded 4x, in
+    dB relative to its maximum, up to 1.3x the highest identified mode or the band's top (at
+    most the Nyquist frequency).
 
     Parameters
     ----------
@@ -54,25 +131,12 @@ def plot_spectrum(estimate, path: str | os.PathLike) -> Path:
     if not getattr(estimate, "ok", False) or estimate.recording is None:
         raise ArgumentError(f"{getattr(estimate, 'file', estimate)}: no spectrum to plot "
                             "(the estimate failed or holds no recording)")
-    plt = pyplot()
     rec = estimate.recording
-    x = np.asarray(rec.samples, dtype=float)
-    x = x - np.mean(x[: max(16, x.size // 50)])
-    n = int(2 ** np.ceil(np.log2(4 * x.size)))
-    spec = np.abs(np.fft.rfft(x * np.hanning(x.size), n))
-    freq = np.fft.rfftfreq(n, 1.0 / rec.fs_hz)
-    db = 20 * np.log10(spec / spec.max() + 1e-12)
     lo, hi = estimate.band_hz
-    top = max(hi, max((m.frequency_hz for m in estimate.identification), default=hi)) * 1.3
-    top = min(top, rec.fs_hz / 2)
-    # Peak-preserving reduction: a lightly damped mode is a few bins wide, and drawing 10^5
-    # points lets the renderer shave it off.
-    keep = freq <= top
-    freq, db = freq[keep], db[keep]
-    step = max(1, freq.size // SPECTRUM_MAX_POINTS)
-    m = freq.size // step * step
-    freq = freq[:m].reshape(-1, step)[:, 0]
-    db = db[:m].reshape(-1, step).max(axis=1)
+    view = spectrum_view(rec.samples, rec.fs_hz, (lo, hi),
+                         [m.frequency_hz for m in estimate.identification])
+    freq, db, top = view.frequency_hz, view.level_db, view.top_hz
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=_FIGSIZE_IN)
     ax.plot(freq, db, lw=0.7, color="0.3", zorder=3)
     ax.axvspan(lo, hi, color="tab:blue", alpha=0.08, label="model band, mode 1")

@@ -27,6 +27,7 @@ logger = logging.getLogger(__name__)
 #: Tensions (kN) of the three mode shapes of Fig. 4: near zero, mid-range, the paper's 42 kN.
 FIG4_TENSIONS_KN = (1.6, 10.0, 42.0)
 
+_FIGSIZE_IN = (6, 4)
 _NOTE = "model curves only: the measured data of ref. [4] are not public"
 
 
@@ -79,7 +80,7 @@ def write_model_figures(out_dir: str | os.PathLike, bolts=("M12x260", "M12x140")
     t = np.linspace(hi / n_points, hi, n_points)
     res = long_bolt.modes(t, 1)
     scale = long_bolt.section.omega0_rad_s / (2 * np.pi)
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = plt.subplots(figsize=_FIGSIZE_IN)
     ax.plot(t / N_PER_KN, res.frequency_hz[0], "-", label="Eq. (16): root of Eq. (15)")
     every = max(1, n_points // 25)
     ax.plot(t[::every] / N_PER_KN, res.beam["omega_rayleigh"][::every, 0] * scale, "o", mfc="none",
@@ -94,25 +95,23 @@ def write_model_figures(out_dir: str | os.PathLike, bolts=("M12x260", "M12x140")
         hi = bolt.tension_range_N[1]
         t = np.linspace(hi / n_points, hi, n_points)
         res = bolt.modes(t, 1)
-        fig, ax = plt.subplots(figsize=(6, 4))
-        ax.plot(t / N_PER_KN, res.frequency_hz[0], "-")
-        ax.set_xlabel("tension N (kN)")
-        ax.set_ylabel("first-mode frequency (Hz)")
-        ax.set_title(f"Fig. 3{letter} - {bolt.name}\n({_NOTE})", fontsize=9)
-        written.append(save_png(fig, out / f"fig3{letter}_frequency_{bolt.name}.png"))
-
-        fig, ax = plt.subplots(figsize=(6, 4))
-        ax.semilogy(t / N_PER_KN, res.damping_ratio[0], "-")
-        ax.set_xlabel("tension N (kN)")
-        ax.set_ylabel("first-mode damping ratio (-)")
-        ax.set_title(f"Fig. 5{letter} - {bolt.name}\n({_NOTE})", fontsize=9)
-        written.append(save_png(fig, out / f"fig5{letter}_damping_{bolt.name}.png"))
+        for fig_no, values, ylabel, log_y, stem in (
+                (3, res.frequency_hz[0], "first-mode frequency (Hz)", False, "frequency"),
+                (5, res.damping_ratio[0], "first-mode damping ratio (-)", True, "damping")):
+            fig, ax = plt.subplots(figsize=_FIGSIZE_IN)
+            ax.plot(t / N_PER_KN, values, "-")
+            if log_y:
+                ax.set_yscale("log")
+            ax.set_xlabel("tension N (kN)")
+            ax.set_ylabel(ylabel)
+            ax.set_title(f"Fig. {fig_no}{letter} - {bolt.name}\n({_NOTE})", fontsize=9)
+            written.append(save_png(fig, out / f"fig{fig_no}{letter}_{stem}_{bolt.name}.png"))
 
     # Fig. 4: lowest mode shapes of the long bolt at three tensions, and a zoom at x = 1.
     x = np.linspace(0.0, 1.0, 801)
     styles = (":", "--", "-")
-    fig_a, ax_a = plt.subplots(figsize=(6, 4))
-    fig_b, ax_b = plt.subplots(figsize=(6, 4))
+    fig_a, ax_a = plt.subplots(figsize=_FIGSIZE_IN)
+    fig_b, ax_b = plt.subplots(figsize=_FIGSIZE_IN)
     for tension_kN, st in zip(FIG4_TENSIONS_KN, styles, strict=True):
         sol = long_bolt.solve(tension_kN * N_PER_KN, 1)
         phi = sol.shape(x, 1)  # Eq. (13), normalised
