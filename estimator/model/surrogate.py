@@ -31,9 +31,8 @@ file as well. A cache file that cannot be read, holds another key or fails the s
 is rebuilt (with a debug log line); writes are atomic, so concurrent workers never read half
 a file.
 
-Evaluation is a Horner step on the spline's piecewise-cubic coefficients in numpy (one
-``searchsorted`` shared by all modes and both quantities): the inversion and the tracker call
-it hundreds of times per signal.
+Evaluation is one compiled spline call for every mode and both quantities: the inversion and
+the tracker call it hundreds of times per signal.
 """
 
 from __future__ import annotations
@@ -117,10 +116,12 @@ class BoltSurrogate:
     def __post_init__(self):
         from scipy.interpolate import CubicSpline  # only when a table is made or loaded
 
-        f = CubicSpline(self.u_nodes, self.frequency_nodes_hz)
-        z = CubicSpline(self.u_nodes, self.zeta_f_nodes_hz)
-        # Piecewise-cubic coefficients, shape (4, n_intervals, 2 * n_modes): f then zeta f.
-        object.__setattr__(self, "_coef", np.concatenate([f.c, z.c], axis=2))
+        # One spline over the columns [f of each mode, zeta f of each mode]: every evaluation
+        # is a single compiled call (the columns are independent not-a-knot splines).
+        both = CubicSpline(self.u_nodes, np.concatenate(
+            [self.frequency_nodes_hz, self.zeta_f_nodes_hz], axis=1))
+        object.__setattr__(self, "_fz", both)
+        object.__setattr__(self, "_dfz", both.derivative())
 
     def _u(self, tension_N):
         """u = sqrt(N / table_max_N) held at the first node, and the in-table mask."""
@@ -128,20 +129,6 @@ class BoltSurrogate:
         inside = (t >= 0) & (t <= self.table_max_N)
         u = np.sqrt(np.where(inside, t, 0.0) / self.table_max_N)
         return t, np.maximum(u, self.u_nodes[0]), inside
-
-    def _interval(self, u):
-        """Spline interval of each u and the offset in it."""
-        i = np.clip(np.searchsorted(self.u_nodes, u, side="right") - 1, 0,
-                    self.u_nodes.size - 2)
-        return i, u - self.u_nodes[i]
-
-    def _splines(self, u):
-        """f and zeta f (Hz) of every mode at ``u``: shape ``shape(u) + (n_modes,)`` each."""
-        i, dx = self._interval(u)
-        c = self._coef[:, i]
-        dx = dx[..., None]
-        out = ((c[0] * dx + c[1]) * dx + c[2]) * dx + c[3]
-        return out[..., :self.n_modes], out[..., self.n_modes:]
 
     def evaluate(self, tension_N):
         """Frequencies and damping ratios of every mode at ``tension_N``.
@@ -158,9 +145,8 @@ class BoltSurrogate:
             ``(n_modes,) + shape(tension_N)``; NaN outside [0, table_max_N].
         """
         t, u, inside = self._u(tension_N)
-        f, z = self._splines(u)
-        f = np.moveaxis(f, -1, 0)
-        z = np.moveaxis(z, -1, 0)
+        fz = np.moveaxis(self._fz(u), -1, 0)
+        f, z = fz[:self.n_modes], fz[self.n_modes:]
         with np.errstate(divide="ignore", invalid="ignore"):
             zeta = z / f
         f = np.where(inside, f, np.nan)
@@ -241,9 +227,7 @@ class BoltSurrogate:
         """
         k = self._check_mode(mode) - 1
         t, u, inside = self._u(tension_N)
-        i, dx = self._interval(u)
-        c = self._coef[:, i, k]
-        dfdu = (3 * c[0] * dx + 2 * c[1]) * dx + c[2]
+        dfdu = np.moveaxis(self._dfz(u), -1, 0)[k]
         dudn = 0.5 / (u * self.table_max_N)  # u >= the first node, never 0
         return np.where(inside, dfdu * dudn, np.nan)
 
