@@ -451,6 +451,7 @@ def _all_roots(p, k_u, k_theta, alpha_hi):
         wts = (_row_weights(kur), _row_weights(ktr))
 
         def fun(a):
+            """Each bracket's own family determinant and its term magnitude at ``a``."""
             m0, m1 = _end_matrix(a, _beta(a, pr), kur, ktr, "both", wts)
             (g0, mag0), (g1, mag1) = _det(*m0), _det(*m1)
             return np.where(sym, g0, g1), np.where(sym, mag0, mag1)
@@ -896,6 +897,7 @@ def solve_damped_modes(p, k_u, k_theta, d_u=0.0, d_theta=0.0, d_e=0.0, d_i=0.0, 
         fam = 0 if und.symmetric[i] else 1
 
         def fun(lmb, fam=fam):
+            """The damped determinant of this mode's family at complex ``lmb``."""
             return complex(_damped_det(lmb, und.p, und.k_u, und.k_theta, und.d_u,
                                        und.d_theta, und.d_e, und.d_i, fam))
 
