@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
+from estimator.exceptions import BoltTensionError, ModelError
 from estimator.model import beam
 from estimator.model.beam import (
     alpha_from_omega,
@@ -267,13 +268,42 @@ class TestSolveModesValidation:
         (dict(p=1.0, k_u=1.0, k_theta=1.0, n_modes=2.5), "n_modes"),
     ])
     def test_bad_arguments(self, kwargs, name):
-        with pytest.raises(ValueError, match=name):
+        with pytest.raises(ModelError, match=name):
             solve_modes(**kwargs)
+
+    def test_errors_are_project_and_value_errors(self):
+        with pytest.raises(BoltTensionError):
+            solve_modes(-1.0, 1.0, 1.0)
+        with pytest.raises(ValueError):
+            solve_modes(-1.0, 1.0, 1.0)
 
     def test_shape_mode_out_of_range(self):
         m = solve_modes(1.0, 1.0, 1.0, n_modes=2)
-        with pytest.raises(ValueError, match="mode"):
+        with pytest.raises(ModelError, match="mode must be in 1..2, got 3"):
             m.shape(0.5, mode=3)
+        with pytest.raises(ModelError, match="derivative must be 0, 1 or 2"):
+            m.shape(0.5, mode=1, derivative=3)
+
+    @pytest.mark.parametrize("kwargs, match", [
+        (dict(p=[1.0, 2.0], k_u=[1.0, 2.0, 3.0], k_theta=1.0), "do not broadcast"),
+        (dict(p=[1.0], k_u=[1.0], k_theta=["stiff"]), "k_theta must be numeric"),
+        (dict(p=[np.inf], k_u=[1.0], k_theta=[1.0]), "p must be finite"),
+        (dict(p=[1.0], k_u=[np.nan], k_theta=[1.0]), "k_u must be >= 0 and not NaN"),
+        (dict(p=[1.0], k_u=[1.0], k_theta=[1.0], n_modes=0), "n_modes"),
+    ])
+    def test_many_bad_arguments(self, kwargs, match):
+        with pytest.raises(ModelError, match=match):
+            solve_modes_many(**kwargs)
+
+    def test_damped_non_convergence_is_a_model_error(self, monkeypatch):
+        import scipy.optimize
+
+        def fails(*args, **kwargs):
+            raise RuntimeError("Failed to converge after 200 iterations")
+
+        monkeypatch.setattr(scipy.optimize, "newton", fails)
+        with pytest.raises(ModelError, match="damped mode 1 did not converge"):
+            solve_damped_modes(1.0, 10.0, 10.0, d_u=0.1)
 
     def test_to_pandas(self):
         df = solve_modes(0.0, INF, INF, n_modes=3).to_pandas()
