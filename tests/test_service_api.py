@@ -411,3 +411,18 @@ class TestPageAndDocs:
         spec = client.get("/openapi.json").json()
         assert {"/v1/health", "/v1/bolts", "/v1/estimate", "/v1/jobs", "/v1/jobs/{job_id}",
                 "/v1/jobs/{job_id}/results.csv", "/v1/results"} <= set(spec["paths"])
+
+
+@pytest.mark.slow
+def test_job_on_a_dask_cluster_gives_the_same_csv(tmp_path, client):
+    pytest.importorskip("distributed")
+    files = [_file("step_01.wav"), _file("step_04.wav")]
+    local = client.post("/v1/jobs", data=GRID, files=files)
+    with _client(tmp_path, scheduler="local") as c:
+        r = c.post("/v1/jobs", data=GRID, files=files)
+        assert r.status_code == 202
+        st = _wait_job(c, r.json()["id"])
+        assert st["status"] == "done", st.get("error")
+        dask_csv = c.get(f"/v1/jobs/{st['id']}/results.csv").text
+    assert _wait_job(client, local.json()["id"])["status"] == "done"
+    assert dask_csv == client.get(f"/v1/jobs/{local.json()['id']}/results.csv").text

@@ -279,7 +279,7 @@ class Service:
             params = engine.RunParams(**_params_from_json(job["options"]))
             out = await self.run(engine.run_job, job_id, str(self.store.db_path), job["kind"],
                                  job["inputs"], str(self.job_root(job_id) / "unzipped"),
-                                 params)
+                                 params, self.settings.scheduler)
         except Exception as exc:  # the job fails with a reason; the server keeps serving
             log.warning("job %s failed", job_id, exc_info=True)
             reason = exc.message if isinstance(exc, ApiError) else _one_line(exc)

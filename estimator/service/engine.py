@@ -122,13 +122,15 @@ def _json_text(payload) -> str:
     return json.dumps(payload, allow_nan=False)
 
 
-def _run_sequences(sequences, names, params: RunParams, progress=None):
+def _run_sequences(sequences, names, params: RunParams, progress=None, scheduler=None):
     """Adapter over :mod:`estimator.app.batch` with display names that are not paths.
 
-    It does what :func:`estimator.app.batch.run_sequences` does in one process (the same
+    It does what :func:`estimator.app.batch.run_sequences` does (the same
     :func:`~estimator.app.batch.run_file_task` per file, so the same random stream for the
     same name and seed; the same assembly and tracker), with ``names[path]`` as each file's
-    reported name. Returns the results and the page's plot data of each file by name.
+    reported name: in this process, or on the Dask cluster at ``scheduler`` (issue 14; the
+    workers must see the data dir at the same path). Returns the results and the page's plot
+    data of each file by name (in this process only).
     """
     from estimator.app import batch
 
@@ -136,12 +138,21 @@ def _run_sequences(sequences, names, params: RunParams, progress=None):
     options = params.options()
     tasks = [batch.FileTask((si, fi), str(Path(path).resolve()), names[str(path)])
              for si, seq in enumerate(sequences) for fi, path in enumerate(seq.files)]
+    by_key = {t.key: t for t in tasks}
     done, plots = {}, {}
-    for i, task in enumerate(tasks):
-        est = batch.run_file_task(task, bolt, options, params.seed)
+    if scheduler is not None:
+        from estimator.app.cluster import run_on_cluster
+
+        stream = run_on_cluster(tasks, params.bolt_source, options, params.seed,
+                                scheduler=scheduler, bolt_name=bolt.name)
+    else:
+        stream = ((t.key, batch.run_file_task(t, bolt, options, params.seed)) for t in tasks)
+    for i, (key, est) in enumerate(stream):
+        task = by_key[key]
         _hide_path(est, task.path, task.display)
-        plots[task.display] = plot_data(est, task.path, options)
-        done[task.key] = est
+        if scheduler is None:
+            plots[task.display] = plot_data(est, task.path, options)
+        done[key] = est
         if progress is not None:
             progress(i + 1, len(tasks))
     out = batch._assemble(sequences, done, bolt.name)
@@ -252,7 +263,7 @@ def _sha256(path) -> str:
 
 
 def run_job(job_id: str, db_path: str, kind: str, inputs: list, root: str,
-            params: RunParams) -> dict:
+            params: RunParams, scheduler: str | None = None) -> dict:
     """Run a batch job and write its ``results.csv`` beside its inputs.
 
     Parameters
@@ -261,6 +272,8 @@ def run_job(job_id: str, db_path: str, kind: str, inputs: list, root: str,
         ``"zip"``: ``root`` is the checked extraction of a campaign folder, estimated as
         ``estimate-tension FOLDER`` does (folders follow the batch rules); ``"files"``:
         ``inputs`` are ``[path, name, sha256]`` triples.
+    scheduler : str, optional
+        Dask scheduler address: the files run there (``--scheduler`` of the server).
     """
     from estimator.app.batch import (
         discover_sequences,
@@ -288,7 +301,7 @@ def run_job(job_id: str, db_path: str, kind: str, inputs: list, root: str,
     def progress(done, total):
         set_job_progress(db_path, job_id, done, total)
 
-    results, _ = _run_sequences(seqs, names, params, progress=progress)
+    results, _ = _run_sequences(seqs, names, params, progress=progress, scheduler=scheduler)
     write_results_csv(results_table(results), root_path.parent / "results.csv")
     rows = _rows(json.loads(_json_text(results_json(results))), {}, shas)
     return {"rows": rows, "total": sum(len(s.files) for s in seqs)}
