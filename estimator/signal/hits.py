@@ -478,7 +478,10 @@ def _decay_time(xd, p: _Settings, noise_std: float) -> float:
     below = np.flatnonzero(eb[ipk:] < 2.0 * noise_std)
     n_use = int(below[0]) if below.size else eb.size - ipk
     if n_use < 3:
-        return window / p.fs
+        # Under the noise from the start (a weak hit): the decay time is unknown, so the
+        # segment runs to the next hit or the record's end, which keeps what information
+        # there is (a 32 ms segment cost a 6 dB tap an order of magnitude in precision).
+        return math.inf
     tt = np.arange(n_use) * block / p.fs
     slope = np.polyfit(tt, np.log(np.maximum(eb[ipk:ipk + n_use], 1e-300)), 1)[0]
     return -1.0 / slope if slope < 0 else math.inf

@@ -431,15 +431,34 @@ def _jacobian(n, fs, theta):
     return crb.damped_sinusoids_jacobian(n, fs, t[:, 2], np.abs(t[:, 3]), t[:, 0], t[:, 1])
 
 
+def _trend_basis(n: int) -> np.ndarray:
+    """Orthonormal basis (n, 3) of a constant, a ramp and a parabola over ``n`` samples."""
+    u = np.linspace(-1.0, 1.0, n)
+    q, _ = np.linalg.qr(np.stack([np.ones(n), u, u * u], axis=1))
+    return q
+
+
 def _refine(x, fs, comps, n_iter=8, rtol=1e-9):
-    """Levenberg-Marquardt least squares of the real model on the full-rate record."""
+    """Levenberg-Marquardt least squares of the real model on the full-rate record.
+
+    A quadratic baseline is a nuisance fitted jointly (projected out of the residual and of
+    the Jacobian, variable projection): a DC drift or the slow part of 1/f noise would
+    otherwise leak into the damping. Three nuisance columns cost a free decay of thousands
+    of samples nothing measurable in efficiency.
+    """
     n = x.size
+    q = _trend_basis(n)
+
+    def project(v):
+        return v - q @ (q.T @ v)
+
     theta = _params(comps)
-    r = x - _model(n, fs, _unpack(theta))
+    x = project(x)
+    r = x - project(_model(n, fs, _unpack(theta)))
     cost = float(r @ r)
     lam = 1e-3
     for _ in range(n_iter):
-        J = _jacobian(n, fs, theta)
+        J = project(_jacobian(n, fs, theta))
         d = np.sqrt(np.sum(J * J, axis=0)) + 1e-300
         Js = J / d
         g = Js.T @ r
@@ -457,7 +476,7 @@ def _refine(x, fs, comps, n_iter=8, rtol=1e-9):
                 lam *= 10
                 continue
             tq[:, 3] = np.abs(tq[:, 3])
-            rc = x - _model(n, fs, _unpack(cand))
+            rc = x - project(_model(n, fs, _unpack(cand)))
             cc = float(rc @ rc)
             if cc <= cost:
                 theta, r, improved = cand, rc, True

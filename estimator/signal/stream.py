@@ -38,6 +38,9 @@ logger = logging.getLogger(__name__)
 STREAM_MIN_DURATION_S = 60.0
 
 _QUIET_FRACTION = 20  # the quietest 1/20 of the blocks measure the noise
+# libsndfile subtype -> (dtype read, its full scale): see _envelope.
+_READ_AS = {"PCM_16": ("int16", 2.0**-15), "PCM_24": ("int32", 2.0**-31),
+            "PCM_32": ("int32", 2.0**-31)}
 
 
 @dataclass(frozen=True)
@@ -148,16 +151,20 @@ def scan_hits(path, *, channel: int = 0, threshold_db: float = 6.0,
 
 
 def _envelope(f, ch: int, eb: int, per_read: int, n_frames: int, progress) -> np.ndarray:
-    """One std per ``eb`` frames of channel ``ch``, reading ``per_read`` frames at a time."""
+    """One std per ``eb`` frames of channel ``ch`` (fraction of full scale), read in steps."""
+    # Integer PCM is read as integers: decoding to float in libsndfile is 6x slower.
+    dtype, scale = _READ_AS.get(str(f.subtype), ("float32", 1.0))
     out = []
     done = 0
-    for block in f.blocks(blocksize=per_read, dtype="float32", always_2d=True):
+    for block in f.blocks(blocksize=per_read, dtype=dtype, always_2d=True):
         x = block[:, ch]
         nb = x.size // eb
         if nb:
-            out.append(np.std(x[: nb * eb].reshape(nb, eb), axis=1, dtype=np.float64))
+            y = x[: nb * eb].reshape(nb, eb).astype(np.float32)
+            y -= y.mean(axis=1, keepdims=True)
+            out.append(np.sqrt(np.einsum("ij,ij->i", y, y) / eb, dtype=np.float64) * scale)
         if x.size > nb * eb:  # only the file's last read is partial
-            out.append(np.array([np.std(x[nb * eb:], dtype=np.float64)]))
+            out.append(np.array([np.std(x[nb * eb:], dtype=np.float64) * scale]))
         done += x.size
         if progress is not None:
             progress(done, n_frames)
@@ -176,10 +183,10 @@ def _windows(loud, eb, fs, n_frames, pre_s, gap_s, max_s, min_tail_s) -> tuple[H
         audible = (b1 + 1 - b0) * eb
         start = max(0, int(b0) * eb - pre)
         stop = (int(b1) + 1) * eb + max(int(min_tail_s * fs), 2 * audible)
-        stop = min(n_frames, stop, start + int(max_s * fs))
+        stop = int(min(n_frames, stop, start + int(max_s * fs)))
         if out and start <= out[-1].stop:
             start = out[-1].start
-            stop = min(n_frames, max(stop, out[-1].stop), start + int(max_s * fs) * 2)
+            stop = int(min(n_frames, max(stop, out[-1].stop), start + int(max_s * fs) * 2))
             out[-1] = HitWindow(start, stop)
         else:
             out.append(HitWindow(start, stop))

@@ -19,6 +19,7 @@ A fixture mode just outside the band is :func:`estimator.sim.taps.tap_response`'
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -26,8 +27,8 @@ import numpy as np
 from estimator.signal import crb
 from estimator.validation import as_nonnegative, as_positive
 
-__all__ = ["clip_at", "clip_level_for", "dc_drift", "mains_hum", "pink_noise",
-           "two_mode_doublet", "write_long_wav"]
+__all__ = ["HOSTILE_CASES", "HostileCase", "clip_at", "clip_level_for", "dc_drift",
+           "hostile_case", "mains_hum", "pink_noise", "two_mode_doublet", "write_long_wav"]
 
 
 def clip_at(samples, level: float) -> np.ndarray:
@@ -265,3 +266,176 @@ def write_long_wav(path, duration_s: float, *, fs_hz: float = 48000.0,
                     x[on] += amp * np.exp(-damping_ratio * w * t) * np.sin(wd * t)
             f.write(x)
     return path
+
+
+# ------------------------------------------------------------------ the hostile cases
+
+
+@dataclass(frozen=True)
+class HostileCase:
+    """One SYNTHETIC hostile recording with its truth and the bound to judge it by.
+
+    Attributes
+    ----------
+    name : str
+        Case name (a key of :data:`HOSTILE_CASES`).
+    samples : numpy.ndarray
+        The record, fraction of full scale.
+    fs_hz : float
+        Sampling rate, Hz.
+    band_hz : (float, float)
+        Band to identify in, Hz.
+    frequency_hz, damping_ratio : float
+        The truth (for a doublet: the mean of the pair), Hz and dimensionless.
+    crb_frequency_std_hz, crb_damping_std : float
+        The Cramér-Rao bound of the data that can be used (after the last clipped sample; the
+        two-mode bound of the pair's mean for a doublet; white noise of the in-band level for
+        pink noise), Hz and dimensionless.
+    force : numpy.ndarray or None
+        Hammer channel, when the case triggers on it.
+    """
+
+    name: str
+    samples: np.ndarray
+    fs_hz: float
+    band_hz: tuple[float, float]
+    frequency_hz: float
+    damping_ratio: float
+    crb_frequency_std_hz: float
+    crb_damping_std: float
+    force: np.ndarray | None = None
+
+
+_FS = 48_000.0
+_F0, _Z0 = 3000.0, 1.27e-4      # a stiff bolt's first bending mode (tau = 0.42 s)
+_F1, _Z1 = 800.0, 1.8e-3        # a loose long bolt (tau = 0.11 s)
+
+
+def _tap(rng, f, z, *, duration_s, snr_db, pre_s=0.05, peak=0.5, **kw):
+    """A single-mode tap (estimator.sim.taps.tap_response) and its free-decay truth."""
+    from estimator.sim.taps import tap_response
+
+    return tap_response([f], [z], [1.0], fs_hz=_FS, duration_s=duration_s, rng=rng,
+                        snr_db=snr_db, pre_trigger_s=pre_s, peak_amplitude=peak, **kw)
+
+
+def _bound(tap, n_skip=0, noise_std=None):
+    """CRB (f std, zeta std) of mode 1 of a tap from ``n_skip`` samples after its impact on."""
+    tr = tap.truth
+    f, z, a, p = (tr["frequency_hz"], tr["damping_ratio"], tr["amplitude"], tr["phase_rad"])
+    t_skip = n_skip / tap.fs_hz
+    decay = np.exp(-z * 2 * np.pi * f * t_skip)
+    start = int(round(tr["hit_times_s"][0] * tap.fs_hz)) + n_skip
+    b = crb.cramer_rao_bound(tap.samples.size - start, tap.fs_hz, f, z, a * decay,
+                             noise_std or tap.noise_std, p)
+    return float(b.frequency_std_hz[0]), float(b.damping_ratio_std[0])
+
+
+def _in_band_std(noise, fs, f0):
+    """Std of the white noise with the same PSD as ``noise`` at ``f0`` (Welch), signal units."""
+    from scipy import signal as sps
+
+    freqs, psd = sps.welch(noise, fs, nperseg=4096)
+    return float(np.sqrt(np.interp(f0, freqs, psd) * fs / 2))
+
+
+def _case_clipped(rng):
+    tap = _tap(rng, _F0, _Z0, duration_s=3.0, snr_db=50.0, peak=1.0)
+    level = clip_level_for(1.0, _F0, _Z0, 0.4)
+    x = clip_at(tap.samples, level)
+    last = int(np.flatnonzero(np.abs(x) >= level)[-1])
+    n_skip = last + 1 - int(round(tap.truth["hit_times_s"][0] * _FS))
+    return tap, x, _bound(tap, n_skip), None
+
+
+def _case_no_pretrigger(rng):
+    tap = _tap(rng, _F0, _Z0, duration_s=3.0, snr_db=50.0, pre_s=0.0)
+    return tap, tap.samples, _bound(tap), None
+
+
+def _case_hum(rng):
+    tap = _tap(rng, _F1, _Z1, duration_s=1.0, snr_db=50.0)
+    hum = mains_hum(tap.samples.size, _FS, amplitude=30 * tap.noise_std, mains_hz=50.0,
+                    n_harmonics=20, rng=rng)
+    return tap, tap.samples + hum, _bound(tap), None
+
+
+def _case_hum60(rng):
+    tap = _tap(rng, _F1, _Z1, duration_s=1.0, snr_db=50.0)
+    hum = mains_hum(tap.samples.size, _FS, amplitude=30 * tap.noise_std, mains_hz=60.0,
+                    n_harmonics=16, rng=rng)
+    return tap, tap.samples + hum, _bound(tap), None
+
+
+def _case_fixture(rng):
+    # A fixture mode 12 % above the bolt's (outside a +/-10 % band), as strong and more damped.
+    tap = _tap(rng, _F0, _Z0, duration_s=3.0, snr_db=50.0,
+               foreign_peaks=[(1.12 * _F0, 1e-3, 1.0)])
+    b = crb.cramer_rao_bound(tap.samples.size - int(0.05 * _FS), _FS,
+                             tap.truth["frequency_hz"], tap.truth["damping_ratio"],
+                             tap.truth["amplitude"], tap.noise_std, tap.truth["phase_rad"])
+    return tap, tap.samples, (float(b.frequency_std_hz[0]), float(b.damping_ratio_std[0])), None
+
+
+def _case_pink(rng):
+    tap = _tap(rng, _F1, _Z1, duration_s=1.0, snr_db=None)
+    sigma = 0.5 / 10 ** (40.0 / 20)
+    noise = pink_noise(tap.samples.size, std=sigma, rng=rng)
+    return tap, tap.samples + noise, _bound(tap, noise_std=_in_band_std(noise, _FS, _F1)), None
+
+
+def _case_drift(rng):
+    tap = _tap(rng, _F1, _Z1, duration_s=1.0, snr_db=50.0)
+    drift = dc_drift(tap.samples.size, _FS, span=0.2, period_s=8.0)
+    return tap, tap.samples + drift, _bound(tap), None
+
+
+def _case_low_snr(snr_db):
+    def make(rng):
+        tap = _tap(rng, _F1, _Z1, duration_s=1.0, snr_db=snr_db)
+        return tap, tap.samples, _bound(tap), tap.force
+    return make
+
+
+_MAKERS = {
+    "clipped first 0.4 s": (_case_clipped, _F0, _Z0),
+    "no pre-trigger (tap at sample 0)": (_case_no_pretrigger, _F0, _Z0),
+    "mains hum 50 Hz + 19 harmonics": (_case_hum, _F1, _Z1),
+    "mains hum 60 Hz + 15 harmonics": (_case_hum60, _F1, _Z1),
+    "fixture mode 12 % above the band": (_case_fixture, _F0, _Z0),
+    "pink noise (40 dB)": (_case_pink, _F1, _Z1),
+    "DC drift (0.2 FS)": (_case_drift, _F1, _Z1),
+    "low SNR 6 dB (force trigger)": (_case_low_snr(6.0), _F1, _Z1),
+    "low SNR 3 dB (force trigger)": (_case_low_snr(3.0), _F1, _Z1),
+}
+
+#: Names of the hostile cases :func:`hostile_case` makes.
+HOSTILE_CASES = tuple(_MAKERS)
+
+
+def hostile_case(name: str, rng) -> HostileCase:
+    """Make one SYNTHETIC hostile recording (see :data:`HOSTILE_CASES`).
+
+    Parameters
+    ----------
+    name : str
+        Case name.
+    rng : numpy.random.Generator
+        Source of the noise and phases.
+
+    Returns
+    -------
+    HostileCase
+
+    Raises
+    ------
+    ValueError
+        Unknown case name.
+    """
+    if name not in _MAKERS:
+        raise ValueError(f"unknown hostile case {name!r}; known: {HOSTILE_CASES}")
+    make, f, z = _MAKERS[name]
+    _tap_obj, x, (bf, bz), force = make(rng)
+    return HostileCase(name=name, samples=x, fs_hz=_FS, band_hz=(0.9 * f, 1.1 * f),
+                       frequency_hz=f, damping_ratio=z, crb_frequency_std_hz=bf,
+                       crb_damping_std=bz, force=force)
