@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import logging
 import uuid
+import warnings
 from collections.abc import Iterator
 
 from estimator.exceptions import BoltTensionError
@@ -54,8 +55,7 @@ def _cluster_task(task, bolt_source, options, seed):
     return run_file_task(task, load_bolt(bolt_source), options, seed)
 
 
-def connect(scheduler: str, *, n_workers: int | None = None,
-            timeout_s: float = CONNECT_TIMEOUT_S):
+def connect(scheduler: str, *, n_workers: int | None = None, timeout_s: float | None = None):
     """A Dask client for ``scheduler``, and the local cluster it started (or None).
 
     Parameters
@@ -65,8 +65,8 @@ def connect(scheduler: str, *, n_workers: int | None = None,
         or a scheduler address such as ``tcp://10.0.0.5:8786``.
     n_workers : int, optional
         Workers of a local cluster (default: the number of cores).
-    timeout_s : float
-        Seconds to wait for the scheduler, s.
+    timeout_s : float, optional
+        Seconds to wait for the scheduler (default :data:`CONNECT_TIMEOUT_S`).
 
     Returns
     -------
@@ -80,6 +80,7 @@ def connect(scheduler: str, *, n_workers: int | None = None,
     """
     import estimator
 
+    timeout_s = CONNECT_TIMEOUT_S if timeout_s is None else float(timeout_s)
     try:
         from distributed import Client, LocalCluster
     except ImportError:  # pragma: no cover - a dependency of the package
@@ -87,8 +88,11 @@ def connect(scheduler: str, *, n_workers: int | None = None,
                                "'dask[distributed]'") from None
     cluster = None
     if scheduler == "local":
-        cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.ERROR)
+        with warnings.catch_warnings():  # "port 8787 in use": it takes another, say nothing
+            warnings.simplefilter("ignore", UserWarning)
+            cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1,
+                                   processes=True, dashboard_address=None,
+                                   silence_logs=logging.ERROR)
         address = cluster.scheduler_address
     else:
         address = scheduler
@@ -102,7 +106,7 @@ def connect(scheduler: str, *, n_workers: int | None = None,
         raise BoltTensionError(f"cannot reach the Dask scheduler at {address} within "
                                f"{timeout_s:g} s ({reason})") from None
     try:
-        client.wait_for_workers(1, timeout=WORKER_WAIT_S)
+        client.wait_for_workers(1, timeout=max(WORKER_WAIT_S, timeout_s))
         versions = client.run(_worker_version)
     except (OSError, TimeoutError) as exc:
         _close(client, cluster)
@@ -142,7 +146,7 @@ def _error_estimate(task, bolt_name, exc):
 
 def run_on_cluster(tasks, bolt_source, options, seed, *, scheduler: str,
                    n_workers: int | None = None, bolt_name: str = "",
-                   timeout_s: float = CONNECT_TIMEOUT_S) -> Iterator[tuple]:
+                   timeout_s: float | None = None) -> Iterator[tuple]:
     """Run :class:`~estimator.app.batch.FileTask` s on Dask; yield ``(key, estimate)`` as
     they complete.
 
@@ -162,8 +166,8 @@ def run_on_cluster(tasks, bolt_source, options, seed, *, scheduler: str,
         Workers of a local cluster.
     bolt_name : str
         Bolt type written into an error row.
-    timeout_s : float
-        Connection timeout, s.
+    timeout_s : float, optional
+        Connection timeout, s (default :data:`CONNECT_TIMEOUT_S`).
 
     Yields
     ------
