@@ -131,3 +131,71 @@ class TestNoFalseDoubleHits:
                            pulse_duration_s=pulse_s, snr_db=40.0)
         seg = segment_hits(tap.samples, 48000)
         assert len(seg) == 1 and seg.double_hits == 0 and not seg[0].double_hit
+
+
+class TestClippedHits:
+    """A tap whose first 0.4 s clip (the issue-12 case): the fit starts after the clipping."""
+
+    F, Z = 3000.0, 1.27e-4
+
+    def _clipped(self, clip_s=0.4, seed=0):
+        from estimator.sim.hostile import clip_at, clip_level_for
+        from estimator.sim.taps import tap_response
+
+        tap = tap_response([self.F], [self.Z], [1.0], fs_hz=FS, duration_s=3.0,
+                           rng=np.random.default_rng(seed), snr_db=50.0, peak_amplitude=1.0)
+        level = clip_level_for(1.0, self.F, self.Z, clip_s)
+        return clip_at(tap.samples, level), level
+
+    def test_segment_starts_after_the_last_clipped_sample(self):
+        x, level = self._clipped()
+        seg = segment_hits(x, FS)
+        s = seg[0]
+        last = int(np.flatnonzero(np.abs(x) >= level)[-1])
+        assert s.clipped and s.start_index == last + 1
+        assert s.impact_index == pytest.approx(0.05 * FS, abs=ONSET_TOL_SAMPLES)
+        # Clipped for about 0.4 s after the impact (the envelope starts 1 % above the peak).
+        assert s.clipped_samples / FS == pytest.approx(0.4, abs=0.01)
+        assert np.max(np.abs(s.samples)) < level
+        assert any("clipped for 0.4" in w and "hit 1" in w for w in seg.warnings)
+
+    def test_too_little_ring_left_is_an_error_naming_the_hit(self):
+        # Clipped for 1.8 s: the ring left peaks 13 dB over the noise (< 20 dB).
+        x, _ = self._clipped(clip_s=1.8)
+        with pytest.raises(SignalError, match=r"hit 1 at 0\.05.* too little unclipped ring"):
+            segment_hits(x, FS)
+
+    def test_a_rejected_hit_leaves_the_others(self):
+        x = _record([0.1], duration_s=0.9, amp=0.3, z=5e-3, dc=0.0)
+        x += _record([0.5], duration_s=0.9, amp=100.0, z=5e-3, dc=0.0, sigma=0.0)
+        x = np.clip(x, -1.0, 1.0)  # the second, harder tap saturates the converter
+        seg = segment_hits(x, FS, min_unclipped_snr_db=70.0)
+        assert len(seg) == 1 and len(seg.rejected) == 1
+        assert seg[0].start_index == pytest.approx(0.1 * FS, abs=ONSET_TOL_SAMPLES)
+        assert "hit 2 at 0.50" in seg.rejected[0] and "too little unclipped ring" in seg.rejected[0]
+
+
+class TestNoPreTrigger:
+    """A clean tap at sample 0 without noise is a hit; the noise comes from the tail."""
+
+    def test_tap_at_sample_zero_without_noise(self):
+        from estimator.sim.taps import tap_response
+
+        # tau = 0.42 s: the 0.2 s record never decays 6 dB below its start.
+        tap = tap_response([3000.0], [1.27e-4], [1.0], fs_hz=FS, duration_s=0.2,
+                           rng=np.random.default_rng(0), snr_db=None, pre_trigger_s=0.0)
+        seg = segment_hits(tap.samples, FS)
+        assert len(seg) == 1 and seg[0].start_index == 0
+        assert "tail" in seg.noise_source
+        assert any("no pre-trigger" in w and "tail" in w for w in seg.warnings)
+
+    def test_noise_from_the_tail_of_a_noisy_record(self):
+        x = _record([0.0], duration_s=1.0, sigma=1e-3, z=5e-3)
+        seg = segment_hits(x, FS)
+        assert seg[0].start_index <= ONSET_TOL_SAMPLES
+        assert seg.noise_std == pytest.approx(1e-3, rel=0.15)
+
+    def test_silent_record_has_no_hit(self):
+        x = np.random.default_rng(0).normal(0.0, 1e-3, int(FS))
+        with pytest.raises(SignalError, match="no hit found"):
+            segment_hits(x, FS)

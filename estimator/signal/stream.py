@@ -256,7 +256,8 @@ def read_condensed(path, *, channel=None, force_channel=None, fs_hz=None, progre
 
 
 def identify_file(path, f_range_hz=None, method: str = "auto", *, channel=None,
-                  force_channel=None, fs_hz=None, progress=None, **identify_kwargs):
+                  force_channel=None, fs_hz=None, progress=None, stream_min_duration_s=None,
+                  **identify_kwargs):
     """Read a recording of any length and identify its modes.
 
     Long files (:data:`STREAM_MIN_DURATION_S` or more) are scanned block by block and only their
@@ -276,6 +277,8 @@ def identify_file(path, f_range_hz=None, method: str = "auto", *, channel=None,
         Sampling rate, Hz (CSV without one; otherwise checked against the file).
     progress : callable, optional
         ``progress(done_frames, total_frames)`` while a long file is scanned.
+    stream_min_duration_s : float, optional
+        Files at least this long are streamed, s (default :data:`STREAM_MIN_DURATION_S`).
     **identify_kwargs
         Passed to :func:`estimator.signal.modal.identify`.
 
@@ -292,7 +295,7 @@ def identify_file(path, f_range_hz=None, method: str = "auto", *, channel=None,
     from estimator.signal.recording import read_recording
 
     rec = read_recording(path, channel=channel, force_channel=force_channel, fs_hz=fs_hz,
-                         progress=progress)
+                         progress=progress, stream_min_duration_s=stream_min_duration_s)
     ident = identify(rec.samples, rec.fs_hz, f_range_hz, method, force=rec.force,
                      **identify_kwargs)
     return rec, ident

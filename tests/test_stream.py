@@ -1,0 +1,93 @@
+"""Tests of estimator.signal.stream: long records read block by block, on SYNTHETIC files."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import soundfile as sf
+
+from estimator.exceptions import SignalError
+from estimator.signal.recording import read_recording
+from estimator.signal.stream import identify_file, read_condensed, scan_hits
+from estimator.sim.hostile import write_long_wav
+
+FS = 48_000.0
+F0, Z0 = 3000.0, 1.27e-4
+HIT_TOL_S = 0.01  # a window starts pre_trigger_s before its hit, to within an envelope block
+
+
+@pytest.fixture(scope="module")
+def long_wav(tmp_path_factory):
+    path = tmp_path_factory.mktemp("long") / "taps.wav"
+    return write_long_wav(path, 40.0, hit_times_s=(6.0, 25.0), frequency_hz=F0,
+                          damping_ratio=Z0, snr_db=50.0, rng=np.random.default_rng(3))
+
+
+class TestScanHits:
+    def test_windows_around_each_tap(self, long_wav):
+        scan = scan_hits(long_wav, pre_trigger_s=0.25)
+        assert len(scan.windows) == 2
+        for w, t in zip(scan.windows, (6.0, 25.0), strict=True):
+            assert w.start / FS == pytest.approx(t - 0.25, abs=HIT_TOL_S)
+            assert w.stop > w.start + int(2.0 * FS)  # the ring (tau = 0.42 s) and its tail
+        assert scan.noise_std == pytest.approx(0.5 / 10 ** 2.5, rel=0.2)
+        assert scan.kept_frames < 0.5 * scan.info.n_frames
+
+    def test_progress(self, long_wav):
+        seen = []
+        scan_hits(long_wav, progress=lambda done, total: seen.append((done, total)))
+        assert seen[-1][0] == seen[-1][1] == int(40 * FS) and len(seen) >= 40
+
+    def test_silent_file(self, tmp_path):
+        path = tmp_path / "silent.wav"
+        sf.write(str(path), np.random.default_rng(0).normal(0, 1e-3, int(20 * FS)), int(FS),
+                 subtype="PCM_16")
+        with pytest.raises(SignalError, match=r"silent.wav: no hit found in 20.0 s"):
+            scan_hits(path)
+
+    def test_zeros(self, tmp_path):
+        path = tmp_path / "zeros.flac"
+        sf.write(str(path), np.zeros(int(2 * FS)), int(FS), format="FLAC")
+        with pytest.raises(SignalError, match="zeros.flac: samples are all zeros"):
+            scan_hits(path)
+
+
+class TestReadCondensed:
+    def test_kept_ranges_and_file_index(self, long_wav):
+        rec = read_condensed(long_wav)
+        assert rec.kept_ranges is not None and len(rec.kept_ranges) == 2
+        assert rec.source_n_samples == int(40 * FS)
+        assert rec.n_samples == sum(b - a for a, b in rec.kept_ranges)
+        full = sf.read(str(long_wav))[0]
+        a, b = rec.kept_ranges[1]
+        offset = rec.kept_ranges[0][1] - rec.kept_ranges[0][0]
+        np.testing.assert_array_equal(rec.samples[offset:offset + b - a], full[a:b])
+        assert rec.file_index(offset + 10) == a + 10
+        assert any("read block by block" in f for f in rec.quality_flags)
+
+    def test_read_recording_streams_long_files_only(self, long_wav):
+        assert read_recording(long_wav, stream_min_duration_s=30.0).kept_ranges is not None
+        assert read_recording(long_wav).kept_ranges is None  # 40 s < 60 s default
+
+    def test_identify_file_finds_both_taps(self, long_wav):
+        rec, ident = identify_file(long_wav, (2500.0, 3500.0), stream_min_duration_s=30.0)
+        m = ident[0]
+        assert m.n_hits == 2
+        assert m.frequency_hz == pytest.approx(F0, abs=5 * m.frequency_std_hz + 1e-3)
+        assert m.damping_ratio == pytest.approx(Z0, abs=5 * m.damping_ratio_std + 1e-7)
+        starts = [rec.file_index(h.start_index) / FS for h in ident.hits]
+        assert starts == pytest.approx([6.0, 25.0], abs=1e-3)
+
+    def test_force_channel_and_rate_check(self, tmp_path):
+        x = np.random.default_rng(0).normal(0, 1e-3, int(70 * FS))
+        x[int(30 * FS):int(30 * FS) + 5000] += 0.5 * np.exp(-np.arange(5000) / 800.0) * np.sin(
+            2 * np.pi * 3000 * np.arange(5000) / FS)
+        force = np.zeros_like(x)
+        force[int(30 * FS):int(30 * FS) + 5] = 0.8
+        path = tmp_path / "two.wav"
+        sf.write(str(path), np.stack([x, force], axis=1), int(FS), subtype="PCM_24")
+        rec = read_recording(path, force_channel=1)
+        assert rec.kept_ranges is not None and rec.force is not None
+        assert rec.force.max() == pytest.approx(0.8, abs=1e-6)
+        with pytest.raises(SignalError, match="fs_hz=44100 disagrees"):
+            read_recording(path, fs_hz=44100)
