@@ -220,3 +220,109 @@ def write_plots(result, folder, rng=None) -> list[Path]:
     fig.tight_layout()
     save(fig, f"{name}_residuals.png")
     return paths
+
+
+# --------------------------------------------------------------------------- population
+
+
+def _observable_label(name: str) -> str:
+    return {"ln_zeta1": "zeta1"}.get(name, name.replace("ln_", ""))
+
+
+def covariance_tables(population, tensions_kN=None):
+    """Stds and correlation matrices of a new bolt at a few tensions.
+
+    Parameters
+    ----------
+    population : estimator.model.config.Population
+    tensions_kN : sequence of float, optional
+        Tensions (kN); default four points spread over the grid.
+
+    Returns
+    -------
+    list of dict
+        ``{tension_kN, between_std, mean_std, correlation}`` (stds in log units, i.e.
+        relative; the correlation of between-bolt plus mean-curve covariance).
+    """
+    grid = population.tension_kN
+    if tensions_kN is None:
+        idx = np.unique(np.round(np.linspace(0, grid.size - 1, 4)).astype(int))
+        tensions_kN = grid[idx]
+    out = []
+    for t in tensions_kN:
+        between, mean = population.covariance_at(float(t) * 1e3)
+        total = between + mean
+        sd = np.sqrt(np.maximum(np.diag(total), 0))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            corr = np.nan_to_num(total / np.outer(sd, sd))
+        out.append({"tension_kN": float(t),
+                    "between_std": np.sqrt(np.maximum(np.diag(between), 0)),
+                    "mean_std": np.sqrt(np.maximum(np.diag(mean), 0)), "correlation": corr})
+    return out
+
+
+def population_dict(result) -> dict:
+    """JSON/YAML-ready summary of a population calibration (plain data)."""
+    params = result.config.parameters()
+    return {
+        "n_points": int(result.data.n_points), "n_bolts": int(result.n_bolts),
+        "bolts": list(result.bolts), "modes": list(result.modes), "loss": result.loss,
+        "keep_outliers": bool(result.keep_outliers), "passes": int(result.passes),
+        "default_between_bolt": bool(result.default_between_bolt),
+        "parameters": {n: {"value": float(params[n]),
+                           "log_std": _f(result.log_std.get(n, math.nan)),
+                           "identified": n in result.names}
+                       for n in result.names + result.not_identified},
+        "random_effects_std": {k: float(v) for k, v in result.random_effects.items()},
+        "tap_std": {k: float(v) for k, v in result.tap_std.items()},
+        "outliers": [o.to_dict() for o in result.outliers],
+        "notes": list(result.notes), "nll": float(result.nll),
+        "elapsed_s": round(float(result.elapsed_s), 2),
+    }
+
+
+def population_summary(result) -> str:
+    """Readable summary of a population calibration, with the cross-mode covariance."""
+    d = result.data
+    pop = result.population
+    lines = [f"Population calibration of {result.config.name}: {d.n_points} rows from "
+             f"{d.source if d.source else 'arrays'} ({d.kind}), {result.n_bolts} bolt(s) "
+             f"({', '.join(result.bolts)}), modes {', '.join(map(str, result.modes))}, "
+             f"{d.tension_N.min() / 1e3:.2f}-{d.tension_N.max() / 1e3:.2f} kN",
+             f"method: {pop.method}; {result.passes} pass(es), {result.elapsed_s:.1f} s"]
+    if result.default_between_bolt:
+        lines.append("  WARNING: ONE BOLT ONLY - the bolt-to-bolt spread is NOT estimated; the "
+                     "conservative default from tolerances is used (default_between_bolt: true)")
+    lines += ["", f"  {'type coefficient':<17}{'value':>13}{'rel. s.e.':>11}  status"]
+    params = result.config.parameters()
+    for n in result.names + result.not_identified:
+        ls = result.log_std.get(n, math.nan)
+        se = f"{ls:.1%}" if math.isfinite(ls) else "-"
+        status = "estimated" if n in result.names else "NOT IDENTIFIED (prior spread)"
+        lines.append(f"  {n:<17}{params[n]:>13.6g}{se:>11}  {status}")
+    lines += ["", "  between-bolt random effects (std, log units):  " + ", ".join(
+        f"{k} {v:.3g}" for k, v in result.random_effects.items())]
+    lines.append("  tap-to-tap std (log units):  " + ", ".join(
+        f"{_observable_label(k)} {v:.3g}" for k, v in result.tap_std.items()))
+    labels = [_observable_label(o) for o in pop.observables]
+    lines += ["", "  a NEW bolt about the type's curves: std (%) between bolts + of the mean "
+              "curve, and correlation (between + mean):"]
+    for tab in covariance_tables(pop):
+        lines.append(f"    at {tab['tension_kN']:.2f} kN:  " + ", ".join(
+            f"{lab} {100 * b:.2f}+{100 * m:.2f}" for lab, b, m in
+            zip(labels, tab["between_std"], tab["mean_std"], strict=True)))
+        lines.append("      " + "".join(f"{lab:>8}" for lab in labels))
+        for lab, row in zip(labels, tab["correlation"], strict=True):
+            lines.append(f"      {lab:<6}" + "".join(f"{v:>8.3f}" for v in row)[2:])
+    disc = result.config.discrepancy
+    lines.append("")
+    lines.append(f"  discrepancy (mode-1 tap + bolt scatter, for single-curve consumers): "
+                 f"sigma_f {disc.frequency_rel_std:.3g}, sigma_zeta {disc.damping_log_std:.3g}")
+    if result.outliers:
+        lines.append("")
+        lines.append(f"  outliers (> 5 robust sigma, "
+                     f"{'kept' if result.keep_outliers else 'left out of the fit'}):")
+        lines += [f"    {o}" for o in result.outliers]
+    for note in result.notes:
+        lines.append(f"  note: {note}")
+    return "\n".join(lines)

@@ -1,0 +1,775 @@
+"""A bolt type as a population: hierarchical calibration of the type and its bolt-to-bolt spread.
+
+Model (population-notes.md)
+---------------------------
+Observables of one row (a tap of bolt b at known tension N): ``y = (ln f_1, .., ln f_K,
+ln zeta_1)``, f in Hz, with NaN for a mode that was not identified. For bolt b::
+
+    y = g(N; theta) + Z(N) delta_b + eps,    delta_b ~ N(0, Sigma),   eps ~ N(0, diag(s^2))
+
+- ``g(N; theta)``: the forward model (Eqs. 6, 16, 19-23) at the type's mean log-parameters
+  theta (the free coefficients of :mod:`calibration.fit`, c1..c4 and damping);
+- ``delta_b``: the bolt's random effect, constant over its whole tightening sequence, with
+  diagonal ``Sigma`` over the components (``RANDOM_EFFECTS``):
+
+  - ``ln_w0_scale``: a common log-frequency offset, the bolt's own ``w0 = sqrt(EI/(rho A l^4))``
+    (Eq. 6): E, rho, d and l all enter it; column of Z: 1 for every ln f, 0 for ln zeta;
+  - ``mode_k`` (only with two or more modes): a per-mode offset of ln f_k;
+  - ``ln_tension_scale``: the bolt's own ``p = N l^2/EI`` per newton (Eq. 6), i.e. a shift
+    along the tension axis; column of Z: d g / d ln N (mode- and tension-dependent: the lower
+    modes feel tension more);
+  - ``ln_kn_scale``: the bolt's boundary stiffness ``k_n`` (Eq. 20) scaled by a factor;
+    column: d g / d ln c1 (matters most at low tension and for the higher modes);
+  - ``ln_kn_onset``: how early the bolt's ends stiffen with tension, a change of ln c2 in
+    Eq. (20) (k_n ~ c1 c2 p at low p, c1 at high p): the shape of the boundary law;
+  - ``ln_damping_scale``: a per-bolt offset of ln zeta (friction, surface state);
+
+  so the cross-mode covariance of a new bolt ``Z(N) Sigma Z(N)^T`` emerges from the physics;
+- ``eps``: tap-to-tap repeatability ``s_j`` of each observable.
+
+Fit, and why this way
+---------------------
+theta, Sigma and s are fitted by **marginal likelihood** over the bolts, delta_b integrated
+out exactly after linearising g in delta (Z evaluated at the current theta; the fit is
+repeated once with Z re-linearised at the optimum). Every bolt contributes
+``N(y_b; g_b(theta), Z_b Sigma Z_b^T + diag(s^2))`` over its identified cells. The random
+effects are small (percent level in frequency), where g is linear to well below the tap
+scatter, so the linearisation costs nothing measurable and makes the integral exact; a
+Laplace approximation or emcee over the hierarchy would give the same optimum at many times
+the cost. The start is the pooled least-squares fit of mode 1 (:func:`calibration.fit.calibrate`),
+every free coefficient is then refitted with a weak normal prior (``PRIOR_LOG_STD`` in ln,
+about that start) that keeps unseen directions from wandering.
+
+Outliers and robustness: after a fit, each cell's conditional residual (the bolt's own
+random effect, its BLUP, removed) is divided by the robust scale of its observable
+(``MAD_TO_STD`` x MAD). Cells beyond ``OUTLIER_Z`` (5) are flagged by file, row and column and,
+unless ``keep_outliers``, left out of the next fit. The ``loss`` (``soft_l1`` by default)
+further down-weights large residuals (iteratively reweighted: a cell's variance is divided by
+the loss's weight rho'(z) at z = (r / (3 s))^2). Up to ``MAX_PASSES`` fits, until the
+flags stop changing.
+
+Prediction for a NEW bolt, tabulated on a tension grid (the config's ``population``):
+``between_bolt_cov(N) = Z(N) Sigma Z(N)^T``; ``mean_cov(N) = J(N) C J(N)^T`` with J the
+Jacobian of the observables in the log-coefficients and C the covariance of theta (inverse
+Fisher information of the marginal likelihood plus the weak prior ``PRIOR_LOG_STD``), so
+a direction the data do not see keeps its prior spread; ``tap_std = s``.
+
+One bolt only: Sigma cannot be estimated. It is set to ``DEFAULT_SIGMA`` from tolerances
+(documented beside it), the report says so, and the section carries
+``default_between_bolt: true``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.linalg import cho_factor, cho_solve
+from scipy.optimize import minimize
+
+from estimator.constants import LOSS_NAMES, MAD_TO_STD, N_PER_KN
+from estimator.exceptions import CalibrationError
+from estimator.model.bolt import BoltModel, normal_stiffness
+from estimator.model.config import (
+    BoltConfig,
+    Discrepancy,
+    Population,
+    population_observables,
+)
+
+from .data import TrainingData, damping_column, frequency_column
+from .evaluator import ModalTable, modal_quantities
+from .fit import ROBUST_F_SCALE, calibrate
+
+__all__ = ["PopulationCalibration", "Outlier", "calibrate_population", "RANDOM_EFFECTS",
+           "DEFAULT_SIGMA", "OUTLIER_Z", "GRID_POINTS"]
+
+logger = logging.getLogger(__name__)
+
+#: Random-effect components, in this order (see the module docstring).
+RANDOM_EFFECTS = ("ln_w0_scale", "mode_k", "ln_tension_scale", "ln_kn_scale",
+                  "ln_kn_onset", "ln_damping_scale")
+#: Cells beyond this many robust sigma are outliers (issue 11).
+OUTLIER_Z = 5.0
+MAX_PASSES = 4
+#: Points of the tabulated tension grid of the population section.
+GRID_POINTS = 24
+#: Fewest rows, and bolts, for a higher mode to join the population (interface 1).
+MIN_MODE_ROWS, MIN_MODE_BOLTS = 3, 2
+_H = 1e-4  # finite-difference step in log units
+_TENSION_H = 1e-3  # step in ln N of the direct-solve tension Jacobian
+_TABLE_STEP = 0.2  # ln k_n grid step of the tables: ~2e-7 relative in f (h^4 from 1e-8 at 0.1)
+_THETA_RANGE = 2.0  # the population fit moves each ln coefficient <= this from the start
+#: Weak prior of every free ln coefficient: normal, this std, about the pooled least-squares
+#: start. It keeps directions the data do not see from wandering and gives them their
+#: predictive spread in mean_cov.
+PRIOR_LOG_STD = 2.0
+#: A coefficient whose posterior log std stays above this fraction of the prior's is "not
+#: identified" (the data shrink its variance less than 4x).
+_UNIDENTIFIED_FRACTION = 0.5
+_SIGMA_BOUNDS = (1e-6, 2.0)  # random-effect stds, log units
+_TAP_BOUNDS = (1e-6, 3.0)
+
+# Conservative between-bolt default for one bolt, from tolerances (relative stds):
+_E_REL, _RHO_REL = 0.01, 0.01  # batch spread of E and rho, about 1 % (population-notes)
+_L_REL = 0.01  # effective length: nut position and washer stack, +/-2.5 mm on 250 mm
+_D_REL = 0.005  # shank diameter: h13-class tolerance on 12 mm
+#: One-bolt default of each random-effect std (log units).
+DEFAULT_SIGMA = {
+    # w0 ~ sqrt(E/rho) d / l^2 (Eq. 6, I = pi d^4/64, A = pi d^2/4)
+    "ln_w0_scale": math.sqrt((_E_REL / 2) ** 2 + (_RHO_REL / 2) ** 2 + _D_REL**2
+                             + (2 * _L_REL) ** 2),
+    # p per newton ~ l^2 / (E d^4) (Eq. 6)
+    "ln_tension_scale": math.sqrt((2 * _L_REL) ** 2 + _E_REL**2 + (4 * _D_REL) ** 2),
+    "ln_kn_scale": 0.5,  # boundary stiffness within a factor ~1.6 (seating, engagement)
+    "ln_kn_onset": 0.3,  # the tension at which the ends stiffen, within ~30 %
+    "ln_damping_scale": 0.3,  # friction and surface state: ~30 % in zeta
+    "mode_k": 0.002,  # per-mode part beyond the common scale
+}
+
+
+@dataclass(frozen=True)
+class Outlier:
+    """A training cell beyond ``OUTLIER_Z`` robust sigma of the population fit.
+
+    Attributes
+    ----------
+    file : str
+        Training file (or ``<training data>``).
+    row : int
+        Line number in the file (1-based index for arrays).
+    column : str
+        CSV column, e.g. ``damping_ratio`` or ``frequency_2_hz``.
+    robust_z : float
+        Conditional residual (bolt effect removed) over the robust scale of its column.
+    value : float
+        The cell's value (Hz or dimensionless).
+    excluded : bool
+        Left out of the fit (False with ``keep_outliers``).
+    """
+
+    file: str
+    row: int
+    column: str
+    robust_z: float
+    value: float
+    excluded: bool = True
+
+    def __str__(self) -> str:
+        return (f"{self.file}: row {self.row}: column '{self.column}': {self.value:.6g} is "
+                f"{self.robust_z:+.1f} robust sigma from the fit"
+                + ("" if self.excluded else " (kept: --keep-outliers)"))
+
+    def to_dict(self) -> dict:
+        """Plain-data form."""
+        return dataclasses.asdict(self)
+
+
+class _Observables:
+    """ln f_k (Hz) and ln zeta_1 at fixed tensions, for many coefficient rows, by ModalTable."""
+
+    def __init__(self, config: BoltConfig, tension_N, modes, k_range_box):
+        self.config = config
+        self.model = BoltModel(config)
+        self.modes = list(modes)
+        self.n_modes = max(self.modes)
+        self.tension_N = np.asarray(tension_N, float)
+        p = self.model.p(self.tension_N)
+        self.n = p.size
+        self.p, self.index = np.unique(p, return_inverse=True)
+        self.fixed = config.parameters()
+        self.freq_scale = self.model.section.omega0_rad_s / (2 * math.pi)  # f = w0 w/2pi
+        lo, hi = k_range_box
+        k_lo = normal_stiffness(self.p, lo["c1"], lo["c2"], hi["c3"], lo["c4"])  # Eq. (20)
+        k_hi = normal_stiffness(self.p, hi["c1"], hi["c2"], lo["c3"], hi["c4"])
+        self.table = ModalTable(self.p, self.fixed["c_u"], self.fixed["c_theta"],
+                                k_range=(k_lo, k_hi), n_modes=self.n_modes, step=_TABLE_STEP)
+
+    def log_obs(self, rows: dict) -> np.ndarray:
+        """Observables (m, n, d) for coefficient rows ``rows`` (each value shape (m,))."""
+        params = {k: np.atleast_1d(np.asarray(rows.get(k, v), float))
+                  for k, v in self.fixed.items()}
+        omega, zeta = modal_quantities(params, self.p, self.table)
+        omega, zeta = omega[:, self.index], zeta[:, self.index]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cols = [np.log(omega[..., k - 1] * self.freq_scale) for k in self.modes]
+            cols.append(np.log(zeta[..., 0]))
+        return np.stack(cols, axis=-1)
+
+    def jacobian(self, values: dict, names) -> np.ndarray:
+        """d observables / d ln(value) of each of ``names`` at ``values``: (n, d, len(names))."""
+        k = len(names)
+        rows = {n: np.full(2 * k, float(values.get(n, v))) for n, v in self.fixed.items()}
+        for i, name in enumerate(names):
+            rows[name][i] *= math.exp(_H)
+            rows[name][k + i] *= math.exp(-_H)
+        y = self.log_obs(rows)
+        return np.moveaxis((y[:k] - y[k:]) / (2 * _H), 0, -1)
+
+    def tension_jacobian(self, values: dict) -> np.ndarray:
+        """d observables / d ln N at ``values`` (direct beam solves): (n, d)."""
+        model = BoltModel(self.config.replace_parameters(**values))
+        out = []
+        for sign in (1, -1):
+            m = model.modes(self.tension_N * math.exp(sign * _TENSION_H), self.n_modes)
+            cols = [np.log(m.frequency_hz[k - 1]) for k in self.modes]
+            out.append(np.column_stack(cols + [np.log(m.damping_ratio[0])]))
+        return (out[0] - out[1]) / (2 * _TENSION_H)
+
+
+def _design(obs: _Observables, values: dict, effects: list[str], modes: list[int]):
+    """Z (n, d, q): how each random-effect component moves each observable at each row."""
+    n, d = obs.n, len(modes) + 1
+    z = np.zeros((n, d, len(effects)))
+    jt = jk = None
+    if {"ln_kn_scale", "ln_kn_onset"} & set(effects):
+        jk = obs.jacobian(values, ["c1", "c2"])  # k_n ~ c1 tanh(c2 p): Eq. (20)
+    for q, eff in enumerate(effects):
+        if eff == "ln_w0_scale":
+            z[:, :-1, q] = 1.0
+        elif eff.startswith("mode_"):
+            z[:, modes.index(int(eff[5:])), q] = 1.0
+        elif eff == "ln_tension_scale":
+            jt = obs.tension_jacobian(values) if jt is None else jt
+            z[:, :, q] = jt
+        elif eff == "ln_kn_scale":
+            z[:, :, q] = jk[..., 0]
+        elif eff == "ln_kn_onset":
+            z[:, :, q] = jk[..., 1]
+        elif eff == "ln_damping_scale":
+            z[:, -1, q] = 1.0
+    return z
+
+
+def _loss_weight(loss: str, z2: np.ndarray) -> np.ndarray:
+    """IRLS weight rho'(z) of scipy's least-squares losses at z = (r / f_scale)^2."""
+    if loss == "linear":
+        return np.ones_like(z2)
+    if loss == "soft_l1":
+        return 1.0 / np.sqrt(1.0 + z2)
+    if loss == "huber":
+        return np.where(z2 <= 1.0, 1.0, 1.0 / np.sqrt(np.maximum(z2, 1.0)))
+    return 1.0 / (1.0 + z2)  # cauchy
+
+
+@dataclass
+class _Fit:
+    """State of one marginal-likelihood fit."""
+
+    x: np.ndarray
+    values: dict
+    sigma: np.ndarray
+    tap: np.ndarray
+    nll: float
+    z: np.ndarray
+    n_iter: int
+
+
+class _Problem:
+    """Cells, bolts and the marginal likelihood of the hierarchical model."""
+
+    def __init__(self, obs, y, bolts, names, base_values, effects, modes, fixed_sigma=None):
+        self.obs, self.y, self.names = obs, y, list(names)
+        self.base_values = dict(base_values)
+        self.effects, self.modes = effects, modes
+        self.groups = [np.flatnonzero(bolts == b) for b in dict.fromkeys(bolts.tolist())]
+        self.fixed_sigma = fixed_sigma
+        self.weight = np.ones_like(y)
+        self.mask = np.isfinite(y)
+        self.theta_prior = np.array([math.log(self.base_values[n]) for n in self.names])
+
+    def values_of(self, theta) -> dict:
+        """Coefficients dict for log-parameters ``theta`` of ``names``."""
+        out = dict(self.base_values)
+        out.update({n: math.exp(t) for n, t in zip(self.names, theta, strict=True)})
+        return out
+
+    def unpack(self, x):
+        """(theta, sigma (q,), tap std (d,)) from the optimiser vector."""
+        k, q = len(self.names), len(self.effects)
+        theta = x[:k]
+        if self.fixed_sigma is not None:
+            sigma, tap = self.fixed_sigma, np.exp(x[k:])
+        else:
+            sigma, tap = np.exp(x[k:k + q]), np.exp(x[k + q:])
+        return theta, sigma, tap
+
+    def _cells(self, b):
+        rows = self.groups[b]
+        m = self.mask[rows]
+        return rows, m
+
+    def bolt_terms(self, mean, sigma, tap, z):
+        """Per bolt: (rows, mask, residual cells, Z cells, Cholesky of V)."""
+        out = []
+        for b in range(len(self.groups)):
+            rows, m = self._cells(b)
+            r = (self.y[rows] - mean[rows])[m]
+            zb = z[rows][m]  # (c, q)
+            var = (tap[None, :] ** 2 / self.weight[rows])[m]
+            v = (zb * sigma**2) @ zb.T + np.diag(var)
+            out.append((rows, m, r, zb, cho_factor(v, lower=True)))
+        return out
+
+    def nll(self, x, z, grad: bool = False):
+        """Negative log marginal likelihood (delta_b integrated out) and, with ``grad``, its
+        gradient in ``x`` (Z held fixed: the linearisation point of this round)."""
+        theta, sigma, tap = self.unpack(x)
+        values = self.values_of(theta)
+        mean = self.mean(values)
+        bad = (1e30, np.zeros_like(x)) if grad else 1e30
+        if not np.all(np.isfinite(mean[self.mask])):
+            return bad
+        k, q = len(self.names), len(self.effects)
+        if grad and k:
+            jac = self.obs.jacobian(values, self.names)  # (n, d, k)
+        g_theta, g_sigma, g_tap = np.zeros(k), np.zeros(q), np.zeros(tap.size)
+        total = 0.0
+        try:
+            terms = self.bolt_terms(mean, sigma, tap, z)
+        except np.linalg.LinAlgError:
+            return bad
+        for rows, m, r, zb, cf in terms:
+            alpha = cho_solve(cf, r)
+            total += np.sum(np.log(np.diag(cf[0]))) + 0.5 * r @ alpha
+            if not grad:
+                continue
+            vinv = cho_solve(cf, np.eye(r.size))
+            # d nll / dV = (V^-1 - alpha alpha^T) / 2
+            if k:
+                g_theta -= jac[rows][m].T @ alpha  # d mean / d theta = J
+            if self.fixed_sigma is None:
+                vz = vinv @ zb
+                g_sigma += sigma**2 * (np.einsum("cq,cq->q", zb, vz) - (zb.T @ alpha) ** 2)
+            obs_idx = np.nonzero(m)[1]
+            var = (tap[None, :] ** 2 / self.weight[rows])[m]
+            g_cell = var * (np.diag(vinv) - alpha**2)
+            g_tap += np.bincount(obs_idx, weights=g_cell, minlength=tap.size)
+        dev = (theta - self.theta_prior) / PRIOR_LOG_STD
+        total += 0.5 * float(dev @ dev)
+        g_theta += dev / PRIOR_LOG_STD
+        if not grad:
+            return float(total)
+        parts = [g_theta] + ([g_sigma] if self.fixed_sigma is None else []) + [g_tap]
+        return float(total), np.concatenate(parts)
+
+    def mean(self, values) -> np.ndarray:
+        """g(N; values) at every row (n, d)."""
+        return self.obs.log_obs({n: np.array([v]) for n, v in values.items()})[0]
+
+
+def _initial_x(problem, free_map, values0, sigma0, tap0):
+    theta0 = [min(max(math.log(values0[n]), free_map[n].log_bounds[0] + 1e-9),
+                  free_map[n].log_bounds[1] - 1e-9) for n in problem.names]
+    parts = [np.array(theta0)]
+    if problem.fixed_sigma is None:
+        parts.append(np.log(np.clip(sigma0, *_SIGMA_BOUNDS)))
+    parts.append(np.log(np.clip(tap0, *_TAP_BOUNDS)))
+    return np.concatenate(parts)
+
+
+def _bounds(problem, free_map):
+    b = []
+    for n in problem.names:
+        lo, hi = free_map[n].log_bounds
+        x0 = math.log(problem.base_values[n])
+        b.append((max(lo, x0 - _THETA_RANGE), min(hi, x0 + _THETA_RANGE)))
+    if problem.fixed_sigma is None:
+        b += [tuple(math.log(v) for v in _SIGMA_BOUNDS)] * len(problem.effects)
+    b += [tuple(math.log(v) for v in _TAP_BOUNDS)] * problem.y.shape[1]
+    return b
+
+
+def _fit_once(problem, x0, bounds, n_relinearise=2) -> _Fit:
+    """Maximise the marginal likelihood from ``x0``, re-linearising Z after each round."""
+    x = np.array(x0, float)
+    n_iter = 0
+    for _ in range(n_relinearise):
+        theta, _, _ = problem.unpack(x)
+        z = _design(problem.obs, problem.values_of(theta), problem.effects, problem.modes)
+        res = minimize(problem.nll, x, args=(z, True), jac=True, method="L-BFGS-B",
+                       bounds=bounds, options={"maxiter": 500})
+        x, n_iter = res.x, n_iter + res.nit
+    theta, sigma, tap = problem.unpack(x)
+    values = problem.values_of(theta)
+    z = _design(problem.obs, values, problem.effects, problem.modes)
+    return _Fit(x, values, np.array(sigma), np.array(tap), problem.nll(x, z), z, n_iter)
+
+
+def _conditional_residuals(problem, fit):
+    """Residuals with each bolt's BLUP random effect removed (n, d; NaN where no cell),
+    and the BLUPs (n_bolts, q)."""
+    mean = problem.mean(fit.values)
+    out = np.full(problem.y.shape, np.nan)
+    blups = []
+    for rows, _, r, zb, cf in problem.bolt_terms(mean, fit.sigma, fit.tap, fit.z):
+        delta = fit.sigma**2 * (zb.T @ cho_solve(cf, r))  # E[delta_b | y_b]
+        blups.append(delta)
+        out[rows] = problem.y[rows] - mean[rows] - fit.z[rows] @ delta
+    return out, np.array(blups)
+
+
+def _mad_scale(r):
+    """MAD_TO_STD x median absolute deviation (robust std) of ``r``."""
+    return MAD_TO_STD * float(np.median(np.abs(r - np.median(r))))
+
+
+def _robust_z(resid, tension_N, rows_per_bin: int = 10):
+    """Residual over the robust scale of its column: the larger of the column's MAD scale
+    and that of its tension bin (about ``rows_per_bin`` neighbouring tensions).
+
+    The local scale is there because the model's misfit can grow at some tensions (low
+    tension: the boundary), where every bolt deviates alike; an outlier is a cell that
+    differs from the other bolts at about the same tension.
+    """
+    z = np.full(resid.shape, np.nan)
+    n_bins = max(1, resid.shape[0] // rows_per_bin)
+    order = np.argsort(tension_N, kind="stable")
+    for j in range(resid.shape[1]):
+        ok = np.isfinite(resid[:, j])
+        if ok.sum() < 3:
+            continue
+        overall = _mad_scale(resid[ok, j])
+        for b in np.array_split(order, n_bins):
+            sel = b[ok[b]]
+            if sel.size == 0:
+                continue
+            r = resid[sel, j]
+            scale = max(overall, _mad_scale(r) if sel.size >= 5 else 0.0)
+            if scale > 0:
+                z[sel, j] = (r - np.median(resid[ok, j])) / scale
+    return z
+
+
+def _fisher_info(problem, fit, names):
+    """Fisher information of the marginal likelihood in the log-coefficients ``names``."""
+    if not names:
+        return np.zeros((0, 0))
+    jac = problem.obs.jacobian(fit.values, names)  # (n, d, k)
+    mean = problem.mean(fit.values)
+    info = np.zeros((len(names), len(names)))
+    for rows, m, _, _, cf in problem.bolt_terms(mean, fit.sigma, fit.tap, fit.z):
+        jb = jac[rows][m]  # (c, k)
+        info += jb.T @ cho_solve(cf, jb)
+    return info
+
+
+@dataclass
+class PopulationCalibration:
+    """Hierarchical calibration of a bolt type (see the module docstring).
+
+    Attributes
+    ----------
+    config : BoltConfig
+        The input config with the fitted type coefficients, the ``population`` section and
+        a ``discrepancy`` equal to the mode-1 tap + bolt scatter.
+    population : Population
+        The tabulated spread of a new bolt (also ``config.population``).
+    outliers : list of Outlier
+        Flagged training cells (file, row, column, robust z).
+    data : TrainingData
+    least_squares : calibration.fit.CalibrationResult
+        The pooled mode-1 least-squares start.
+    names : list of str
+        Coefficients estimated by the population fit.
+    log_std : dict of float
+        Standard error of ln(value) of each estimated coefficient.
+    not_identified : list of str
+        Coefficients fixed at their initial values (their prior spread enters mean_cov).
+    random_effects : dict of float
+        Fitted std of each random-effect component (log units).
+    tap_std : dict of float
+        Fitted tap-to-tap std of each observable (log units).
+    bolt_effects : ndarray, shape (n_bolts, q)
+        Each training bolt's BLUP random effect.
+    bolts : list of str
+    modes : list of int
+    nll : float
+        Final negative log marginal likelihood.
+    notes : list of str
+        Plain-language findings (one bolt only, outliers, unidentified coefficients).
+    loss : str
+    keep_outliers : bool
+    elapsed_s : float
+    """
+
+    config: BoltConfig
+    population: Population
+    outliers: list
+    data: TrainingData
+    least_squares: object
+    names: list
+    log_std: dict
+    not_identified: list
+    random_effects: dict
+    tap_std: dict
+    bolt_effects: np.ndarray
+    bolts: list
+    modes: list
+    nll: float
+    notes: list
+    loss: str
+    keep_outliers: bool
+    elapsed_s: float
+    passes: int = 1
+    extras: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def n_bolts(self) -> int:
+        """Distinct bolts in the training data."""
+        return len(self.bolts)
+
+    @property
+    def default_between_bolt(self) -> bool:
+        """True when the between-bolt spread is the one-bolt default, not fitted."""
+        return self.population.default_between_bolt
+
+    def to_pandas(self):
+        """One row per fitted quantity: group, name, value, log_std (pandas DataFrame)."""
+        import pandas as pd
+
+        rows = [{"group": "type coefficient", "name": n,
+                 "value": float(self.config.parameters()[n]),
+                 "log_std": float(self.log_std.get(n, math.nan))}
+                for n in self.names + self.not_identified]
+        rows += [{"group": "between-bolt std", "name": n, "value": float(v),
+                  "log_std": math.nan} for n, v in self.random_effects.items()]
+        rows += [{"group": "tap std", "name": n, "value": float(v), "log_std": math.nan}
+                 for n, v in self.tap_std.items()]
+        return pd.DataFrame(rows)
+
+    def to_dict(self) -> dict:
+        """JSON-ready summary (see :func:`calibration.report.population_dict`)."""
+        from .report import population_dict
+
+        return population_dict(self)
+
+    def summary(self) -> str:
+        """Readable text summary with the cross-mode covariance (see calibration.report)."""
+        from .report import population_summary
+
+        return population_summary(self)
+
+
+def _progress(progress, done, total, message):
+    if progress is not None:
+        progress(done, total, message)
+    logger.info("population calibration: %s", message)
+
+
+def _observation_matrix(data: TrainingData, modes):
+    """(n, d) observables: ln f of each mode, ln zeta_1; NaN where absent."""
+    cols = [np.log(data.frequency(k)) for k in modes] + [np.log(data.damping_ratio)]
+    return np.column_stack(cols)
+
+
+def _columns(modes):
+    return [frequency_column(k) for k in modes] + [damping_column(1)]
+
+
+def _box(values, names):
+    """Lowest and highest c1..c4 the tables must cover: the start values of the fitted ones
+    moved by +/- _THETA_RANGE (and c1, c2 by 1 more, for the boundary random effects)."""
+    lo, hi = {}, {}
+    for c in ("c1", "c2", "c3", "c4"):
+        r = (_THETA_RANGE if c in names else 0.0) + (1.0 if c in ("c1", "c2") else 0.0)
+        lo[c], hi[c] = values[c] * math.exp(-r), values[c] * math.exp(r)
+    return lo, hi
+
+
+def _grid(config: BoltConfig) -> np.ndarray:
+    """Tension grid (N) of the population section: geometric over the config's range."""
+    lo, hi = config.tension_range_N
+    return np.geomspace(max(lo, 0.01 * hi), hi, GRID_POINTS)
+
+
+def _initial_spread(problem, values, modes):
+    """Start values of the random-effect stds and the tap stds from the pooled residuals."""
+    resid = problem.y - problem.mean(values)
+    bolt_means = np.array([np.nanmean(resid[g], axis=0) for g in problem.groups])
+    within = np.concatenate([resid[g] - bolt_means[i] for i, g in enumerate(problem.groups)])
+    with np.errstate(invalid="ignore"):
+        tap = np.nanstd(within, axis=0)
+        between = (np.nanstd(bolt_means, axis=0) if len(problem.groups) > 1
+                   else np.zeros(resid.shape[1]))
+    tap = np.where(np.isfinite(tap) & (tap > 0), tap, 1e-3)
+    between = np.where(np.isfinite(between), between, 0.0)
+    common = max(float(np.nanmin(between[:-1])), 1e-4)
+    start = {"ln_w0_scale": common, "ln_tension_scale": 0.01, "ln_kn_scale": 0.05,
+             "ln_kn_onset": 0.05, "ln_damping_scale": max(float(between[-1]), 0.01)}
+    sigma = [start.get(e, max(0.3 * common, 1e-4)) for e in problem.effects]
+    return np.array(sigma), tap
+
+
+def calibrate_population(config: BoltConfig, data: TrainingData, *, rng, loss="soft_l1",
+                         keep_outliers: bool = False, progress=None) -> PopulationCalibration:
+    """Calibrate a bolt type and its bolt-to-bolt spread (interface 2 of issue 11).
+
+    Parameters
+    ----------
+    config : BoltConfig
+        The bolt type; its ``calibration`` section gives the free coefficients, bounds and
+        multistart of the least-squares start.
+    data : TrainingData
+        Frequencies (Hz) of modes 1..3 and mode-1 damping at known tensions (N), one
+        ``test`` label per physical bolt.
+    rng : numpy.random.Generator
+        For the least-squares multistart.
+    loss : {"linear", "soft_l1", "huber", "cauchy"}
+        Down-weighting of large residuals (iteratively reweighted marginal likelihood).
+    keep_outliers : bool
+        Flag cells beyond 5 robust sigma but keep them in the fit.
+    progress : callable, optional
+        ``progress(done, total, message)`` after each stage.
+
+    Returns
+    -------
+    PopulationCalibration
+
+    Raises
+    ------
+    CalibrationError
+        Bad data (naming file, row, column) or an unknown loss.
+    """
+    t0 = time.perf_counter()
+    if loss not in LOSS_NAMES:
+        raise CalibrationError(f"loss must be one of {', '.join(LOSS_NAMES)}; got {loss!r}")
+    data.check()
+    bolts = data.tests
+    n_bolts = len(bolts)
+    notes: list[str] = []
+    modes = [k for k in data.modes_present(MIN_MODE_ROWS, MIN_MODE_BOLTS)
+             if k <= config.n_modes]
+    dropped = [k for k in data.modes_present(1, 1) if k not in modes]
+    if dropped:
+        notes.append(f"mode(s) {', '.join(map(str, dropped))} left out of the population: "
+                     f"need >= {MIN_MODE_ROWS} rows from >= {MIN_MODE_BOLTS} bolts "
+                     f"(and <= n_modes = {config.n_modes})")
+    total = MAX_PASSES + 2
+    _progress(progress, 0, total, f"least-squares start on mode 1 ({data.n_points} rows)")
+    ls = calibrate(config, data, rng=rng, loss=loss)
+    free = ls.free
+    free_map = {f.name: f for f in free}
+    names = [f.name for f in free]
+    not_identified: list[str] = []
+    one_bolt = n_bolts < 2
+    if one_bolt:
+        msg = (f"ONE BOLT ONLY ({bolts[0]!r}): the bolt-to-bolt spread cannot be estimated "
+               "from the data; the documented conservative default from tolerances "
+               "(E, rho 1 %, l 1 %, d 0.5 %, boundary x1.6, damping 30 %) is used instead")
+        logger.warning(msg)
+        notes.append(msg)
+    effects = ["ln_w0_scale"]
+    if len(modes) > 1:
+        effects += [f"mode_{k}" for k in modes]
+    effects += ["ln_tension_scale", "ln_kn_scale", "ln_kn_onset", "ln_damping_scale"]
+    fixed_sigma = (np.array([DEFAULT_SIGMA["mode_k" if e.startswith("mode_") else e]
+                             for e in effects]) if one_bolt else None)
+    box = _box(config.replace_parameters(**ls.values).parameters(), names)
+    obs = _Observables(config, data.tension_N, modes, box)
+    y = _observation_matrix(data, modes)
+    base_values = dict(ls.values)
+    problem = _Problem(obs, y, data.test, names, base_values, effects, modes, fixed_sigma)
+    sigma0, tap0 = _initial_spread(problem, base_values, modes)
+    x = _initial_x(problem, free_map, base_values, sigma0, tap0)
+    bounds = _bounds(problem, free_map)
+    columns = _columns(modes)
+    flags = np.zeros(y.shape, bool)
+    outliers: list[Outlier] = []
+    fit = None
+    passes = 0
+    for passes in range(1, MAX_PASSES + 1):
+        _progress(progress, passes, total, f"marginal-likelihood fit, pass {passes}")
+        fit = _fit_once(problem, x, bounds)
+        x = fit.x
+        resid, _ = _conditional_residuals(problem, fit)
+        z = _robust_z(resid, data.tension_N)
+        new_flags = np.isfinite(z) & (np.abs(z) > OUTLIER_Z)
+        weights = _loss_weight(loss, (np.nan_to_num(resid) / (ROBUST_F_SCALE * fit.tap)) ** 2)
+        weights = np.where(np.isfinite(resid), weights, 1.0)
+        changed = not np.array_equal(new_flags, flags)
+        flags = new_flags
+        outliers = [Outlier(data.where(), int(data.row(i)), columns[j], float(z[i, j]),
+                            float(np.exp(y[i, j])), excluded=not keep_outliers)
+                    for i, j in zip(*np.nonzero(flags), strict=True)]
+        if not keep_outliers:
+            problem.mask = np.isfinite(y) & ~flags
+        reweight = loss != "linear" and not np.allclose(weights, problem.weight, rtol=0.05)
+        problem.weight = weights
+        if not (changed and not keep_outliers) and not reweight:
+            break
+    for o in outliers:
+        logger.warning("outlier: %s", o)
+    if outliers:
+        notes.append(f"{len(outliers)} training cell(s) beyond {OUTLIER_Z:g} robust sigma: "
+                     + ("kept in the fit (--keep-outliers)" if keep_outliers
+                        else "left out of the fit") + "; listed below")
+    resid, blups = _conditional_residuals(problem, fit)
+
+    # Uncertainty of the type's mean curves over EVERY free coefficient: the Fisher
+    # information of the marginal likelihood plus a prior uniform in each log-bound box, so a
+    # direction the data do not see keeps its prior spread (and its projection to modes and
+    # tensions the data did not cover), while a combination they do see is pinned.
+    all_names = list(names)
+    info = _fisher_info(problem, fit, all_names)
+    cov = np.linalg.inv(info + np.eye(len(all_names)) / PRIOR_LOG_STD**2)
+    cov = 0.5 * (cov + cov.T)
+    std_all = np.sqrt(np.maximum(np.diag(cov), 0))
+    log_std = dict(zip(all_names, std_all.tolist(), strict=True))
+    for n, sd in log_std.items():
+        if sd > _UNIDENTIFIED_FRACTION * PRIOR_LOG_STD:
+            not_identified.append(n)
+            notes.append(f"{n} is not identified by the data (log std {sd:.3g}, prior "
+                         f"{PRIOR_LOG_STD:g}); its prior spread enters mean_cov")
+    est = [n for n in all_names if n not in not_identified]
+
+    _progress(progress, total - 1, total, "tabulating the spread of a new bolt")
+    grid = _grid(config)
+    gobs = _Observables(config, grid, modes, box)
+    c_all = cov
+    jg = gobs.jacobian(fit.values, all_names) if all_names else np.zeros(
+        (grid.size, len(modes) + 1, 0))
+    mean_cov = np.einsum("nik,kl,njl->nij", jg, c_all, jg)
+    zg = _design(gobs, fit.values, effects, modes)
+    between = np.einsum("niq,q,njq->nij", zg, fit.sigma**2, zg)
+    mean_cov = 0.5 * (mean_cov + np.swapaxes(mean_cov, 1, 2))
+    between = 0.5 * (between + np.swapaxes(between, 1, 2))
+    method = ("hierarchical marginal likelihood (random effects " + ", ".join(effects)
+              + f" linearised in delta; {loss} loss; {n_bolts} bolt(s))")
+    if one_bolt:
+        method += "; between-bolt spread = one-bolt default from tolerances"
+    population = Population(
+        n_bolts=n_bolts, modes=tuple(modes),
+        observables=population_observables(modes, True),
+        tension_kN=np.round(grid / N_PER_KN, 6), between_bolt_cov=_sig(between),
+        mean_cov=_sig(mean_cov), tap_std=_sig(fit.tap), default_between_bolt=one_bolt,
+        method=method)
+    disc = Discrepancy(
+        frequency_rel_std=float(math.sqrt(fit.tap[0] ** 2 + np.median(between[:, 0, 0]))),
+        damping_log_std=float(math.sqrt(fit.tap[-1] ** 2 + np.median(between[:, -1, -1]))))
+    calibrated = config.replace_parameters(**{n: fit.values[n] for n in free_map})
+    calibrated = dataclasses.replace(calibrated, discrepancy=disc, population=population)
+    obs_names = list(population.observables)
+    result = PopulationCalibration(
+        config=calibrated, population=population, outliers=outliers, data=data,
+        least_squares=ls, names=est, log_std=log_std, not_identified=not_identified,
+        random_effects=dict(zip(effects, fit.sigma.tolist(), strict=True)),
+        tap_std=dict(zip(obs_names, fit.tap.tolist(), strict=True)), bolt_effects=blups,
+        bolts=bolts, modes=modes, nll=fit.nll, notes=notes, loss=loss,
+        keep_outliers=keep_outliers, elapsed_s=time.perf_counter() - t0, passes=passes,
+        extras={"conditional_residuals": resid, "effects": effects, "cov_log": cov})
+    _progress(progress, total, total, f"done in {result.elapsed_s:.1f} s")
+    return result
+
+
+def _sig(a, digits: int = 10):
+    """Round to ``digits`` significant digits (short YAML, exact round trip)."""
+    a = np.asarray(a, float)
+    with np.errstate(divide="ignore"):
+        mag = np.where(a != 0, np.floor(np.log10(np.abs(np.where(a != 0, a, 1.0)))), 0)
+    scale = 10.0 ** (digits - 1 - mag)
+    return np.round(a * scale) / scale
