@@ -77,6 +77,7 @@ def browser(tmp_path_factory):
     drv.quit()
 
 
+@pytest.mark.slow
 def test_page_estimates_a_sample_and_shows_errors(server, browser, tmp_path):
     browser.get(server + "/")
     wait = WebDriverWait(browser, WAIT_S)

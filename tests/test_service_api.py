@@ -101,6 +101,7 @@ class TestEstimate:
         assert lo < TRUE_KN["step_05.wav"] < hi  # SYNTHETIC sample made at 15 kN
         assert med == pytest.approx(15.0, abs=0.5)
 
+    @pytest.mark.slow
     def test_equals_cli_json_emcee_with_options(self, client, capsys, monkeypatch):
         args = ["step_02.wav", "--bolt", "M12x260", "--inversion", "emcee", "--seed", "3",
                 "--lowest-mode-only", "--prior-kN", "4", "2"]
@@ -114,6 +115,7 @@ class TestEstimate:
         assert r.json()["posterior"]["method"] == "emcee"
         assert len(r.json()["modes_used"]) == 1
 
+    @pytest.mark.slow
     def test_sequence_true_is_tracked_in_order(self, client, capsys, monkeypatch):
         names = ["step_01.wav", "step_02.wav", "step_03.wav"]
         cli = _cli_json(capsys, monkeypatch, SAMPLES,
@@ -282,6 +284,7 @@ def _zip_of(root: Path) -> bytes:
 
 
 class TestJobs:
+    @pytest.mark.slow
     def test_zip_job_gives_the_batch_csv(self, client, tmp_path, monkeypatch, capsys):
         root = _campaign(tmp_path)
         r = client.post("/v1/jobs", data={"bolt": "M12x260"},
@@ -315,6 +318,20 @@ class TestJobs:
         header, *rows = text.strip().splitlines()
         assert header.startswith("file,") and len(rows) == 2
         assert rows[0].startswith("step_01.wav,files,1,")
+
+    def test_job_whose_inputs_were_lost_fails_with_the_reason_at_start(self, tmp_path):
+        from estimator.service.store import Store
+
+        store = Store(tmp_path / "data")
+        store.add_job("lost1", bolt="M12x260", options={"bolt_source": "M12x260"},
+                      kind="files", inputs=[[str(tmp_path / "gone.wav"), "gone.wav", "0" * 64]],
+                      total=1)
+        store.set_job_status("lost1", "running")
+        store.close()
+        with _client(tmp_path) as c:
+            st = c.get("/v1/jobs/lost1").json()
+        assert st["status"] == "failed"
+        assert "lost" in st["error"]
 
     def test_unknown_job_is_404(self, client):
         for path in ("/v1/jobs/0000", "/v1/jobs/0000/results.csv"):

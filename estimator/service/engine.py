@@ -133,6 +133,7 @@ def _run_sequences(sequences, names, params: RunParams, progress=None, scheduler
     data of each file by name (in this process only).
     """
     from estimator.app import batch
+    from estimator.app.pipeline import SignalEstimate
 
     bolt = _bolt(params.bolt_source)
     options = params.options()
@@ -155,11 +156,23 @@ def _run_sequences(sequences, names, params: RunParams, progress=None, scheduler
         done[key] = est
         if progress is not None:
             progress(i + 1, len(tasks))
-    out = batch._assemble(sequences, done, bolt.name)
-    increment = params.increment_kN * N_PER_KN if params.increment_kN else None
-    for res in out:
-        if res.sequence.tracked and len(res.sequence.files) > 1:
-            batch._track(res, bolt, options, increment, params.monotone)
+    out = []
+    for si, seq in enumerate(sequences):  # as batch.run_sequences assembles its results
+        ests = []
+        for fi, step in enumerate(seq.steps):
+            est = done[(si, fi)]
+            est.step = step
+            ests.append(est)
+        for path in seq.missing:
+            name = names.get(str(path), Path(path).name)
+            ests.append(SignalEstimate(file=name, bolt=bolt.name, status="error",
+                                       message=f"{name}: listed in the manifest but missing"))
+        res = batch.SequenceResult(seq, ests)
+        if seq.tracked and len(seq.files) > 1:
+            batch.track_sequence(res, bolt, options=options, monotone=params.monotone,
+                                 increment_scale_N=(params.increment_kN * N_PER_KN
+                                                    if params.increment_kN else None))
+        out.append(res)
     return out, plots
 
 
@@ -171,32 +184,23 @@ def _hide_path(est, path: str, name: str) -> None:
 
 def plot_data(est, path: str, options) -> dict | None:
     """What the page draws for one estimate: the spectrum (dB re max, peak-preserving
-    reduction to ~1200 points), the identified modes, the model band of mode 1 and the
-    tension posterior as a density (kN)."""
+    reduction to ~1200 points, :func:`estimator.app.plots.spectrum_view`), the identified
+    modes, the model band of mode 1 and the tension posterior as a density (kN)."""
     if not est.ok:
         return None
+    from estimator.app.plots import spectrum_view
     from estimator.signal.recording import read_recording
 
+    lo, hi = est.band_hz
     try:  # the batch drops the recording from its results: read it again (a few ms)
         rec = read_recording(Path(path), channel=options.channel,
                              force_channel=options.force_channel, fs_hz=options.fs_hz)
-    except (OSError, ValueError):
+        view = spectrum_view(rec.samples, rec.fs_hz, est.band_hz,
+                             [m.frequency_hz for m in est.identification],
+                             max_points=SPECTRUM_POINTS, padding=2)
+    except (OSError, ValueError) as exc:  # a plot never costs the result
+        log.warning("%s: no spectrum for the page (%s)", est.file, exc)
         return None
-    x = np.asarray(rec.samples, dtype=float)
-    x = x - np.mean(x[: max(16, x.size // 50)])
-    n = int(2 ** np.ceil(np.log2(2 * x.size)))
-    spec = np.abs(np.fft.rfft(x * np.hanning(x.size), n))
-    freq = np.fft.rfftfreq(n, 1.0 / rec.fs_hz)
-    db = 20 * np.log10(spec / max(spec.max(), 1e-300) + 1e-12)
-    lo, hi = est.band_hz
-    top = max(hi, max((m.frequency_hz for m in est.identification), default=hi)) * 1.3
-    top = min(top, rec.fs_hz / 2)
-    keep = freq <= top
-    freq, db = freq[keep], db[keep]
-    step = max(1, freq.size // SPECTRUM_POINTS)
-    m = freq.size // step * step
-    freq = freq[:m].reshape(-1, step)[:, 0]
-    db = np.maximum(db[:m].reshape(-1, step).max(axis=1), -120.0)
     used = {round(x.frequency_hz, 6): x.mode for x in est.measurements}
     modes = [{"frequency_hz": float(md.frequency_hz), "damping_ratio": float(md.damping_ratio),
               "snr_db": float(md.snr_db),
@@ -209,7 +213,8 @@ def plot_data(est, path: str, options) -> dict | None:
         hist, edges = np.histogram(samples, bins=DENSITY_BINS, density=True)
         density = {"tension_kN": ((edges[:-1] + edges[1:]) / 2).round(5).tolist(),
                    "density_per_kN": hist.round(6).tolist()}
-    return {"spectrum": {"frequency_hz": freq.round(3).tolist(), "db": db.round(2).tolist()},
+    return {"spectrum": {"frequency_hz": view.frequency_hz.round(3).tolist(),
+                         "db": view.level_db.round(2).tolist()},
             "band_hz": [float(lo), float(hi)], "modes": modes, "density": density}
 
 
@@ -290,7 +295,8 @@ def run_job(job_id: str, db_path: str, kind: str, inputs: list, root: str,
         given = folders if folders and len(folders) == len(entries) else [root_path]
         seqs = discover_sequences([str(p) for p in given],
                                   sequences=True if params.sequence else None)
-        names = {str(f): os.path.relpath(f, root_path) for s in seqs for f in s.files}
+        names = {str(f): os.path.relpath(f, root_path)
+                 for s in seqs for f in [*s.files, *s.missing]}
         shas = {names[str(f)]: _sha256(f) for s in seqs for f in s.files}
     else:
         ups = [Upload(*item) for item in inputs]
