@@ -69,6 +69,8 @@ def browser(tmp_path_factory):
                  "--no-first-run", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync",
                  "--disable-dev-shm-usage", "--window-size=1200,1600",
+                 # a fake microphone (a beeping tone) that needs no permission prompt
+                 "--use-fake-device-for-media-stream", "--use-fake-ui-for-media-stream",
                  f"--user-data-dir={tmp_path_factory.mktemp('chromium-profile')}"):
         opts.add_argument(flag)
     drv = webdriver.Chrome(service=Service(DRIVER), options=opts)
@@ -111,3 +113,27 @@ def test_page_estimates_a_sample_and_shows_errors(server, browser, tmp_path):
     wait.until(lambda d: "garbage.wav" in err.text)
     browser.save_screenshot(str(tmp_path / "page_error.png"))
     assert (tmp_path / "page_error.png").is_file()
+
+
+@pytest.mark.slow
+def test_microphone_recording_is_uploaded_as_wav(server, browser):
+    """The fake microphone's tone is recorded, encoded as WAV in the page and estimated: the
+    server reads it (a result, or a signal-level error), never 'not a WAV'."""
+    import httpx
+
+    browser.get(server + "/")
+    wait = WebDriverWait(browser, WAIT_S)
+    wait.until(lambda d: len(Select(d.find_element(By.NAME, "bolt")).options) >= 2)
+    before = len(httpx.get(server + "/v1/results?limit=1000").json())
+    browser.find_element(By.CSS_SELECTOR, '[data-testid="record"]').click()
+    wait.until(lambda d: len(httpx.get(server + "/v1/results?limit=1000").json()) > before)
+    rec = httpx.get(server + "/v1/results?limit=1").json()[0]
+    assert rec["name"].startswith("tap_") and rec["name"].endswith(".wav")
+    res = rec["result"]
+    if res["status"] == "error":
+        assert "WAV" not in res["error"] and "truncated" not in res["error"]
+        err = wait.until(EC.visibility_of_element_located(
+            (By.CSS_SELECTOR, '[data-testid="error"]')))
+        assert rec["name"] in err.text
+    else:
+        assert "kN" in browser.find_element(By.CSS_SELECTOR, '[data-testid="tension"]').text
