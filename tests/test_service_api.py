@@ -227,6 +227,24 @@ class TestEstimateErrors:
             assert r.json()["error"].startswith("big.wav")
             assert c.get("/v1/health").status_code == 200  # keeps serving
 
+    def test_chunked_body_over_the_limit_is_413(self, tmp_path):
+        boundary = "xyzBOUNDARY"
+        head = (f"--{boundary}\r\nContent-Disposition: form-data; name=\"bolt\"\r\n\r\n"
+                f"M12x260\r\n--{boundary}\r\nContent-Disposition: form-data; name=\"files\"; "
+                f"filename=\"big.wav\"\r\n\r\n").encode()
+
+        def body():  # no Content-Length: the server counts the bytes as they arrive
+            yield head
+            for _ in range(40):
+                yield b"\0" * 100_000
+            yield f"\r\n--{boundary}--\r\n".encode()
+
+        with _client(tmp_path, max_upload_mb=1.0) as c:
+            r = c.post("/v1/estimate", content=body(),
+                       headers={"Content-Type": f"multipart/form-data; boundary={boundary}"})
+            assert r.status_code == 413
+            assert "limit" in r.json()["error"]
+
     def test_full_queue_is_503_with_retry_after(self, tmp_path):
         with _client(tmp_path, queue_size=1, retry_after_s=7) as c:
             c.app.state.service.pending = 1  # one estimate in flight
