@@ -86,6 +86,11 @@ def connect(scheduler: str, *, n_workers: int | None = None, timeout_s: float | 
     except ImportError:  # pragma: no cover - a dependency of the package
         raise BoltTensionError("--scheduler needs dask.distributed: pip install "
                                "'dask[distributed]'") from None
+    if not logger.isEnabledFor(logging.DEBUG):
+        # distributed sets its loggers to INFO on import: worker start/stop chatter is not
+        # what a batch user asked for (--debug shows it).
+        for name in ("distributed", "distributed.nanny", "distributed.scheduler"):
+            logging.getLogger(name).setLevel(logging.ERROR)
     cluster = None
     if scheduler == "local":
         with warnings.catch_warnings():  # "port 8787 in use": it takes another, say nothing
@@ -190,7 +195,7 @@ def run_on_cluster(tasks, bolt_source, options, seed, *, scheduler: str,
                              retries=TASK_RETRIES, pure=False)
         by_key = {f.key: t for f, t in zip(futures, tasks, strict=True)}
         pending = set(futures)
-        for fut in as_completed(futures):
+        for fut in as_completed(futures, loop=client.loop):
             task = by_key[fut.key]
             if fut.status == "finished":
                 est = fut.result()
