@@ -1,9 +1,15 @@
 """The main job end to end: one signal in-process, the CLI from a cold start, batch
 throughput, and the coverage of the credible intervals on SYNTHETIC taps.
 
-Targets (issue: estimate-tension): one signal (read, identify, invert) <= 0.3 s in-process;
-the CLI on one file <= 1.5 s wall time from a cold start; batch >= 10 signals/s on 2 cores;
-90 % intervals containing the truth 85-95 % of the time.
+Targets: one signal (read, identify, invert) <= 0.3 s in-process; the CLI on one file from a
+cold start <= 1.3 x the bare import of the numpy and scipy modules that run imports (issue
+14); batch >= 20 signals/s on 2 cores with the grid inversion (issue 14; the scaling table is
+``bench_batch.py``); 90 % intervals containing the truth 85-95 % of the time.
+
+Cold start: the baseline imports exactly the numpy/scipy modules (``sys.modules``) that the
+CLI run ended with, in a fresh interpreter; both are run alternately, several times, and the
+ratio of the medians is reported. Bytecode caching is allowed (``PYTHONDONTWRITEBYTECODE`` is
+removed, one warm-up run writes ``__pycache__``), as for an installed package.
 """
 
 from __future__ import annotations
@@ -51,16 +57,53 @@ def _in_process(out):
     out["identify_1s_48kHz_mode1_band_ms"] = 100 * (time.perf_counter() - t0)
 
 
+_COLD_REPEATS = 7
+
+
+def _env():
+    """Subprocess environment: one BLAS thread, bytecode caching allowed."""
+    env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    return env
+
+
+def _numeric_modules(argv, env) -> list[str]:
+    """The numpy and scipy modules loaded at the end of ``estimate-tension argv``."""
+    import json
+
+    code = ("import json, sys\nfrom estimator.cli.estimate_tension import main\n"
+            f"main({argv!r})\n"
+            "print(json.dumps(sorted(m for m in sys.modules "
+            "if m.split('.')[0] in ('numpy', 'scipy'))), file=sys.stderr)")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env=env, check=True)
+    return json.loads(run.stderr.strip().splitlines()[-1])
+
+
+def _cold_start(out):
+    exe = BIN / "estimate-tension"
+    sample = str(SAMPLES / "M12x260" / "step_05.wav")
+    env = _env()
+    for label, extra in (("emcee", []), ("grid", ["--inversion", "grid"])):
+        argv = [sample, "--bolt", "M12x260", *extra]
+        mods = _numeric_modules(argv, env)  # also the warm-up (pycache, surrogate cache)
+        baseline = f"import importlib\nfor m in {mods!r}:\n    importlib.import_module(m)\n"
+        cli, base = [], []
+        for _ in range(_COLD_REPEATS):
+            t0 = time.perf_counter()
+            subprocess.run([str(exe), *argv], check=True, capture_output=True, env=env)
+            cli.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-c", baseline], check=True, env=env)
+            base.append(time.perf_counter() - t0)
+        out[f"cli_one_file_{label}_wall_s_median"] = float(np.median(cli))
+        out[f"numpy_scipy_import_{label}_wall_s_median"] = float(np.median(base))
+        out[f"cold_start_ratio_{label}"] = float(np.median(cli) / np.median(base))
+    out["load_average_1min"] = os.getloadavg()[0]
+
+
 def _cli(out):
     exe = BIN / "estimate-tension"
-    sample = SAMPLES / "M12x260" / "step_05.wav"
-    walls = []
-    for _ in range(3):
-        t0 = time.perf_counter()
-        subprocess.run([str(exe), str(sample), "--bolt", "M12x260"], check=True,
-                       capture_output=True)
-        walls.append(time.perf_counter() - t0)
-    out["cli_one_file_wall_s_median"] = float(np.median(walls))
     with tempfile.TemporaryDirectory() as tmp:
         # A campaign: both bolts' sequences, 4 copies each (104 signals in 8 folders).
         campaign = Path(tmp) / "campaign"
@@ -72,7 +115,8 @@ def _cli(out):
             t0 = time.perf_counter()
             subprocess.run([str(exe), str(campaign), "--bolt", "M12x260", "--jobs", "2",
                             "--quiet", "--inversion", inversion, "--out",
-                            str(Path(tmp) / "r.csv")], check=True, capture_output=True)
+                            str(Path(tmp) / "r.csv")], check=True, capture_output=True,
+                           env=_env())
             wall = time.perf_counter() - t0
             out[f"batch_signals_per_s_jobs2_{inversion}"] = n / wall
         out["batch_n_signals"] = n
@@ -100,9 +144,10 @@ def main() -> dict:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     out: dict = {}
     _in_process(out)
+    _cold_start(out)
     _cli(out)
     _coverage(out)
-    print("main job (targets: one signal <= 0.3 s, CLI cold <= 1.5 s, batch >= 10/s, "
+    print("main job (targets: one signal <= 0.3 s, cold start ratio <= 1.3, batch >= 20/s, "
           "coverage90 in 0.85-0.95)")
     for k, v in out.items():
         print(f"  {k:58s} {v:10.4g}" if isinstance(v, float) else f"  {k:58s} {v}")
