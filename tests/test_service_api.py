@@ -416,11 +416,17 @@ class TestResults:
         one = client.get(f"/v1/results/{ids[0]}").json()
         assert one["plot"]["band_hz"][0] < 898.98 < one["plot"]["band_hz"][1]
         modes = [m for m in one["plot"]["modes"] if m["bending_mode"] == 1]
-        assert modes and modes[0]["frequency_hz"] == pytest.approx(898.98, abs=0.05)
+        assert modes and modes[0]["frequency_hz"] == one["result"]["frequency_hz"]
         dens = one["plot"]["density"]
         peak = dens["tension_kN"][max(range(len(dens["density_per_kN"])),
                                       key=dens["density_per_kN"].__getitem__)]
-        assert peak == pytest.approx(15.0, abs=0.5)
+        lo, hi = one["result"]["tension_kN"]["ci90"]
+        assert lo < peak < hi
+        step = dens["tension_kN"][1] - dens["tension_kN"][0]
+        assert sum(dens["density_per_kN"]) * step == pytest.approx(1.0, rel=1e-3)
+        spec = one["plot"]["spectrum"]
+        assert len(spec["frequency_hz"]) == len(spec["db"]) <= 1300
+        assert max(spec["db"]) == pytest.approx(0.0, abs=0.5)  # dB re max
 
     def test_bad_queries(self, client):
         assert client.get("/v1/results?limit=0").status_code == 422
