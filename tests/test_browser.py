@@ -137,3 +137,13 @@ def test_microphone_recording_is_uploaded_as_wav(server, browser):
         assert rec["name"] in err.text
     else:
         assert "kN" in browser.find_element(By.CSS_SELECTOR, '[data-testid="tension"]').text
+
+
+@pytest.mark.slow
+def test_docs_render_offline(server, browser):
+    """/docs draws every operation from the vendored Swagger UI (no CDN)."""
+    browser.get(server + "/docs")
+    wait = WebDriverWait(browser, WAIT_S)
+    wait.until(lambda d: len(d.find_elements(By.CSS_SELECTOR, ".opblock")) >= 8)
+    paths = {e.text for e in browser.find_elements(By.CSS_SELECTOR, ".opblock-summary-path")}
+    assert {"/v1/health", "/v1/estimate", "/v1/jobs", "/v1/results"} <= paths
