@@ -197,3 +197,136 @@ class TestSelectBoltMode:
         ident = identify(_record([700.0, 1900.0], [2e-3, 3e-3], [1.0, 0.5]), FS)
         assert select_bolt_mode(ident, (1500.0, 2500.0)).frequency_hz == pytest.approx(
             1900.0, rel=1e-5)
+
+
+# ------------------------------------------------------------------ field recordings (issue 12)
+
+FIELD_SEEDS = 4
+# RMSE over the bound of the usable data, per hostile case that the front end handles.
+FIELD_RMSE_OVER_CRB = {  # case: (frequency, damping)
+    "clipped first 0.4 s": (2.0, 2.5),
+    "no pre-trigger (tap at sample 0)": (2.0, 2.5),
+    "fixture mode 12 % above the band": (2.0, 2.5),
+    "DC drift (0.2 FS)": (2.0, 3.0),
+    "low SNR 6 dB (force trigger)": (2.0, 3.0),
+}
+# Known failures: the envelope of a strong hum or of 1/f noise poses as many hits, and the
+# pre-trigger std is not the noise the band fit sees (docs/frontend.md).
+FIELD_KNOWN_FAILURES = ("mains hum 50 Hz + 19 harmonics", "pink noise (40 dB)")
+
+
+def _field_errors(name, seeds):
+    from estimator.sim.hostile import hostile_case
+
+    ef, ez, sf = [], [], []
+    for seed in range(seeds):
+        c = hostile_case(name, np.random.default_rng(seed))
+        ident = identify(c.samples, c.fs_hz, c.band_hz, force=c.force)
+        m = min(ident, key=lambda q: abs(q.frequency_hz - c.frequency_hz))
+        ef.append((m.frequency_hz - c.frequency_hz) / c.crb_frequency_std_hz)
+        ez.append((m.damping_ratio - c.damping_ratio) / c.crb_damping_std)
+        sf.append(m.frequency_std_hz / c.crb_frequency_std_hz)
+    return (float(np.sqrt(np.mean(np.square(ef)))), float(np.sqrt(np.mean(np.square(ez)))),
+            float(np.mean(sf)))
+
+
+class TestFieldRecordings:
+    """Each case of issue 12's table, as a seeded SYNTHETIC recording with a real number."""
+
+    def test_clipped_tap_gives_the_damping_within_its_std(self):
+        # Issue 12: the fit through the clipped samples gave zeta = 1.1e-5 +/- 5e-7 (truth 1.27e-4).
+        from estimator.sim.hostile import hostile_case
+
+        c = hostile_case("clipped first 0.4 s", np.random.default_rng(0))
+        m = identify(c.samples, c.fs_hz, c.band_hz)[0]
+        assert abs(m.damping_ratio - c.damping_ratio) < 3 * m.damping_ratio_std
+        assert abs(m.frequency_hz - c.frequency_hz) < 3 * m.frequency_std_hz
+        # The std counts only the unclipped ring: at least the bound of that part.
+        assert m.damping_ratio_std > 0.8 * c.crb_damping_std
+
+    def test_clean_tap_at_sample_zero_is_a_hit(self):
+        # Issue 12: "no hit found" for a clean tap without pre-trigger or noise.
+        from estimator.sim.taps import tap_response
+
+        tap = tap_response([3000.0], [1.27e-4], [1.0], fs_hz=48_000.0, duration_s=0.3,
+                           rng=np.random.default_rng(0), snr_db=None, pre_trigger_s=0.0)
+        ident = identify(tap.samples, 48_000.0, (2500.0, 3500.0))
+        assert ident[0].frequency_hz == pytest.approx(3000.0, rel=1e-7)
+        assert ident[0].damping_ratio == pytest.approx(1.27e-4, rel=1e-3)
+        assert any("no pre-trigger" in w for w in ident.warnings)
+
+    def test_dc_drift_does_not_leak_into_the_damping(self):
+        rf, rz, _ = _field_errors("DC drift (0.2 FS)", 1)
+        assert rf < 3.0 and rz < 4.0
+
+    @pytest.mark.slow
+    @pytest.mark.parametrize("name", sorted(FIELD_RMSE_OVER_CRB))
+    def test_near_the_bound(self, name):
+        rf, rz, std_over_crb = _field_errors(name, FIELD_SEEDS)
+        f_max, z_max = FIELD_RMSE_OVER_CRB[name]
+        assert rf < f_max and rz < z_max
+        assert std_over_crb > 0.7  # never claims more than the bound
+
+    @pytest.mark.slow
+    @pytest.mark.xfail(strict=True, reason="hum and 1/f noise: see FIELD_KNOWN_FAILURES")
+    @pytest.mark.parametrize("name", FIELD_KNOWN_FAILURES)
+    def test_known_failures(self, name):
+        rf, rz, _ = _field_errors(name, 2)
+        assert rf < 3.0 and rz < 3.0
+
+
+class TestLowSnr:
+    def _weak(self, snr_db, seed=0):
+        from estimator.sim.taps import tap_response
+
+        return tap_response([800.0], [1.8e-3], [1.0], fs_hz=48_000.0, duration_s=1.0,
+                            rng=np.random.default_rng(seed), snr_db=snr_db)
+
+    def test_under_10_dB_warns(self):
+        from estimator.signal.modal import LOW_SNR_WARN_DB
+
+        tap = self._weak(7.0)
+        ident = identify(tap.samples, 48_000.0, (700.0, 900.0), force=tap.force)
+        m = ident[0]
+        assert m.snr_db < LOW_SNR_WARN_DB
+        assert any("low SNR" in w and "800" in w for w in ident.warnings)
+        assert abs(m.frequency_hz - 800.0) < 4 * m.frequency_std_hz
+
+    def test_below_the_honest_level_is_an_error_for_the_hit(self):
+        from estimator.signal.modal import LOW_SNR_ERROR_DB
+
+        tap = self._weak(LOW_SNR_ERROR_DB - 2.0)
+        with pytest.raises(IdentificationError, match=r"hit 1 at .*no longer honest"):
+            identify(tap.samples, 48_000.0, (700.0, 900.0), force=tap.force)
+
+
+class TestDoublets:
+    """Split 0.05-1 % at SNR 20-50 dB: the pair's mean against the two-mode bound."""
+
+    @pytest.mark.slow
+    @pytest.mark.parametrize(("split", "snr_db", "zeta", "rmse_max"), [
+        (5e-4, 20.0, 1.27e-4, 1.5), (5e-4, 50.0, 1.27e-4, 1.5), (2e-3, 35.0, 1.27e-4, 1.5),
+        (2e-3, 20.0, 1e-3, 1.6), (1e-2, 20.0, 1e-3, 2.2), (1e-2, 50.0, 1e-3, 4.0),
+    ])
+    def test_mean_of_the_pair_at_the_two_mode_bound(self, split, snr_db, zeta, rmse_max):
+        from estimator.sim.hostile import two_mode_doublet
+
+        tau = 1 / (2 * np.pi * 3000.0 * zeta)
+        errs = []
+        for seed in range(4):
+            x, tr = two_mode_doublet(48_000.0, min(8 * tau, 3.0) + 0.05, 3000.0, split, zeta,
+                                     snr_db, rng=np.random.default_rng(seed))
+            m = identify(x, 48_000.0, (2700.0, 3300.0))[0]
+            assert m.is_doublet
+            errs.append((m.frequency_hz - 3000.0) / tr["crb_mean_frequency_std_hz"])
+        assert float(np.sqrt(np.mean(np.square(errs)))) < rmse_max
+
+    def test_resolved_doublet_gives_the_mean(self):
+        from estimator.sim.hostile import two_mode_doublet
+
+        x, tr = two_mode_doublet(48_000.0, 1.0, 3000.0, 2e-3, 1e-3, 40.0,
+                                 rng=np.random.default_rng(0))
+        m = identify(x, 48_000.0, (2700.0, 3300.0))[0]
+        assert m.is_doublet and m.doublet_split_hz == pytest.approx(6.0, abs=0.05)
+        assert abs(m.frequency_hz - 3000.0) < 4 * tr["crb_mean_frequency_std_hz"]
+        assert m.frequency_std_hz == pytest.approx(tr["crb_mean_frequency_std_hz"], rel=0.2)

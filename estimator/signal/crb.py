@@ -71,6 +71,7 @@ class CramerRaoBound:
 
 
 def _components(frequency_hz, damping_ratio, amplitude, phase_rad):
+    """Validated, broadcast 1-D arrays of the components' f, zeta, amplitude and phase."""
     f = np.atleast_1d(as_finite_array(frequency_hz, "frequency_hz"))
     z = np.atleast_1d(as_finite_array(damping_ratio, "damping_ratio", nonnegative=True))
     a = np.atleast_1d(as_finite_array(amplitude, "amplitude"))

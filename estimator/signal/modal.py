@@ -267,6 +267,7 @@ def _from_pole(lam: complex) -> tuple[float, float]:
 
 
 def _spectrum(x: np.ndarray, fs: float, pad: int = 4):
+    """Zero-padded power spectrum of x: (frequencies_hz, power)."""
     nfft = int(2 ** math.ceil(math.log2(max(16, x.size * pad))))
     spec = np.abs(np.fft.rfft(x, nfft)) ** 2
     return np.fft.rfftfreq(nfft, 1 / fs), spec
@@ -363,10 +364,12 @@ def _baseband(x, fs, fc, decimation, n_taps):
 
 
 def _hankel(y, L):
+    """Hankel data matrix of y with L + 1 columns."""
     return linalg.hankel(y[:y.size - L], y[y.size - L - 1:])
 
 
 def _model_order(s, noise_var, rows, cols, max_order):
+    """Number of singular values above the noise edge, between 1 and max_order."""
     edge = math.sqrt(noise_var) * (math.sqrt(rows) + math.sqrt(cols))
     k = int(np.count_nonzero(s > _ORDER_THRESHOLD * edge))
     return int(min(max(k, 1), max_order))
@@ -403,6 +406,7 @@ def _subspace_poles(y, noise_var, method, order=None, max_order=_MAX_ORDER):
 
 
 def _vandermonde_fit(y, poles):
+    """Complex amplitudes of given discrete poles, and the fitted signal."""
     V = poles[None, :] ** np.arange(y.size)[:, None]
     c = linalg.lstsq(V, y)[0]
     return c, V @ c
@@ -412,14 +416,17 @@ def _vandermonde_fit(y, poles):
 
 
 def _params(comps):
+    """Flat parameter vector (A, phi, f, zeta per component)."""
     return np.array([[c.a, c.p, c.f, c.z] for c in comps], float).ravel()
 
 
 def _unpack(theta):
+    """Components from a flat parameter vector."""
     return [_Component(f=t[2], z=t[3], a=t[0], p=t[1]) for t in theta.reshape(-1, 4)]
 
 
 def _model(n, fs, comps):
+    """Noise-free full-rate model of the components, n samples."""
     if not comps:
         return np.zeros(n)
     return crb.damped_sinusoids(n, fs, [c.f for c in comps], [c.z for c in comps],
@@ -427,6 +434,7 @@ def _model(n, fs, comps):
 
 
 def _jacobian(n, fs, theta):
+    """Jacobian of the full-rate model in the flat parameters."""
     t = theta.reshape(-1, 4)
     return crb.damped_sinusoids_jacobian(n, fs, t[:, 2], np.abs(t[:, 3]), t[:, 0], t[:, 1])
 
@@ -600,6 +608,7 @@ def _band_edges(peaks, f_range, rel=0.15):
 
 def _identify_one(x, fs, noise_std, f_range, method, refine, doublet_rel_tol, rng,
                   n_bootstrap):
+    """Modes of one DC-free decay in f_range, and the warnings raised."""
     warns: list[str] = []
     refine = refine and method not in ("prony", "halfpower")  # prony is shown as it is
     # Model every strong peak, report those in f_range: a strong mode outside the range would
@@ -687,6 +696,7 @@ def _identify_one(x, fs, noise_std, f_range, method, refine, doublet_rel_tol, rn
 
 
 def _bootstrap_std(x, fs, fit, noise_std, fc, tau0, keep, method, rng, n_boot):
+    """Parametric-bootstrap RMS errors (f, zeta) of a band fit at the noise level."""
     n = x.size
     base = _model(n, fs, fit.comps)
     fv, zv = [], []
@@ -710,6 +720,7 @@ def _bootstrap_std(x, fs, fit, noise_std, fc, tau0, keep, method, rng, n_boot):
 
 
 def _halfpower_band(x, fs, group, keep, noise_std, rng, n_boot, warns):
+    """Half-power modes of a band's peaks, with bootstrap stds."""
     out = []
     for fpk in group:
         f0, z0, a0, ok = _halfpower_peak(x, fs, fpk)
@@ -827,6 +838,7 @@ def _combine_hits(per_hit: list[list[Mode]], rel_tol: float) -> list[Mode]:
 
 
 def _weighted(values, stds):
+    """Inverse-variance mean, its Birge-inflated std and the scatter of values."""
     v = np.asarray(values, float)
     s = np.asarray(stds, float)
     scatter = float(np.std(v, ddof=1))
@@ -844,6 +856,7 @@ def _weighted(values, stds):
 
 
 def _check_method(method):
+    """The method name, or IdentificationError."""
     if method not in METHODS:
         raise IdentificationError(f"method must be one of {METHODS}, got {method!r}")
     return method

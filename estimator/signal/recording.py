@@ -283,6 +283,7 @@ def _is_long(path: Path, ext: str, min_duration_s: float) -> bool:
 
 
 def _read_bytes(path: Path) -> bytes:
+    """File contents, with SignalErrors for a missing, directory or empty file."""
     if not path.exists():
         raise SignalError(f"{path}: file not found")
     if path.is_dir():
@@ -297,6 +298,7 @@ def _read_bytes(path: Path) -> bytes:
 
 
 def _check_fs(path: Path, fs_hz) -> float:
+    """A caller's sampling rate as a positive float, Hz (SignalError naming the file)."""
     try:
         return as_positive(fs_hz, "fs_hz", error=SignalError)
     except SignalError as exc:
@@ -703,6 +705,7 @@ def _strip_comment(line: str) -> str | None:
 
 
 def _split(line: str, delim: str | None) -> list[str]:
+    """Cells of one CSV line (quotes stripped, decimal commas read as points)."""
     parts = line.split(delim) if delim else line.split()
     cells = [p.strip().strip('"').strip("'").strip() for p in parts]
     if delim != ",":
@@ -712,6 +715,7 @@ def _split(line: str, delim: str | None) -> list[str]:
 
 
 def _guess_delimiter(lines: list[str]) -> str | None:
+    """The delimiter common to the first lines (None: whitespace)."""
     sample = lines[: min(len(lines), 20)]
     # ";" and tab first: with them a "," is a decimal comma (0,123;0,456).
     for d in (";", "\t", ","):
@@ -721,6 +725,7 @@ def _guess_delimiter(lines: list[str]) -> str | None:
 
 
 def _is_number(s: str) -> bool:
+    """True when a cell parses as a float."""
     try:
         float(s)
     except ValueError:
@@ -729,6 +734,7 @@ def _is_number(s: str) -> bool:
 
 
 def _resolve_column(path: Path, value, names: list[str] | None, n: int, what: str) -> int:
+    """Index of a data column given by name or index."""
     if isinstance(value, str) and not value.strip().lstrip("-").isdigit():
         if names is None:
             raise SignalError(f"{path}: {what}={value!r} given but the CSV has no column names")
@@ -787,6 +793,30 @@ def read_csv(path, *, channel=None, force_channel=None, fs_hz=None) -> Recording
         bad column, non-finite, too short, all-zero or DC-only samples.
     """
     path = Path(path)
+    header_fs, unit, body = _csv_lines(path)
+    names, values = _csv_table(path, body)
+    n_cols = values.shape[1]
+    time_col = _time_column(names, values)
+    data_idx = [j for j in range(n_cols) if j != time_col]
+    if not data_idx:
+        raise SignalError(f"{path}: CSV has a time column but no data column")
+    data_names = None if names is None else [names[j] for j in data_idx]
+    fs = _csv_fs(path, values, time_col, header_fs, fs_hz)
+    ch = _resolve_column(path, 0 if channel is None else channel, data_names, len(data_idx),
+                         "channel")
+    force = None
+    if force_channel is not None:
+        fch = _resolve_column(path, force_channel, data_names, len(data_idx), "force_channel")
+        if fch == ch:
+            raise SignalError(f"{path}: force_channel and channel are the same column")
+        force = values[:, data_idx[fch]].copy()
+    label = ch if data_names is None else data_names[ch]
+    return make_recording(path, values[:, data_idx[ch]].copy(), float(fs), unit=unit,
+                          channel=label, force=force)
+
+
+def _csv_lines(path: Path) -> tuple[str | None, str, list[tuple[int, str]]]:
+    """(fs from a header comment, unit, numbered non-comment lines) of a text file."""
     raw = _read_bytes(path)
     try:
         text = raw.decode("utf-8-sig")
@@ -794,7 +824,6 @@ def read_csv(path, *, channel=None, force_channel=None, fs_hz=None) -> Recording
         raise SignalError(f"{path}: not a text CSV file (binary content)") from None
     if "\x00" in text:
         raise SignalError(f"{path}: not a text CSV file (binary content)")
-
     header_fs = None
     unit = "unknown"
     body: list[tuple[int, str]] = []
@@ -813,7 +842,11 @@ def read_csv(path, *, channel=None, force_channel=None, fs_hz=None) -> Recording
         body.append((lineno, line))
     if not body:
         raise SignalError(f"{path}: no data rows in CSV file")
+    return header_fs, unit, body
 
+
+def _csv_table(path: Path, body) -> tuple[list[str] | None, np.ndarray]:
+    """Column names (None when absent) and the numeric table of a CSV body."""
     delim = _guess_delimiter([ln for _, ln in body[1:] or body])
     # Leading non-numeric lines are headers; the last of them names the columns.
     names = None
@@ -843,24 +876,24 @@ def read_csv(path, *, channel=None, force_channel=None, fs_hz=None) -> Recording
                 ) from None
     if names is not None and len(names) != n_cols:
         names = None  # a free-text title line, not column names
+    return names, values
 
-    # Find the time column.
-    time_col = None
+
+def _time_column(names, values: np.ndarray) -> int | None:
+    """Index of the time column: named like one, or an unnamed strictly increasing first one."""
     if names is not None:
         for j, name in enumerate(names):
             if _TIME_NAMES.match(name):
-                time_col = j
-                break
-    if time_col is None and n_cols >= 2 and values.shape[0] > 2:
-        # An unnamed (or oddly named) strictly increasing first column is time stamps.
+                return j
+    if values.shape[1] >= 2 and values.shape[0] > 2:
         d = np.diff(values[:, 0])
         if np.all(np.isfinite(d)) and np.all(d > 0):
-            time_col = 0
-    data_idx = [j for j in range(n_cols) if j != time_col]
-    if not data_idx:
-        raise SignalError(f"{path}: CSV has a time column but no data column")
-    data_names = None if names is None else [names[j] for j in data_idx]
+            return 0
+    return None
 
+
+def _csv_fs(path: Path, values: np.ndarray, time_col, header_fs, fs_hz) -> float:
+    """Sampling rate from the time column, the caller or a header comment, Hz."""
     if time_col is not None:
         t = values[:, time_col]
         if not np.all(np.isfinite(t)):
@@ -881,32 +914,19 @@ def read_csv(path, *, channel=None, force_channel=None, fs_hz=None) -> Recording
                 f"differs from the median {med:.6g} s by more than 10 %"
             )
         idx = np.arange(t.size, dtype=np.float64)
-        slope = np.polyfit(idx, t, 1)[0]
-        fs = 1.0 / slope
+        fs = 1.0 / np.polyfit(idx, t, 1)[0]
         if fs_hz is not None:
             check_fs_agrees(path, fs, fs_hz, "implied by the time column")
             fs = _check_fs(path, fs_hz)
-    elif fs_hz is not None:
-        fs = _check_fs(path, fs_hz)
-    elif header_fs is not None:
-        fs = _check_fs(path, header_fs)
-    else:
-        raise SignalError(
-            f"{path}: no sampling rate: the CSV has no time column and no '# fs_hz = ...' "
-            "header line; pass fs_hz"
-        )
-
-    ch = _resolve_column(path, 0 if channel is None else channel, data_names, len(data_idx),
-                         "channel")
-    force = None
-    if force_channel is not None:
-        fch = _resolve_column(path, force_channel, data_names, len(data_idx), "force_channel")
-        if fch == ch:
-            raise SignalError(f"{path}: force_channel and channel are the same column")
-        force = values[:, data_idx[fch]].copy()
-    label = ch if data_names is None else data_names[ch]
-    return make_recording(path, values[:, data_idx[ch]].copy(), float(fs), unit=unit, channel=label,
-                   force=force)
+        return fs
+    if fs_hz is not None:
+        return _check_fs(path, fs_hz)
+    if header_fs is not None:
+        return _check_fs(path, header_fs)
+    raise SignalError(
+        f"{path}: no sampling rate: the CSV has no time column and no '# fs_hz = ...' "
+        "header line; pass fs_hz"
+    )
 
 
 # --------------------------------------------------------------------------- UFF 58
@@ -935,11 +955,13 @@ def _uff_fs(path: Path, rec: dict) -> float:
 
 
 def _uff_unit(rec: dict) -> str:
+    """Ordinate unit label of a UFF 58 record ("unknown" for NONE)."""
     label = str(rec.get("ordinate_axis_units_lab", "NONE")).strip()
     return label if label and label.upper() != "NONE" else "unknown"
 
 
 def _uff_pick(path: Path, records: list[dict], value, what: str) -> int:
+    """Index of a UFF time record given by index, ID line 1 or entity name."""
     if isinstance(value, str):
         key = value.strip().lower()
         for i, rec in enumerate(records):
@@ -1011,6 +1033,7 @@ def read_uff(path, *, channel=None, force_channel=None, fs_hz=None) -> Recording
                           "(function type 1); FRFs and spectra are not recordings")
 
     def _data(rec):
+        """Real samples of a UFF 58 record, checked against its declared length."""
         y = np.asarray(rec.get("data"))
         if np.iscomplexobj(y):
             raise SignalError(f"{path}: UFF 58 record {rec.get('id1')!r} is complex, "

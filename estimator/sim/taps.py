@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from estimator.constants import BAND_TOP_FRACTION_OF_FS
 from estimator.signal.recording import (
     FLOAT_FORMATS,
     PCM_FORMATS,
@@ -333,7 +334,7 @@ def quantize(samples, sample_format: str) -> np.ndarray:
 
 
 def bolt_tap(bolt, tension_N, *, rng, n_modes=3, relative_amplitudes=(1.0, 0.5, 0.25),
-             fs_hz=48000.0, duration_s=1.0, max_frequency_fraction=0.45,
+             fs_hz=48000.0, duration_s=1.0, max_frequency_fraction=BAND_TOP_FRACTION_OF_FS,
              **kwargs) -> SyntheticTap:
     """Make a SYNTHETIC tap response of a bolt model at a given tension.
 
