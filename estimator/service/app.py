@@ -273,8 +273,7 @@ class Service:
             self.pending -= 1
 
     async def _run_job_admitted(self, job_id: str) -> None:
-        job = self.store.job(job_id)
-        self.store.set_job_status(job_id, "running")
+        job = self.store.job(job_id)  # "running" once a worker takes it (engine.run_job)
         try:
             params = engine.RunParams(**_params_from_json(job["options"]))
             out = await self.run(engine.run_job, job_id, str(self.store.db_path), job["kind"],

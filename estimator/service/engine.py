@@ -307,6 +307,7 @@ def run_job(job_id: str, db_path: str, kind: str, inputs: list, root: str,
     def progress(done, total):
         set_job_progress(db_path, job_id, done, total)
 
+    progress(0, sum(len(s.files) for s in seqs))  # a worker has it: running
     results, _ = _run_sequences(seqs, names, params, progress=progress, scheduler=scheduler)
     write_results_csv(results_table(results), root_path.parent / "results.csv")
     rows = _rows(json.loads(_json_text(results_json(results))), {}, shas)

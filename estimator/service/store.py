@@ -50,12 +50,13 @@ def connect(db_path: str | Path) -> sqlite3.Connection:
 
 
 def set_job_progress(db_path: str | Path, job_id: str, done: int, total: int) -> None:
-    """Update a job's progress (called from worker processes, with their own connection)."""
+    """Update a job's progress and mark it running (called from the worker that runs it,
+    with its own connection)."""
     conn = connect(db_path)
     try:
         with conn:
-            conn.execute("UPDATE jobs SET done=?, total=?, updated=? WHERE id=?",
-                         (int(done), int(total), time.time(), job_id))
+            conn.execute("UPDATE jobs SET status='running', done=?, total=?, updated=? "
+                         "WHERE id=?", (int(done), int(total), time.time(), job_id))
     finally:
         conn.close()
 
