@@ -5,11 +5,12 @@ a :class:`concurrent.futures.ProcessPoolExecutor` worker (or, in tests, a thread
 loop of the server never does numerical work.
 
 The results are exactly those of ``estimate-tension --json`` (and the batch CSV): the per-file
-pipeline, the random stream of each file (derived from the seed and the file's display name),
-the tracking and the JSON/CSV come from :mod:`estimator.app.batch` and
-:mod:`estimator.cli.estimate_tension`; nothing is re-implemented here. Interface 5 of the
-coordination notes (``estimate_paths``/``results_json``/``results_table``) replaces the
-adapter :func:`_run_sequences` once it accepts display names (uploaded names are never paths).
+work (``run_file_task``, whose random stream comes from the seed and the file's display name),
+the tracking (``track_sequence``), the JSON (``results_json``) and the CSV (``results_table``,
+``write_results_csv``) all come from :mod:`estimator.app.batch`; nothing is re-implemented
+here. The one adapter, :func:`_run_sequences`, stands in for ``batch.estimate_paths`` only
+because that takes its display names from the paths, and an uploaded name never becomes a
+path here; it goes once ``estimate_paths`` accepts the names.
 """
 
 from __future__ import annotations
