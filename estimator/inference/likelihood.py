@@ -50,6 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from estimator.constants import N_PER_KN
 from estimator.exceptions import InversionError
 from estimator.validation import as_nonnegative, as_positive, as_positive_int
 
@@ -62,6 +63,7 @@ __all__ = [
     "population_of",
     "t_scale2",
     "DEFAULT_DOF",
+    "DISCREPANCY_TAP_SHARE",
     "FORCED_MODE_LOG_STD",
     "OUTLIER_LOG_STD",
     "OUTLIER_WEIGHT",
@@ -71,6 +73,10 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
+#: Without a population section, this share of the discrepancy variance is tap-to-tap and the
+#: rest persists over a bolt's sequence (the tracker's offset state); the single-signal
+#: likelihood uses their sum, the discrepancy itself.
+DISCREPANCY_TAP_SHARE = 0.25
 #: Degrees of freedom of the multivariate Student-t (heavy tails, finite variance).
 DEFAULT_DOF = 5.0
 #: ln f std added to a forced higher mode the calibration does not cover: 5 %, larger than
@@ -412,38 +418,51 @@ class TensionLikelihood:
                           for kind, k, src in axes]
 
     def _tabulate_covariance(self):
-        """Model covariance (population or discrepancy) at nodes over the range."""
+        """Model covariance at nodes over the range, split into the part that persists over
+        a bolt's sequence (between-bolt + mean curve) and the tap-to-tap part."""
         low, high = self.tension_range_N
         nodes = np.linspace(low, high, _N_NODES)
         d = len(self.axes)
-        table = np.zeros((nodes.size, d, d))
+        persistent = np.zeros((nodes.size, d, d))
+        tap = np.zeros(d)
         pop = self.population
         ip = [i for i, j in enumerate(self.pop_index) if j >= 0]
         if ip:
             jp = [self.pop_index[i] for i in ip]
-            t_pop = np.asarray(pop.tension_kN, dtype=float) * 1e3
+            t_pop = np.asarray(pop.tension_kN, dtype=float) * N_PER_KN
             between = np.asarray(pop.between_bolt_cov, dtype=float)[:, jp][:, :, jp]
             mean = np.asarray(pop.mean_cov, dtype=float)[:, jp][:, :, jp]
             block = _interp_matrices(t_pop, between + mean, nodes)
-            tap = np.asarray(pop.tap_std, dtype=float)[jp] ** 2
-            block = block + np.diag(tap)[None]
-            table[np.ix_(np.arange(nodes.size), ip, ip)] = block
+            persistent[np.ix_(np.arange(nodes.size), ip, ip)] = block
+            tap[ip] = np.asarray(pop.tap_std, dtype=float)[jp] ** 2
         for i, (kind, k, src) in enumerate(self.axes):
             if src == "pop":
                 continue
             rel, lnstd = (np.broadcast_to(np.asarray(v, dtype=float), nodes.shape)
                           for v in self.bolt.model_uncertainty(nodes, mode=k))
-            if kind == "zeta":
-                table[:, i, i] = lnstd ** 2
-            else:
-                # ln(1 + rel) ~ rel: the relative std is the std of ln f.
-                table[:, i, i] = rel ** 2 + (FORCED_MODE_LOG_STD ** 2 if src == "forced" else 0)
+            # ln(1 + rel) ~ rel: the relative std is the std of ln f.
+            var = lnstd ** 2 if kind == "zeta" else rel ** 2
+            # Without a population the split of the discrepancy between bolt (persistent)
+            # and tap is unknown: DISCREPANCY_TAP_SHARE of it counts as tap-to-tap.
+            tap[i] = DISCREPANCY_TAP_SHARE * float(np.min(var))
+            persistent[:, i, i] = var - tap[i]
+            if src == "forced":
+                persistent[:, i, i] += FORCED_MODE_LOG_STD ** 2
         self.nodes_N = nodes
+        self.persistent_table = persistent
+        self.tap_var = tap
+        table = persistent + np.diag(tap)[None]
         self.model_cov_table = table
         total = table + np.diag(self.meas_var)[None]
         self.precision_table = np.linalg.inv(total)
         self.logdet_table = np.linalg.slogdet(total)[1]
         self.sdiag_table = np.einsum("nii->ni", total)
+
+    def persistent_covariance(self, tension_N) -> np.ndarray:
+        """The part of the model covariance that persists over one bolt's sequence
+        (between-bolt + mean curve), shape (n, d, d), log units squared."""
+        t = np.atleast_1d(np.asarray(tension_N, dtype=float))
+        return _interp_matrices(self.nodes_N, self.persistent_table, t)
 
     # ------------------------------------------------------------------ evaluation
     def _tabulate_mean(self):
