@@ -365,8 +365,9 @@ def standin_population(base, tension_N, taps):
     """STAND-IN population from a few training bolts (before ``calibrate_population``).
 
     The second moment of the bolts' observables about the nominal curve at each training
-    level, after dropping cells beyond 5 robust sigma (MAD about the level's median);
-    ``mean_cov`` = between / n_bolts. Labelled ``method = "STAND-IN ..."``.
+    level, after dropping cells beyond 5 robust sigma (MAD about the level's median),
+    inflated by n / (n - d + 1) (small-sample predictive); ``mean_cov`` = between /
+    n_bolts. Labelled ``method = "STAND-IN ..."``.
 
     Parameters
     ----------
@@ -399,11 +400,15 @@ def standin_population(base, tension_N, taps):
     # Make it positive semi-definite (pairwise-complete moments need not be).
     w, v = np.linalg.eigh(between)
     between = np.einsum("mij,mj,mkj->mik", v, np.maximum(w, 0.0), v)
+    # A few bolts underestimate the small directions of the covariance, the very ones mode
+    # ratios rely on: inflate by the inverse-Wishart predictive factor n / (n - d + 1).
+    d = between.shape[1]
+    between = between * (n / max(n - d + 1, 1))
     return Population(n_bolts=n, modes=(1, 2, 3), observables=OBSERVABLES,
                       tension_kN=t / N_PER_KN, between_bolt_cov=between,
                       mean_cov=between / n, tap_std=np.full(4, 1e-4), method=(
                           f"STAND-IN: second moment of {n} SYNTHETIC training bolts about the "
-                          "nominal curve, robust 5-sigma cell filter"))
+                          "nominal curve, robust 5-sigma cell filter, x n/(n-d+1)"))
 
 
 def oracle_population(optimum: WorldGaussian, world: World):
