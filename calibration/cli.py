@@ -3,16 +3,22 @@
 Usage::
 
     calibrate-bolt configs/M12x260.yaml [--data CSV|DIR] [--out calibrated.yaml] [--bayes]
-                   [--plot DIR] [--in-place] [--seed N] [--debug] [--quiet]
+                   [--keep-outliers] [--plot DIR] [--in-place] [--seed N] [--debug] [--quiet]
+
+The fit is the hierarchical population calibration (:mod:`calibration.population`): the
+type's mean coefficients, the bolt-to-bolt spread across modes and the tap scatter; the
+output config carries the ``population`` section. Training cells beyond 5 robust sigma are
+flagged (file, row, column) and left out unless ``--keep-outliers``.
 
 - ``--data`` defaults to the config's ``calibration.training_data`` (relative to the
   config file). A folder is read as tap recordings plus ``manifest.csv``.
 - The output defaults to ``<config stem>.calibrated.yaml`` beside the input config. The
   input is never overwritten unless ``--in-place`` is given. Writes are atomic.
-- ``--bayes`` also samples the posterior with emcee and writes
-  ``<output stem>.posterior.npz`` (samples) and ``<output stem>.predictive.npz`` (posterior
-  predictive spread of f(N), zeta(N), read by ``BoltModel.model_uncertainty``) beside the
-  output config.
+- ``<output stem>.posterior.npz`` holds draws of the type's coefficients from the population
+  fit's Gaussian posterior (for Monte Carlo over the calibration uncertainty).
+- ``--bayes`` instead samples the pooled mode-1 least-squares posterior with emcee (the
+  single-curve model of the earlier releases) and also writes ``<output stem>.predictive.npz``
+  (its predictive spread, read by ``BoltModel.model_uncertainty``).
 - The calibrated config records its provenance: data file and SHA-256, date, method and
   fit statistics. It loads anywhere a config does (``estimator.load_bolt(PATH)``).
 
@@ -54,7 +60,10 @@ def _parser() -> ArgumentParser:
     p.add_argument("--out", help="calibrated config to write (default: <stem>.calibrated.yaml "
                    "beside the input)")
     p.add_argument("--in-place", action="store_true", help="overwrite the input config")
-    p.add_argument("--bayes", action="store_true", help="also sample the posterior (emcee)")
+    p.add_argument("--bayes", action="store_true", help="also sample the pooled mode-1 "
+                   "posterior with emcee (legacy single-curve model)")
+    p.add_argument("--keep-outliers", action="store_true", help="flag training cells beyond "
+                   "5 robust sigma but keep them in the fit")
     p.add_argument("--plot", metavar="DIR", help="write frequency, damping and residual PNGs")
     p.add_argument("--seed", type=int, help="random seed (default: calibration.seed or 0)")
     add_common_options(p)
@@ -75,12 +84,35 @@ def _is_synthetic(path: Path) -> bool:
     return False
 
 
-def _progress_printer(enabled: bool):
+def _progress_printer(enabled: bool, what: str):
+    """A ``progress(done, total, message)`` callback printing one line per stage."""
     def show(done, total, message):
         if enabled:
-            print(f"{PROG}: emcee {done}/{total} steps ({message})", file=sys.stderr,
-                  flush=True)
+            print(f"{PROG}: {what} {done}/{total} ({message})", file=sys.stderr, flush=True)
     return show
+
+
+def _posterior_draws(result, path, rng, n: int = 4000) -> int:
+    """Write draws of the fitted coefficients from the population fit's Gaussian posterior
+    (ln coefficients ~ N(fit, cov)) in the layout of :func:`calibration.bayes.save_samples`."""
+    import io
+
+    from estimator.atomic import write_bytes_atomic
+
+    names = list(result.extras["all_names"])
+    cov = result.extras["cov_log"]
+    params = result.config.parameters()
+    mean = np.log([params[k] for k in names])
+    draws = np.exp(rng.multivariate_normal(mean, cov, size=n, method="eigh"))
+    fixed = {k: v for k, v in params.items() if k not in names}
+    buf = io.BytesIO()
+    np.savez_compressed(buf, names=np.array(names), samples=draws,
+                        log_prob=np.zeros(n), tau=np.zeros(len(names)),
+                        fixed_names=np.array(list(fixed)),
+                        fixed_values=np.array(list(fixed.values()), dtype=float),
+                        acceptance=np.nan, n_steps=0, converged=True)
+    write_bytes_atomic(path, buf.getvalue())
+    return n
 
 
 def _body(argv: list[str] | None) -> int:
@@ -88,8 +120,8 @@ def _body(argv: list[str] | None) -> int:
     configure_logging(args.debug, args.quiet)
     from .bayes import predictive_spread, sample_posterior, save_predictive, save_samples
     from .data import load_training_data
-    from .fit import calibrate
-    from .report import write_plots
+    from .plots import write_plots
+    from .population import calibrate_population
 
     config = load_config(args.config)
     src = config.source
@@ -118,25 +150,33 @@ def _body(argv: list[str] | None) -> int:
     seed = args.seed if args.seed is not None else int(section.get("seed", 0))
     rng = np.random.default_rng(seed)
     if not args.quiet:
-        print(f"{PROG}: fitting {config.name} to {data.n_points} points from {data_path}",
-              file=sys.stderr, flush=True)
-    result = calibrate(config, data, rng=rng)
+        print(f"{PROG}: fitting {config.name} to {data.n_points} rows ({len(data.tests)} "
+              f"bolt(s)) from {data_path}", file=sys.stderr, flush=True)
+    result = calibrate_population(config, data, rng=rng,
+                                  loss=section.get("loss", "soft_l1"),
+                                  keep_outliers=args.keep_outliers,
+                                  progress=_progress_printer(not args.quiet, "stage"))
 
-    posterior = None
     stem = out.name[:-5] if out.name.endswith(".yaml") else out.stem
+    samples_file = f"{stem}.posterior.npz"
+    guard_not_input(out.parent / samples_file, inputs, error=CalibrationError)
+    posterior = {"samples_file": samples_file}
     if args.bayes:
-        bayes = sample_posterior(result, rng=rng, progress=_progress_printer(not args.quiet))
-        result.bayes = bayes
-        samples_file = f"{stem}.posterior.npz"
+        ls = result.least_squares
+        bayes = sample_posterior(ls, rng=rng,
+                                 progress=_progress_printer(not args.quiet, "emcee steps"))
+        ls.bayes = bayes
         predictive_file = f"{stem}.predictive.npz"
-        for f in (samples_file, predictive_file):
-            guard_not_input(out.parent / f, inputs, error=CalibrationError)
+        guard_not_input(out.parent / predictive_file, inputs, error=CalibrationError)
         save_samples(bayes, out.parent / samples_file)
-        spread = predictive_spread(result.problem, bayes.names, bayes.samples, result.values,
-                                   result.config, rng)
+        spread = predictive_spread(ls.problem, bayes.names, bayes.samples, ls.values,
+                                   ls.config, rng)
         save_predictive(spread, out.parent / predictive_file)
-        posterior = {"samples_file": samples_file, "predictive_file": predictive_file,
-                     "n_samples": int(bayes.n_samples), "converged": bool(bayes.converged)}
+        posterior.update(predictive_file=predictive_file, n_samples=int(bayes.n_samples),
+                         converged=bool(bayes.converged))
+    else:
+        n = _posterior_draws(result, out.parent / samples_file, rng)
+        posterior.update(n_samples=n, converged=True)
 
     # Calibration section: same settings, data path relative to the output config.
     try:
@@ -146,7 +186,7 @@ def _body(argv: list[str] | None) -> int:
     section["training_data"] = Path(rel).as_posix()
     section.setdefault("free_parameters", {f.name: {"initial": float(f.initial),
                                                     "bounds": [float(f.lower), float(f.upper)]}
-                                           for f in result.free})
+                                           for f in result.least_squares.free})
     section["seed"] = int(seed)
     synthetic = bool(config.synthetic or _is_synthetic(Path(data_path)))
     info = result.to_dict()
@@ -155,18 +195,22 @@ def _body(argv: list[str] | None) -> int:
         "date": _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat(),
         "data_file": section["training_data"], "data_sha256": data.sha256,
         "data_kind": data.kind, "n_points": int(data.n_points),
+        "n_bolts": int(result.n_bolts), "modes": list(result.modes),
         "synthetic_data": synthetic,
-        "method": result.method + (" + emcee posterior" if args.bayes else ""),
-        "loss": result.loss,
-        "sigma_f": info["sigma_f"], "sigma_zeta": info["sigma_zeta"],
-        "rmse_frequency_hz": info["rmse_frequency_hz"], "rmse_damping": info["rmse_damping"],
-        "estimated": list(result.corr_names),
-        "not_identified": [n for n, ok in result.identified.items() if not ok],
+        "method": result.population.method + (
+            "; posterior samples: emcee on the pooled mode-1 least squares" if args.bayes
+            else "; posterior samples: Gaussian draws of the population fit"),
+        "loss": result.loss, "keep_outliers": bool(args.keep_outliers),
+        "default_between_bolt": bool(result.default_between_bolt),
+        "random_effects_std": info["random_effects_std"], "tap_std": info["tap_std"],
+        "estimated": list(result.names), "not_identified": list(result.not_identified),
         "log_std": {k: v["log_std"] for k, v in info["parameters"].items()},
+        "outliers": [{"row": o.row, "column": o.column, "robust_z": round(o.robust_z, 2),
+                      "excluded": o.excluded} for o in result.outliers],
         "notes": list(result.notes),
     }
     if args.bayes:
-        b = result.bayes
+        b = result.least_squares.bayes
         provenance["bayes"] = {"walkers": int(b.n_walkers), "steps": int(b.n_steps),
                                "tau_max_steps": float(np.max(b.tau)),
                                "acceptance": round(float(b.acceptance), 3),
@@ -174,7 +218,11 @@ def _body(argv: list[str] | None) -> int:
     calibrated = dataclasses.replace(result.config, calibration=section, posterior=posterior,
                                      provenance=provenance, synthetic=synthetic)
     header = (f"Bolt type {config.name}: calibrated by {PROG} on {provenance['date']}\n"
-              f"from {section['training_data']} (sha256 {data.sha256[:16]}...).")
+              f"from {section['training_data']} (sha256 {data.sha256[:16]}...), "
+              f"{result.n_bolts} bolt(s), modes {result.modes}.")
+    if result.default_between_bolt:
+        header += ("\nONE BOLT ONLY: the population section's between-bolt spread is the "
+                   "conservative default from tolerances, not estimated.")
     if synthetic:
         header += ("\nCalibrated on SYNTHETIC training data (not measurements); "
                    "see provenance.")
@@ -182,12 +230,12 @@ def _body(argv: list[str] | None) -> int:
     load_config(out)  # the written config must load
     result.config = calibrated
     if args.plot:
-        paths = write_plots(result, args.plot, rng=np.random.default_rng(seed))
+        paths = write_plots(result, args.plot)
         if not args.quiet:
             print(f"{PROG}: wrote {', '.join(str(p) for p in paths)}", file=sys.stderr)
     print(result.summary())
-    print(f"\nwrote {out}" + (f" (+ {posterior['samples_file']}, {posterior['predictive_file']})"
-                            if posterior else ""))
+    print(f"\nwrote {out} (+ {samples_file}"
+          + (f", {posterior['predictive_file']}" if args.bayes else "") + ")")
     return 0
 
 

@@ -761,7 +761,8 @@ def calibrate_population(config: BoltConfig, data: TrainingData, *, rng, loss="s
         tap_std=dict(zip(obs_names, fit.tap.tolist(), strict=True)), bolt_effects=blups,
         bolts=bolts, modes=modes, nll=fit.nll, notes=notes, loss=loss,
         keep_outliers=keep_outliers, elapsed_s=time.perf_counter() - t0, passes=passes,
-        extras={"conditional_residuals": resid, "effects": effects, "cov_log": cov})
+        extras={"conditional_residuals": resid, "effects": effects, "cov_log": cov,
+                "all_names": all_names, "observations": y, "columns": columns})
     _progress(progress, total, total, f"done in {result.elapsed_s:.1f} s")
     return result
 

@@ -26,9 +26,29 @@ from estimator.model.config import BoltConfig
 
 from .data import MAX_MODES, TrainingData, damping_column, frequency_column
 
-__all__ = ["PopulationWorld", "draw_bolt", "population_training_data", "tension_levels_kN"]
+__all__ = ["PopulationWorld", "draw_bolt", "population_training_data", "tension_levels_kN",
+           "CAPTION", "nominal_config"]
 
 logger = logging.getLogger(__name__)
+
+
+#: Caption parameters of the paper's Figs. 3 and 5 (paper-notes: c_u = c_theta = 1, d_i = 0):
+#: the centre of each shipped type's synthetic population.
+CAPTION = {
+    "M12x260": {"c1": 2.0e5, "c2": 0.35, "c3": 20.0, "c4": 0.8, "c_u": 1.0, "c_theta": 1.0,
+                "cbar_u": 1.2e-3, "cbar_theta": 1.2e-3, "d_e": 5.0e-3, "d_i": 0.0},
+    "M12x140": {"c1": 2.0e5, "c2": 0.3, "c3": 20.0, "c4": 0.6, "c_u": 1.0, "c_theta": 1.0,
+                "cbar_u": 0.6e-3, "cbar_theta": 3.6e-3, "d_e": 8.0e-10, "d_i": 0.0},
+}
+
+
+def nominal_config(config: BoltConfig) -> BoltConfig:
+    """The shipped type's nominal bolt: its geometry and material with the caption
+    coefficients (the calibrated values of the shipped config are the *result* of the
+    synthetic training sets, so they cannot be their source)."""
+    bare = dataclasses.replace(config, calibration=None, posterior=None, provenance=None,
+                               population=None)
+    return bare.replace_parameters(**CAPTION[config.name])
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,111 @@
+"""Tests of calibrate-bolt (calibration.cli): outputs, population section, errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import yaml
+from calibration_cases import bare_config
+
+from estimator.model.config import load_config
+
+
+@pytest.fixture(scope="module")
+def base_config():
+    return bare_config()
+
+
+FAST_SECTION = {"free_parameters": {"c4": None, "cbar_u": None, "d_e": None},
+                "multistart": 2, "seed": 3}
+
+
+@pytest.fixture(scope="module")
+def population_data(base_config):
+    from calibration.synthetic import PopulationWorld, population_training_data
+
+    return population_training_data(base_config, PopulationWorld(),
+                                    np.random.default_rng(11), n_bolts=3, n_levels=8,
+                                    n_modes=2)
+
+
+@pytest.fixture()
+def cli_setup(tmp_path, base_config, population_data):
+    """A config (3 free parameters, fast) and its training CSV (3 bolts, 2 modes)."""
+    config, data = base_config, population_data
+    cfg = config.to_dict()
+    cfg["calibration"] = dict(FAST_SECTION, training_data="train.csv")
+    path = tmp_path / "bolt.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    df = data.to_pandas()
+    with open(tmp_path / "train.csv", "w") as fh:
+        fh.write("# SYNTHETIC test data\n")
+        df[["tension_kN", "frequency_hz", "damping_ratio", "frequency_2_hz", "test"]].to_csv(
+            fh, index=False)
+    return path
+
+
+class TestCli:
+    def test_default_output_loads(self, cli_setup, capsys):
+        from calibration.cli import main
+        from estimator import load_bolt
+
+        before = cli_setup.read_text()
+        assert main([str(cli_setup), "--quiet"]) == 0
+        out = cli_setup.with_name("bolt.calibrated.yaml")
+        assert cli_setup.read_text() == before  # input untouched
+        model = load_bolt(out)
+        cfg = model.config
+        assert cfg.synthetic and cfg.provenance["data_sha256"]
+        assert cfg.calibration["training_data"] == "train.csv"
+        assert cfg.posterior["samples_file"] == "bolt.calibrated.posterior.npz"
+        pop = cfg.population
+        assert pop.n_bolts == 3 and pop.modes == (1, 2) and not pop.default_between_bolt
+        assert pop.observables == ("ln_f1", "ln_f2", "ln_zeta1")
+        assert cfg.provenance["n_bolts"] == 3 and cfg.provenance["outliers"] == []
+        out_text = capsys.readouterr().out
+        assert "between bolts" in out_text and "correlation" in out_text
+        assert np.isfinite(model.frequency_hz(10e3))
+        with np.load(out.with_name("bolt.calibrated.posterior.npz")) as post:
+            assert list(post["names"]) == ["c4", "cbar_u", "d_e"]
+            assert post["samples"].shape == (4000, 3)
+
+    def test_refuses_to_overwrite_input(self, cli_setup, capsys):
+        from calibration.cli import main
+
+        before = cli_setup.read_text()
+        assert main([str(cli_setup), "--out", str(cli_setup)]) == 1
+        assert "refusing to overwrite" in capsys.readouterr().err
+        assert cli_setup.read_text() == before
+
+    def test_in_place_and_plots(self, cli_setup, tmp_path):
+        from calibration.cli import main
+
+        assert main([str(cli_setup), "--in-place", "--quiet", "--plot",
+                     str(tmp_path / "plots")]) == 0
+        assert load_config(cli_setup).provenance is not None
+        assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == [
+            "M12x260_correlation.png", "M12x260_damping.png", "M12x260_frequency.png",
+            "M12x260_residuals.png"]
+
+    def test_errors(self, cli_setup, tmp_path, capsys):
+        from calibration.cli import main
+
+        assert main([str(cli_setup), "--data", str(tmp_path / "none.csv")]) == 1
+        assert "not found" in capsys.readouterr().err
+        assert main([str(cli_setup), "--bogus"]) == 2
+
+    def test_keep_outliers_flag(self, cli_setup, tmp_path, capsys):
+        from calibration.cli import main
+
+        text = (tmp_path / "train.csv").read_text().splitlines()
+        cells = text[5].split(",")
+        cells[2] = f"{float(cells[2]) * 200:.5e}"  # damping 200x
+        text[5] = ",".join(cells)
+        (tmp_path / "train.csv").write_text("\n".join(text) + "\n")
+        out = tmp_path / "kept.yaml"
+        assert main([str(cli_setup), "--keep-outliers", "--out", str(out)]) == 0
+        printed = capsys.readouterr().out
+        assert "row 6: column 'damping_ratio'" in printed and "kept" in printed
+        prov = load_config(out).provenance
+        assert prov["keep_outliers"] is True
+        assert prov["outliers"][0]["row"] == 6 and not prov["outliers"][0]["excluded"]

@@ -1,0 +1,171 @@
+"""Tests of calibration.population: the hierarchical fit recovers a known population, says so
+plainly with one bolt, flags outliers by file/row/column, and a damping outlier does not
+inflate sigma_zeta. SYNTHETIC data from the project's beam solver, fixed seeds."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from calibration_cases import bare_config
+
+from calibration.data import TrainingData, read_training_csv
+from calibration.population import DEFAULT_SIGMA, OUTLIER_Z, calibrate_population
+from estimator.exceptions import CalibrationError
+from estimator.model.bolt import BoltModel
+
+COMMON_STD = 0.01  # true bolt-to-bolt std of the common log-frequency scale
+TAP_F, TAP_Z = 5e-4, 0.10  # true tap scatter of ln f and ln zeta
+N_BOLTS, LEVELS_KN = 6, np.geomspace(0.8, 40.0, 10)
+STD_RTOL = 0.30  # recovered common-scale std within 30 % of the drawn bolts' std
+CORR_MIN = 0.8  # cross-mode correlation of a common-mode population
+SIGMA_ZETA_RTOL = 0.20  # a 200x damping outlier moves sigma_zeta by less than this
+
+
+def common_scale_population(config, rng, n_bolts=N_BOLTS):
+    """Bolts that differ only by a common frequency scale exp(a_b): the density is scaled by
+    exp(-2 a_b), which scales w0 (Eq. 6) and leaves p = N l^2/EI and zeta unchanged."""
+    a = rng.normal(0.0, COMMON_STD, n_bolts)
+    t, f, z, tests = [], [], [], []
+    for b, ab in enumerate(a):
+        m = config.material
+        bolt = dataclasses.replace(config, material=dataclasses.replace(
+            m, density_kg_m3=m.density_kg_m3 * np.exp(-2 * ab)))
+        modes = BoltModel(bolt).modes(LEVELS_KN * 1e3, n_modes=3)
+        n = LEVELS_KN.size
+        t.append(LEVELS_KN * 1e3)
+        f.append(modes.frequency_hz.T * np.exp(rng.normal(0, TAP_F, (n, 3))))
+        z.append(modes.damping_ratio[0] * np.exp(rng.normal(0, TAP_Z, n)))
+        tests += [f"B{b + 1}"] * n
+    data = TrainingData.from_arrays(np.concatenate(t), np.vstack(f), np.concatenate(z),
+                                    test=tests)
+    return data, a
+
+
+def write_csv(path, data):
+    """The training data as a CSV (SYNTHETIC), with a comment line first."""
+    with open(path, "w") as fh:
+        fh.write("# SYNTHETIC test data\n")
+        data.to_pandas().to_csv(fh, index=False, na_rep="")
+    return path
+
+
+@pytest.fixture(scope="module")
+def config():
+    # Few free coefficients: the test is about the population part, not the boundary law.
+    cfg = bare_config()
+    return dataclasses.replace(cfg, calibration={
+        "free_parameters": {"c4": None, "cbar_u": None, "d_e": None}, "multistart": 2})
+
+
+@pytest.fixture(scope="module")
+def population(config):
+    data, a = common_scale_population(config, np.random.default_rng(2024))
+    res = calibrate_population(config, data, rng=np.random.default_rng(0))
+    return data, a, res
+
+
+@pytest.fixture(scope="module")
+def outlier_case(config, population, tmp_path_factory):
+    data, _, _ = population
+    z = data.damping_ratio.copy()
+    f2 = data.frequency_2_hz.copy()
+    z[7] *= 200.0  # damping 200x the others
+    f2[23] *= 1.05  # a 5 % frequency outlier in mode 2 (100 tap sigma)
+    bad = dataclasses.replace(data, damping_ratio=z, frequency_2_hz=f2)
+    path = write_csv(tmp_path_factory.mktemp("outliers") / "train.csv", bad)
+    csv_data = read_training_csv(path)
+    res = calibrate_population(config, csv_data, rng=np.random.default_rng(0))
+    kept = calibrate_population(config, csv_data, rng=np.random.default_rng(0),
+                                keep_outliers=True, loss="linear")
+    return path, res, kept
+
+
+@pytest.mark.slow
+class TestRecovery:
+    def test_common_scale_std(self, population):
+        _, a, res = population
+        assert res.n_bolts == N_BOLTS and res.modes == [1, 2, 3]
+        assert res.random_effects["ln_w0_scale"] == pytest.approx(np.std(a), rel=STD_RTOL)
+
+    def test_tap_scatter(self, population):
+        _, _, res = population
+        for k in ("ln_f1", "ln_f2", "ln_f3"):
+            assert res.tap_std[k] == pytest.approx(TAP_F, rel=0.35)
+        assert res.tap_std["ln_zeta1"] == pytest.approx(TAP_Z, rel=0.25)
+
+    def test_cross_mode_correlation(self, population):
+        _, a, res = population
+        pop = res.population
+        assert pop.observables == ("ln_f1", "ln_f2", "ln_f3", "ln_zeta1")
+        b = pop.between_bolt_cov
+        sd = np.sqrt(np.einsum("nii->ni", b))
+        corr = b / (sd[:, :, None] * sd[:, None, :])
+        assert np.all(corr[:, 0, 1] > CORR_MIN) and np.all(corr[:, 0, 2] > CORR_MIN)
+        # the common scale is the bolt-to-bolt std of ln f1 at high tension
+        assert sd[-1, 0] == pytest.approx(np.std(a), rel=STD_RTOL)
+
+    def test_section_and_discrepancy(self, population):
+        _, _, res = population
+        pop = res.config.population
+        assert pop is res.population and not pop.default_between_bolt
+        assert pop.tension_kN.size >= 8 and np.all(np.diff(pop.tension_kN) > 0)
+        assert np.all(np.linalg.eigvalsh(pop.mean_cov) > -1e-12)
+        # discrepancy = mode-1 tap + bolt scatter (for single-curve consumers)
+        disc = res.config.discrepancy
+        assert disc.frequency_rel_std == pytest.approx(
+            np.hypot(res.tap_std["ln_f1"], np.sqrt(np.median(pop.between_bolt_cov[:, 0, 0]))))
+        assert res.outliers == []
+        assert "ln_w0_scale" in res.summary() and "correlation" in res.summary()
+        table = res.to_pandas()
+        assert set(table["group"]) == {"type coefficient", "between-bolt std", "tap std"}
+
+
+@pytest.mark.slow
+class TestOutliers:
+    def test_flagged_by_file_row_and_column(self, outlier_case):
+        path, res, _ = outlier_case
+        where = {(o.row, o.column) for o in res.outliers}
+        # CSV line = header comment (1) + header (2) + index + 1
+        assert (7 + 3, "damping_ratio") in where
+        assert (23 + 3, "frequency_2_hz") in where
+        assert len(res.outliers) == 2
+        for o in res.outliers:
+            assert o.file == str(path) and abs(o.robust_z) > OUTLIER_Z and o.excluded
+            assert str(path) in str(o) and f"row {o.row}" in str(o)
+
+    def test_damping_outlier_does_not_inflate_sigma_zeta(self, population, outlier_case):
+        _, _, clean = population
+        _, res, kept = outlier_case
+        s0 = clean.tap_std["ln_zeta1"]
+        assert abs(res.tap_std["ln_zeta1"] / s0 - 1) < SIGMA_ZETA_RTOL
+        assert abs(res.config.discrepancy.damping_log_std
+                   / clean.config.discrepancy.damping_log_std - 1) < SIGMA_ZETA_RTOL
+        # opting out keeps the row: then it does inflate the scatter, and is still flagged
+        assert kept.tap_std["ln_zeta1"] > 1.5 * s0
+        assert {o.column for o in kept.outliers} >= {"damping_ratio"}
+        assert not any(o.excluded for o in kept.outliers)
+
+
+class TestOneBolt:
+    def test_default_between_bolt(self, config, caplog):
+        data, _ = common_scale_population(config, np.random.default_rng(5), n_bolts=1)
+        res = calibrate_population(config, data, rng=np.random.default_rng(0))
+        pop = res.population
+        assert pop.default_between_bolt and pop.n_bolts == 1 and pop.modes == (1,)
+        assert res.random_effects["ln_w0_scale"] == DEFAULT_SIGMA["ln_w0_scale"]
+        assert any("ONE BOLT ONLY" in n for n in res.notes)
+        assert "ONE BOLT ONLY" in res.summary()
+        assert "ONE BOLT ONLY" in caplog.text
+        # the conservative default covers the tolerance spread of the common scale
+        b, m = pop.covariance_at(20e3)
+        assert np.sqrt(b[0, 0]) >= DEFAULT_SIGMA["ln_w0_scale"] * 0.99
+        assert np.sqrt(b[0, 0] + m[0, 0]) > 0.02
+
+
+class TestErrors:
+    def test_bad_loss(self, config, population):
+        with pytest.raises(CalibrationError, match="loss must be one of"):
+            calibrate_population(config, population[0], rng=np.random.default_rng(0),
+                                 loss="l7")
