@@ -10,7 +10,7 @@ from __future__ import annotations
 import time
 
 from estimator.contact.backbone import backbone_k3, small_amplitude_table
-from estimator.contact.chains import chain_table
+from estimator.contact.table import chain_table
 
 
 def main() -> dict:

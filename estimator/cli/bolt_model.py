@@ -24,25 +24,28 @@ PROG = "bolt-model"
 
 
 def _bolt_source(args):
+    """The bolt named by ``--config`` or ``--bolt`` (default M12x260); UsageError for both."""
     if args.config and args.bolt:
         raise UsageError("give either --bolt NAME or --config PATH, not both")
     return args.config or args.bolt or "M12x260"
 
 
 def _predict(args) -> int:
+    """Run ``bolt-model predict``: print f and zeta of each mode at the given tensions."""
+    from estimator.constants import N_PER_KN
     from estimator.model.bolt import load_bolt
     from estimator.validation import as_finite_array
 
     if args.modes < 1:
         raise ValueError(f"--modes must be >= 1, got {args.modes}")
-    tension_kn = as_finite_array(args.tension_kN, "--tension-kN", nonnegative=True)
+    tension_kN = as_finite_array(args.tension_kN, "--tension-kN", nonnegative=True)
     bolt = load_bolt(_bolt_source(args))
-    res = bolt.modes(tension_kn * 1e3, args.modes)
+    res = bolt.modes(tension_kN * N_PER_KN, args.modes)
     if args.json:
         rows = [{"tension_kN": float(t), "mode": m + 1,
                  "frequency_hz": float(res.frequency_hz[m, i]),
                  "damping_ratio": float(res.damping_ratio[m, i])}
-                for i, t in enumerate(tension_kn) for m in range(args.modes)]
+                for i, t in enumerate(tension_kN) for m in range(args.modes)]
         json.dump({"bolt": bolt.name, "predictions": rows}, sys.stdout, indent=2)
         print()
         return 0
@@ -51,17 +54,18 @@ def _predict(args) -> int:
     header = f"{'tension_kN':>11}" + "".join(
         f"  {'f' + str(m + 1) + '_hz':>11}  {'zeta' + str(m + 1):>10}" for m in range(args.modes))
     print(header)
-    for i, t in enumerate(tension_kn):
+    for i, t in enumerate(tension_kN):
         cells = "".join(f"  {res.frequency_hz[m, i]:11.2f}  {res.damping_ratio[m, i]:10.3e}"
                         for m in range(args.modes))
         print(f"{t:11.3f}{cells}")
-    if (tension_kn == 0).any():
+    if (tension_kN == 0).any():
         print("note: at exactly 0 kN the ends are free; the modes shown are the free-free "
               "elastic ones (the rigid-body modes have zero frequency).")
     return 0
 
 
 def _figures(args) -> int:
+    """Run ``bolt-model figures``: write the paper's model figures as PNG."""
     from estimator.model.figures import write_model_figures
 
     paths = write_model_figures(args.out)
@@ -73,6 +77,7 @@ def _figures(args) -> int:
 
 
 def build_parser() -> ArgumentParser:
+    """The ``bolt-model`` parser with its ``predict``, ``figures`` and ``chains`` subcommands."""
     parser = ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=ArgumentParser)
 

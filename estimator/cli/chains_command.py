@@ -8,17 +8,17 @@ import logging
 import math
 
 from estimator.cli.common import add_common_options, progress
-from estimator.contact.backbone import small_amplitude_table, write_coupling_figure
-from estimator.contact.chains import (
-    DEFAULT_COUPLING_N_PER_M,
-    DEFAULT_FIT_METHOD,
-    FIT_METHODS,
+from estimator.contact.backbone import small_amplitude_table
+from estimator.contact.figures import write_chain_figures, write_coupling_figure
+from estimator.contact.model import DEFAULT_COUPLING_N_PER_M
+from estimator.contact.reduction import DEFAULT_FIT_METHOD, FIT_METHODS
+from estimator.contact.table import (
+    PAPER_TABLE_1,
     REPORTED_DIGITS,
     REPORTED_K2_DIGITS,
     SWEEP_COUPLINGS_N_PER_M,
     chain_table,
     coupling_sweep,
-    write_chain_figures,
 )
 
 #: Bounds of the CLI's --impulse-scale: outside them the response is either far beyond the
@@ -30,12 +30,20 @@ MIN_COUPLING_N_PER_M = 10.0
 
 logger = logging.getLogger(__name__)
 
-PAPER_TABLE_1 = {1: (0.0649, 0.0158), 2: (0.0541, 0.0034), 3: (0.0508, 0.0010),
-                 4: (0.0460, 0.0005)}
-
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    """Add the ``chains`` subcommand to ``subparsers`` (sets ``func=run``)."""
+    """Add the ``chains`` subcommand to ``subparsers`` (sets ``func=run``).
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        The ``bolt-model`` subcommands.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The ``chains`` parser.
+    """
     parser = subparsers.add_parser(
         "chains", help="contact-chain model of Section 5: Table 1, Figs. 7 and 8",
         description=(
@@ -58,19 +66,19 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--preset", choices=("fig7", "fig8"), default="fig7",
                         help="caption whose preloads P and impulses f0 are used")
     parser.add_argument("--impulse-scale", type=float, default=1.0, metavar="S",
-                        help="multiply the captions' impulses f0 by S (default 1; 0.1 gives "
-                             "mass-3 amplitudes of about 0.1 m instead of 1-2 m)")
+                        help="multiply the captions' impulses f0 by S (default 1; smaller "
+                             "impacts, smaller amplitudes)")
     parser.add_argument("--sweep", type=float, nargs="*", metavar="K",
                         help="instead of one table, sweep the coupling k over these values "
                              "in N/m (no values: "
-                             f"{' '.join(f'{k:g}' for k in SWEEP_COUPLINGS_N_PER_M)}; about "
-                             "7 s per value, no control run) and print |k3| per chain count "
+                             f"{' '.join(f'{k:g}' for k in SWEEP_COUPLINGS_N_PER_M)}; seconds "
+                             "per value, no control run) and print |k3| per chain count "
                              "and whether it falls strictly")
     parser.add_argument("--fit", choices=FIT_METHODS, default=DEFAULT_FIT_METHOD,
                         help="least-squares fit of Fcor(x): 'consistent' (default) passes x^2 "
                              "and x^3 through the band filter of the force and adds a "
                              "damping term; 'plain' regresses on the powers of the "
-                             "band-limited x (k3 about 30 %% low on a Duffing oscillator)")
+                             "band-limited x (attenuates k3; docs/section5.md)")
     parser.add_argument("--json", action="store_true", help="print the table as JSON")
     parser.add_argument("--no-control", dest="control", action="store_false",
                         help="skip the linearised control run (its k3 is then '-', or null "
@@ -83,6 +91,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def _validate(args) -> None:
+    """Check the options (ValueError naming the option); sort ``args.chains`` in place."""
     chains = list(args.chains)
     if not chains or any(n < 1 or n > 4 for n in chains):
         raise ValueError(f"--chains must be integers between 1 and 4, got {chains}")
@@ -107,23 +116,34 @@ def _validate(args) -> None:
 
 
 def _fmt(value: float) -> str:
+    """A fitted coefficient to :data:`REPORTED_DIGITS` significant digits."""
     return f"{value:.{REPORTED_DIGITS}g}"
 
 
 def _fmt_control(value: float) -> str:
+    """A control-run k3 to two digits; "-" when it was not computed."""
     return "-" if math.isnan(value) else f"{value:.2g}"
 
 
 def _fmt_k2(value: float) -> str:
-    # NaN: k2 not identifiable from the first-mode band (2 ω1 outside it).
+    """Eq. (30) k2 to :data:`REPORTED_K2_DIGITS` digits; "-" when not identifiable (NaN)."""
     return "-" if math.isnan(value) else f"{value:.{REPORTED_K2_DIGITS}g}"
 
 
 def format_table(table, limits=None) -> str:
-    """Readable text table of :class:`estimator.contact.chains.ChainTable` beside the paper's.
+    """Readable text table of a Table 1 beside the paper's.
 
-    ``limits`` (from :func:`estimator.contact.backbone.small_amplitude_table`, same chain
-    counts) adds the small-amplitude limit of k3.
+    Parameters
+    ----------
+    table : estimator.contact.table.ChainTable
+        Fitted coefficients (SI: k1 N/m, k2 N/m², k3 N/m³).
+    limits : sequence of estimator.contact.backbone.SmallAmplitudeLimit, optional
+        Small-amplitude limits for the same chain counts (k3 in N/m³), shown beside.
+
+    Returns
+    -------
+    str
+        One header line, one column line and one line per chain count.
     """
     k = table.parameters.coupling_stiffness_N_per_m
     limit_k3 = {lim.n_chains: lim.k3 for lim in limits or ()}
@@ -147,7 +167,18 @@ def format_table(table, limits=None) -> str:
 
 
 def format_sweep(sweep) -> str:
-    """Text table of a :class:`estimator.contact.chains.CouplingSweep`: |k3| per chain count."""
+    """Text table of a coupling sweep: |k3| per chain count and whether it falls strictly.
+
+    Parameters
+    ----------
+    sweep : estimator.contact.table.CouplingSweep
+        Tables per coupling k (N/m).
+
+    Returns
+    -------
+    str
+        One line per coupling; |k3| of Eq. (29) in N/m³.
+    """
     head = " ".join(f"{f'n={n}':>8}" for n in sweep.chains)
     lines = ["Coupling sweep: |k3| of Eq. (29) (N/m^3) per chain count; 'falls' = strictly "
              "falling with every added chain",
@@ -162,6 +193,7 @@ def format_sweep(sweep) -> str:
 
 
 def _sweep_dict(sweep) -> list[dict]:
+    """JSON-ready rows of a coupling sweep, one per k, with the strict-fall flags."""
     mono29, mono30 = sweep.monotone("k3_eq29"), sweep.monotone("k3_eq30")
     return [{"k": float(k), "chains": table.to_dict(), "falls_eq29": bool(m29),
              "falls_eq30": bool(m30)}
@@ -170,7 +202,23 @@ def _sweep_dict(sweep) -> list[dict]:
 
 
 def run(args) -> int:
-    """Run ``bolt-model chains``; print the table (or sweep), optionally write figures."""
+    """Run ``bolt-model chains``; print the table (or sweep), optionally write figures.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed options of :func:`add_parser`.
+
+    Returns
+    -------
+    int
+        Exit code 0.
+
+    Raises
+    ------
+    ValueError
+        An option out of range, naming the option.
+    """
     _validate(args)
     control = getattr(args, "control", True)
     scale = getattr(args, "impulse_scale", 1.0)
@@ -179,6 +227,7 @@ def run(args) -> int:
     if sweep_values is not None:
         ks = tuple(sweep_values) or SWEEP_COUPLINGS_N_PER_M
         def bar(items):
+            """The CLI progress bar over the couplings."""
             return progress(items, label="coupling sweep",
                             enabled=not getattr(args, "quiet", False))
 

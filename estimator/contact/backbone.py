@@ -2,11 +2,9 @@
 
 The paper's closing argument is about *small-amplitude* vibration: "for small amplitude
 vibrations, and for an increased number of asperities in contact, a linear dependency of the
-contact force ... can be adopted". The impulses of the captions of Figs. 7 and 8, read as
-momentum f0 on a 1 kg mass, drive the struck mass 1-2 m, far beyond the static deflections of
-the base masses (0.05-0.49 m), so the Eq. (28)-(29) fit of :mod:`estimator.contact.chains`
-measures a strongly nonlinear response. This module gives the limit A -> 0 of the reduced
-system's k1 and k3 exactly, from the equations of motion, without the FFT pipeline.
+contact force ... can be adopted". This module gives the limit A -> 0 of the reduced
+system's k1 and k3 of Eq. (29) exactly, from the equations of motion, without the FFT
+pipeline of :mod:`estimator.contact.reduction`.
 
 Theory (second-order multiple scales / normal form of one mode, e.g. Nayfeh & Mook,
 *Nonlinear Oscillations*, 1979, Sec. 4.1). About the preloaded equilibrium x_s the cubic base
@@ -30,38 +28,22 @@ term drives, fed back through the same term). For one degree of freedom this is 
     k1 = m ω1² - k_c,          k3 = m Γ / Φ_o1²     (the A -> 0 limits of Eq. (29)).
 
 Validity: no 2:1 internal resonance (ω_p ≠ 2 ω1; :attr:`SmallAmplitudeLimit.detuning_2to1`
-reports min |ω_p/(2 ω1) - 1|, and k3 is NaN below :data:`MIN_DETUNING_2TO1`: for the
-captions' preloads, 3 chains at k ≈ 150-365 N/m and 4 chains at k ≈ 1440-1820 N/m) and
-light damping (c enters only at higher order; ζ1 = 0.2-0.3 % here). :func:`backbone_k3`
-checks the formula against the undamped Eq. (24) started on mode 1: agreement to 0.07 % for
-1-4 chains at the default k (tested to 0.5 %, also at k = 1000 and 5000 N/m).
-
-What it shows (captions' preloads, observed mass 3; see ``bolt-model chains``):
-
-* The cubic part alone (``k3_cubic_only``, h in observed coordinates) falls strictly from 1 to
-  4 chains at every k: the first mode spreads over more chains (k = 2500 N/m: 96.7, 82.7, 63.6,
-  50.1 N/m³).
-* The preload's quadratic term softens: alone, a base spring with P above about 430 N
-  (x_s = 0.378 m) is net softening (Γ < 0). Chain 1 (P = 100 or 50 N) hardens, chains 3-4
-  (P = 700-950 N) soften, so adding them cancels chain 1's hardening: k3 (signed) falls
-  strictly with every chain at every k from 400 N/m (Fig. 7 preloads; 100 N/m for Fig. 8) to
-  20000 N/m outside the 2:1 windows, and crosses zero between 2 and 4 chains (k = 2500 N/m,
-  Fig. 7 preset: 85.3, 31.8, -18.6, -39.2 N/m³).
-* |k3| is therefore smallest at 2 or 3 chains, and 4 chains are softening; |k3(4)| <
-  |k3(1)| holds at every k (ratio 0.33-0.48 for Fig. 7 and 0.23-0.38 for Fig. 8 preloads at
-  k = 1000-20000 N/m). The paper reports only absolute values; its strict fall of |k3| to 4
-  chains is not what the small-amplitude limit gives with the captions' preloads.
+reports min |ω_p/(2 ω1) - 1|, and k3 is NaN below :data:`MIN_DETUNING_2TO1`) and light
+damping (c enters only at higher order). :func:`backbone_k3` checks the formula against the
+undamped Eq. (24) started on mode 1, with no perturbation theory. What the limit shows for
+the captions' preloads is in ``docs/section5.md``.
 """
 
 from __future__ import annotations
 
+import logging
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
-from estimator.contact.chains import (
+from estimator.contact.model import (
     ChainParameters,
     as_mass_index,
     chain_system,
@@ -70,7 +52,9 @@ from estimator.contact.chains import (
     static_equilibrium,
 )
 from estimator.exceptions import ModelError
-from estimator.validation import as_finite_array, as_positive, as_positive_int, as_range
+from estimator.validation import as_finite_array, as_positive, as_positive_int
+
+logger = logging.getLogger(__name__)
 
 __all__ = [
     "MIN_DETUNING_2TO1",
@@ -79,14 +63,11 @@ __all__ = [
     "small_amplitude_limit",
     "small_amplitude_table",
     "backbone_k3",
-    "write_coupling_figure",
 ]
 
 
 #: Below this detuning min |ω_p/(2 ω1) - 1| a mode is near 2:1 internal resonance with the
-#: first and the single-mode limit is not valid: k3 is reported as NaN. With the captions'
-#: preloads that is 3 chains at k = 150-365 N/m and 4 chains at k = 1440-1820 N/m (the
-#: detuning stays small over a wide range of k).
+#: first and the single-mode limit is not valid: k3 is reported as NaN.
 MIN_DETUNING_2TO1 = 0.02
 
 
@@ -145,6 +126,11 @@ def effective_cubic(omega_rad_s, modes, quadratic_N_per_m2, cubic_N_per_m3) -> t
     -------
     gamma, gamma_cubic_only : float
         Γ and its cubic part h (1/(kg m² s²), i.e. N/m³ per kg²).
+
+    Raises
+    ------
+    ModelError
+        Non-finite or mismatched inputs, a rigid first mode, or a mode exactly at 2 ω1.
     """
     w = as_finite_array(omega_rad_s, "omega_rad_s", nonnegative=True, error=ModelError).ravel()
     phi = as_finite_array(modes, "modes", error=ModelError)
@@ -179,12 +165,18 @@ def small_amplitude_limit(n_chains: int, parameters: ChainParameters | None = No
     parameters : ChainParameters, optional
         Physical parameters (SI); default the Fig. 7 caption with the default k.
     observed_mass : int, optional
-        0-based observed mass; default the one with the largest first-mode share (mass 3), as
-        in :func:`estimator.contact.chains.correction_force`.
+        0-based observed mass; default the one with the largest first-mode share, as in
+        :func:`estimator.contact.reduction.correction_force`.
 
     Returns
     -------
     SmallAmplitudeLimit
+
+    Raises
+    ------
+    ModelError
+        Invalid chain count or observed mass, or an observed mass the first mode does not
+        move.
     """
     p = parameters if parameters is not None else ChainParameters()
     system = chain_system(n_chains, p)
@@ -211,9 +203,10 @@ def small_amplitude_limit(n_chains: int, parameters: ChainParameters | None = No
         detuning_2to1=detuning)
 
 
-def small_amplitude_table(chains=(1, 2, 3, 4), parameters: ChainParameters | None = None
+def small_amplitude_table(chains: Iterable[int] = (1, 2, 3, 4),
+                          parameters: ChainParameters | None = None
                           ) -> tuple[SmallAmplitudeLimit, ...]:
-    """:func:`small_amplitude_limit` for several chain counts (milliseconds each).
+    """:func:`small_amplitude_limit` for several chain counts.
 
     Parameters
     ----------
@@ -225,6 +218,11 @@ def small_amplitude_table(chains=(1, 2, 3, 4), parameters: ChainParameters | Non
     Returns
     -------
     tuple of SmallAmplitudeLimit
+
+    Raises
+    ------
+    ModelError
+        No chain count or an invalid one.
     """
     counts = tuple(as_positive_int(n, "chains", error=ModelError) for n in chains)
     if not counts:
@@ -250,7 +248,7 @@ def backbone_k3(n_chains: int, parameters: ChainParameters | None = None, *,
     parameters : ChainParameters, optional
         Physical parameters (the damping is ignored).
     modal_amplitude : float
-        a (m kg^1/2); 0.004 gives an observed amplitude of about 2 mm.
+        a (m kg^1/2), the mass-normalised modal amplitude at t = 0.
     periods : int
         Linear periods simulated.
     samples_per_period : int
@@ -259,6 +257,12 @@ def backbone_k3(n_chains: int, parameters: ChainParameters | None = None, *,
     Returns
     -------
     float
+        k3 of the reduced system (N/m³), seen from the mass with the largest first-mode share.
+
+    Raises
+    ------
+    ModelError
+        Invalid argument, or too few periods to time.
     """
     from scipy.integrate import solve_ivp
 
@@ -296,68 +300,3 @@ def backbone_k3(n_chains: int, parameters: ChainParameters | None = None, *,
     w_nl = 2.0 * math.pi / period
     observed = first_mode_mass(system, x_static)
     return float(m * 4.0 / 3.0 * (w_nl**2 - omega[0] ** 2) / (a * modes[observed, 0]) ** 2)
-
-
-def write_coupling_figure(out_dir, preset: str = "fig7", *,
-                          k_range_N_per_m: tuple[float, float] = (100.0, 20000.0),
-                          chains=(1, 2, 3, 4), sweep=None, n_points: int = 200):
-    """Plot the small-amplitude k3 (and optionally a caption-amplitude sweep) against k.
-
-    Writes ``chains_k3_vs_coupling_<preset>.png``: the A -> 0 limit of k3 (solid) and its
-    cubic-only part (dotted) for each chain count over ``k_range_N_per_m`` (N/m, log axis),
-    plus the Eq. (29) k3 of ``sweep`` (a :class:`estimator.contact.chains.CouplingSweep`) as
-    markers.
-
-    Parameters
-    ----------
-    out_dir : path
-        Output folder (created if needed).
-    preset : {"fig7", "fig8"}
-        Caption whose preloads are used.
-    k_range_N_per_m : (float, float)
-        Coupling range (N/m).
-    chains : iterable of int
-        Chain counts.
-    sweep : CouplingSweep, optional
-        Caption-amplitude results to overlay.
-    n_points : int
-        Number of k values on the curves.
-
-    Returns
-    -------
-    Path
-    """
-    from estimator.plotting import pyplot, save_png
-
-    low, high = as_range(k_range_N_per_m, "k_range_N_per_m", error=ModelError)
-    if low <= 0:
-        raise ModelError("k_range_N_per_m must be positive")
-    counts = tuple(as_positive_int(n, "chains", error=ModelError) for n in chains)
-    ks = np.geomspace(low, high, as_positive_int(n_points, "n_points", error=ModelError))
-    base = ChainParameters.preset(preset)
-    curves = np.array([[(lim.k3, lim.k3_cubic_only) for lim in small_amplitude_table(
-        counts, base.with_coupling(k))] for k in ks])         # (k, chains, 2)
-    plt = pyplot()
-    fig, ax = plt.subplots(figsize=(6.8, 4.4))
-    colours = {}
-    for j, n in enumerate(counts):
-        label = f"{n} chain{'s' if n > 1 else ''}"
-        line, = ax.plot(ks, curves[:, j, 0], label=f"{label}: A→0 limit")
-        ax.plot(ks, curves[:, j, 1], ls=":", color=line.get_color(), lw=0.9)
-        colours[n] = line.get_color()
-    if sweep is not None:
-        for j, n in enumerate(sweep.chains):
-            values = [table.fits[j].k3_eq29 for table in sweep.tables]
-            ax.plot(sweep.coupling_N_per_m, values, "o", ms=4, mfc="none",
-                    color=colours.get(n, "k"))
-        ax.plot([], [], "ko", mfc="none", ms=4, label="Eq. (29) fit at the captions' impulses")
-    ax.plot([], [], "k:", lw=0.9, label="cubic term alone (no preload softening)")
-    ax.axhline(0.0, color="0.5", lw=0.6)
-    ax.set_xscale("log")
-    ax.set_yscale("symlog", linthresh=1.0)
-    ax.set_xlabel("coupling stiffness k (N/m)")
-    ax.set_ylabel("k3 of the reduced system, Eq. (29) (N/m³)")
-    ax.set_title(f"Contact chains, {preset} preloads: nonlinear stiffness against coupling")
-    ax.legend(fontsize=7)
-    out = Path(out_dir)
-    return save_png(fig, out / f"chains_k3_vs_coupling_{preset}.png")

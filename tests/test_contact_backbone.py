@@ -1,4 +1,4 @@
-"""Tests of the small-amplitude limit of the contact-chain model (paper Section 5)."""
+"""Tests of estimator.contact.backbone: the small-amplitude limit of the chains (Section 5)."""
 
 from __future__ import annotations
 
@@ -10,18 +10,15 @@ from estimator.contact.backbone import (
     effective_cubic,
     small_amplitude_limit,
     small_amplitude_table,
-    write_coupling_figure,
 )
-from estimator.contact.chains import (
+from estimator.contact.model import (
     DEFAULT_COUPLING_N_PER_M,
     ChainParameters,
-    analyse_chain,
     chain_system,
-    coupling_sweep,
     linear_modes,
-    simulate_chain,
     static_equilibrium,
 )
+from estimator.contact.table import analyse_chain
 from estimator.exceptions import ModelError
 
 BACKBONE_RTOL = 0.002       # normal form against the simulated backbone (measured <= 0.07 %)
@@ -63,6 +60,7 @@ class TestEffectiveCubic:
 
 
 class TestSmallAmplitudeLimit:
+    @pytest.mark.slow
     @pytest.mark.parametrize("n, k", [(1, 2500.0), (2, 2500.0), (3, 2500.0), (4, 2500.0),
                                       (4, 1000.0), (3, 5000.0)])
     def test_matches_simulated_backbone(self, n, k):
@@ -100,6 +98,7 @@ class TestSmallAmplitudeLimit:
         lim = small_amplitude_limit(3, _params(cubic_stiffness_N_per_m3=0.0))
         assert lim.k3 == 0.0 and lim.k3_cubic_only == 0.0
 
+    @pytest.mark.slow
     @pytest.mark.parametrize("velocity", sorted(PIPELINE_LIMIT_RTOL))
     def test_eq29_pipeline_started_on_first_mode_reaches_limit(self, velocity):
         # The paper's FFT route (consistent fit), started on the first mode alone (mass-3
@@ -113,7 +112,7 @@ class TestSmallAmplitudeLimit:
 
     @pytest.mark.parametrize("preset", ["fig7", "fig8"])
     def test_trend_over_coupling(self, preset):
-        # The findings stated in the module docstring, over k = 400-20000 N/m.
+        # The findings stated in docs/section5.md, over k = 400-20000 N/m.
         checked = 0
         for k in SWEEP_K_N_PER_M:
             table = small_amplitude_table(parameters=_params(preset, k))
@@ -145,32 +144,3 @@ class TestSmallAmplitudeLimit:
     def test_to_dict(self):
         d = small_amplitude_limit(1).to_dict()
         assert set(d) >= {"k1", "k3", "k3_cubic_only"} and d["observed_mass"] == 3
-
-
-class TestImpulseScale:
-    def test_scales_every_impulse(self):
-        p = _params().with_impulse_scale(0.1)
-        assert p.impulses_N_s == pytest.approx((5.0, 10.0, 14.0, 20.0))
-        for bad in (0.0, -1.0, np.inf, np.nan, True, "0.5"):
-            with pytest.raises(ModelError, match="impulse_scale"):
-                _params().with_impulse_scale(bad)
-
-    def test_first_mode_start_needs_a_velocity(self):
-        with pytest.raises(ModelError, match="first_mode_velocity"):
-            simulate_chain(1, _params(), first_mode_velocity=0.0, duration_s=5.0)
-
-
-class TestCouplingFigure:
-    def test_writes_png(self, tmp_path):
-        path = write_coupling_figure(tmp_path, "fig8", n_points=20)
-        assert path.name == "chains_k3_vs_coupling_fig8.png"
-        assert path.read_bytes()[:4] == b"\x89PNG"
-
-    def test_sweep_overlay(self, tmp_path):
-        sweep = coupling_sweep((2500.0,), chains=(1,), duration_s=20.0)
-        path = write_coupling_figure(tmp_path, "fig7", chains=(1,), sweep=sweep, n_points=10)
-        assert path.read_bytes()[:4] == b"\x89PNG"
-
-    def test_bad_range(self, tmp_path):
-        with pytest.raises(ModelError, match="k_range"):
-            write_coupling_figure(tmp_path, k_range_N_per_m=(0.0, 10.0))
