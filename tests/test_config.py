@@ -51,15 +51,11 @@ class TestShippedConfigs:
     def test_both_bolts_ship(self):
         assert {"M12x260", "M12x140"} <= set(shipped_bolts())
 
-    @pytest.mark.parametrize("name, length, caption", [
-        ("M12x260", 0.2535, dict(c1=2e5, c2=0.35, c3=20.0, c4=0.8, cbar_u=1.2e-3,
-                                 cbar_theta=1.2e-3, d_e=5e-3)),
-        ("M12x140", 0.127, dict(c1=2e5, c2=0.3, c3=20.0, c4=0.6, cbar_u=0.6e-3,
-                                cbar_theta=3.6e-3, d_e=8e-10)),
-    ])
-    def test_calibrated_on_synthetic_data_from_the_captions(self, name, length, caption):
+    @pytest.mark.parametrize("name, length", [("M12x260", 0.2535), ("M12x140", 0.127)])
+    def test_calibrated_on_a_synthetic_population(self, name, length):
         import numpy as np
 
+        from calibration.synthetic import nominal_config
         from estimator.model.bolt import BoltModel
 
         cfg = load_config(name)
@@ -67,14 +63,22 @@ class TestShippedConfigs:
         assert cfg.material.youngs_modulus_pa == 207e9
         assert cfg.tension_range_kN == (0.0, 45.0)
         assert cfg.synthetic and cfg.calibration["training_data"] == f"training/{name}.csv"
-        assert cfg.posterior["converged"] is True
-        # The calibrated model reproduces the caption model that generated the training
-        # data: f within 3 sigma_f of the 0.1 % scatter, zeta within 20 %.
+        assert cfg.posterior["samples_file"] == f"{name}.posterior.npz"
+        pop = cfg.population
+        assert pop.n_bolts == 5 and pop.modes == (1, 2, 3) and not pop.default_between_bolt
+        assert pop.observables == ("ln_f1", "ln_f2", "ln_f3", "ln_zeta1")
+        # The type's mean curves lie within 3 between-bolt stds of the caption model at the
+        # centre of the population that generated the training data.
         tension = np.linspace(2e3, 40e3, 12)
-        fitted = BoltModel(cfg).modes(tension, 1)
-        truth = BoltModel(cfg.replace_parameters(**caption)).modes(tension, 1)
-        assert np.max(np.abs(fitted.frequency_hz / truth.frequency_hz - 1)) < 3e-3
-        assert np.max(np.abs(np.log(fitted.damping_ratio / truth.damping_ratio))) < 0.2
+        fitted = BoltModel(cfg).modes(tension, 3)
+        centre = BoltModel(nominal_config(cfg)).modes(tension, 3)
+        between, mean = pop.covariance_at(tension)
+        std = np.sqrt(np.einsum("nii->ni", between + mean))
+        dev = np.log(fitted.frequency_hz / centre.frequency_hz).T
+        assert np.all(np.abs(dev) < 3 * std[:, :3])
+        # most of the spread is common to the modes
+        corr = between[:, 0, 1] / np.sqrt(between[:, 0, 0] * between[:, 1, 1])
+        assert np.all(corr[tension > 5e3] > 0.8)
 
     def test_name_resolves_from_any_directory(self, tmp_path, monkeypatch):
         monkeypatch.chdir(tmp_path)
@@ -158,3 +162,83 @@ class TestReplaceParameters:
             cfg.replace_parameters(c7=1.0)
         with pytest.raises(ConfigError, match="damping.d_e"):
             cfg.replace_parameters(d_e=-1.0)
+
+
+def population_section(d=3, m=8):
+    """A valid population section for modes 1..d-1 plus damping (d axes, m tensions)."""
+    import numpy as np
+
+    a = np.diag(np.arange(1.0, d + 1)) * 1e-4
+    cov = np.repeat(a[None] + 2e-5, m, axis=0)
+    return {"n_bolts": 6, "modes": list(range(1, d)),
+            "observables": [f"ln_f{k}" for k in range(1, d)] + ["ln_zeta1"],
+            "tension_kN": np.geomspace(0.5, 45, m).round(3).tolist(),
+            "between_bolt_cov": cov.tolist(), "mean_cov": (0.1 * cov).tolist(),
+            "tap_std": [5e-4] * (d - 1) + [0.1], "default_between_bolt": False,
+            "method": "test"}
+
+
+class TestPopulation:
+    def test_round_trip_and_accessors(self, tmp_path):
+        import numpy as np
+
+        cfg = load_config(write(tmp_path, dict(VALID, population=population_section())))
+        pop = cfg.population
+        assert pop.observable_modes == (1, 2) and pop.has_damping and pop.n_bolts == 6
+        again = load_config(dump_config(cfg, tmp_path / "copy.yaml"))
+        assert again == cfg and again.population == pop
+        between, mean = pop.covariance_at(pop.tension_N[3])
+        np.testing.assert_allclose(between, pop.between_bolt_cov[3])
+        np.testing.assert_allclose(mean, pop.mean_cov[3])
+        # linear in tension between grid points, clamped beyond the ends
+        mid = 0.5 * (pop.tension_N[2] + pop.tension_N[3])
+        b_mid, _ = pop.covariance_at(mid)
+        np.testing.assert_allclose(b_mid, 0.5 * (pop.between_bolt_cov[2]
+                                                 + pop.between_bolt_cov[3]))
+        b_lo, _ = pop.covariance_at(0.0)
+        np.testing.assert_allclose(b_lo, pop.between_bolt_cov[0])
+        assert pop.covariance_at(np.array([1e3, 2e3]))[0].shape == (2, 3, 3)
+        np.testing.assert_allclose(pop.tap_cov, np.diag(np.array(pop.tap_std) ** 2))
+
+    def test_old_configs_have_none(self, tmp_path):
+        assert load_config(write(tmp_path, VALID)).population is None
+
+    @pytest.mark.parametrize("change, field", [
+        ({"n_bolts": 0}, "population.n_bolts"),
+        ({"modes": [2, 3]}, "population.modes"),
+        ({"modes": [1, 2, 3, 4]}, "population.modes"),
+        ({"observables": ["ln_f2", "ln_f1", "ln_zeta1"]}, "population.observables"),
+        ({"tension_kN": [1, 2, 3]}, "population.tension_kN"),
+        ({"between_bolt_cov": [[[1.0]]]}, "population.between_bolt_cov"),
+        ({"mean_cov": "x"}, "population.mean_cov"),
+        ({"tap_std": [1e-3, -1.0, 0.1]}, "population.tap_std"),
+        ({"default_between_bolt": "no"}, "population.default_between_bolt"),
+        ({"colour": 1}, "population.colour"),
+        ({"tap_std": KeyError}, "population.tap_std"),
+    ])
+    def test_bad_fields_name_field_and_file(self, tmp_path, change, field):
+        sec = population_section()
+        for k, v in change.items():
+            if v is KeyError:
+                del sec[k]
+            else:
+                sec[k] = v
+        data = dict(VALID, population=sec, n_modes=3)
+        path = write(tmp_path, data)
+        with pytest.raises(ConfigError) as info:
+            load_config(path)
+        assert field in str(info.value) and str(path) in str(info.value)
+
+    def test_not_positive_semidefinite(self, tmp_path):
+        sec = population_section()
+        sec["between_bolt_cov"][4][0][1] = sec["between_bolt_cov"][4][1][0] = 1.0
+        path = write(tmp_path, dict(VALID, population=sec))
+        with pytest.raises(ConfigError, match=r"population\.between_bolt_cov' is not "
+                                              r"positive semi-definite at"):
+            load_config(path)
+
+    def test_asymmetric(self, tmp_path):
+        sec = population_section()
+        sec["mean_cov"][0][0][1] = 3e-6
+        with pytest.raises(ConfigError, match=r"population\.mean_cov' must be symmetric"):
+            load_config(write(tmp_path, dict(VALID, population=sec)))
