@@ -1,0 +1,77 @@
+"""Tests of estimator.app.pipeline: mode gating, model check, warnings (SYNTHETIC taps)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from estimator.app.pipeline import EstimateOptions, estimate_signal
+from estimator.model.bolt import BoltModel, load_bolt
+from estimator.sim.taps import bolt_tap
+from estimator.sim.worlds import WORLDS, oracle_population, world_gaussian
+
+
+@pytest.fixture(scope="module")
+def bolt():
+    """The shipped type without its population section (the discrepancy fallback)."""
+    return BoltModel(dataclasses.replace(load_bolt("M12x260").config, population=None))
+
+
+@pytest.fixture(scope="module")
+def population_bolt(bolt):
+    opt = world_gaussian(WORLDS["common_mode"], bolt.config, rng=np.random.default_rng(0),
+                         n_bolts=40)
+    return BoltModel(bolt.config, population=oracle_population(opt, WORLDS["common_mode"]))
+
+
+def _tap(bolt, tension_N, seed, **kwargs):
+    return bolt_tap(bolt, tension_N, rng=np.random.default_rng(seed), snr_db=45.0,
+                    **kwargs).to_recording()
+
+
+class TestEstimateSignal:
+    def test_no_population_uses_mode_one_only(self, bolt):
+        est = estimate_signal(_tap(bolt, 20e3, 1), bolt, rng=np.random.default_rng(1),
+                              options=EstimateOptions(inversion="grid"))
+        assert est.posterior.observables == ("frequency_1", "damping_ratio")
+        assert [m.mode for m in est.measurements] == [1]
+        d = est.to_dict()
+        assert d["model_check"]["status"] == "ok"
+        assert set(d["model_check"]) == {"status", "p_value", "residuals", "message"}
+        assert d["tension_kN"]["ci90"][0] < 20.0 < d["tension_kN"]["ci90"][1]
+
+    def test_population_lets_higher_modes_join(self, population_bolt):
+        rec = _tap(population_bolt, 30e3, 2)
+        est = estimate_signal(rec, population_bolt, rng=np.random.default_rng(2),
+                              options=EstimateOptions(inversion="grid"))
+        assert est.posterior.observables[:2] == ("frequency_1", "frequency_2")
+        low = estimate_signal(rec, population_bolt, rng=np.random.default_rng(2),
+                              options=EstimateOptions(inversion="grid",
+                                                      use_higher_modes=False))
+        assert low.posterior.observables == ("frequency_1", "damping_ratio")
+        assert np.diff(est.posterior.ci90_N)[0] < np.diff(low.posterior.ci90_N)[0]
+
+    def test_forced_higher_modes_are_flagged(self, bolt):
+        est = estimate_signal(_tap(bolt, 30e3, 3), bolt, rng=np.random.default_rng(3),
+                              options=EstimateOptions(inversion="grid",
+                                                      force_higher_modes=True))
+        if len(est.measurements) > 1:
+            assert "forced_mode" in est.posterior.flags
+        else:  # no higher mode rang clearly enough: nothing to force
+            assert est.posterior.observables == ("frequency_1", "damping_ratio")
+
+    def test_damping_five_times_is_inconsistent(self, bolt):
+        class Damped5(BoltModel):
+            def modes(self, tension_N, n_modes=None):
+                out = super().modes(tension_N, n_modes)
+                return dataclasses.replace(out, damping_ratio=5 * out.damping_ratio)
+
+        rec = _tap(Damped5(bolt.config), 20e3, 4)
+        est = estimate_signal(rec, bolt, rng=np.random.default_rng(4),
+                              options=EstimateOptions(inversion="grid"))
+        assert est.model_check["status"] == "inconsistent"
+        assert "damping_ratio" in est.model_check["message"]
+        assert est.model_check["message"] in est.warnings
+        assert est.ok  # a result, with a warning: exit codes unchanged
