@@ -148,7 +148,7 @@ def plot_residuals(result, path) -> Path:
         ax.axhline(0, color="0.5", lw=0.8)
         ax.set_ylabel(f"{name} resid.", fontsize=8)
     axes[-1, 0].set_xlabel("tension N (kN)")
-    axes[0, 0].set_title(_title(result, "residuals, bolt effect removed (dashed: tap std)"))
+    axes[0, 0].set_title(_title(result, "residuals less bolt effect"), fontsize=10)
     fig.tight_layout()
     return save_png(fig, path)
 
