@@ -34,19 +34,21 @@ class SqrtBolt(FakeBolt):
 
 
 class LinearBolt(SqrtBolt):
-    """f = a + b N and no relative discrepancy: the tracking problem is linear-Gaussian."""
+    """ln f = ln a + b N and no discrepancy: the tracking problem (observable ln f) is
+    linear-Gaussian."""
 
-    A_HZ, B_HZ_PER_N = 400.0, 3e-3
+    A_HZ, B_PER_N = 400.0, 7e-6
 
     def __init__(self):
         super().__init__(rel=0.0, n_modes=1)
 
     def frequency_hz(self, tension_N, mode=1):
-        return self.A_HZ + self.B_HZ_PER_N * np.asarray(tension_N, dtype=float)
+        return self.A_HZ * np.exp(self.B_PER_N * np.asarray(tension_N, dtype=float))
 
 
 def plain_kalman(zs, r_var, a, b, drift, q_var, x0, p0):
-    """Scalar Kalman filter + RTS smoother, x_k = x_{k-1} + drift + w, z = a + b x + v."""
+    """Scalar Kalman filter + RTS smoother, x_k = x_{k-1} + drift + w, z = a + b x + v
+    (``r_var``: one variance per step)."""
     n = len(zs)
     xf, pf, xp, pp = (np.zeros(n) for _ in range(4))
     x, p = x0, p0
@@ -55,7 +57,7 @@ def plain_kalman(zs, r_var, a, b, drift, q_var, x0, p0):
             x, p = x + drift, p + q_var
         xp[k], pp[k] = x, p
         if z is not None:
-            s = b * p * b + r_var
+            s = b * p * b + r_var[k]
             gain = p * b / s
             x, p = x + gain * (z - (a + b * x)), (1 - gain * b) * p
         xf[k], pf[k] = x, p
@@ -111,8 +113,10 @@ class TestTrackTension:
         track = track_tension(bolt, steps, increment_scale_N=scale, use_damping=False,
                               initial_mean_N=x0, initial_std_N=s0, state="tension")
         drift, q_var = process_model(scale)
-        xf, pf, xs, ps = plain_kalman(zs, f_std ** 2, bolt.A_HZ, bolt.B_HZ_PER_N, drift, q_var,
-                                      x0, s0 ** 2)
+        log_zs = [None if z is None else math.log(z) for z in zs]
+        r_var = [None if z is None else (f_std / z) ** 2 for z in zs]
+        xf, pf, xs, ps = plain_kalman(log_zs, r_var, math.log(bolt.A_HZ), bolt.B_PER_N, drift,
+                                      q_var, x0, s0 ** 2)
         np.testing.assert_allclose(track.filtered_mean_N, xf, rtol=1e-9)
         np.testing.assert_allclose(track.filtered_std_N, np.sqrt(pf), rtol=1e-9)
         np.testing.assert_allclose(track.smoothed_mean_N, xs, rtol=1e-9)

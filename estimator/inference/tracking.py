@@ -2,65 +2,58 @@
 
 This goes beyond the paper (which inverts each tap on its own); nothing here is from it.
 
-State (``state=``)
-    ``"log_tension"`` (default): x = ln(N / 1 N). The lowest mode's f(N) is very steep at low
-    tension (a spring-supported, rigid-like mode: f -> 0 as N -> 0) and flattens above a few
-    kN; in ln N it is close to linear over the range, so the unscented transform linearises it
-    well, and no sigma point can fall at a negative tension. ``"tension"``: x = N, kept for
-    the linear-Gaussian check (the UKF then equals a plain Kalman filter). Sigma points outside
-    the calibrated range are evaluated with the model extended linearly in N from the range
-    edge (f and ln zeta), so the filter keeps a sensitivity there; the estimate is never
-    clamped.
+State
+    ``x = (s, u_1, ..., u_d)``. ``s`` is the tension: ``"log_tension"`` (default): s = ln(N /
+    1 N), where the lowest mode's f(N) is close to linear, so the unscented transform
+    linearises it well and no sigma point falls at a negative tension; ``"tension"``: s = N.
+    ``u`` is the bolt's own offset from its type, standardized: a bolt's deviation from the
+    type's mean curves persists through its whole sequence (population-notes.md), so it is a
+    state constant over the steps with prior ``u ~ N(0, I)``; it reaches the observables as
+    ``L(N) u`` with ``L(N)`` the Cholesky factor of the persistent covariance (between-bolt
+    + mean curve, :meth:`~estimator.inference.likelihood.TensionLikelihood.persistent_covariance`)
+    over the sequence's observables. Repeated steps therefore do not average a persistent
+    bias away: they learn it, once.
 
 Process model (monotone tightening prior)
     ``N_k = N_{k-1} + D_k`` with the increment ``D_k >= 0`` half-normal of scale s
     (``increment_scale_N``), moment-matched to a Gaussian of mean ``d = s*sqrt(2/pi)`` and
-    variance ``q = s**2 * (1 - 2/pi)`` (:func:`process_model`). The monotonicity enters through
-    the positive mean increment, not as a hard constraint. With ``monotone=False``: d = 0,
-    q = s**2 (random walk).
+    variance ``q = s**2 * (1 - 2/pi)`` (:func:`process_model`). With ``monotone=False``:
+    d = 0, q = s**2 (random walk). Tension state: ``x' = x + d``, ``Q = q``; log state:
+    ``x' = ln(exp(x) + d)`` with ``Q_k = q / (N_k + d)**2`` (delta method) at the filtered
+    median. The offset has no process noise.
 
-    - tension state: ``x' = x + d``, ``Q = q``.
-    - log-tension state: ``x' = ln(exp(x) + d)`` (monotone, exact for the mean increment) and a
-      state-dependent ``Q_k = q / (N_k + d)**2`` (the delta-method variance of ln(N_k + D)),
-      with N_k = exp of the filtered log-mean (the filtered median), set before each predict
-      and handed step by step to the RTS smoother.
-
-Measurement
-    ``z = [f_1, ln zeta_1, f_2, ...]`` through the bolt's surrogate, for the modes identified
-    at that step (ln zeta only with ``use_damping`` and an identified damping ratio). The noise
-    is the inversion's (:mod:`estimator.inference.inversion`):
-    ``frequency_std_hz**2 + (sigma_f_rel * f)**2`` and
-    ``(damping_ratio_std / zeta)**2 + sigma_lnzeta**2``, with the model sigmas from
-    ``bolt.model_uncertainty`` at the predicted tension and ``f`` the measured frequency. A step
-    whose measurement is ``None`` is predicted only.
+Measurement (the shared likelihood, :mod:`estimator.inference.likelihood`)
+    ``z = (ln f_k of the step's modes, ln zeta_1)``, mean ``mu(N) + L(N) u``; the noise R holds
+    only the tap-to-tap part and the step's identification variances. The observables and
+    their gating (higher modes only where the calibration covers them) are the inversion's.
+    Sigma points beyond the calibrated range use the model extended linearly in N.
 
 Update (iterated posterior linearisation)
-    filterpy's UKF update linearises h about the *prior* (statistical linear regression over
-    the predicted sigma points). When the prior is much wider than the likelihood and h is
-    curved over it, that update is poor. With ``n_iterations > 1`` the update is repeated as
-    an iterated posterior linearisation filter (Garcia-Fernandez et al., IEEE TSP 63(19),
-    2015): regress h over sigma points of the *current posterior* (slope A, offset b, residual
-    variance Omega), then redo the Kalman update of the same prior with ``z = A x + b + e``,
-    ``cov(e) = R + Omega``, until the mean moves by less than 1e-6 std. Iteration 1 is
-    filterpy's update itself; for a linear h every iteration returns the same, exact result.
+    Iteration 1 is filterpy's UKF update (statistical linearisation about the prior); with
+    ``n_iterations > 1`` it is repeated as an iterated posterior linearisation filter
+    (Garcia-Fernandez et al., IEEE TSP 63(19), 2015) in information form, until the mean moves
+    by less than 1e-6 std.
 
 Start
-    With ``initial_mean_N`` / ``initial_std_N`` the prior applies at step 0 (Gaussian in N for
-    the tension state; the lognormal of that mean and std for the log state). Without them the
-    state before the first measured step is the moments of the uniform range prior (predicted
-    forward), and the first measured step takes the moments (of N, or of ln N) of the grid
-    posterior of :func:`estimator.inference.inversion.grid_posterior` (uniform prior): an update
-    from a prior as wide as the whole range would linearise f(N) poorly.
+    With ``initial_mean_N`` / ``initial_std_N`` the prior applies at step 0. Without them the
+    first measured step takes the moments of its grid posterior
+    (:func:`estimator.inference.inversion.grid_posterior`) for s, and for u the Gaussian
+    conditional ``u | N, z`` moment-matched over that posterior.
+
+Innovation check (NIS, interface 3)
+    At every measured step, ``NIS = y^T S^-1 y`` of the innovation y against the one-step
+    prediction (first measured step without a prior: against the type's prediction at its
+    posterior median, offset at its prior). A step whose NIS exceeds the chi-square 99.9 %
+    point for its number of observables is ``inconsistent``; when more than half of the
+    measured steps are, the files do not look like one bolt being tightened.
 
 Smoothing
-    :meth:`filterpy.kalman.UnscentedKalmanFilter.rts_smoother`. filterpy 2.0 ignores its
-    ``Qs`` argument and always uses ``self.Q`` (rlabbe/filterpy#287), so each backward step
-    is one call on the pair (filtered k, smoothed k+1) with ``Q`` set to that step's Q_k.
+    :meth:`filterpy.kalman.UnscentedKalmanFilter.rts_smoother`, one call per backward step
+    with that step's Q_k (filterpy 2.0 ignores its ``Qs`` argument, rlabbe/filterpy#287).
 
 Reported tension
-    Tension state: the Gaussian mean and std. Log state: the lognormal moments of the
-    Gaussian in ln N, ``mean = exp(m + v/2)``, ``std = mean * sqrt(exp(v) - 1)``; the state
-    itself (m, sqrt(v)) is in ``*_state_mean`` / ``*_state_std``.
+    Tension state: Gaussian mean and std. Log state: lognormal moments of the Gaussian in
+    ln N; the state itself is in ``*_state_mean`` / ``*_state_std``.
 """
 
 from __future__ import annotations
@@ -72,9 +65,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from estimator.constants import N_PER_KN
 from estimator.exceptions import InversionError
 from estimator.inference.inversion import grid_posterior
-from estimator.inference.likelihood import ModalMeasurement, as_measurements, surrogate_of
+from estimator.inference.likelihood import (
+    ModalMeasurement,
+    TensionLikelihood,
+    as_measurements,
+    surrogate_of,
+)
 from estimator.validation import (
     as_finite_array,
     as_float,
@@ -84,13 +83,15 @@ from estimator.validation import (
 )
 
 __all__ = ["TrackResult", "track_tension", "process_model", "increment_scale_from_estimates",
-           "STATES"]
+           "STATES", "NIS_PROBABILITY"]
 
 logger = logging.getLogger(__name__)
 
-_KN = 1e-3
 STATES = ("log_tension", "tension")
+#: A step is inconsistent when its NIS exceeds this chi-square quantile.
+NIS_PROBABILITY = 0.999
 _ITER_TOL = 1e-6  # iterated update stops when the mean moves by less than this many std
+_CHOL_JITTER = 1e-14  # added to the persistent covariance before its Cholesky factor
 
 
 @dataclass(frozen=True)
@@ -117,8 +118,21 @@ class TrackResult:
         ``"log_tension"`` or ``"tension"``.
     filtered_state_mean, filtered_state_std, smoothed_state_mean, smoothed_state_std :
         numpy.ndarray
-        The filter's Gaussian state: ln(N / 1 N) (dimensionless) for the log state, N for the
+        The filter's tension state: ln(N / 1 N) (dimensionless) for the log state, N for the
         tension state.
+    nis : numpy.ndarray
+        Normalized innovation squared of each step (NaN without a measurement).
+    nis_dof : numpy.ndarray of int
+        Observables of each step (0 without a measurement).
+    nis_threshold : numpy.ndarray
+        Chi-square :data:`NIS_PROBABILITY` point for that dof (NaN without a measurement).
+    step_status : tuple of str
+        ``"ok"``, ``"inconsistent"`` (nis > threshold) or ``""`` (no data), per step.
+    observables : tuple of str
+        The sequence's observables (axes of the offset state).
+    offset_mean, offset_std : numpy.ndarray or None
+        Smoothed persistent offset of the bolt, ``L(N) u`` at the last step, per observable
+        (log units).
     """
 
     step: np.ndarray
@@ -136,33 +150,45 @@ class TrackResult:
     filtered_state_std: np.ndarray | None = None
     smoothed_state_mean: np.ndarray | None = None
     smoothed_state_std: np.ndarray | None = None
+    nis: np.ndarray | None = None
+    nis_dof: np.ndarray | None = None
+    nis_threshold: np.ndarray | None = None
+    step_status: tuple[str, ...] = ()
+    observables: tuple[str, ...] = ()
+    offset_mean: np.ndarray | None = None
+    offset_std: np.ndarray | None = None
 
     def to_pandas(self):
-        """Per-step table (index ``step``), tensions in kN."""
+        """Per-step table (index ``step``), tensions in kN, with the NIS check."""
         import pandas as pd
 
         return pd.DataFrame({
             "measured": self.measured,
-            "filtered_tension_kN": self.filtered_mean_N * _KN,
-            "filtered_tension_kN_std": self.filtered_std_N * _KN,
-            "tracked_tension_kN": self.smoothed_mean_N * _KN,
-            "tracked_tension_kN_std": self.smoothed_std_N * _KN,
+            "filtered_tension_kN": self.filtered_mean_N / N_PER_KN,
+            "filtered_tension_kN_std": self.filtered_std_N / N_PER_KN,
+            "tracked_tension_kN": self.smoothed_mean_N / N_PER_KN,
+            "tracked_tension_kN_std": self.smoothed_std_N / N_PER_KN,
+            "nis": self.nis,
+            "tracking": list(self.step_status),
         }, index=pd.Index(self.step, name="step"))
 
     def to_dict(self) -> dict:
-        """JSON-ready dict; per-step tensions in kN (``tracked`` = smoothed)."""
+        """JSON-ready dict; per-step tensions in kN (``tracked`` = smoothed) and the NIS check
+        under ``"tracking"``."""
+        nis = [None if not math.isfinite(v) else float(v) for v in self.nis]
         return {
             "steps": [
                 {"step": int(k), "measured": bool(m),
-                 "filtered_tension_kN": {"mean": fm * _KN, "std": fs * _KN},
-                 "tracked_tension_kN": {"mean": sm * _KN, "std": ss * _KN}}
+                 "filtered_tension_kN": {"mean": fm / N_PER_KN, "std": fs / N_PER_KN},
+                 "tracked_tension_kN": {"mean": sm / N_PER_KN, "std": ss / N_PER_KN}}
                 for k, m, fm, fs, sm, ss in zip(
                     self.step, self.measured, self.filtered_mean_N.tolist(),
                     self.filtered_std_N.tolist(), self.smoothed_mean_N.tolist(),
                     self.smoothed_std_N.tolist(), strict=True)
             ],
+            "tracking": {"status": list(self.step_status), "nis": nis},
             "state": self.state,
-            "increment_scale_kN": self.increment_scale_N * _KN,
+            "increment_scale_kN": self.increment_scale_N / N_PER_KN,
             "monotone": bool(self.monotone),
             "flags": list(self.flags),
             "warnings": list(self.warnings),
@@ -320,44 +346,29 @@ class _Space:
         return mean_N, mean_N * np.sqrt(np.expm1(var))
 
 
-def track_tension(bolt, steps: Sequence, *, increment_scale_N=None, monotone=True,
-                  use_damping=True, initial_mean_N=None, initial_std_N=None,
-                  state="log_tension", n_iterations=10, alpha=1.0, beta=2.0,
-                  kappa=2.0) -> TrackResult:
-    """Filter and smooth the tension of one bolt over its tightening steps.
 
-    Parameters
-    ----------
-    bolt : BoltModel
-        The forward model (surrogate, ``model_uncertainty``, ``tension_range_N``).
-    steps : sequence
-        One item per step, in tightening order: a :class:`ModalMeasurement`, a sequence of
-        them (several modes), or ``None`` for a step without a measurement (predict only).
-    increment_scale_N : float, optional
-        Scale s of the between-step increment prior, N (see :func:`process_model`). Default:
-        15 % of the calibrated range width (mean increment 12 %); a sequence's own scale is
-        better, see :func:`increment_scale_from_estimates`.
-    monotone : bool
-        Use the half-normal (tightening-only) increment prior.
-    use_damping : bool
-        Include ln zeta in the measurement where a damping ratio was identified.
-    initial_mean_N, initial_std_N : float, optional
-        Mean and standard deviation of the tension at step 0, N. Give both or neither (see
-        module doc). For the log state the mean must be > 0.
-    state : {"log_tension", "tension"}
-        The filter state (see module doc).
-    n_iterations : int
-        Maximum iterations of the measurement update (1: plain UKF update).
-    alpha, beta, kappa : float
-        :class:`filterpy.kalman.MerweScaledSigmaPoints` parameters (dimensionless). The
-        defaults (1, 2, 3 - n) put the sigma points at +-sqrt(3) std.
 
-    Returns
-    -------
-    TrackResult
-    """
-    from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+@dataclass
+class _Sequence:
+    """The validated inputs of one tracking run."""
 
+    items: list
+    measured_steps: list
+    drift: float
+    q_var: float
+    space: _Space
+    model: _ExtendedModel
+    union: TensionLikelihood
+    use_damping: bool
+    force_higher_modes: bool
+    tension_range_N: tuple[float, float]
+    flags: list
+    tables: _Tables | None = None
+
+
+def _validate(bolt, steps, increment_scale_N, monotone, state, use_damping,
+              force_higher_modes) -> _Sequence:
+    """Check the arguments and build the sequence's shared likelihood (the offset axes)."""
     surrogate, tension_range_N = surrogate_of(bolt)
     low, high = tension_range_N
     if state not in STATES:
@@ -371,187 +382,397 @@ def track_tension(bolt, steps: Sequence, *, increment_scale_N=None, monotone=Tru
     if increment_scale_N is None:
         increment_scale_N = 0.15 * (high - low)
     drift, q_var = process_model(increment_scale_N, monotone)
-    n_iterations = as_positive_int(n_iterations, "n_iterations", error=InversionError)
-    alpha = as_positive(alpha, "alpha", error=InversionError)
-    beta = as_nonnegative(beta, "beta", error=InversionError)
-    kappa = as_float(kappa, "kappa", error=InversionError)
-    if (initial_mean_N is None) != (initial_std_N is None):
-        raise InversionError("initial_mean_N and initial_std_N must be given together")
     measured_steps = [k for k, it in enumerate(items) if it is not None]
-    if initial_mean_N is None and not measured_steps:
-        raise InversionError("steps: no step has a measurement and no initial prior is given")
-
+    union = _union_likelihood(bolt, items, use_damping, force_higher_modes)
     # ln N needs N > 0: tensions below 1e-6 of the range width count as that floor.
     space = _Space(state, max(low, 1e-6 * (high - low)))
-    model = _ExtendedModel(surrogate, tension_range_N)
-    flags: list[tuple[str, str]] = []
+    return _Sequence(items, measured_steps, drift, q_var, space,
+                     _ExtendedModel(surrogate, tension_range_N), union, bool(use_damping),
+                     bool(force_higher_modes), tension_range_N, [],
+                     None if union is None else _Tables(union))
 
-    if space.log:
+
+def _union_likelihood(bolt, items, use_damping, force_higher_modes):
+    """Likelihood over every observable the sequence holds (one measurement per mode)."""
+    by_mode: dict[int, ModalMeasurement] = {}
+    for item in items:
+        for m in item or ():
+            best = by_mode.get(m.mode)
+            if best is None or (best.damping_ratio is None and m.damping_ratio is not None):
+                by_mode[m.mode] = m
+    if not by_mode:
+        return None
+    return TensionLikelihood(bolt, list(by_mode.values()), use_damping=use_damping,
+                             force_higher_modes=force_higher_modes)
+
+
+class _Tables:
+    """Fast h(x) ingredients over the union axes: the likelihood's tabulated mean, extended
+    linearly in N beyond the range, and the Cholesky factor L(N) of the persistent
+    covariance, interpolated elementwise from its nodes (both smooth in N)."""
+
+    def __init__(self, union: TensionLikelihood):
+        self.union = union
+        self.low, self.high = union.tension_range_N
+        h = 1e-3 * (self.high - self.low)
+        edge = union.mean(np.array([self.low, self.low + h, self.high - h, self.high]))
+        self.edge = edge[:, [0, 3]]
+        self.slope = np.stack([(edge[:, 1] - edge[:, 0]) / h, (edge[:, 3] - edge[:, 2]) / h],
+                              axis=1)
+        d = len(union.names)
+        pers = union.persistent_table + _CHOL_JITTER * np.eye(d)[None]
+        self.nodes_N = union.nodes_N
+        self.chol = np.linalg.cholesky(pers).reshape(self.nodes_N.size, d * d)
+        self.d = d
+
+    def mean_and_factor(self, tension_N):
+        """(mu (d, n), L (n, d, d)) at tensions in N (any real value)."""
+        t = np.atleast_1d(np.asarray(tension_N, dtype=float))
+        inside = np.clip(t, self.low, self.high)
+        mu = self.union.mean(inside)
+        below, above = t < self.low, t > self.high
+        if np.any(below):
+            mu[:, below] = self.edge[:, [0]] + self.slope[:, [0]] * (t[below] - self.low)
+        if np.any(above):
+            mu[:, above] = self.edge[:, [1]] + self.slope[:, [1]] * (t[above] - self.high)
+        chol = np.stack([np.interp(inside, self.nodes_N, col) for col in self.chol.T], axis=1)
+        return mu, chol.reshape(-1, self.d, self.d)
+
+
+class _StepModel:
+    """Measurement model of one step: z, R and h(x) = mu(N)[sel] + (L(N) u)[sel]."""
+
+    def __init__(self, seq: _Sequence, bolt, item):
+        lik = TensionLikelihood(bolt, item, use_damping=seq.use_damping,
+                                force_higher_modes=seq.force_higher_modes)
+        self.likelihood = lik
+        names = list(seq.union.names)
+        self.sel = np.array([names.index(n) for n in lik.names])
+        self.names = lik.names
+        self.z = lik.z.copy()
+        self.r = np.diag(lik.meas_var + seq.union.tap_var[self.sel])
+        self.seq = seq
+
+    def drop_damping(self):
+        """Leave ln zeta out of this step (the model's zeta is invalid near the prediction)."""
+        keep = np.array([n != "damping_ratio" for n in self.names])
+        self.sel, self.z = self.sel[keep], self.z[keep]
+        self.r = self.r[np.ix_(keep, keep)]
+        self.names = tuple(n for n, k in zip(self.names, keep, strict=True) if k)
+
+    def mean_and_factor(self, tension_N):
+        """Model observables over all union axes (d, n) and L(N) (n, d, d)."""
+        return self.seq.tables.mean_and_factor(tension_N)
+
+    def hx(self, x):
+        """h of one state vector."""
+        return self.hx_many(np.asarray(x)[None])[0]
+
+    def hx_many(self, xs):
+        """h of many state vectors (rows), shape (n, m)."""
+        mu, chol = self.mean_and_factor(self.seq.space.to_N(xs[:, 0]))
+        out = mu.T + np.einsum("nij,nj->ni", chol, xs[:, 1:])
+        return out[:, self.sel]
+
+    def damping_valid(self, tensions_N) -> bool:
+        """Whether the model's ln zeta is finite at all these tensions."""
+        if "damping_ratio" not in self.names:
+            return True
+        mu, _ = self.mean_and_factor(tensions_N)
+        return bool(np.all(np.isfinite(mu[-1])))
+
+
+def _start_from_posterior(seq: _Sequence, bolt, step_model: _StepModel, item):
+    """State (x, P) after the first measured step, and its NIS against the type's prediction.
+
+    s from the moments of the grid posterior; u from the Gaussian conditional u | N, z
+    (``E = L^T S^-1 e``, ``Cov = I - L^T S^-1 L`` with ``S = L L^T + R`` on the step's
+    observables), moment-matched over the posterior.
+    """
+    post = grid_posterior(bolt, item, use_damping=seq.use_damping, n_samples=200,
+                          force_higher_modes=seq.force_higher_modes)
+    tensions = post.samples_N
+    mu, chol = step_model.mean_and_factor(tensions)
+    sel = step_model.sel
+    d = chol.shape[1]
+    lsel = chol[:, sel, :]  # (n, m, d)
+    s_mat = lsel @ np.swapaxes(lsel, 1, 2) + step_model.r[None]
+    e = step_model.z[None] - mu[sel].T  # (n, m)
+    e = np.where(np.isfinite(e), e, 0.0)
+    gain = np.swapaxes(lsel, 1, 2) @ np.linalg.inv(s_mat)  # (n, d, m)
+    u_mean = np.einsum("ndm,nm->nd", gain, e)
+    u_cov = np.eye(d)[None] - gain @ lsel
+    s_vals = np.log(np.maximum(tensions, seq.space.floor_N)) if seq.space.log else tensions
+    states = np.column_stack([s_vals, u_mean])
+    x = states.mean(axis=0)
+    dev = states - x
+    p = dev.T @ dev / states.shape[0]
+    p[1:, 1:] += u_cov.mean(axis=0)
+    i_med = int(np.argmin(np.abs(tensions - post.median_N)))
+    nis = float(e[i_med] @ np.linalg.solve(s_mat[i_med], e[i_med]))
+    return x, p, nis
+
+
+def _iterated_update(ukf, points, z, r, step, n_iterations) -> tuple[bool, float]:
+    """UKF update, then iterated posterior linearisation (see module doc).
+
+    Returns (converged, NIS of the innovation against the one-step prediction)."""
+    x_prior, p_prior = ukf.x.copy(), ukf.P.copy()
+    ukf.update(z, R=r, hx=step.hx)  # iteration 1: statistical linearisation about the prior
+    nis = float(ukf.y @ ukf.SI @ ukf.y)
+    if n_iterations == 1:
+        return True, nis
+    p_prior_inv = np.linalg.inv(p_prior)
+    x, p = ukf.x.copy(), ukf.P.copy()
+    for _ in range(n_iterations - 1):
+        sigmas = points.sigma_points(x, p)
+        h = step.hx_many(sigmas)
+        if not np.all(np.isfinite(h)):
+            break
+        z_mean = ukf.Wm @ h
+        dh, dx = h - z_mean, sigmas - x
+        p_zz = (ukf.Wc[:, None] * dh).T @ dh
+        p_xz = (ukf.Wc[:, None] * dx).T @ dh  # (n, m)
+        a = np.linalg.solve(p, p_xz).T  # (m, n) regression slope of h on x
+        b = z_mean - a @ x
+        omega = p_zz - a @ p @ a.T  # spread of h about the line over the posterior
+        # Information form: stable when the prior is much wider than the measurement.
+        w = np.linalg.solve(r + omega, np.column_stack([a, z - b]))
+        info = p_prior_inv + a.T @ w[:, :-1]
+        p_new = np.linalg.inv(0.5 * (info + info.T))
+        x_new = p_new @ (p_prior_inv @ x_prior + a.T @ w[:, -1])
+        moved = np.max(np.abs(x_new - x) / np.sqrt(np.diag(p_new)))
+        x, p = x_new, p_new
+        if moved < _ITER_TOL:
+            ukf.x, ukf.P = x, p
+            return True, nis
+    ukf.x, ukf.P = x, p
+    return False, nis
+
+
+def _make_filter(seq: _Sequence, dim_x: int, alpha, beta, kappa):
+    """filterpy UKF with the monotone process model on the tension component."""
+    from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+
+    drift = seq.drift
+    if seq.space.log:
         def fx(x, dt):
-            return np.log(np.exp(x) + drift)
-
-        def q_of(x):
-            # Delta-method variance of ln(N + D) about the filtered median N = exp(x).
-            return q_var / (math.exp(float(x[0])) + drift) ** 2
+            out = x.copy()
+            out[0] = math.log(math.exp(x[0]) + drift)
+            return out
     else:
         def fx(x, dt):
-            return x + drift
-
-        def q_of(x):
-            return q_var
-
-    def make_hx(rows, damped):
-        def hx(x):
-            f, lnz = model(space.to_N(x[0]))
-            out = []
-            for r, d in zip(rows, damped, strict=True):
-                out.append(f[r, 0])
-                if d:
-                    out.append(lnz[r, 0])
-            return np.array(out)
-        return hx
-
-    points = MerweScaledSigmaPoints(1, alpha=alpha, beta=beta, kappa=kappa)
-    ukf = UnscentedKalmanFilter(dim_x=1, dim_z=1, dt=1.0, hx=make_hx([0], [False]), fx=fx,
+            out = x.copy()
+            out[0] = x[0] + drift
+            return out
+    if kappa is None:
+        kappa = max(3.0 - dim_x, 0.0)
+    points = MerweScaledSigmaPoints(dim_x, alpha=alpha, beta=beta, kappa=kappa)
+    ukf = UnscentedKalmanFilter(dim_x=dim_x, dim_z=1, dt=1.0, hx=lambda x: x[:1], fx=fx,
                                 points=points)
+    return ukf, points
 
+
+def _process_noise(seq: _Sequence, x, dim_x) -> np.ndarray:
+    """Q of the next transition: tension part only (the offset is constant)."""
+    q = np.zeros((dim_x, dim_x))
+    if seq.space.log:
+        # Delta-method variance of ln(N + D) about the filtered median N = exp(x).
+        q[0, 0] = seq.q_var / (math.exp(float(x[0])) + seq.drift) ** 2
+    else:
+        q[0, 0] = seq.q_var
+    return q
+
+
+def _initial_prior(seq, initial_mean_N, initial_std_N, dim_x):
+    """(x0, P0, start step) from the user's prior, or the range prior until the first data."""
+    low, high = seq.tension_range_N
     if initial_mean_N is not None:
         mean0 = as_float(initial_mean_N, "initial_mean_N", error=InversionError)
-        if not math.isfinite(mean0) or (space.log and mean0 <= 0):
-            raise InversionError(f"initial_mean_N must be finite{' and > 0' if space.log else ''}"
-                                 f", got {mean0!r}")
+        if not math.isfinite(mean0) or (seq.space.log and mean0 <= 0):
+            raise InversionError(f"initial_mean_N must be finite"
+                                 f"{' and > 0' if seq.space.log else ''}, got {mean0!r}")
         std0 = as_positive(initial_std_N, "initial_std_N", error=InversionError)
         start = None
     else:
         mean0, std0 = 0.5 * (low + high), (high - low) / math.sqrt(12.0)
-        start = measured_steps[0]
+        start = seq.measured_steps[0]
         if start > 0:
-            flags.append(("no_initial_data",
-                          f"steps 0-{start - 1} precede the first measurement: their filtered "
-                          "tension is the range prior, informed only by the smoother"))
-    x0, p0 = space.from_moments(mean0, std0)
-    ukf.x = np.array([x0])
-    ukf.P = np.array([[p0]])
+            seq.flags.append(("no_initial_data",
+                              f"steps 0-{start - 1} precede the first measurement: their "
+                              "filtered tension is the range prior, informed only by the "
+                              "smoother"))
+    x0, p0 = seq.space.from_moments(mean0, std0)
+    x = np.zeros(dim_x)
+    x[0] = x0
+    p = np.eye(dim_x)
+    p[0, 0] = p0
+    return x, p, start
 
-    n = len(items)
-    xs, ps = np.zeros((n, 1)), np.zeros((n, 1, 1))
-    qs = np.zeros((n, 1, 1))  # qs[k]: process noise of the transition k -> k+1
-    ignored = set()
-    bad_damping: list[int] = []
-    not_converged: list[int] = []
-    for k, item in enumerate(items):
+
+def _run_filter(seq, bolt, ukf, points, start, n_iterations):
+    """Forward pass: filtered states, transition Qs and the NIS of every step."""
+    n, dim_x = len(seq.items), ukf.x.size
+    xs, ps, qs = np.zeros((n, dim_x)), np.zeros((n, dim_x, dim_x)), np.zeros((n, dim_x, dim_x))
+    nis, dof = np.full(n, np.nan), np.zeros(n, dtype=int)
+    bad_damping, not_converged = [], []
+    for k, item in enumerate(seq.items):
         if k > 0:
-            ukf.Q = np.array([[q_of(ukf.x)]])
+            ukf.Q = _process_noise(seq, ukf.x, dim_x)
             qs[k - 1] = ukf.Q
             ukf.predict()
         else:
             # filterpy's update() reuses the sigma points of predict(); step 0 has none yet.
             ukf.sigmas_f = points.sigma_points(ukf.x, ukf.P)
         if item is not None:
+            step = _StepModel(seq, bolt, item)
             if k == start:
-                post = grid_posterior(bolt, item, use_damping=use_damping)
-                if space.log:
-                    xk, pk = space.from_samples(post.samples_N)
-                else:
-                    xk, pk = post.mean_N, post.std_N ** 2
-                ukf.x = np.array([xk])
-                ukf.P = np.array([[pk]])
+                x, p, nis[k] = _start_from_posterior(seq, bolt, step, item)
+                ukf.x, ukf.P = x, p
             else:
-                used = [m for m in item if m.mode <= model.n_modes]
-                ignored.update(m.mode for m in item if m.mode > model.n_modes)
-                if used:
-                    damping_ok = use_damping
-                    if use_damping:
-                        # The model's zeta must be valid at every sigma point to use ln zeta.
-                        _, lnz = model(space.to_N(ukf.sigmas_f[:, 0]))
-                        rows = [m.mode - 1 for m in used if m.damping_ratio is not None]
-                        if not np.all(np.isfinite(lnz[rows])):
-                            damping_ok = False
-                            bad_damping.append(k)
-                    z, r_diag = _measurement(bolt, used, damping_ok,
-                                             float(space.to_N(ukf.x[0])), (low, high))
-                    damped = [damping_ok and m.damping_ratio is not None for m in used]
-                    hx = make_hx([m.mode - 1 for m in used], damped)
-                    if not _iterated_update(ukf, points, z, np.diag(r_diag), hx, n_iterations):
-                        not_converged.append(k)
+                if seq.use_damping and not step.damping_valid(
+                        seq.space.to_N(ukf.sigmas_f[:, 0])):
+                    step.drop_damping()
+                    bad_damping.append(k)
+                converged, nis[k] = _iterated_update(ukf, points, step.z, step.r, step,
+                                                     n_iterations)
+                if not converged:
+                    not_converged.append(k)
+            dof[k] = step.z.size
         xs[k], ps[k] = ukf.x, ukf.P
     if bad_damping:
-        flags.append(("damping_model_invalid",
-                      f"steps {bad_damping}: the model's damping ratio is not positive near the "
-                      "predicted tension; only the frequencies were used at these steps"))
-    if ignored:
-        flags.append(("mode_ignored", f"modes {sorted(ignored)} are not covered by the bolt "
-                                      f"model ({model.n_modes} modes) and were ignored"))
+        seq.flags.append(("damping_model_invalid",
+                          f"steps {bad_damping}: the model's damping ratio is not positive near "
+                          "the predicted tension; only the frequencies were used at these steps"))
     if not_converged:
-        flags.append(("update_not_converged",
-                      f"steps {not_converged}: the iterated measurement update did not converge "
-                      f"in {n_iterations} iterations; the last iterate is used"))
+        seq.flags.append(("update_not_converged",
+                          f"steps {not_converged}: the iterated measurement update did not "
+                          f"converge in {n_iterations} iterations; the last iterate is used"))
+    return xs, ps, qs, nis, dof
 
-    # filterpy 2.0's rts_smoother ignores Qs (rlabbe/filterpy#287): one call per backward step
-    # on the pair (filtered k, smoothed k+1), with Q set to that transition's Q_k.
+
+def _smooth(ukf, xs, ps, qs):
+    """RTS smoother, one backward step at a time with that transition's Q (filterpy#287)."""
     xs_s, ps_s = xs.copy(), ps.copy()
-    for k in range(n - 2, -1, -1):
+    for k in range(len(xs) - 2, -1, -1):
         ukf.Q = qs[k]
         pair_x, pair_p, _ = ukf.rts_smoother(np.stack([xs[k], xs_s[k + 1]]),
                                              np.stack([ps[k], ps_s[k + 1]]))
         xs_s[k], ps_s[k] = pair_x[0], pair_p[0]
-    for code, message in flags:
+    return xs_s, ps_s
+
+
+def _nis_check(seq, nis, dof):
+    """Per-step status and warnings of the innovation check (interface 3)."""
+    from scipy import stats
+
+    threshold = np.where(dof > 0, stats.chi2.ppf(NIS_PROBABILITY, np.maximum(dof, 1)), np.nan)
+    status = []
+    bad = []
+    for k in range(nis.size):
+        if dof[k] == 0:
+            status.append("")
+        elif nis[k] > threshold[k]:
+            status.append("inconsistent")
+            bad.append(k)
+            seq.flags.append(("inconsistent_step",
+                              f"step {k}: innovation NIS {nis[k]:.1f} > {threshold[k]:.1f} "
+                              f"({100 * NIS_PROBABILITY:.1f} %): this tap disagrees with the "
+                              "track (another bolt, a loosened bolt, or a bad identification?)"))
+        else:
+            status.append("ok")
+    n_measured = int(np.sum(dof > 0))
+    if n_measured and len(bad) > 0.5 * n_measured:
+        seq.flags.append(("not_one_bolt",
+                          f"{len(bad)} of {n_measured} measured steps disagree with the track: "
+                          "these files do not look like one bolt being tightened"))
+    return threshold, tuple(status)
+
+
+def track_tension(bolt, steps: Sequence, *, increment_scale_N=None, monotone=True,
+                  use_damping=True, initial_mean_N=None, initial_std_N=None,
+                  state="log_tension", n_iterations=10, alpha=1.0, beta=2.0,
+                  kappa=None, force_higher_modes=False) -> TrackResult:
+    """Filter and smooth the tension of one bolt over its tightening steps.
+
+    Parameters
+    ----------
+    bolt : BoltModel
+        The forward model (surrogate, ``model_uncertainty``, ``tension_range_N``, and its
+        population when it has one).
+    steps : sequence
+        One item per step, in tightening order: a :class:`ModalMeasurement`, a sequence of
+        them (several modes), or ``None`` for a step without a measurement (predict only).
+    increment_scale_N : float, optional
+        Scale s of the between-step increment prior, N (see :func:`process_model`). Default:
+        15 % of the calibrated range width; a sequence's own scale is better, see
+        :func:`increment_scale_from_estimates`.
+    monotone : bool
+        Use the half-normal (tightening-only) increment prior.
+    use_damping : bool
+        Include ln zeta of mode 1 where a damping ratio was identified.
+    initial_mean_N, initial_std_N : float, optional
+        Mean and standard deviation of the tension at step 0, N. Give both or neither. For
+        the log state the mean must be > 0.
+    state : {"log_tension", "tension"}
+        The tension component of the filter state (see module doc).
+    n_iterations : int
+        Maximum iterations of the measurement update (1: plain UKF update).
+    alpha, beta, kappa : float
+        :class:`filterpy.kalman.MerweScaledSigmaPoints` parameters (dimensionless); kappa
+        defaults to max(3 - n, 0) for a state of dimension n.
+    force_higher_modes : bool
+        As in the inversion: add higher modes the calibration does not cover, wide.
+
+    Returns
+    -------
+    TrackResult
+
+    Raises
+    ------
+    InversionError
+        Bad steps, state, prior or filter settings.
+    """
+    n_iterations = as_positive_int(n_iterations, "n_iterations", error=InversionError)
+    alpha = as_positive(alpha, "alpha", error=InversionError)
+    beta = as_nonnegative(beta, "beta", error=InversionError)
+    if kappa is not None:
+        kappa = as_float(kappa, "kappa", error=InversionError)
+    if (initial_mean_N is None) != (initial_std_N is None):
+        raise InversionError("initial_mean_N and initial_std_N must be given together")
+    seq = _validate(bolt, steps, increment_scale_N, monotone, state, use_damping,
+                    force_higher_modes)
+    if increment_scale_N is None:
+        increment_scale_N = 0.15 * (seq.tension_range_N[1] - seq.tension_range_N[0])
+    if initial_mean_N is None and not seq.measured_steps:
+        raise InversionError("steps: no step has a measurement and no initial prior is given")
+    if seq.union is not None:
+        seq.flags.extend(seq.union.flags)
+    d = 0 if seq.union is None else len(seq.union.names)
+    dim_x = 1 + d
+    ukf, points = _make_filter(seq, dim_x, alpha, beta, kappa)
+    ukf.x, ukf.P, start = _initial_prior(seq, initial_mean_N, initial_std_N, dim_x)
+    xs, ps, qs, nis, dof = _run_filter(seq, bolt, ukf, points, start, n_iterations)
+    xs_s, ps_s = _smooth(ukf, xs, ps, qs)
+    threshold, status = _nis_check(seq, nis, dof)
+    for code, message in seq.flags:
         logger.warning("tracking flag %s: %s", code, message)
+    space = seq.space
     f_mean, f_std = space.report(xs[:, 0], ps[:, 0, 0])
     s_mean, s_std = space.report(xs_s[:, 0], ps_s[:, 0, 0])
+    offset_mean = offset_std = None
+    if d:
+        last = seq.tables.mean_and_factor(space.to_N(xs_s[-1:, 0]))[1][0]
+        offset_mean = last @ xs_s[-1, 1:]
+        offset_std = np.sqrt(np.diag(last @ ps_s[-1, 1:, 1:] @ last.T))
     return TrackResult(
-        step=np.arange(n), measured=np.array([it is not None for it in items]),
+        step=np.arange(len(seq.items)), measured=np.array([it is not None for it in seq.items]),
         filtered_mean_N=f_mean, filtered_std_N=f_std,
         smoothed_mean_N=s_mean, smoothed_std_N=s_std,
         increment_scale_N=float(increment_scale_N), monotone=bool(monotone),
-        flags=tuple(c for c, _ in flags), warnings=tuple(m for _, m in flags), state=state,
-        filtered_state_mean=xs[:, 0].copy(), filtered_state_std=np.sqrt(ps[:, 0, 0]),
-        smoothed_state_mean=xs_s[:, 0].copy(), smoothed_state_std=np.sqrt(ps_s[:, 0, 0]))
-
-
-def _iterated_update(ukf, points, z, r, hx, n_iterations) -> bool:
-    """UKF update, then iterated posterior linearisation (see module doc); True if converged."""
-    x_prior, p_prior = ukf.x.copy(), ukf.P.copy()
-    ukf.update(z, R=r, hx=hx)  # iteration 1: statistical linearisation about the prior
-    if n_iterations == 1:
-        return True
-    x, p = ukf.x.copy(), ukf.P.copy()
-    for _ in range(n_iterations - 1):
-        sigmas = points.sigma_points(x, p)
-        h = np.array([hx(s) for s in sigmas])
-        if not np.all(np.isfinite(h)):
-            break
-        z_mean = ukf.Wm @ h
-        dh, dx = h - z_mean, sigmas - x
-        p_zz = (ukf.Wc[:, None] * dh).T @ dh
-        p_xz = (ukf.Wc[:, None] * dx).T @ dh  # (1, m)
-        a = p_xz.T / p[0, 0]  # (m, 1) regression slope of h on x
-        b = z_mean - a @ x
-        omega = p_zz - a @ p @ a.T  # spread of h about the line over the posterior
-        # Information form of the Kalman update (1-D state): stable when the prior is much
-        # wider than the measurement (the covariance form then cancels catastrophically).
-        w = np.linalg.solve(r + omega, np.column_stack([a, z - b]))  # (R + Omega)^-1 [A, z-b]
-        p_new = np.array([[1.0 / (1.0 / p_prior[0, 0] + float(a[:, 0] @ w[:, 0]))]])
-        x_new = p_new[0] * (x_prior / p_prior[0, 0] + float(a[:, 0] @ w[:, 1]))
-        moved = abs(float(x_new[0] - x[0]))
-        x, p = x_new, p_new
-        if moved < _ITER_TOL * math.sqrt(p[0, 0]):
-            ukf.x, ukf.P = x, p
-            return True
-    ukf.x, ukf.P = x, p
-    return False
-
-
-def _measurement(bolt, used, use_damping, predicted_N, tension_range_N):
-    """Measurement vector and the diagonal of its noise covariance (inversion's variances)."""
-    at = np.clip(predicted_N, *tension_range_N)
-    z, r = [], []
-    for m in used:
-        rel, lnstd = (float(np.asarray(v, dtype=float).ravel()[0])
-                      for v in bolt.model_uncertainty(np.array([at]), mode=m.mode))
-        z.append(m.frequency_hz)
-        r.append(m.frequency_std_hz ** 2 + (rel * m.frequency_hz) ** 2)
-        if use_damping and m.damping_ratio is not None:
-            z.append(math.log(m.damping_ratio))
-            r.append(((m.damping_ratio_std or 0.0) / m.damping_ratio) ** 2 + lnstd ** 2)
-    return np.array(z), np.array(r)
+        flags=tuple(c for c, _ in seq.flags), warnings=tuple(m for _, m in seq.flags),
+        state=state, filtered_state_mean=xs[:, 0].copy(), filtered_state_std=np.sqrt(ps[:, 0, 0]),
+        smoothed_state_mean=xs_s[:, 0].copy(), smoothed_state_std=np.sqrt(ps_s[:, 0, 0]),
+        nis=nis, nis_dof=dof, nis_threshold=threshold, step_status=status,
+        observables=() if seq.union is None else seq.union.names,
+        offset_mean=offset_mean, offset_std=offset_std)

@@ -19,7 +19,8 @@ import numpy as np
 
 from estimator.validation import as_positive_int
 
-__all__ = ["CoverageResult", "simulate_coverage", "synthetic_measurement"]
+__all__ = ["CoverageResult", "simulate_coverage", "synthetic_measurement", "synthetic_sequence",
+           "tightening_path", "simulate_tracking", "TrackingCheck"]
 
 
 
@@ -204,6 +205,57 @@ def synthetic_measurement(bolt, tension_N: float, rng, *, frequency_std_hz: floa
                             damping_ratio_std=damping_rel_std * zeta_meas)
 
 
+def synthetic_sequence(bolt, truth_N, rng, *, frequency_std_hz: float = 0.05,
+                       damping_rel_std: float = 0.05):
+    """SYNTHETIC mode-1 measurements of ONE bolt along a tightening path.
+
+    The bolt's own offset from its type persists over the whole sequence: ``z_k = mu(N_k) +
+    L(N_k) u + tap_k + identification_k`` with ``u ~ N(0, I)`` drawn once, L the Cholesky
+    factor of the persistent covariance and the tap part from the shared likelihood
+    (:meth:`~estimator.inference.likelihood.TensionLikelihood.persistent_covariance`,
+    ``tap_var``: the population's, or the discrepancy split without one).
+
+    Parameters
+    ----------
+    bolt : BoltModel
+        The bolt type.
+    truth_N : array_like
+        True tension at each step, N.
+    rng : numpy.random.Generator
+        Random source.
+    frequency_std_hz : float
+        Identification std of f, Hz.
+    damping_rel_std : float
+        Identification std of zeta, relative.
+
+    Returns
+    -------
+    list of ModalMeasurement
+    """
+    from estimator.inference.likelihood import ModalMeasurement, TensionLikelihood
+
+    truth = np.asarray(truth_N, dtype=float).ravel()
+    f0 = float(np.ravel(bolt.frequency_hz(truth[0], 1))[0])
+    probe = ModalMeasurement(frequency_hz=f0, frequency_std_hz=frequency_std_hz,
+                             damping_ratio=1e-3, damping_ratio_std=1e-4)
+    lik = TensionLikelihood(bolt, probe)
+    pers = lik.persistent_covariance(truth)
+    chol = np.linalg.cholesky(pers + 1e-14 * np.eye(pers.shape[1])[None])
+    u = rng.standard_normal(pers.shape[1])
+    f = np.atleast_1d(bolt.frequency_hz(truth, 1))
+    zeta = np.atleast_1d(bolt.damping_ratio(truth, 1))
+    out = []
+    for k in range(truth.size):
+        dev = chol[k] @ u + np.sqrt(lik.tap_var) * rng.standard_normal(lik.tap_var.size)
+        f_meas = f[k] * np.exp(dev[0]) + frequency_std_hz * rng.standard_normal()
+        z_meas = zeta[k] * np.exp(dev[1] + damping_rel_std * rng.standard_normal())
+        out.append(ModalMeasurement(mode=1, frequency_hz=float(f_meas),
+                                    frequency_std_hz=frequency_std_hz,
+                                    damping_ratio=float(z_meas),
+                                    damping_ratio_std=damping_rel_std * float(z_meas)))
+    return out
+
+
 def tightening_path(rng, n_steps: int = 10) -> np.ndarray:
     """A SYNTHETIC monotone tightening path, N: from 0.5-2 kN up to 30-42 kN, with
     Dirichlet(2)-varied increments.
@@ -250,9 +302,9 @@ def simulate_tracking(bolt, n_sequences: int, *, rng, n_steps: int = 10,
     """Track SYNTHETIC tightening sequences and score per-step, filtered and smoothed
     estimates against the truth.
 
-    Each sequence is a :func:`tightening_path` with :func:`synthetic_measurement` at every
-    step; the per-step estimate is the grid-posterior median, and the tracker's increment
-    scale comes from those estimates
+    Each sequence is a :func:`tightening_path` of one bolt (:func:`synthetic_sequence`: its
+    offset from the type persists over the steps); the per-step estimate is the
+    grid-posterior median, and the tracker's increment scale comes from those estimates
     (:func:`estimator.inference.tracking.increment_scale_from_estimates`).
 
     Parameters
@@ -280,8 +332,8 @@ def simulate_tracking(bolt, n_sequences: int, *, rng, n_steps: int = 10,
     seconds = np.zeros(n_sequences)
     for i in range(n_sequences):
         truth[i] = tightening_path(rng, n_steps)
-        meas = [synthetic_measurement(bolt, n, rng, frequency_std_hz=frequency_std_hz,
-                                      damping_rel_std=damping_rel_std) for n in truth[i]]
+        meas = synthetic_sequence(bolt, truth[i], rng, frequency_std_hz=frequency_std_hz,
+                                  damping_rel_std=damping_rel_std)
         posts = [grid_posterior(bolt, m) for m in meas]
         med = np.array([p.median_N for p in posts])
         scale = increment_scale_from_estimates(med, [p.std_N for p in posts],
