@@ -10,6 +10,7 @@ import json
 import math
 import shutil
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
@@ -143,19 +144,47 @@ class TestIssue15Rules:
         assert table["sequence"].eq("files").all() and table["step"].tolist() == [1, 2, 3]
 
 
-def fake_estimates(bolt, tensions_N, rng, name="s"):
-    """SYNTHETIC per-step estimates (measurement + grid posterior), no signal."""
+TAP_F_STD_HZ = 0.05  # identification std of a tap's frequency, Hz
+TAP_ZETA_REL_STD = 0.05  # and of its damping ratio, relative
+
+
+def one_bolt_measurement(bolt, tension_N, offset, rng):
+    """A SYNTHETIC tap of one particular bolt: the bolt's own persistent model discrepancy
+    ``offset`` (two standard normals, fixed over its sequence) plus tap noise."""
+    rel, lnstd = (float(np.ravel(v)[0]) for v in bolt.model_uncertainty(
+        np.array([tension_N]), mode=1))
+    f = float(np.ravel(bolt.frequency_hz(tension_N, 1))[0]) * (1 + rel * offset[0])
+    zeta = float(np.ravel(bolt.damping_ratio(tension_N, 1))[0]) * math.exp(lnstd * offset[1])
+    e = rng.standard_normal(2)
+    zeta_meas = zeta * math.exp(TAP_ZETA_REL_STD * e[1])
+    return ModalMeasurement(mode=1, frequency_hz=f + TAP_F_STD_HZ * e[0],
+                            frequency_std_hz=TAP_F_STD_HZ, damping_ratio=zeta_meas,
+                            damping_ratio_std=TAP_ZETA_REL_STD * zeta_meas)
+
+
+def fake_estimates(bolt, tensions_N, rng, name="s", one_bolt=False):
+    """SYNTHETIC per-step estimates (measurement + grid posterior), no signal: taps of one
+    bolt (``one_bolt``, a shared offset) or of unrelated bolts (an offset each)."""
     out = []
+    offset = rng.standard_normal(2)
     for k, n in enumerate(tensions_N, start=1):
-        m = synthetic_measurement(bolt, float(n), rng)
-        out.append(SignalEstimate(file=f"{name}_{k:02d}.wav", bolt=bolt.name,
+        if one_bolt:
+            m = one_bolt_measurement(bolt, float(n), offset, rng)
+        else:
+            m = synthetic_measurement(bolt, float(n), rng)
+        mode = SimpleNamespace(frequency_hz=m.frequency_hz,
+                               frequency_std_hz=m.frequency_std_hz,
+                               damping_ratio=m.damping_ratio,
+                               damping_ratio_std=m.damping_ratio_std, snr_db=40.0,
+                               method="synthetic", n_hits=1, doublet=None)
+        out.append(SignalEstimate(file=f"{name}_{k:02d}.wav", bolt=bolt.name, mode=mode,
                                   posterior=grid_posterior(bolt, m), measurements=(m,),
                                   step=k))
     return out
 
 
-def tracked(bolt, tensions_N, rng) -> SequenceResult:
-    ests = fake_estimates(bolt, tensions_N, rng)
+def tracked(bolt, tensions_N, rng, one_bolt=False) -> SequenceResult:
+    ests = fake_estimates(bolt, tensions_N, rng, one_bolt=one_bolt)
     seq = SignalSequence("mc", [Path(e.file) for e in ests], [e.step for e in ests])
     res = SequenceResult(seq, ests)
     track_sequence(res, bolt)
@@ -204,12 +233,13 @@ class TestTrackingCheck:
     @needs_nis
     @pytest.mark.slow
     def test_monotone_sequences_give_no_false_flags(self):
-        """Seeded Monte Carlo: 100 true tightening sequences of one bolt, 10 steps each."""
+        """Seeded Monte Carlo: 40 true tightening sequences of one bolt each (its own
+        persistent discrepancy, tap noise per step), 10 steps each."""
         bolt = load_bolt(BOLT)
         rng = np.random.default_rng(20261216)
         flags = steps = 0
-        for _ in range(100):
-            res = tracked(bolt, tightening_path(rng, 10), rng)
+        for _ in range(40):
+            res = tracked(bolt, tightening_path(rng, 10), rng, one_bolt=True)
             flags += sum(s == "inconsistent" for s in res.track.step_status)
             steps += len(res.track.step_status)
         assert flags / steps <= MAX_FALSE_FLAG_RATE

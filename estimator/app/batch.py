@@ -282,10 +282,11 @@ def _step_checks(res: SequenceResult) -> None:
     status = getattr(track, "step_status", None)
     nis = getattr(track, "nis", None)
     threshold = getattr(track, "nis_threshold", None)
-    others = [w for w in track.warnings if not _TRACKER_STEP_WARNING.match(w)]
-    if status is None:
+    if status is None or len(status) != len(res.track_steps):  # no check from the tracker
         res.warnings.extend(track.warnings)
         return
+    # The tracker names steps by position; these warnings name the step and its files.
+    others = [w for w in track.warnings if not _TRACKER_STEP_WARNING.match(w)]
     n_bad = 0
     for i, step in enumerate(res.track_steps):
         if status[i] != "inconsistent":

@@ -73,8 +73,8 @@ def tracking_of(result, estimate) -> dict | None:
     i = result.track_steps.index(estimate.step)
     status = getattr(result.track, "step_status", None)
     nis = getattr(result.track, "nis", None)
-    return {"status": str(status[i]) if status is not None else "",
-            "nis": _finite_or_none(nis[i]) if nis is not None else None}
+    return {"status": str(status[i]) if status is not None and len(status) > i else "",
+            "nis": _finite_or_none(nis[i]) if nis is not None and len(nis) > i else None}
 
 
 def results_table(results):
