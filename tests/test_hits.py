@@ -199,3 +199,27 @@ class TestNoPreTrigger:
         x = np.random.default_rng(0).normal(0.0, 1e-3, int(FS))
         with pytest.raises(SignalError, match="no hit found"):
             segment_hits(x, FS)
+
+
+class TestNoiseFlatness:
+    def test_white_pink_and_hum(self):
+        from estimator.signal.hits import WHITE_NOISE_FLATNESS, noise_flatness
+        from estimator.sim.hostile import mains_hum, pink_noise
+
+        rng = np.random.default_rng(0)
+        assert noise_flatness(rng.normal(size=2400), FS) > 0.9
+        assert noise_flatness(pink_noise(2400, std=1.0, rng=rng), FS) < WHITE_NOISE_FLATNESS
+        hum = mains_hum(2400, FS, amplitude=3.0, n_harmonics=20, rng=rng)
+        assert noise_flatness(hum + rng.normal(size=2400), FS) < WHITE_NOISE_FLATNESS
+        assert np.isnan(noise_flatness(rng.normal(size=500), FS))
+
+    def test_structured_noise_warns(self):
+        from estimator.sim.hostile import hostile_case
+
+        c = hostile_case("mains hum 50 Hz + 19 harmonics", np.random.default_rng(0))
+        seg = segment_hits(c.samples, c.fs_hz)
+        assert seg.noise_flatness < 0.1
+        assert any("noise is not white" in w for w in seg.warnings)
+        white = segment_hits(_record([0.1]), FS)
+        assert white.noise_flatness > 0.9
+        assert not any("not white" in w for w in white.warnings)

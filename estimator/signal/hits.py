@@ -24,11 +24,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from estimator.constants import CLIP_COUNT
+from estimator.constants import BAND_FLOOR_HZ, BAND_TOP_FRACTION_OF_FS, CLIP_COUNT
 from estimator.exceptions import SignalError
 from estimator.validation import as_finite_array, as_float, as_nonnegative, as_positive
 
-__all__ = ["HitSegment", "HitSegmentation", "segment_hits"]
+__all__ = ["WHITE_NOISE_FLATNESS", "HitSegment", "HitSegmentation", "noise_flatness",
+           "segment_hits"]
 
 logger = logging.getLogger(__name__)
 
@@ -39,6 +40,11 @@ _MIN_PRE_TRIGGER_SAMPLES = 64
 #: std is rejected, dB: the identification's stds stop being honest near 10 dB of peak SNR
 #: (docs/frontend.md, low-SNR Monte Carlo).
 MIN_UNCLIPPED_SNR_DB = 20.0
+
+#: Noise whose spectral flatness (:func:`noise_flatness`) is below this is not white: a warning
+#: says so (white noise scores >= 0.85 on 768 samples in 200 seeded trials, pink noise
+#: <= 0.62, a hum 30x the noise 0.03).
+WHITE_NOISE_FLATNESS = 0.75
 
 
 @dataclass(frozen=True)
@@ -117,6 +123,8 @@ class HitSegmentation:
         One message per hit that could not be used (names the hit and why).
     noise_source : str
         Where the noise level was measured (the pre-trigger, or the record's tail).
+    noise_flatness : float
+        Spectral flatness of that noise (1 = white; NaN when too short to judge).
     """
 
     segments: tuple[HitSegment, ...]
@@ -128,6 +136,7 @@ class HitSegmentation:
     warnings: tuple[str, ...] = field(default_factory=tuple)
     rejected: tuple[str, ...] = field(default_factory=tuple)
     noise_source: str = "pre-trigger"
+    noise_flatness: float = math.nan
 
     def __len__(self) -> int:
         return len(self.segments)
@@ -310,6 +319,12 @@ def segment_hits(signal, fs_hz, *, force=None, threshold_db: float = 6.0,
             notes.append(problem)
         else:
             segments.append(seg)
+    flatness = noise_flatness(level.pre, p.fs)
+    if flatness < WHITE_NOISE_FLATNESS:
+        notes.append(f"the noise is not white (spectral flatness {flatness:.2f} < "
+                     f"{WHITE_NOISE_FLATNESS:g}: mains hum, 1/f noise or another structure): "
+                     "hits may be split and the stds, which assume white noise, may be far "
+                     "too small")
     for note in notes:
         logger.warning(note)
     if not segments:
@@ -317,7 +332,8 @@ def segment_hits(signal, fs_hz, *, force=None, threshold_db: float = 6.0,
     return HitSegmentation(segments=tuple(segments), noise_std=level.noise_std,
                            dc_offset=level.dc, pre_trigger_noise=level.pre,
                            double_hits=int(n_double), fs_hz=p.fs, warnings=tuple(notes),
-                           rejected=tuple(rejected), noise_source=level.source)
+                           rejected=tuple(rejected), noise_source=level.source,
+                           noise_flatness=flatness)
 
 
 @dataclass(frozen=True)
@@ -336,6 +352,37 @@ class _Settings:
     window: int
     block: int
     min_unclipped: float
+
+
+def noise_flatness(noise, fs_hz: float) -> float:
+    """Spectral flatness of noise samples: 1 for white noise, near 0 for hum or 1/f noise.
+
+    Parameters
+    ----------
+    noise : array_like
+        Noise samples (a pre-trigger or a quiet tail), signal units.
+    fs_hz : float
+        Sampling rate, Hz.
+
+    Returns
+    -------
+    float
+        Geometric over arithmetic mean of the Welch PSD (256-sample segments, each
+        detrended: a slow drift is not structure the fit suffers from) between
+        ``BAND_FLOOR_HZ`` and ``BAND_TOP_FRACTION_OF_FS * fs_hz``, dimensionless; NaN for fewer
+        than 768 samples (too few segments to tell).
+    """
+    from scipy import signal as sps
+
+    v = np.asarray(noise, dtype=np.float64)
+    if v.size < 768:
+        return math.nan
+    freqs, psd = sps.welch(v, fs_hz, nperseg=256, detrend="linear")
+    sel = (freqs >= BAND_FLOOR_HZ) & (freqs <= BAND_TOP_FRACTION_OF_FS * fs_hz)
+    psd = psd[sel]
+    if psd.size < 4 or not np.all(psd > 0):
+        return math.nan
+    return float(np.exp(np.mean(np.log(psd))) / np.mean(psd))
 
 
 def _settings(signal, fs_hz, force, threshold_db, min_separation_s, double_hit_window_s,
