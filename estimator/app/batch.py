@@ -563,6 +563,7 @@ def estimate_paths(paths, bolt_source, *, options: EstimateOptions, seed: int = 
                         error=BoltTensionError)
 
         def on_partial(results):
+            """Rewrite the partial CSV with the rows finished so far."""
             write_results_csv(results_table(results), partial_csv)
     return run_sequences(sequences, bolt_source, options=options, seed=seed, jobs=jobs,
                          plot_dir=plot_dir, progress=progress,

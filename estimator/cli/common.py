@@ -48,6 +48,7 @@ class ArgumentParser(argparse.ArgumentParser):
     """argparse parser that raises instead of calling ``sys.exit`` on a usage error."""
 
     def error(self, message: str):  # noqa: D401 - argparse API
+        """Raise :class:`UsageError` instead of printing usage and exiting."""
         raise UsageError(message)
 
 
@@ -171,6 +172,7 @@ def run_main(prog: str, body: Callable[[list[str] | None], int],
 
 
 def _one_line(exc: BaseException) -> str:
+    """The error message on one line, with the file name of an OSError."""
     text = str(exc) or exc.__class__.__name__
     if isinstance(exc, OSError) and exc.filename and str(exc.filename) not in text:
         text = f"{exc.filename}: {text}"

@@ -50,6 +50,7 @@ and the same bolt-tension version; the results CSV is identical to --jobs 1.
 
 
 def build_parser() -> ArgumentParser:
+    """The ``estimate-tension`` argument parser (its ``--help`` documents the sequence rules)."""
     p = ArgumentParser(prog=PROG, description="Estimate bolt tension (preload) from tap-test "
                        "recordings (WAV, CSV, UFF 58), with credible intervals.",
                        epilog=EPILOG, formatter_class=RawDescriptionHelpFormatter)
@@ -94,12 +95,14 @@ def build_parser() -> ArgumentParser:
 
 
 def _channel(value):
+    """A channel option as an int index, or a CSV column name."""
     if value is None:
         return None
     return int(value) if value.lstrip("-").isdigit() else value
 
 
 def _fmt(x, spec, unit=""):
+    """Format a number, or ``n/a`` for None and non-finite values."""
     if x is None or (isinstance(x, float) and not math.isfinite(x)):
         return "n/a"
     return f"{x:{spec}}{unit}"
@@ -113,6 +116,7 @@ def _model_check_line(e, out):
 
 
 def _print_single(e, out):
+    """The readable summary of one recording."""
     if not e.ok:
         return
     m, p = e.mode, e.posterior
@@ -139,6 +143,7 @@ def _print_single(e, out):
 
 
 def _print_table(res, out):
+    """One sequence (or group of independent recordings) as a text table."""
     from estimator.app.results import tracking_of
 
     kind = "sequence" if res.sequence.tracked else "independent recordings in"
@@ -208,6 +213,7 @@ def _check_usage(args) -> None:
 
 
 def _body(argv) -> int:
+    """Parse, estimate, write the CSV and print; the exit code (see the module docstring)."""
     args = build_parser().parse_args(argv)
     configure_logging(args.debug, args.quiet)
     _quiet_libraries(args.debug)
@@ -237,6 +243,7 @@ def _body(argv) -> int:
         jobs = None if args.scheduler == "local" else 1
 
     def bar(it, total):
+        """The progress bar, drawn for more than one file unless --quiet or --json."""
         return progress(it, total=total, label="estimating",
                         enabled=not args.quiet and not args.json and total > 1)
 

@@ -114,6 +114,7 @@ class BoltSurrogate:
     zeta_f_nodes_hz: np.ndarray
 
     def __post_init__(self):
+        """Build the spline of the nodes (one for f and zeta f of every mode)."""
         from scipy.interpolate import CubicSpline  # only when a table is made or loaded
 
         # One spline over the columns [f of each mode, zeta f of each mode]: every evaluation
