@@ -149,6 +149,16 @@ def limit_table_markdown(preset: str) -> str:
     """The A -> 0 limit of k3 on the documented couplings, as a markdown table (milliseconds).
 
     ``tests/test_make_section5_docs.py`` checks that the committed document holds it.
+
+    Parameters
+    ----------
+    preset : {"fig7", "fig8"}
+        Caption whose preloads are used.
+
+    Returns
+    -------
+    str
+        Markdown table of k3 and its cubic-only part (N/m³) per coupling k (N/m).
     """
     base = ChainParameters.preset(preset)
     rows = []
@@ -277,10 +287,22 @@ def measure(show_progress: bool = True, jobs: int = 1) -> Results:
     The chain tables (Table 1, the sweeps and the other 1-4 chain tables) run in ``jobs``
     worker processes while this one measures the rest; each table is computed exactly as in
     a single process, so the numbers do not depend on ``jobs``.
+
+    Parameters
+    ----------
+    show_progress : bool
+        Draw progress bars on stderr.
+    jobs : int
+        Worker processes for the chain tables (>= 1).
+
+    Returns
+    -------
+    Results
     """
     from concurrent.futures import ProcessPoolExecutor
 
     def bar(items, label, total=None):
+        """A progress bar over ``items``."""
         return progress(items, total=total, label=label, enabled=show_progress)
 
     requests = {("table", preset): {"preset": preset, "control": True} for preset in PRESETS}
@@ -570,7 +592,18 @@ def render(res: Results) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Measure everything and write the document atomically; returns the exit code."""
+    """Measure everything and write the document atomically.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Command-line arguments (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        Exit code 0.
+    """
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
                         help=f"output file (default {DEFAULT_OUT})")

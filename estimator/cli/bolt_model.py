@@ -103,9 +103,21 @@ def build_parser() -> ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``bolt-model``; returns the exit code."""
+    """Entry point of ``bolt-model``.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Command-line arguments (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        Exit code: 0 on success, non-zero with a one-line error on bad input.
+    """
 
     def body(args_list):
+        """Parse, configure logging and run the subcommand."""
         parser = build_parser()
         args = parser.parse_args(args_list)
         configure_logging(getattr(args, "debug", False), getattr(args, "quiet", False))

@@ -280,6 +280,7 @@ def backbone_k3(n_chains: int, parameters: ChainParameters | None = None, *,
     n = system.n_dof
 
     def rhs(_t, y):
+        """Time derivative of the state [u (m), u̇ (m/s)] about the equilibrium."""
         u = y[:n]
         # Eq. (24) about x_s: M ü + (Kc + K + 3 K̄ x_s²) u + 3 K̄ x_s u² + K̄ u³ = 0 (c = 0)
         return np.concatenate((y[n:], -(tangent @ u + quadratic * u**2 + cubic * u**3) / m))

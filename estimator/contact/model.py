@@ -100,6 +100,7 @@ class ChainParameters:
     impulses_N_s: tuple[float, ...] = PRESETS["fig7"]["impulses_N_s"]
 
     def __post_init__(self):
+        """Validate the fields; store preloads and impulses as tuples of float."""
         as_positive(self.mass_kg, "mass_kg", error=ModelError)
         as_nonnegative(self.damping_N_s_per_m, "damping_N_s_per_m", error=ModelError)
         as_nonnegative(self.contact_stiffness_N_per_m, "contact_stiffness_N_per_m",
@@ -139,7 +140,22 @@ class ChainParameters:
         return cls(**{**PRESETS[name], **overrides})
 
     def with_coupling(self, coupling_stiffness_N_per_m: float) -> ChainParameters:
-        """Copy with the coupling stiffness k replaced (N/m, >= 0; validated)."""
+        """Copy with the coupling stiffness k replaced.
+
+        Parameters
+        ----------
+        coupling_stiffness_N_per_m : float
+            New k (N/m, >= 0).
+
+        Returns
+        -------
+        ChainParameters
+
+        Raises
+        ------
+        ModelError
+            A negative or non-finite k.
+        """
         return dataclasses.replace(self, coupling_stiffness_N_per_m=float(
             as_nonnegative(coupling_stiffness_N_per_m, "k", error=ModelError)))
 
@@ -169,7 +185,23 @@ class ChainParameters:
             self, impulses_N_s=tuple(factor * f0 for f0 in self.impulses_N_s))
 
     def impulse_for(self, n_chains: int) -> float:
-        """Impulse f0 (N s) for ``n_chains`` chains; ModelError if none is given."""
+        """Impulse f0 for ``n_chains`` chains.
+
+        Parameters
+        ----------
+        n_chains : int
+            Number of chains (>= 1).
+
+        Returns
+        -------
+        float
+            f0 (N s).
+
+        Raises
+        ------
+        ModelError
+            ``n_chains`` < 1 or more chains than impulses.
+        """
         n = as_positive_int(n_chains, "n_chains", error=ModelError)
         if n > len(self.impulses_N_s):
             raise ModelError(f"n_chains={n}: impulses_N_s gives only "
@@ -208,11 +240,33 @@ class ChainSystem:
         return self.contact + self.coupling
 
     def restoring_force(self, x_m: np.ndarray) -> np.ndarray:
-        """Static restoring force (Kc + K) x + K̄ x³ (N) at displacements ``x_m`` (m)."""
+        """Static restoring force (Kc + K) x + K̄ x³ of Eq. (24).
+
+        Parameters
+        ----------
+        x_m : ndarray, shape (n_dof,)
+            Displacements (m).
+
+        Returns
+        -------
+        ndarray, shape (n_dof,)
+            Force (N).
+        """
         return self.linear_stiffness @ x_m + self.cubic * x_m**3
 
     def tangent_stiffness(self, x_m: np.ndarray) -> np.ndarray:
-        """Jacobian of :meth:`restoring_force`, Kc + K + 3 K̄ diag(x²) (N/m)."""
+        """Jacobian of :meth:`restoring_force`, Kc + K + 3 K̄ diag(x²).
+
+        Parameters
+        ----------
+        x_m : ndarray, shape (n_dof,)
+            Displacements (m) at which the stiffness is taken.
+
+        Returns
+        -------
+        ndarray, shape (n_dof, n_dof)
+            Tangent stiffness (N/m).
+        """
         return self.linear_stiffness + np.diag(3.0 * self.cubic * x_m**2)
 
 

@@ -321,7 +321,23 @@ def correction_force(response: ChainResponse, parameters: ChainParameters | None
 
 
 def as_fit_method(value) -> str:
-    """Return ``value`` if it is one of :data:`FIT_METHODS`; ModelError naming fit_method."""
+    """Check a fit method name.
+
+    Parameters
+    ----------
+    value : str
+        One of :data:`FIT_METHODS`.
+
+    Returns
+    -------
+    str
+        ``value``.
+
+    Raises
+    ------
+    ModelError
+        Any other value, naming ``fit_method``.
+    """
     if value not in FIT_METHODS:
         raise ModelError(f"fit_method must be one of {FIT_METHODS}, got {value!r}")
     return value

@@ -81,7 +81,18 @@ class ChainResponse:
         return float(self.time_s[1] - self.time_s[0])
 
     def dynamic_displacement_m(self, mass_index: int) -> np.ndarray:
-        """Displacement of one mass (0-based index) about the static equilibrium (m)."""
+        """Displacement of one mass about the static equilibrium.
+
+        Parameters
+        ----------
+        mass_index : int
+            0-based mass index.
+
+        Returns
+        -------
+        ndarray, shape (n_samples,)
+            Displacement (m).
+        """
         return self.displacement_m[mass_index] - self.equilibrium_m[mass_index]
 
 
@@ -126,6 +137,7 @@ def _integrate(system: ChainSystem, y0: np.ndarray, time: np.ndarray, rtol: floa
     load = system.load
 
     def rhs(_t, y):
+        """Time derivative of the state [x (m), ẋ (m/s)]."""
         x = y[:n]
         v = y[n:]
         # Eq. (24) solved for the acceleration; the impulse is in the initial state.
@@ -270,6 +282,7 @@ def simulate_oscillator(velocity_m_s: float, parameters: ChainParameters | None 
     k1, k2, k3 = linear_N_per_m, quadratic_N_per_m2, cubic_N_per_m3
 
     def rhs(_t, y):
+        """Time derivative of the state [x (m), ẋ (m/s)]."""
         x, v = y
         return [v, -(c * v + (kc + k1) * x + k2 * x**2 + k3 * x**3) / m]   # Eq. (27)
 

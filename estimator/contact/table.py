@@ -183,9 +183,11 @@ class ChainTable:
     preset: str | None = None
 
     def __iter__(self):
+        """Iterate over the fits, one per chain count."""
         return iter(self.fits)
 
     def __len__(self) -> int:
+        """Number of chain counts."""
         return len(self.fits)
 
     def to_dict(self) -> list[dict]:
@@ -225,8 +227,17 @@ class CouplingSweep:
     tables: tuple[ChainTable, ...]
 
     def monotone(self, which: str = "k3_eq29") -> np.ndarray:
-        """Per k, whether |``which``| (a :class:`ChainFit` field) falls strictly with every
-        added chain (boolean array)."""
+        """Per k, whether a coefficient's magnitude falls strictly with every added chain.
+
+        Parameters
+        ----------
+        which : str
+            A :class:`ChainFit` field, e.g. ``"k3_eq29"`` (N/m³) or ``"k3_eq29_norm"``.
+
+        Returns
+        -------
+        ndarray of bool, shape (n_couplings,)
+        """
         out = []
         for table in self.tables:
             fits = sorted(table.fits, key=lambda f: f.n_chains)
