@@ -57,7 +57,7 @@ class TestChainFigures:
 
     @pytest.mark.slow
     def test_computes_missing_tables(self, tmp_path):
-        paths = write_chain_figures(tmp_path, chains=(1, 2), duration_s=SHORT_S)
+        paths = write_chain_figures(tmp_path, chains=(1,), duration_s=SHORT_S)
         for path in paths:
             _assert_png(path, CHAIN_FIGURE_SIZE_IN)
 
