@@ -80,7 +80,16 @@ def _post(client, url, name, inversion):
     t0 = time.perf_counter()
     r = client.post(url + "/v1/estimate", data={"bolt": "M12x260", "inversion": inversion},
                     files=[("files", (name, data))], timeout=REQUEST_TIMEOUT_S)
-    return time.perf_counter() - t0, r.status_code
+    return time.perf_counter() - t0, r.status_code, _compute_s(r)
+
+
+def _compute_s(response) -> float:
+    """The worker's compute time from the ``Server-Timing`` header, s (NaN if absent)."""
+    for part in response.headers.get("server-timing", "").split(","):
+        name, _, dur = part.strip().partition(";dur=")
+        if name == "compute":
+            return float(dur) / 1e3
+    return float("nan")
 
 
 def _pipeline_s(inversion: str, n: int) -> float:
@@ -109,13 +118,18 @@ def _single(out: dict, n_grid: int, n_emcee: int) -> None:
                 for inv in ("grid", "emcee"):
                     _post(c, srv.url, FILES[4], inv)  # warm the worker
                 for inv, n in (("grid", n_grid), ("emcee", n_emcee)):
-                    times, codes = [], []
+                    times, codes, computes = [], [], []
                     for i in range(n):
-                        t, code = _post(c, srv.url, FILES[i % len(FILES)], inv)
+                        t, code, comp = _post(c, srv.url, FILES[i % len(FILES)], inv)
                         times.append(t)
                         codes.append(code)
+                        computes.append(comp)
                     out[f"single_{inv}_median_ms"] = 1e3 * float(np.median(times))
                     out[f"single_{inv}_p90_ms"] = 1e3 * float(np.percentile(times, 90))
+                    # the worker's own time (pipeline + plot data), and what the service adds
+                    out[f"single_{inv}_compute_median_ms"] = 1e3 * float(np.median(computes))
+                    out[f"single_{inv}_overhead_median_ms"] = 1e3 * float(
+                        np.median(np.subtract(times, computes)))
                     out[f"single_{inv}_errors"] = sum(c != 200 for c in codes)
                 t0 = time.perf_counter()
                 for _ in range(20):
@@ -144,7 +158,7 @@ def _load(out: dict, requests: int, clients: int, workers: int) -> None:
                 if i is None:
                     return
                 try:
-                    t, code = _post(c, srv.url, FILES[i % len(FILES)], "grid")
+                    t, code, _ = _post(c, srv.url, FILES[i % len(FILES)], "grid")
                 except httpx.HTTPError:
                     t, code = float("nan"), -1
                 with lock:

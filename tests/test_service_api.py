@@ -139,7 +139,8 @@ class TestEstimate:
         body = r.json()
         assert [d["file"] for d in body] == ["step_01.wav", "step_03.wav"]
         assert all("tracked_tension_kN" not in d and d["sequence"] is None for d in body)
-        assert body[1]["tension_kN"]["median"] == pytest.approx(6.0, abs=0.5)
+        alone = client.post("/v1/estimate", data=GRID, files=[_file("step_03.wav")]).json()
+        assert body[1] == alone  # independent: as if estimated on its own
 
     def test_one_bad_file_among_good_ones_keeps_the_good(self, client):
         r = client.post("/v1/estimate", data=GRID,

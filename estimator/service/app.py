@@ -21,6 +21,7 @@ import math
 import multiprocessing
 import os
 import secrets
+import time
 import uuid
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import asynccontextmanager
@@ -167,17 +168,23 @@ class Service:
         self.pending = 0
         self.executor: concurrent.futures.Executor | None = None
         self.tasks: set[asyncio.Task] = set()
+        self._bolts: tuple | None = None
 
     # --- bolts ---------------------------------------------------------------------------
     def bolts(self) -> dict[str, dict]:
         """Known bolt types: shipped, then ``DIR/configs/*.yaml`` (a clash keeps the
-        shipped one); name -> description with the ``source`` the workers load."""
+        shipped one); name -> description with the ``source`` the workers load. Re-read
+        only when the configs folder changes (names and modification times)."""
+        extra = sorted(self.store.configs_dir.glob("*.y*ml"))
+        key = tuple((p.name, p.stat().st_mtime_ns) for p in extra if p.is_file())
+        if self._bolts is not None and self._bolts[0] == key:
+            return self._bolts[1]
         from estimator.model.config import load_config, shipped_bolts, shipped_config_path
 
         out: dict[str, dict] = {}
         for name in shipped_bolts():
             out[name] = _describe(load_config(shipped_config_path(name)), name, "shipped")
-        for path in sorted(self.store.configs_dir.glob("*.y*ml")):
+        for path in extra:
             try:
                 cfg = load_config(path)
             except BoltTensionError as exc:
@@ -188,6 +195,7 @@ class Service:
                             cfg.name)
                 continue
             out[cfg.name] = _describe(cfg, str(path.resolve()), "data-dir")
+        self._bolts = (key, out)
         return out
 
     def bolt_source(self, name: str) -> str:
@@ -538,6 +546,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         if not files:
             raise ApiError(422, "field 'files': at least one recording is required")
         service.admit()
+        t0 = time.perf_counter()
         try:
             uploads = _unique_names(await _save(files))
             out = await service.run(engine.estimate_uploads, uploads, params)
@@ -546,7 +555,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         ids = service.store.add_results(out["rows"], bolt=bolt,
                                         options=_public_options(params))
         results = [r["result"] for r in out["rows"]]
-        headers = {"X-Result-Ids": ",".join(map(str, ids))}
+        headers = {"X-Result-Ids": ",".join(map(str, ids)),
+                   # the worker's compute time and the handler's total, ms (benchmarks)
+                   "Server-Timing": f"compute;dur={1e3 * out['compute_s']:.1f}, "
+                                    f"total;dur={1e3 * (time.perf_counter() - t0):.1f}"}
         if all(r.get("status") == "error" for r in results):
             first = results[0].get("error", "no tension could be estimated")
             raise ApiError(422, first if len(results) == 1 else

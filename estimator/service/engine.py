@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -247,15 +248,17 @@ def estimate_uploads(uploads: list[Upload], params: RunParams) -> dict:
     -------
     dict
         ``json``: the JSON text the CLI prints; ``rows``: one dict per file (``name``,
-        ``sha256``, ``result``, ``plot``) for the store.
+        ``sha256``, ``result``, ``plot``) for the store; ``compute_s``: the time spent here.
     """
     from estimator.app.batch import results_json
 
+    t0 = time.perf_counter()
     names = {u.path: u.name for u in uploads}
     results, plots = _run_sequences(_upload_sequences(uploads, params.sequence), names, params)
     text = _json_text(results_json(results))
     return {"json": text, "rows": _rows(json.loads(text), plots,
-                                        {u.name: u.sha256 for u in uploads})}
+                                        {u.name: u.sha256 for u in uploads}),
+            "compute_s": time.perf_counter() - t0}
 
 
 def _sha256(path) -> str:
