@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
+from estimator.constants import LOSS_NAMES, MAD_TO_STD, N_PER_KN
 from estimator.exceptions import CalibrationError
 from estimator.model.bolt import BoltModel, normal_stiffness
 from estimator.model.config import PARAMETER_NAMES, BoltConfig, Discrepancy
@@ -95,10 +96,12 @@ class FreeParameter:
 
     @property
     def log_bounds(self) -> tuple[float, float]:
+        """(ln lower, ln upper)."""
         return math.log(self.lower), math.log(self.upper)
 
     @property
     def log_initial(self) -> float:
+        """ln initial, clipped into the log-bounds."""
         lo, hi = self.log_bounds
         return min(max(math.log(self.initial), lo), hi)
 
@@ -276,12 +279,13 @@ def _jacobian_fd(fun_many, x, h=1e-6):
 
 
 def _covariance(jac, resid, n_params, loss):
+    """Covariance s^2 (J^T J)^+ of the log-parameters, and the Jacobian's singular values."""
     n = resid.size
     dof = max(n - n_params, 1)
     if loss == "linear":
         s2 = float(resid @ resid) / dof
     else:
-        s2 = (1.4826 * np.median(np.abs(resid - np.median(resid)))) ** 2 * n / dof
+        s2 = (MAD_TO_STD * np.median(np.abs(resid - np.median(resid)))) ** 2 * n / dof
     u, sv, vt = np.linalg.svd(jac, full_matrices=False)
     tol = sv.max() * max(jac.shape) * np.finfo(float).eps if sv.size else 0.0
     # A null direction gets a huge (not infinite: inf * 0 = nan) variance.
@@ -291,14 +295,17 @@ def _covariance(jac, resid, n_params, loss):
 
 
 def _least_squares(fun_many, names, free_map, x0_list, loss, max_nfev=2000):
+    """Bounded least squares from every start; (best result, starts at the best cost, nfev)."""
     lo = np.array([free_map[n].log_bounds[0] for n in names])
     hi = np.array([free_map[n].log_bounds[1] for n in names])
     best, costs, nfev = None, [], 0
 
     def fun(x):
+        """Residuals of one parameter vector."""
         return fun_many(x[None, :])[0]
 
     def jac(x):
+        """Their central-difference Jacobian."""
         return _jacobian_fd(fun_many, x)
 
     for x0 in x0_list:
@@ -453,144 +460,147 @@ class CalibrationResult:
         return summary_text(self)
 
 
-def _scatter(resid, n_params, tension, loss):
+def _scatter(resid, n_params, loss):
+    """Residual std (RMS, or MAD_TO_STD x MAD for a robust loss), corrected for the fitted
+    parameters' degrees of freedom."""
     n = resid.size
     corr = math.sqrt(n / max(n - n_params, 1))
     if loss == "linear":
         return float(np.sqrt(np.mean(resid**2)) * corr)
-    return float(1.4826 * np.median(np.abs(resid - np.median(resid))) * corr)
+    return float(MAD_TO_STD * np.median(np.abs(resid - np.median(resid))) * corr)
 
 
-def _binned(tension, rf, rz, kf, kz, loss, n_bins=3):
-    order = np.argsort(tension, kind="stable")
+def _binned(tension_N, rf, rz, kf, kz, loss, n_bins=3):
+    """Frequency and damping scatter in ``n_bins`` tension bins (list of dicts)."""
+    order = np.argsort(tension_N, kind="stable")
     out = []
-    n = tension.size
+    n = tension_N.size
     for b in np.array_split(order, n_bins):
         if b.size < 3:
             continue
-        out.append({"tension_low_kN": float(tension[b].min() / 1e3),
-                    "tension_high_kN": float(tension[b].max() / 1e3), "n": int(b.size),
-                    "sigma_f": _scatter(rf[b], kf * b.size / n, tension[b], loss),
-                    "sigma_zeta": _scatter(rz[b], kz * b.size / n, tension[b], loss)})
+        out.append({"tension_low_kN": float(tension_N[b].min() / N_PER_KN),
+                    "tension_high_kN": float(tension_N[b].max() / N_PER_KN), "n": int(b.size),
+                    "sigma_f": _scatter(rf[b], kf * b.size / n, loss),
+                    "sigma_zeta": _scatter(rz[b], kz * b.size / n, loss)})
     return out
 
 
-def calibrate(config: BoltConfig, data: TrainingData, *, free=None, loss=None,
-              multistart=None, joint=None, rng=None, seed=None) -> CalibrationResult:
-    """Calibrate ``config`` on ``data`` by least squares (Eq. 22, then Eqs. 19 and 23).
+class _ResidualFunction:
+    """Vectorised weighted residuals of the log-parameters of ``names`` (others fixed)."""
 
-    Parameters
-    ----------
-    config : BoltConfig
-        Bolt type; its ``calibration`` section supplies defaults for every keyword.
-    data : TrainingData
-        Lowest-mode frequency (Hz) and damping ratio at known tensions (N).
-    free : list of FreeParameter or sequence of str, optional
-        Free coefficients (default: ``calibration.free_parameters`` or c1..c4, cbar_u,
-        cbar_theta, d_e).
-    loss : {"linear", "soft_l1", "huber", "cauchy"}, optional
-        Least-squares loss (default ``calibration.loss`` or linear).
-    multistart : int, optional
-        Number of starts (default ``calibration.multistart`` or 8).
-    joint : bool, optional
-        Refine frequency and damping parameters jointly (default ``calibration.joint``
-        or False).
-    rng : numpy.random.Generator, optional
-        For the multistart draws; default ``numpy.random.default_rng(seed)``.
-    seed : int, optional
-        Seed when ``rng`` is not given (default ``calibration.seed`` or 0).
+    def __init__(self, problem, names, weights):
+        self.problem, self.names = problem, list(names)
+        self.wf, self.wz = weights
 
-    Returns
-    -------
-    CalibrationResult
-    """
-    t_start = time.perf_counter()
+    def __call__(self, x):
+        """Residual rows (m, n_residuals) for log-parameter rows ``x`` (m, len(names))."""
+        prob = self.problem
+        lf, lz = prob.predict_log(prob.parameters(x, self.names))
+        parts = []
+        if self.wf:
+            parts.append((lf - prob.log_f_obs) / self.wf)
+        if self.wz:
+            parts.append((lz - prob.log_z_obs) / self.wz)
+        r = np.concatenate(parts, axis=1)
+        return np.where(np.isfinite(r), r, 1e6)
+
+
+class _Residuals:
+    """Residual-function factory of one stage: frequency (weight sigma_f), damping (weight
+    sigma_zeta), or both (a joint fit)."""
+
+    def __init__(self, problem, sigma_f=None, sigma_zeta=None):
+        self.problem, self.weights = problem, (sigma_f, sigma_zeta)
+
+    def __call__(self, names, values):
+        """The residual function of ``names`` with the other coefficients at ``values``."""
+        return _ResidualFunction(self.problem.with_values(values), names, self.weights)
+
+
+@dataclass(frozen=True)
+class _Settings:
+    """Calibration settings after defaults from the config's ``calibration`` section."""
+
+    loss: str
+    multistart: int
+    joint: bool
+    rng: np.random.Generator
+
+
+def _settings(config, loss, multistart, joint, rng, seed) -> _Settings:
+    """Fill the keyword defaults from ``config.calibration`` and check them."""
     section = config.calibration or {}
     loss = loss or section.get("loss", "linear")
-    if loss not in ("linear", "soft_l1", "huber", "cauchy"):
-        raise CalibrationError(f"loss must be linear, soft_l1, huber or cauchy; got {loss!r}")
+    if loss not in LOSS_NAMES:
+        raise CalibrationError(f"loss must be one of {', '.join(LOSS_NAMES)}; got {loss!r}")
     multistart = int(multistart if multistart is not None else section.get("multistart", 8))
     if multistart < 1:
         raise CalibrationError(f"multistart must be >= 1, got {multistart}")
     joint = bool(section.get("joint", False) if joint is None else joint)
     if rng is None:
         rng = np.random.default_rng(seed if seed is not None else section.get("seed", 0))
-    if free is None or (len(free) and isinstance(free[0], str)):
-        free = free_parameters(config, free)
-    free_map = {f.name: f for f in free}
-    problem = CalibrationProblem(config, data, free)
-    sig_f0 = config.discrepancy.frequency_rel_std
-    sig_z0 = config.discrepancy.damping_log_std
-    f_names = [f.name for f in free if f.name in FREQUENCY_PARAMETERS]
-    z_names = [f.name for f in free if f.name in DAMPING_PARAMETERS]
-    values = {f.name: f.initial for f in free}
-    notes: list[str] = []
+    return _Settings(loss, multistart, joint, rng)
 
-    def factory(weights):
-        wf, wz = weights
 
-        def make(names, vals):
-            prob = problem.with_values(vals)
-
-            def fun_many(x):
-                lf, lz = prob.predict_log(prob.parameters(x, names))
-                parts = []
-                if wf:
-                    parts.append((lf - problem.log_f_obs) / wf)
-                if wz:
-                    parts.append((lz - problem.log_z_obs) / wz)
-                r = np.concatenate(parts, axis=1)
-                return np.where(np.isfinite(r), r, 1e6)
-            return fun_many
-        return make
-
-    stages = {}
-    if f_names:
-        st, values = _fit_identifiable(factory((sig_f0, None)), f_names, free_map, loss, rng,
-                                       multistart, values)
-        stages["frequency"] = st
-    if z_names:
-        st, values = _fit_identifiable(factory((None, sig_z0)), z_names, free_map, loss, rng,
-                                       multistart, values)
-        stages["damping"] = st
+def _residuals_at(problem, values, stages, loss):
+    """ln f and ln zeta residuals at ``values`` and their scatter, with the parameter counts."""
     fitted = problem.with_values(values)
     lf, lz = fitted.predict_log(fitted.parameters(np.zeros((1, 0)), []))
     rf, rz = lf[0] - problem.log_f_obs, lz[0] - problem.log_z_obs
     kf = len(stages["frequency"].names) if "frequency" in stages else 0
     kz = len(stages["damping"].names) if "damping" in stages else 0
-    sigma_f = _scatter(rf, kf, data.tension_N, loss)
-    sigma_z = _scatter(rz, kz, data.tension_N, loss)
-    if joint:
+    return rf, rz, kf, kz, _scatter(rf, kf, loss), _scatter(rz, kz, loss)
+
+
+def _fit_stages(problem, free, free_map, settings, sig_f0, sig_z0):
+    """Stage 1 (frequency), stage 2 (damping), and the optional joint refinement."""
+    values = {f.name: f.initial for f in free}
+    stages = {}
+    for key, names, weights in (
+            ("frequency", [f.name for f in free if f.name in FREQUENCY_PARAMETERS],
+             (sig_f0, None)),
+            ("damping", [f.name for f in free if f.name in DAMPING_PARAMETERS],
+             (None, sig_z0))):
+        if names:
+            stages[key], values = _fit_identifiable(_Residuals(problem, *weights), names,
+                                                    free_map, settings.loss, settings.rng,
+                                                    settings.multistart, values)
+    resid = _residuals_at(problem, values, stages, settings.loss)
+    if settings.joint:
         active = [n for st in stages.values() for n in st.names]
-        st, values = _fit_identifiable(factory((sigma_f, sigma_z)), active, free_map, loss,
-                                       rng, 1, values)
+        st, values = _fit_identifiable(_Residuals(problem, resid[4], resid[5]), active,
+                                       free_map, settings.loss, settings.rng, 1, values)
         st.fixed = [n for s in stages.values() for n in s.fixed] + st.fixed
         stages["joint"] = st
-        fitted = problem.with_values(values)
-        lf, lz = fitted.predict_log(fitted.parameters(np.zeros((1, 0)), []))
-        rf, rz = lf[0] - problem.log_f_obs, lz[0] - problem.log_z_obs
-        sigma_f = _scatter(rf, kf, data.tension_N, loss)
-        sigma_z = _scatter(rz, kz, data.tension_N, loss)
+        resid = _residuals_at(problem, values, stages, settings.loss)
+    return stages, values, resid
 
-    # Covariances: the joint one, or the two stages' blocks (stage 2 conditional on stage 1).
+
+def _parameter_covariance(stages, free, joint):
+    """Names, log standard errors and correlation of the estimated parameters: the joint
+    covariance, or the stages' blocks (stage 2 conditional on stage 1)."""
     corr_names, log_std = [], {f.name: math.nan for f in free}
     blocks = [stages["joint"]] if joint else list(stages.values())
-    cov_blocks = []
     for st in blocks:
         corr_names += st.names
-        cov_blocks.append(st.cov_log)
         for n, v in zip(st.names, np.sqrt(np.maximum(np.diag(st.cov_log), 0)), strict=True):
             log_std[n] = float(v)
     k = len(corr_names)
     cov = np.zeros((k, k))
     i = 0
-    for c in cov_blocks:
+    for st in blocks:
+        c = st.cov_log
         cov[i:i + c.shape[0], i:i + c.shape[0]] = c
         i += c.shape[0]
     d = np.sqrt(np.diag(cov)) if k else np.zeros(0)
     with np.errstate(invalid="ignore", divide="ignore"):
         correlation = cov / np.outer(d, d) if k else np.zeros((0, 0))
-    identified = {f.name: f.name in corr_names for f in free}
+    return corr_names, log_std, correlation
+
+
+def _notes(stages, free_map, identified, values, binned) -> list[str]:
+    """Plain-language findings: unconstrained parameters, bounds reached, scatter by tension."""
+    notes: list[str] = []
     for st in stages.values():
         for n in st.fixed:
             if n in identified and not identified[n]:
@@ -606,18 +616,67 @@ def calibrate(config: BoltConfig, data: TrainingData, *, free=None, loss=None,
                               or math.isclose(v, f.upper, rel_tol=1e-6)):
             notes.append(f"{n} = {v:.6g} is at a bound [{f.lower:.3g}, {f.upper:.3g}]; widen "
                          "the bounds or check the data")
-    binned = _binned(data.tension_N, rf, rz, kf, kz, loss)
     for key, label in (("sigma_f", "frequency"), ("sigma_zeta", "damping")):
         vals = [b[key] for b in binned]
         if len(vals) >= 2 and max(vals) > 2 * min(vals):
             notes.append(f"the {label} scatter varies with tension "
                          f"({', '.join(f'{v:.3g}' for v in vals)} in the tension bins); the "
                          "config's discrepancy uses the overall value")
-    calibrated = config.replace_parameters(**values)
+    return notes
+
+
+def calibrate(config: BoltConfig, data: TrainingData, *, free=None, loss=None,
+              multistart=None, joint=None, rng=None, seed=None) -> CalibrationResult:
+    """Calibrate ``config`` on ``data`` by least squares (Eq. 22, then Eqs. 19 and 23).
+
+    Parameters
+    ----------
+    config : BoltConfig
+        Bolt type; its ``calibration`` section supplies defaults for every keyword.
+    data : TrainingData
+        Lowest-mode frequency (Hz) and damping ratio at known tensions (N).
+    free : list of FreeParameter or sequence of str, optional
+        Free coefficients (default: ``calibration.free_parameters`` or c1..c4, cbar_u,
+        cbar_theta, d_e; all nondimensional, Eq. 6).
+    loss : {"linear", "soft_l1", "huber", "cauchy"}, optional
+        Least-squares loss (default ``calibration.loss`` or linear).
+    multistart : int, optional
+        Number of starts (default ``calibration.multistart`` or 8).
+    joint : bool, optional
+        Refine frequency and damping parameters jointly (default ``calibration.joint``
+        or False).
+    rng : numpy.random.Generator, optional
+        For the multistart draws; default ``numpy.random.default_rng(seed)``.
+    seed : int, optional
+        Seed when ``rng`` is not given (default ``calibration.seed`` or 0).
+
+    Returns
+    -------
+    CalibrationResult
+
+    Raises
+    ------
+    CalibrationError
+        Bad data, an unknown loss or free parameter, or a failed fit.
+    """
+    t_start = time.perf_counter()
+    settings = _settings(config, loss, multistart, joint, rng, seed)
+    if free is None or (len(free) and isinstance(free[0], str)):
+        free = free_parameters(config, free)
+    free_map = {f.name: f for f in free}
+    problem = CalibrationProblem(config, data, free)
+    stages, values, (rf, rz, kf, kz, sigma_f, sigma_z) = _fit_stages(
+        problem, free, free_map, settings, config.discrepancy.frequency_rel_std,
+        config.discrepancy.damping_log_std)
+    corr_names, log_std, correlation = _parameter_covariance(stages, free, settings.joint)
+    identified = {f.name: f.name in corr_names for f in free}
+    binned = _binned(data.tension_N, rf, rz, kf, kz, settings.loss)
+    notes = _notes(stages, free_map, identified, values, binned)
     calibrated = dataclasses.replace(
-        calibrated, discrepancy=Discrepancy(frequency_rel_std=sigma_f,
-                                            damping_log_std=sigma_z))
-    f_model, z_model = np.exp(lf[0]), np.exp(lz[0])
+        config.replace_parameters(**values),
+        discrepancy=Discrepancy(frequency_rel_std=sigma_f, damping_log_std=sigma_z))
+    f_model = np.exp(rf + problem.log_f_obs)
+    z_model = np.exp(rz + problem.log_z_obs)
     result = CalibrationResult(
         config=calibrated, initial_config=config, data=data, free=list(free),
         values=values, log_std=log_std, identified=identified, correlation=correlation,
@@ -626,8 +685,9 @@ def calibrate(config: BoltConfig, data: TrainingData, *, free=None, loss=None,
         rmse_frequency_hz=float(np.sqrt(np.mean((f_model - data.frequency_hz) ** 2))),
         rmse_damping=float(np.sqrt(np.mean((z_model - data.damping_ratio) ** 2))),
         stages=stages, notes=notes,
-        method="least squares" + (" (joint)" if joint else " (frequency, then damping)"),
-        loss=loss, elapsed_s=time.perf_counter() - t_start, problem=problem,
+        method="least squares" + (" (joint)" if settings.joint
+                                  else " (frequency, then damping)"),
+        loss=settings.loss, elapsed_s=time.perf_counter() - t_start, problem=problem,
         residual_log_f=rf, residual_log_zeta=rz)
     logger.info("least-squares calibration done in %.2f s", result.elapsed_s)
     return result
