@@ -78,6 +78,26 @@ def tracking(bolt_name, n_sequences=100, seed=20240501, n_steps=10) -> dict:
     }
 
 
+def end_to_end(bolt_name="M12x260", repeat=10, seed=7) -> dict:
+    """One SYNTHETIC signal end to end in process (identification + inversion + model check),
+    warm, seconds per signal, for the grid and for emcee (issue 11 Performance: <= 0.06 s,
+    <= 0.3 s)."""
+    import estimator
+    from estimator.app.pipeline import EstimateOptions, estimate_signal
+    from estimator.sim.taps import bolt_tap
+
+    bolt = estimator.load_bolt(bolt_name)
+    rng = np.random.default_rng(seed)
+    rec = bolt_tap(bolt, 20e3, rng=rng, snr_db=40.0).to_recording()
+    out = {}
+    for method in ("grid", "emcee"):
+        opts = EstimateOptions(inversion=method)
+        t, est = _timeit(lambda o=opts: estimate_signal(rec, bolt, rng=rng, options=o), repeat)
+        out[f"signal_{method}_s"] = t
+        out[f"observables_{method}"] = list(est.posterior.observables)
+    return out
+
+
 def main(bolt_name="M12x260", n_trials=400, n_emcee_trials=40, seed=20240501,
          tracking_bolts=("M12x260", "M12x140"), n_tracking=100) -> dict:
     """Run the benchmark and return its figures (times in s, tensions in kN)."""
@@ -124,6 +144,7 @@ def main(bolt_name="M12x260", n_trials=400, n_emcee_trials=40, seed=20240501,
         "coverage_grid": cov_grid,
         "coverage_emcee": cov_emcee,
         "tracking": {name: tracking(name, n_tracking, seed) for name in tracking_bolts},
+        "end_to_end": end_to_end(bolt_name),
     }
 
 
@@ -135,8 +156,12 @@ if __name__ == "__main__":
     parser.add_argument("--tracking-sequences", type=int, default=100)
     parser.add_argument("--tracking-only", action="store_true",
                         help="run only the tracking Monte Carlo (both bolts)")
+    parser.add_argument("--signal-only", action="store_true",
+                        help="time only one signal end to end (grid and emcee)")
     args = parser.parse_args()
-    if args.tracking_only:
+    if args.signal_only:
+        out = end_to_end(args.bolt)
+    elif args.tracking_only:
         out = {name: tracking(name, args.tracking_sequences) for name in ("M12x260", "M12x140")}
     else:
         out = main(args.bolt, args.trials, args.emcee_trials,

@@ -42,8 +42,7 @@ def run(n_mc=400, n_test=12, taps=6, seed=20261216, calibration=False, worlds=No
     base = load_config("M12x260")
     out = []
     for name in worlds or WORLDS:
-        kinds = [("calibrated", False)] + ([("oracle", True)] if oracle else [])
-        for label, use_oracle in kinds:
+        for use_oracle in [False] + ([True] if oracle else []):
             t0 = time.perf_counter()
             res = evaluate_world(WORLDS[name], base, rng=np.random.default_rng(seed),
                                  n_mc=n_mc, n_test=n_test, taps_per_bolt=taps,

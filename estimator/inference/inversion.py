@@ -18,7 +18,8 @@ Two methods share this posterior:
 
 - ``"grid"``: deterministic, a dense grid refined over the region holding the mass;
 - ``"emcee"``: :class:`emcee.EnsembleSampler` (``vectorize=True``) started in a small ball
-  around the grid MAP (polished with :func:`scipy.optimize.minimize_scalar`), run in chunks
+  around the grid MAP (polished with :func:`scipy.optimize.minimize_scalar`), over the log
+  posterior tabulated on the refined grid (linear interpolation; exact outside), run in chunks
   until the kept chain is at least 50 integrated autocorrelation times long, as in emcee's
   autocorrelation guide.
 
@@ -591,8 +592,19 @@ def estimate_tension(bolt, measurements, *, rng=None, prior=None, method="emcee"
     if moves is None:
         moves = emcee.moves.DEMove(gamma0=2.0)
 
+    # The walkers sample the log posterior tabulated on the refined grid (n_grid nodes over
+    # the region holding the mass, where it is smooth: linear interpolation), and the exact
+    # function outside it. Per call this costs microseconds instead of a millisecond of
+    # small-array work, which keeps one signal within the 0.3 s budget.
+    nodes, table = grid.tension_N, grid.log_post
+
     def log_prob(theta):
-        return problem.log_posterior(theta[:, 0])
+        n = theta[:, 0]
+        inside = (n >= nodes[0]) & (n <= nodes[-1])
+        out = np.interp(n, nodes, table)
+        if not np.all(inside):
+            out[~inside] = problem.log_posterior(n[~inside])
+        return out
 
     sampler = emcee.EnsembleSampler(n_walkers, 1, log_prob, vectorize=True, moves=moves)
     state = emcee.State(start[:, None],
