@@ -1,19 +1,20 @@
-"""Calibration output: parameter table, JSON-ready dict, text summary, figures.
+"""Calibration output: parameter tables, JSON-ready dicts and text summaries.
 
-The figures follow the paper's Figs. 3 and 5 (measured points, the calibrated model and a
-90 % predictive band: parameter uncertainty plus the fitted discrepancy) and add a
-residual plot. matplotlib's Agg backend is selected inside :func:`write_plots` only.
+For the pooled least-squares fit (:mod:`calibration.fit`) and for the population fit
+(:mod:`calibration.population`), whose summary prints the cross-mode covariance of a new bolt
+(stds and a correlation matrix at a few tensions). Figures are in :mod:`calibration.plots`.
 """
 
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 
-__all__ = ["parameters_table", "result_dict", "summary_text", "predictive_band",
-           "write_plots"]
+from estimator.constants import N_PER_KN
+
+__all__ = ["parameters_table", "result_dict", "summary_text", "covariance_tables",
+           "population_dict", "population_summary"]
 
 
 def parameters_table(result):
@@ -59,6 +60,7 @@ def result_dict(result) -> dict:
 
 
 def _f(v):
+    """A finite float, or None (JSON null) for NaN/None."""
     return None if v is None or not math.isfinite(v) else float(v)
 
 
@@ -67,7 +69,7 @@ def summary_text(result) -> str:
     d = result.data
     lines = [f"Calibration of {result.config.name}: {d.n_points} points from "
              f"{d.source if d.source else 'arrays'} ({d.kind}), tests {', '.join(d.tests)}, "
-             f"{d.tension_N.min() / 1e3:.2f}-{d.tension_N.max() / 1e3:.2f} kN",
+             f"{d.tension_N.min() / N_PER_KN:.2f}-{d.tension_N.max() / N_PER_KN:.2f} kN",
              f"method: {result.method}, loss {result.loss}, {result.elapsed_s:.1f} s"]
     for key, st in result.stages.items():
         lines.append(f"  {key} stage: {st.n_converged}/{st.n_starts} starts reached the best "
@@ -113,119 +115,11 @@ def summary_text(result) -> str:
     return "\n".join(lines)
 
 
-def predictive_band(result, tension_N, rng, n_draws: int = 300):
-    """Median and 90 % predictive band of mode-1 f (Hz) and zeta at ``tension_N`` (N).
-
-    Parameter draws come from the posterior samples when the result has them, else from
-    the least-squares covariance (Gaussian in the log-parameters); each draw gets the
-    fitted discrepancy noise, so the band is where a new measurement should fall.
-
-    Returns
-    -------
-    dict with ``frequency_hz`` and ``damping_ratio``, each (3, n): 5 %, 50 %, 95 %.
-    """
-    from .bayes import posterior_predictive
-
-    problem = result.problem
-    if result.bayes is not None:
-        b = result.bayes
-        idx = rng.choice(b.n_samples, size=min(n_draws, b.n_samples), replace=False)
-        names = b.names[:-2]
-        samples = b.samples[idx]
-        sf, sz = samples[:, -2], samples[:, -1]
-    else:
-        names = list(result.corr_names)
-        x = np.array([math.log(result.values[n]) for n in names])
-        cov = np.nan_to_num(result.correlation) * np.outer(
-            [result.log_std[n] for n in names], [result.log_std[n] for n in names])
-        samples = (np.exp(rng.multivariate_normal(x, cov, size=n_draws, method="eigh"))
-                   if names else np.zeros((n_draws, 0)))
-        sf = np.full(n_draws, result.sigma_f)
-        sz = np.full(n_draws, result.sigma_zeta)
-    f, z = posterior_predictive(problem, names, samples, result.values, tension_N, 1)
-    f = f[..., 0] * np.exp(sf[:, None] * rng.standard_normal(f.shape[:2]))
-    z = z[..., 0] * np.exp(sz[:, None] * rng.standard_normal(z.shape[:2]))
-    q = [5, 50, 95]
-    return {"frequency_hz": np.percentile(f, q, axis=0),
-            "damping_ratio": np.percentile(z, q, axis=0)}
-
-
-def write_plots(result, folder, rng=None) -> list[Path]:
-    """Write ``<name>_frequency.png``, ``<name>_damping.png`` and ``<name>_residuals.png``.
-
-    Parameters
-    ----------
-    result : calibration.fit.CalibrationResult
-    folder : path
-        Output folder (created).
-    rng : numpy.random.Generator, optional
-        For the predictive band draws (default seeded 0).
-    """
-    from estimator.plotting import pyplot, save_png
-
-    plt = pyplot()
-
-    rng = rng or np.random.default_rng(0)
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    d = result.data
-    lo, hi = d.tension_N.min(), d.tension_N.max()
-    grid = np.geomspace(lo, hi, 120)
-    band = predictive_band(result, grid, rng)
-    name = result.config.name
-    paths = []
-    tests = d.tests
-    markers = "os^vD"
-
-    def save(fig, fname):
-        paths.append(save_png(fig, folder / fname))
-
-    for key, ylabel, fname, logy in (
-            ("frequency_hz", "first-mode frequency (Hz)", f"{name}_frequency.png", False),
-            ("damping_ratio", "damping ratio", f"{name}_damping.png", True)):
-        fig, ax = plt.subplots(figsize=(6.4, 4.4))
-        ax.fill_between(grid / 1e3, band[key][0], band[key][2], color="tab:blue", alpha=0.2,
-                        label="90 % predictive band")
-        ax.plot(grid / 1e3, band[key][1], color="tab:blue", label="calibrated model")
-        vals = getattr(d, key)
-        for i, t in enumerate(tests):
-            sel = d.test == t
-            ax.plot(d.tension_N[sel] / 1e3, vals[sel], markers[i % len(markers)],
-                    mfc="none", color="k", label=f"test {t}")
-        ax.set_xlabel("tension N (kN)")
-        ax.set_ylabel(ylabel)
-        if logy:
-            ax.set_yscale("log")
-        ax.set_title(f"{name}" + (" (SYNTHETIC data)" if result.config.synthetic else ""))
-        ax.legend(fontsize=8)
-        fig.tight_layout()
-        save(fig, fname)
-
-    fig, axes = plt.subplots(2, 1, figsize=(6.4, 5.6), sharex=True)
-    for ax, res, sig, label in ((axes[0], result.residual_log_f, result.sigma_f,
-                                 "ln(f model / f measured)"),
-                                (axes[1], result.residual_log_zeta, result.sigma_zeta,
-                                 "ln(zeta model / zeta measured)")):
-        for i, t in enumerate(tests):
-            sel = d.test == t
-            ax.plot(d.tension_N[sel] / 1e3, res[sel], markers[i % len(markers)], mfc="none",
-                    color="k", label=f"test {t}")
-        for s in (-sig, sig):
-            ax.axhline(s, color="tab:red", ls="--", lw=0.8)
-        ax.axhline(0, color="0.5", lw=0.8)
-        ax.set_ylabel(label, fontsize=8)
-    axes[0].legend(fontsize=8)
-    axes[1].set_xlabel("tension N (kN)")
-    axes[0].set_title(f"{name}: residuals (dashed: +/- fitted sigma)")
-    fig.tight_layout()
-    save(fig, f"{name}_residuals.png")
-    return paths
-
-
 # --------------------------------------------------------------------------- population
 
 
 def _observable_label(name: str) -> str:
+    """Short label of an observable axis (``f1``, ``zeta1``)."""
     return {"ln_zeta1": "zeta1"}.get(name, name.replace("ln_", ""))
 
 
@@ -250,7 +144,7 @@ def covariance_tables(population, tensions_kN=None):
         tensions_kN = grid[idx]
     out = []
     for t in tensions_kN:
-        between, mean = population.covariance_at(float(t) * 1e3)
+        between, mean = population.covariance_at(float(t) * N_PER_KN)
         total = between + mean
         sd = np.sqrt(np.maximum(np.diag(total), 0))
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -288,7 +182,7 @@ def population_summary(result) -> str:
     lines = [f"Population calibration of {result.config.name}: {d.n_points} rows from "
              f"{d.source if d.source else 'arrays'} ({d.kind}), {result.n_bolts} bolt(s) "
              f"({', '.join(result.bolts)}), modes {', '.join(map(str, result.modes))}, "
-             f"{d.tension_N.min() / 1e3:.2f}-{d.tension_N.max() / 1e3:.2f} kN",
+             f"{d.tension_N.min() / N_PER_KN:.2f}-{d.tension_N.max() / N_PER_KN:.2f} kN",
              f"method: {pop.method}; {result.passes} pass(es), {result.elapsed_s:.1f} s"]
     if result.default_between_bolt:
         lines.append("  WARNING: ONE BOLT ONLY - the bolt-to-bolt spread is NOT estimated; the "
