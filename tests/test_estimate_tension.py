@@ -101,8 +101,11 @@ class TestEstimateTensionSequences:
         bad = table[table["status"] == "error"]
         assert len(bad) == 1 and "step_05.wav" in bad["message"].iloc[0]
         good = table[table["status"] != "error"]
-        truth = [truth_kn(Path(f).name) for f in good["file"]]
-        assert np.all(np.abs(good["tension_kN_median"] - truth) < 0.5)
+        truth = np.array([truth_kn(Path(f).name) for f in good["file"]])
+        assert np.all(good["tension_kN_ci90_low"] - CI_SLACK_KN <= truth)
+        assert np.all(truth <= good["tension_kN_ci90_high"] + CI_SLACK_KN)
+        # A folder without a manifest step column is not a sequence (issue 15).
+        assert good["tracked_tension_kN"].isna().all() and table["sequence"].isna().all()
         assert "step_05.wav" in err and "Traceback" not in err
 
     def test_jobs_give_identical_results(self, tmp_path, capsys):
