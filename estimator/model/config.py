@@ -16,7 +16,16 @@ Schema (all SI unless the key says otherwise)::
       damping_log_std: 0.10               #   sigma of ln(zeta)
     calibration: {...}                    # optional: see CALIBRATION_KEYS
     posterior: {samples_file: ..., predictive_file: ...}   # optional: written by calibrate-bolt
-    population: {...}                     # optional: the type as a population (see Population)
+    population:                           # optional, written by calibrate-bolt: a NEW bolt's
+      n_bolts: 5                          #   spread about the type's mean curves (Population)
+      modes: [1, 2, 3]
+      observables: [ln_f1, ln_f2, ln_f3, ln_zeta1]
+      tension_kN: [0.45, ..., 45.0]       #   ascending, >= 8 points
+      between_bolt_cov: [...]             #   (len(tension_kN), d, d), log units squared
+      mean_cov: [...]                     #   same shape: the mean curves' own uncertainty
+      tap_std: [...]                      #   d values, log units
+      default_between_bolt: false         #   true: one bolt only, default from tolerances
+      method: "..."
     provenance: {...}                     # optional, free-form: written by calibrate-bolt
 
 Every coefficient is nondimensional as in Eq. (6) (paper-notes: c1..c4 act on p = N l^2/EI).
