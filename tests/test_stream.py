@@ -66,7 +66,7 @@ class TestReadCondensed:
         offset = rec.kept_ranges[0][1] - rec.kept_ranges[0][0]
         np.testing.assert_array_equal(rec.samples[offset:offset + b - a], full[a:b])
         assert rec.file_index(offset + 10) == a + 10
-        assert any("read block by block" in f for f in rec.quality_flags)
+        assert not rec.quality_flags  # a 16-bit WAV: nothing to flag
 
     def test_read_recording_streams_long_files_only(self, long_wav):
         assert read_recording(long_wav, stream_min_duration_s=LONG_S).kept_ranges is not None

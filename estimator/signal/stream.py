@@ -216,7 +216,7 @@ def read_condensed(path, *, channel=None, force_channel=None, fs_hz=None, progre
     -------
     Recording
         The windows back to back; ``kept_ranges`` holds their frame ranges in the file and
-        ``quality_flags`` says how much of the record was kept.
+        ``source_n_samples`` the file's length.
 
     Raises
     ------
@@ -244,9 +244,9 @@ def read_condensed(path, *, channel=None, force_channel=None, fs_hz=None, progre
     flags = list(quality_flags_of(info))
     for flag in flags:
         logger.warning("%s: %s", path, flag)
-    flags.append(f"long record ({info.duration_s:.0f} s) read block by block: "
-                 f"{len(scan.windows)} hit window(s), {kept / info.fs_hz:.1f} s kept")
-    logger.info("%s: %s", path, flags[-1])
+    # Informational, not a quality flag (the pipeline turns every flag into a warning).
+    logger.info("%s: long record (%.0f s) read block by block: %d hit window(s), %.1f s kept",
+                path, info.duration_s, len(scan.windows), kept / info.fs_hz)
     rec = make_recording(path, np.concatenate(resp), info.fs_hz, unit="FS", channel=ch,
                          force=np.concatenate(force) if force else None, full_scale=1.0,
                          pcm_bits=pcm_bits_of(info), flags=flags,
