@@ -13,12 +13,14 @@ from scipy import stats
 
 from estimator.exceptions import InversionError
 from estimator.inference.inversion import ModalMeasurement, grid_posterior
+from estimator.inference.likelihood import DISCREPANCY_TAP_SHARE
 from estimator.inference.tracking import (
     TrackResult,
     increment_scale_from_estimates,
     process_model,
     track_tension,
 )
+from estimator.model.config import Population
 from estimator.sim.coverage import simulate_tracking
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_signals"
@@ -70,14 +72,20 @@ def plain_kalman(zs, r_var, a, b, drift, q_var, x0, p0):
 
 
 def draw_sequence(bolt, rng, n_steps, scale_N, start_N, f_std):
-    """Truth from the half-normal tightening prior and measurements from the model."""
+    """Truth from the half-normal tightening prior and measurements from the model: one bolt,
+    whose offset from the type (1 - DISCREPANCY_TAP_SHARE of the discrepancy variance)
+    persists over the sequence, plus tap-to-tap scatter (the rest) and identification."""
     truth = start_N + np.concatenate([[0.0], np.cumsum(np.abs(rng.normal(0, scale_N,
                                                                           n_steps - 1)))])
+    share = DISCREPANCY_TAP_SHARE
+    bolt_f, bolt_z = rng.standard_normal(2) * math.sqrt(1 - share)
     meas = []
     for n_true in truth:
         e = rng.standard_normal(3)
-        f = float(bolt.frequency_hz(n_true)) * (1 + bolt.rel * e[0]) + f_std * e[1]
-        zeta = float(bolt.damping_ratio(n_true)) * math.exp(bolt.lnstd * e[2])
+        f = (float(bolt.frequency_hz(n_true)) * math.exp(bolt.rel * (bolt_f + math.sqrt(share)
+                                                                     * e[0])) + f_std * e[1])
+        zeta = float(bolt.damping_ratio(n_true)) * math.exp(
+            bolt.lnstd * (bolt_z + math.sqrt(share) * e[2]))
         meas.append(ModalMeasurement(frequency_hz=f, frequency_std_hz=f_std,
                                      damping_ratio=zeta, damping_ratio_std=0.0))
     return truth, meas
@@ -117,12 +125,14 @@ class TestTrackTension:
         r_var = [None if z is None else (f_std / z) ** 2 for z in zs]
         xf, pf, xs, ps = plain_kalman(log_zs, r_var, math.log(bolt.A_HZ), bolt.B_PER_N, drift,
                                       q_var, x0, s0 ** 2)
-        np.testing.assert_allclose(track.filtered_mean_N, xf, rtol=1e-9)
-        np.testing.assert_allclose(track.filtered_std_N, np.sqrt(pf), rtol=1e-9)
-        np.testing.assert_allclose(track.smoothed_mean_N, xs, rtol=1e-9)
-        np.testing.assert_allclose(track.smoothed_std_N, np.sqrt(ps), rtol=1e-9)
+        # rtol 1e-6: the likelihood's mean is a table (2e-6 in ln f), not the closed form.
+        np.testing.assert_allclose(track.filtered_mean_N, xf, rtol=1e-6)
+        np.testing.assert_allclose(track.filtered_std_N, np.sqrt(pf), rtol=1e-6)
+        np.testing.assert_allclose(track.smoothed_mean_N, xs, rtol=1e-6)
+        np.testing.assert_allclose(track.smoothed_std_N, np.sqrt(ps), rtol=1e-6)
         assert track.measured.tolist() == [True] * 4 + [False] + [True] * 4
 
+    @pytest.mark.slow
     @pytest.mark.parametrize("state", ["log_tension", "tension"])
     def test_nees_within_chi2_band(self, state):
         # Seeded Monte Carlo: per-step average NEES of the state over M runs ~ chi2(M)/M.
@@ -212,10 +222,11 @@ class TestTrackTension:
         rng = np.random.default_rng(4)
         truth, meas = draw_sequence(bolt, rng, 4, 3e3, 10e3, 0.5)
         steps = [None] + meas
-        post = grid_posterior(bolt, meas[0])
+        post = grid_posterior(bolt, meas[0], n_samples=200)
         tr = track_tension(bolt, steps, increment_scale_N=3e3, state="tension")
-        assert tr.filtered_mean_N[1] == pytest.approx(post.mean_N, rel=1e-12)
-        assert tr.filtered_std_N[1] == pytest.approx(post.std_N, rel=1e-12)
+        # The start is the moments of 200 stratified quantiles of the grid posterior.
+        assert tr.filtered_mean_N[1] == pytest.approx(post.mean_N, rel=1e-4)
+        assert tr.filtered_std_N[1] == pytest.approx(post.std_N, rel=0.03)
         assert "no_initial_data" in tr.flags
         log = track_tension(bolt, steps, increment_scale_N=3e3)
         ln = np.log(post.samples_N)
@@ -224,6 +235,11 @@ class TestTrackTension:
 
     def test_multimode_steps_and_ignored_mode(self):
         bolt = SqrtBolt(n_modes=2)
+        grid = np.linspace(0.0, 45.0, 9)
+        bolt.population = Population(
+            n_bolts=6, modes=(1, 2), observables=("ln_f1", "ln_f2"), tension_kN=grid,
+            between_bolt_cov=np.repeat((np.eye(2) * 1e-6)[None], 9, 0),
+            mean_cov=np.zeros((9, 2, 2)), tap_std=np.full(2, 1e-4), method="test")
         n_true = np.array([10e3, 14e3, 18e3])
         steps = [[ModalMeasurement(frequency_hz=float(bolt.frequency_hz(n, m)),
                                    frequency_std_hz=0.5, mode=m) for m in (1, 2, 3)]
@@ -263,6 +279,50 @@ class TestTrackTension:
         track_tension(bolt, [m], initial_mean_N=0.0, initial_std_N=1e3, state="tension")
 
 
+class TestInnovationCheck:
+    def test_unrelated_bolts_flag_the_right_steps(self):
+        # A monotone sequence with two taps of much looser bolts in it (steps 3 and 6).
+        bolt = SqrtBolt()
+        rng = np.random.default_rng(31)
+        truth, meas = draw_sequence(bolt, rng, 8, 4e3, 6e3, 0.5)
+        _, loose = draw_sequence(bolt, rng, 2, 1.0, 1e3, 0.5)
+        meas[3], meas[6] = loose[0], loose[1]
+        tr = track_tension(bolt, meas, increment_scale_N=4e3)
+        assert tr.step_status[3] == "inconsistent" and tr.step_status[6] == "inconsistent"
+        assert tr.nis[3] > tr.nis_threshold[3]
+        assert any(w.startswith("step 3: innovation NIS") for w in tr.warnings)
+        assert tr.nis_dof.tolist() == [2] * 8
+        assert tr.nis_threshold[0] == pytest.approx(stats.chi2.ppf(0.999, 2))
+
+    def test_not_one_bolt_warning(self):
+        bolt = SqrtBolt()
+        rng = np.random.default_rng(32)
+        taps = [draw_sequence(bolt, rng, 1, 1.0, n, 0.5)[1][0]
+                for n in (30e3, 2e3, 35e3, 1e3, 40e3, 3e3)]
+        tr = track_tension(bolt, taps, increment_scale_N=4e3)
+        assert "not_one_bolt" in tr.flags
+        assert "do not look like one bolt" in tr.warnings[tr.flags.index("not_one_bolt")]
+
+    def test_predicted_step_has_no_status(self):
+        bolt = SqrtBolt()
+        _, meas = draw_sequence(bolt, np.random.default_rng(33), 3, 3e3, 8e3, 0.5)
+        tr = track_tension(bolt, [meas[0], None, meas[2]], increment_scale_N=3e3)
+        assert tr.step_status[1] == "" and math.isnan(tr.nis[1]) and tr.nis_dof[1] == 0
+        d = tr.to_dict()["tracking"]
+        assert d["status"][1] == "" and d["nis"][1] is None
+
+    @pytest.mark.slow
+    def test_no_false_flags_on_one_bolt(self):
+        bolt = SqrtBolt()
+        rng = np.random.default_rng(34)
+        flags = []
+        for _ in range(25):
+            _, meas = draw_sequence(bolt, rng, 8, 3e3, 4e3, 0.5)
+            tr = track_tension(bolt, meas, increment_scale_N=3e3)
+            flags.extend(s == "inconsistent" for s in tr.step_status)
+        assert np.mean(flags) <= 0.01
+
+
 class TestTrackResultOutput:
     def test_to_pandas_and_dict(self):
         bolt = SqrtBolt()
@@ -284,6 +344,32 @@ class TestTrackResultOutput:
 
 
 class TestIncrementScaleFromEstimates:
+    @pytest.mark.slow
+    def test_reusing_the_medians_is_harmless(self):
+        # The scale is one summary of the sequence (its total rise), computed from the same
+        # per-step estimates the filter then uses. Seeded Monte Carlo: tracked 90 % coverage
+        # and RMSE with that scale match those with the true scale of the prior.
+        bolt = SqrtBolt()
+        rng = np.random.default_rng(21)
+        scale, z90 = 3e3, stats.norm.ppf(0.95)
+        hits = {"data": [], "true": []}
+        err = {"data": [], "true": []}
+        for _ in range(30):
+            truth, meas = draw_sequence(bolt, rng, 8, scale, 5e3, 0.5)
+            posts = [grid_posterior(bolt, m, n_samples=50) for m in meas]
+            data_scale = increment_scale_from_estimates(
+                [p.median_N for p in posts], [p.std_N for p in posts], RANGE_N)
+            for key, s_used in (("data", data_scale), ("true", scale)):
+                tr = track_tension(bolt, meas, increment_scale_N=s_used)
+                z = np.abs(np.log(truth) - tr.smoothed_state_mean) / tr.smoothed_state_std
+                hits[key].extend(z < z90)
+                err[key].extend(tr.smoothed_mean_N - truth)
+        cover = {k: np.mean(v) for k, v in hits.items()}
+        rmse = {k: math.sqrt(np.mean(np.square(v))) for k, v in err.items()}
+        assert abs(cover["data"] - cover["true"]) < 0.06, cover
+        assert 0.8 <= cover["data"] <= 0.97, cover
+        assert rmse["data"] < 1.1 * rmse["true"], rmse
+
     def test_mean_increment_matches_average_rise(self):
         med = np.array([1e3, 3e3, 6e3, 10e3, 15e3])  # rise 14 kN over 4 steps
         s = increment_scale_from_estimates(med, np.full(5, 100.0), RANGE_N)

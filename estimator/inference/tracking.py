@@ -12,7 +12,9 @@ State
     ``L(N) u`` with ``L(N)`` the Cholesky factor of the persistent covariance (between-bolt
     + mean curve, :meth:`~estimator.inference.likelihood.TensionLikelihood.persistent_covariance`)
     over the sequence's observables. Repeated steps therefore do not average a persistent
-    bias away: they learn it, once.
+    bias away: they learn it, once. Between steps u is AR(1) in ln N, correlation
+    ``exp(-|d ln N| / 1.5)`` (:data:`OFFSET_CORRELATION_LENGTH`): taps at one tension share
+    it fully, while the offset at 1 kN (boundary-dominated) is not the one at 40 kN.
 
 Process model (monotone tightening prior)
     ``N_k = N_{k-1} + D_k`` with the increment ``D_k >= 0`` half-normal of scale s
@@ -20,7 +22,7 @@ Process model (monotone tightening prior)
     variance ``q = s**2 * (1 - 2/pi)`` (:func:`process_model`). With ``monotone=False``:
     d = 0, q = s**2 (random walk). Tension state: ``x' = x + d``, ``Q = q``; log state:
     ``x' = ln(exp(x) + d)`` with ``Q_k = q / (N_k + d)**2`` (delta method) at the filtered
-    median. The offset has no process noise.
+    median. The offset: ``u' = rho u + w``, ``cov(w) = (1 - rho**2) I``.
 
 Measurement (the shared likelihood, :mod:`estimator.inference.likelihood`)
     ``z = (ln f_k of the step's modes, ln zeta_1)``, mean ``mu(N) + L(N) u``; the noise R holds
@@ -32,7 +34,7 @@ Update (iterated posterior linearisation)
     Iteration 1 is filterpy's UKF update (statistical linearisation about the prior); with
     ``n_iterations > 1`` it is repeated as an iterated posterior linearisation filter
     (Garcia-Fernandez et al., IEEE TSP 63(19), 2015) in information form, until the mean moves
-    by less than 1e-6 std.
+    by less than 1e-5 std (every state component).
 
 Start
     With ``initial_mean_N`` / ``initial_std_N`` the prior applies at step 0. Without them the
@@ -58,6 +60,7 @@ Reported tension
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from collections.abc import Sequence
@@ -90,7 +93,11 @@ logger = logging.getLogger(__name__)
 STATES = ("log_tension", "tension")
 #: A step is inconsistent when its NIS exceeds this chi-square quantile.
 NIS_PROBABILITY = 0.999
-_ITER_TOL = 1e-6  # iterated update stops when the mean moves by less than this many std
+#: Correlation length (in ln N) of a bolt's offset from its type: the offset is the same at
+#: taps of one tension and decorrelates as exp(-|d ln N| / l) (the boundary dominates at low
+#: tension, the common frequency scale at high tension).
+OFFSET_CORRELATION_LENGTH = 1.5
+_ITER_TOL = 1e-5  # iterated update stops when the mean moves by less than this many std
 _CHOL_JITTER = 1e-14  # added to the persistent covariance before its Cholesky factor
 
 
@@ -223,6 +230,11 @@ def process_model(increment_scale_N, monotone=True) -> tuple[float, float]:
 def increment_scale_from_estimates(medians_N, stds_N, tension_range_N, steps=None) -> float:
     """Half-normal increment scale s (N) for :func:`track_tension`, from per-step estimates.
 
+    The estimates are used twice (here, then by the filter), but only through one summary
+    (the total rise): a seeded Monte Carlo (``tests/test_tracking.py``,
+    ``test_reusing_the_medians_is_harmless``) finds the tracked 90 % coverage and RMSE with
+    this scale within 6 points and 10 % of those with the true scale of the prior.
+
     The half-normal mean ``s*sqrt(2/pi)`` is set to the sequence's average rise per step
     (range of the per-step medians over the number of steps between them), floored by the
     typical (median) per-step posterior std and by 1 % of the range width. A seeded Monte
@@ -263,47 +275,6 @@ def increment_scale_from_estimates(medians_N, stds_N, tension_range_N, steps=Non
         raise InversionError(f"steps must have the length of medians_N ({med.size})")
     rise = (med.max() - med.min()) / max(float(step_no.max() - step_no.min()), 1.0)
     return max(rise * math.sqrt(math.pi / 2.0), float(np.median(std)), 0.01 * width)
-
-
-class _ExtendedModel:
-    """Surrogate f and ln zeta, extended linearly in N beyond the calibrated range."""
-
-    def __init__(self, surrogate, tension_range_N):
-        self.surrogate = surrogate
-        self.low, self.high = tension_range_N
-        h = 1e-3 * (self.high - self.low)
-        f, z = surrogate.evaluate(np.array([self.low, self.low + h, self.high - h, self.high]))
-        f, lnz = np.asarray(f, dtype=float), _safe_log(z)
-        self.n_modes = f.shape[0]
-        self.edge_f = f[:, [0, 3]]
-        self.edge_lnz = lnz[:, [0, 3]]
-        self.slope_f = np.stack([(f[:, 1] - f[:, 0]) / h, (f[:, 3] - f[:, 2]) / h], axis=1)
-        self.slope_lnz = np.stack([(lnz[:, 1] - lnz[:, 0]) / h, (lnz[:, 3] - lnz[:, 2]) / h],
-                                  axis=1)
-
-    def __call__(self, tension_N):
-        """(f, ln zeta), each (n_modes, n), for tensions in N (any real value)."""
-        n = np.atleast_1d(np.asarray(tension_N, dtype=float))
-        inside = np.clip(n, self.low, self.high)
-        f, z = self.surrogate.evaluate(inside)
-        f, lnz = np.array(f, dtype=float), _safe_log(z)
-        below, above = n < self.low, n > self.high
-        if np.any(below):
-            d = n[below] - self.low
-            f[:, below] = self.edge_f[:, [0]] + self.slope_f[:, [0]] * d
-            lnz[:, below] = self.edge_lnz[:, [0]] + self.slope_lnz[:, [0]] * d
-        if np.any(above):
-            d = n[above] - self.high
-            f[:, above] = self.edge_f[:, [1]] + self.slope_f[:, [1]] * d
-            lnz[:, above] = self.edge_lnz[:, [1]] + self.slope_lnz[:, [1]] * d
-        return f, lnz
-
-
-def _safe_log(z):
-    """ln z, NaN where the model's damping ratio is not positive."""
-    z = np.asarray(z, dtype=float)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(z > 0, np.log(np.where(z > 0, z, 1.0)), np.nan)
 
 
 def _as_step(item, k) -> tuple[ModalMeasurement, ...] | None:
@@ -357,19 +328,19 @@ class _Sequence:
     drift: float
     q_var: float
     space: _Space
-    model: _ExtendedModel
     union: TensionLikelihood
     use_damping: bool
     force_higher_modes: bool
     tension_range_N: tuple[float, float]
     flags: list
     tables: _Tables | None = None
+    rho: list = dataclasses.field(default_factory=lambda: [1.0])
 
 
 def _validate(bolt, steps, increment_scale_N, monotone, state, use_damping,
               force_higher_modes) -> _Sequence:
     """Check the arguments and build the sequence's shared likelihood (the offset axes)."""
-    surrogate, tension_range_N = surrogate_of(bolt)
+    _, tension_range_N = surrogate_of(bolt)
     low, high = tension_range_N
     if state not in STATES:
         raise InversionError(f"state must be one of {STATES}, got {state!r}")
@@ -386,8 +357,7 @@ def _validate(bolt, steps, increment_scale_N, monotone, state, use_damping,
     union = _union_likelihood(bolt, items, use_damping, force_higher_modes)
     # ln N needs N > 0: tensions below 1e-6 of the range width count as that floor.
     space = _Space(state, max(low, 1e-6 * (high - low)))
-    return _Sequence(items, measured_steps, drift, q_var, space,
-                     _ExtendedModel(surrogate, tension_range_N), union, bool(use_damping),
+    return _Sequence(items, measured_steps, drift, q_var, space, union, bool(use_damping),
                      bool(force_higher_modes), tension_range_N, [],
                      None if union is None else _Tables(union))
 
@@ -551,18 +521,20 @@ def _iterated_update(ukf, points, z, r, step, n_iterations) -> tuple[bool, float
 
 
 def _make_filter(seq: _Sequence, dim_x: int, alpha, beta, kappa):
-    """filterpy UKF with the monotone process model on the tension component."""
+    """filterpy UKF with the monotone process model on the tension component and the AR(1)
+    offset (``seq.rho[0]``: its correlation over the coming step, set before each step)."""
     from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
     drift = seq.drift
+    rho = seq.rho
     if seq.space.log:
         def fx(x, dt):
-            out = x.copy()
+            out = x * rho[0]
             out[0] = math.log(math.exp(x[0]) + drift)
             return out
     else:
         def fx(x, dt):
-            out = x.copy()
+            out = x * rho[0]
             out[0] = x[0] + drift
             return out
     if kappa is None:
@@ -573,15 +545,23 @@ def _make_filter(seq: _Sequence, dim_x: int, alpha, beta, kappa):
     return ukf, points
 
 
-def _process_noise(seq: _Sequence, x, dim_x) -> np.ndarray:
-    """Q of the next transition: tension part only (the offset is constant)."""
+def _process_noise(seq: _Sequence, x, dim_x) -> tuple[np.ndarray, float]:
+    """Q of the next transition and the offset's correlation rho over it.
+
+    The offset is AR(1) in ln N, ``u' = rho u + w``, ``rho = exp(-|d ln N| / l)`` with
+    l = :data:`OFFSET_CORRELATION_LENGTH` and ``cov(w) = (1 - rho**2) I``: stationary
+    N(0, I), fully persistent between taps at the same tension."""
     q = np.zeros((dim_x, dim_x))
+    n_now = math.exp(float(x[0])) if seq.space.log else max(float(x[0]), seq.space.floor_N)
     if seq.space.log:
         # Delta-method variance of ln(N + D) about the filtered median N = exp(x).
-        q[0, 0] = seq.q_var / (math.exp(float(x[0])) + seq.drift) ** 2
+        q[0, 0] = seq.q_var / (n_now + seq.drift) ** 2
     else:
         q[0, 0] = seq.q_var
-    return q
+    step = math.log((n_now + seq.drift) / n_now) if seq.drift > 0 else 0.0
+    rho = math.exp(-abs(step) / OFFSET_CORRELATION_LENGTH)
+    q[1:, 1:] = (1.0 - rho * rho) * np.eye(dim_x - 1)
+    return q, rho
 
 
 def _initial_prior(seq, initial_mean_N, initial_std_N, dim_x):
@@ -615,11 +595,12 @@ def _run_filter(seq, bolt, ukf, points, start, n_iterations):
     n, dim_x = len(seq.items), ukf.x.size
     xs, ps, qs = np.zeros((n, dim_x)), np.zeros((n, dim_x, dim_x)), np.zeros((n, dim_x, dim_x))
     nis, dof = np.full(n, np.nan), np.zeros(n, dtype=int)
+    rhos = np.ones(n)
     bad_damping, not_converged = [], []
     for k, item in enumerate(seq.items):
         if k > 0:
-            ukf.Q = _process_noise(seq, ukf.x, dim_x)
-            qs[k - 1] = ukf.Q
+            ukf.Q, seq.rho[0] = _process_noise(seq, ukf.x, dim_x)
+            qs[k - 1], rhos[k - 1] = ukf.Q, seq.rho[0]
             ukf.predict()
         else:
             # filterpy's update() reuses the sigma points of predict(); step 0 has none yet.
@@ -648,14 +629,16 @@ def _run_filter(seq, bolt, ukf, points, start, n_iterations):
         seq.flags.append(("update_not_converged",
                           f"steps {not_converged}: the iterated measurement update did not "
                           f"converge in {n_iterations} iterations; the last iterate is used"))
-    return xs, ps, qs, nis, dof
+    return xs, ps, qs, rhos, nis, dof
 
 
-def _smooth(ukf, xs, ps, qs):
-    """RTS smoother, one backward step at a time with that transition's Q (filterpy#287)."""
+def _smooth(seq, ukf, xs, ps, qs, rhos):
+    """RTS smoother, one backward step at a time with that transition's Q and offset
+    correlation (filterpy 2.0 ignores its Qs argument, rlabbe/filterpy#287)."""
     xs_s, ps_s = xs.copy(), ps.copy()
     for k in range(len(xs) - 2, -1, -1):
         ukf.Q = qs[k]
+        seq.rho[0] = rhos[k]
         pair_x, pair_p, _ = ukf.rts_smoother(np.stack([xs[k], xs_s[k + 1]]),
                                              np.stack([ps[k], ps_s[k + 1]]))
         xs_s[k], ps_s[k] = pair_x[0], pair_p[0]
@@ -691,7 +674,7 @@ def _nis_check(seq, nis, dof):
 
 def track_tension(bolt, steps: Sequence, *, increment_scale_N=None, monotone=True,
                   use_damping=True, initial_mean_N=None, initial_std_N=None,
-                  state="log_tension", n_iterations=10, alpha=1.0, beta=2.0,
+                  state="log_tension", n_iterations=30, alpha=1.0, beta=2.0,
                   kappa=None, force_higher_modes=False) -> TrackResult:
     """Filter and smooth the tension of one bolt over its tightening steps.
 
@@ -752,8 +735,8 @@ def track_tension(bolt, steps: Sequence, *, increment_scale_N=None, monotone=Tru
     dim_x = 1 + d
     ukf, points = _make_filter(seq, dim_x, alpha, beta, kappa)
     ukf.x, ukf.P, start = _initial_prior(seq, initial_mean_N, initial_std_N, dim_x)
-    xs, ps, qs, nis, dof = _run_filter(seq, bolt, ukf, points, start, n_iterations)
-    xs_s, ps_s = _smooth(ukf, xs, ps, qs)
+    xs, ps, qs, rhos, nis, dof = _run_filter(seq, bolt, ukf, points, start, n_iterations)
+    xs_s, ps_s = _smooth(seq, ukf, xs, ps, qs, rhos)
     threshold, status = _nis_check(seq, nis, dof)
     for code, message in seq.flags:
         logger.warning("tracking flag %s: %s", code, message)

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from estimator.constants import BAND_TOP_FRACTION_OF_FS, N_PER_KN
 from estimator.validation import as_positive_int
 
 __all__ = ["CoverageResult", "simulate_coverage", "synthetic_measurement", "synthetic_sequence",
@@ -69,14 +70,14 @@ class CoverageResult:
     def to_dict(self) -> dict:
         return {"n_trials": int(self.true_tension_N.size), "n_failed": self.n_failed,
                 "coverage90": self.coverage90, "coverage68": self.coverage68,
-                "rmse_kN": self.rmse_N / 1e3, "bias_kN": self.bias_N / 1e3,
-                "mean_std_kN": float(np.nanmean(self.std_N)) / 1e3}
+                "rmse_kN": self.rmse_N / N_PER_KN, "bias_kN": self.bias_N / N_PER_KN,
+                "mean_std_kN": float(np.nanmean(self.std_N)) / N_PER_KN}
 
     def to_pandas(self):
         import pandas as pd
 
-        return pd.DataFrame({"true_tension_kN": self.true_tension_N / 1e3,
-                             "median_kN": self.median_N / 1e3, "std_kN": self.std_N / 1e3,
+        return pd.DataFrame({"true_tension_kN": self.true_tension_N / N_PER_KN,
+                             "median_kN": self.median_N / N_PER_KN, "std_kN": self.std_N / N_PER_KN,
                              "inside90": self.inside90, "inside68": self.inside68})
 
 
@@ -119,7 +120,7 @@ def simulate_coverage(bolt, n_trials: int, *, rng, tension_kN=(0.5, 44.0), snr_d
     n_trials = as_positive_int(n_trials, "n_trials")
     disc = bolt.config.discrepancy
     options = EstimateOptions(inversion=inversion)
-    truth = rng.uniform(tension_kN[0], tension_kN[1], n_trials) * 1e3
+    truth = rng.uniform(tension_kN[0], tension_kN[1], n_trials) * N_PER_KN
     med = np.full(n_trials, np.nan)
     std = np.full(n_trials, np.nan)
     in90 = np.zeros(n_trials, bool)
@@ -133,7 +134,7 @@ def simulate_coverage(bolt, n_trials: int, *, rng, tension_kN=(0.5, 44.0), snr_d
         f = modes.frequency_hz[:, 0] * (1 + disc.frequency_rel_std * rng.standard_normal(n_modes))
         z = modes.damping_ratio[:, 0] * np.exp(disc.damping_log_std
                                                * rng.standard_normal(n_modes))
-        keep = f < 0.45 * fs_hz
+        keep = f < BAND_TOP_FRACTION_OF_FS * fs_hz
         tap = tap_response(f[keep], z[keep], np.asarray(relative_amplitudes[:n_modes])[keep],
                            fs_hz=fs_hz, duration_s=duration_s, rng=rng,
                            pre_trigger_s=float(rng.uniform(0.02, 0.08)),
@@ -291,7 +292,7 @@ class TrackingCheck:
 
     def rmse_kN(self) -> dict:
         """RMSE of the per-step medians, the filtered and the smoothed track, kN."""
-        return {k: float(np.sqrt(np.mean(np.square(v)))) / 1e3 for k, v in
+        return {k: float(np.sqrt(np.mean(np.square(v)))) / N_PER_KN for k, v in
                 (("step", self.step_error_N), ("filtered", self.filtered_error_N),
                  ("smoothed", self.smoothed_error_N))}
 
