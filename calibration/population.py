@@ -36,7 +36,8 @@ repeated once with Z re-linearised at the optimum). Every bolt contributes
 effects are small (percent level in frequency), where g is linear to well below the tap
 scatter, so the linearisation costs nothing measurable and makes the integral exact; a
 Laplace approximation or emcee over the hierarchy would give the same optimum at many times
-the cost. The start is the pooled least-squares fit of mode 1 (:func:`calibration.fit.calibrate`),
+the cost. The start is the pooled linear least-squares fit of mode 1
+(:func:`calibration.fit.calibrate`);
 every free coefficient is then refitted with a weak normal prior (``PRIOR_LOG_STD`` in ln,
 about that start) that keeps unseen directions from wandering.
 
@@ -651,7 +652,10 @@ def calibrate_population(config: BoltConfig, data: TrainingData, *, rng, loss="s
                      f"(and <= n_modes = {config.n_modes})")
     total = MAX_PASSES + 2
     _progress(progress, 0, total, f"least-squares start on mode 1 ({data.n_points} rows)")
-    ls = calibrate(config, data, rng=rng, loss=loss)
+    # The start is a plain (linear-loss) pooled fit: it then depends on the data and the
+    # initial values only, not on the config's current discrepancy (a robust loss scales
+    # with it), so recalibrating a calibrated config reproduces its result.
+    ls = calibrate(config, data, rng=rng, loss="linear")
     free = ls.free
     free_map = {f.name: f for f in free}
     names = [f.name for f in free]
