@@ -382,6 +382,10 @@ class TestMakeSamples:
         assert hammer.force is not None and hammer.channel == 0
 
 
+POPULATION_F_RTOL = 0.15  # bolt-to-bolt spread of the first bending frequency (14 % at 1 kN)
+POPULATION_Z_FACTOR = 2.0  # ... and of the damping ratio (a factor, at low tension)
+
+
 @pytest.mark.skipif(not (REPO / "sample_signals" / "M12x260" / "manifest.csv").exists(),
                     reason="sample_signals/ not generated yet")
 class TestShippedSamples:
@@ -399,9 +403,15 @@ class TestShippedSamples:
         assert tensions.min() <= 1e3 and tensions.max() >= 40e3
         f = np.array([float(r["frequency_hz"]) for r in rows])
         z = np.array([float(r["damping_ratio"]) for r in rows])
-        np.testing.assert_allclose(f, [float(bolt.frequency_hz(t)) for t in tensions], rtol=1e-6)
-        np.testing.assert_allclose(z, [float(bolt.damping_ratio(t)) for t in tensions],
-                                   rtol=1e-5)
+        # The tapped bolt is one bolt of the type's SYNTHETIC population (sample_signals/
+        # README.md), not the type's mean curve: within the bolt-to-bolt spread of it.
+        assert "population bolt" in first
+        np.testing.assert_allclose(f, [float(bolt.frequency_hz(t)) for t in tensions],
+                                   rtol=POPULATION_F_RTOL)
+        z_model = np.array([float(bolt.damping_ratio(t)) for t in tensions])
+        assert np.all(np.abs(np.log(z / z_model)) < np.log(POPULATION_Z_FACTOR))
+        order = np.argsort(tensions, kind="stable")
+        assert np.all(np.diff(f[order]) >= 0)  # the bolt stiffens as it is tightened
         for row in rows:
             path = REPO / "sample_signals" / name / row["file"]
             rec = read_recording(path)
