@@ -182,3 +182,28 @@ class TestSurrogate:
     def test_mode_argument(self, bolt):
         with pytest.raises(ValueError, match="mode"):
             bolt.surrogate().frequency_hz(1e3, mode=9)
+
+
+class TestPopulation:
+    def test_population_defaults_to_the_config_section(self):
+        import dataclasses
+
+        cfg = load_config("M12x260")
+        assert BoltModel(cfg).population is cfg.population
+        bare = dataclasses.replace(cfg, population=None)
+        assert BoltModel(bare).population is None
+
+    def test_population_override(self):
+        from estimator.model.config import Population
+
+        grid = np.linspace(0.0, 45.0, 9)
+        pop = Population(n_bolts=3, modes=(1,), observables=("ln_f1",), tension_kN=grid,
+                         between_bolt_cov=np.full((9, 1, 1), 1e-4),
+                         mean_cov=np.zeros((9, 1, 1)), tap_std=np.array([1e-3]),
+                         method="test")
+        assert BoltModel(load_config("M12x260"), population=pop).population is pop
+
+    def test_nondimensional_tension_keyword(self):
+        assert nondimensional_tension(tension_N=2e4, length_m=0.2535,
+                                      bending_stiffness_nm2=210.70033609) == pytest.approx(
+            2 * 3.049939, rel=1e-5)
