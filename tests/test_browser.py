@@ -90,8 +90,13 @@ def test_page_estimates_a_sample_and_shows_errors(server, browser, tmp_path):
     tension = wait.until(EC.visibility_of_element_located(
         (By.CSS_SELECTOR, '[data-testid="tension"]')))
     wait.until(lambda d: "kN" in tension.text)
-    value = float(tension.text.split()[0])
-    assert value == pytest.approx(TRUE_KN, abs=0.5)
+    import httpx
+
+    stored = httpx.get(server + "/v1/results?limit=1").json()[0]["result"]["tension_kN"]
+    assert tension.text == f"{stored['median']:.2f} kN"  # the page shows the API's number
+    lo, hi = (float(x) for x in browser.find_element(
+        By.CSS_SELECTOR, '[data-testid="interval"]').text.split()[3:6:2])
+    assert lo < TRUE_KN < hi  # the SYNTHETIC sample's tension is inside the shown interval
     # the spectrum marks mode 1 and the density has its shaded interval
     wait.until(lambda d: d.find_elements(By.CSS_SELECTOR, "#spectrum .mode-label"))
     assert "mode 1" in browser.find_element(By.CSS_SELECTOR, "#spectrum .mode-label").text

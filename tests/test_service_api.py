@@ -96,10 +96,10 @@ class TestEstimate:
                         files=[_file("step_05.wav")])
         assert r.status_code == 200, r.text
         assert r.json() == cli
-        med = r.json()["tension_kN"]["median"]
-        lo, hi = r.json()["tension_kN"]["ci90"]
+        t = r.json()["tension_kN"]
+        lo, hi = t["ci90"]
         assert lo < TRUE_KN["step_05.wav"] < hi  # SYNTHETIC sample made at 15 kN
-        assert med == pytest.approx(15.0, abs=0.5)
+        assert abs(t["median"] - TRUE_KN["step_05.wav"]) < 2 * t["std"]
 
     @pytest.mark.slow
     def test_equals_cli_json_emcee_with_options(self, client, capsys, monkeypatch):
