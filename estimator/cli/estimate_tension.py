@@ -112,7 +112,10 @@ def _model_check_line(e, out):
     """Print the per-signal model check's message when it says inconsistent."""
     check = getattr(e, "model_check", None)
     if isinstance(check, dict) and check.get("status") == "inconsistent":
-        out.write(f"  model check: {check.get('message', 'inconsistent')}\n")
+        text = str(check.get("message") or "inconsistent")
+        if not text.lower().startswith("model check"):
+            text = f"model check: {text}"
+        out.write(f"  {text}\n")
 
 
 def _print_single(e, out):
