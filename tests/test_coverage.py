@@ -1,4 +1,4 @@
-"""Tests of estimator.sim.coverage: simulation-based coverage of the whole pipeline."""
+"""Tests of estimator.sim.coverage: simulation-based coverage of the whole pipeline.
 
 Taps at known tensions, generated with a model discrepancy equal to the calibration
 scatter, go through segmentation, identification, mode selection and inversion; the 90 %

@@ -1,8 +1,10 @@
 """Simulation-based check of the whole pipeline: do the credible intervals hold?
 
 SYNTHETIC taps at known tensions go through exactly what a user's recording goes through
-(hit segmentation, identification, mode selection, inversion). The taps are generated
-with a model discrepancy equal to the calibration scatter: each mode's true frequency is
+(hit segmentation, identification, mode selection, inversion). For a config with a
+``population`` section each tap is a new bolt of the type: its observables spread as the
+population says (correlated across modes). Otherwise the taps are generated with a model
+discrepancy equal to the calibration scatter: each mode's true frequency is
 ``f_model(N) (1 + sigma_f e)`` and its damping ``zeta_model(N) exp(sigma_zeta e')`` with
 independent standard normal e, e' per mode and tap (sigma from the config's
 ``discrepancy``). With ``calibration_uncertainty=True`` each tap also comes from a bolt
@@ -128,12 +130,18 @@ def simulate_coverage(bolt, n_trials: int, *, rng, tension_kN=(0.5, 44.0), snr_d
     failed, messages = 0, []
     trials = range(n_trials) if progress is None else progress(range(n_trials), n_trials)
     draws = _posterior_draws(bolt, n_trials, rng) if calibration_uncertainty else None
+    population_draw = _population_sampler(bolt, n_modes, rng)
     for i in trials:
         source = bolt if draws is None else BoltModel(bolt.config.replace_parameters(**draws[i]))
         modes = source.modes(truth[i], n_modes)
         f = modes.frequency_hz[:, 0] * (1 + disc.frequency_rel_std * rng.standard_normal(n_modes))
         z = modes.damping_ratio[:, 0] * np.exp(disc.damping_log_std
                                                * rng.standard_normal(n_modes))
+        if population_draw is not None:
+            # A NEW bolt of the type: its observables spread as the population says
+            # (between-bolt + mean curve + tap, correlated across the modes).
+            f, z = population_draw(modes.frequency_hz[:, 0], modes.damping_ratio[:, 0],
+                                   truth[i])
         keep = f < BAND_TOP_FRACTION_OF_FS * fs_hz
         tap = tap_response(f[keep], z[keep], np.asarray(relative_amplitudes[:n_modes])[keep],
                            fs_hz=fs_hz, duration_s=duration_s, rng=rng,
@@ -152,6 +160,34 @@ def simulate_coverage(bolt, n_trials: int, *, rng, tension_kN=(0.5, 44.0), snr_d
         in90[i] = p.ci90_N[0] <= truth[i] <= p.ci90_N[1]
         in68[i] = p.ci68_N[0] <= truth[i] <= p.ci68_N[1]
     return CoverageResult(truth, med, std, in90, in68, failed, tuple(messages))
+
+
+def _population_sampler(bolt, n_modes: int, rng):
+    """Draw (f, zeta) of a new bolt of the type from its population, or None without one."""
+    from estimator.inference.likelihood import ModalMeasurement, TensionLikelihood, population_of
+
+    pop = population_of(bolt)
+    if pop is None:
+        return None
+    f0 = bolt.modes(np.array([0.5 * sum(bolt.tension_range_N)]), n_modes).frequency_hz[:, 0]
+    probe = [ModalMeasurement(mode=k + 1, frequency_hz=float(f0[k]), frequency_std_hz=1e-9,
+                              damping_ratio=1e-3 if k == 0 else None,
+                              damping_ratio_std=1e-12 if k == 0 else None)
+             for k in range(n_modes)]
+    lik = TensionLikelihood(bolt, probe)
+    f_rows = [k for kind, k, _ in lik.axes if kind == "f"]
+
+    def draw(f, zeta, tension_N):
+        cov = lik.model_covariance(np.array([tension_N]))[0]
+        dev = rng.multivariate_normal(np.zeros(cov.shape[0]), cov)
+        f, zeta = f.copy(), zeta.copy()
+        for j, k in enumerate(f_rows):
+            f[k - 1] *= np.exp(dev[j])
+        if lik.has_damping:
+            zeta[0] *= np.exp(dev[-1])
+        return f, zeta
+
+    return draw
 
 
 def _posterior_draws(bolt, n: int, rng) -> list[dict]:
