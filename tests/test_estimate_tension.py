@@ -194,3 +194,24 @@ class TestEstimateTensionErrors:
     def test_debug_shows_the_traceback(self, tmp_path):
         with pytest.raises(Exception, match="M99"):
             estimate_tension.main([str(SAMPLES / "step_05.wav"), "--bolt", "M99", "--debug"])
+
+
+class TestIssue15Cli:
+    def test_help_documents_both_rules(self):
+        text = " ".join(estimate_tension.build_parser().format_help().split())
+        assert "several files named on the command line are one sequence" in text
+        assert "only when its manifest.csv has a 'step' column, or --sequences" in text
+        assert "--scheduler" in text and "shared mount" in text
+
+    def test_inconsistent_model_check_is_printed(self):
+        import io
+        from types import SimpleNamespace
+
+        out = io.StringIO()
+        e = SimpleNamespace(model_check={"status": "inconsistent",
+                                         "message": "frequency_2 does not fit"})
+        estimate_tension._model_check_line(e, out)
+        assert out.getvalue() == "  model check: frequency_2 does not fit\n"
+        out = io.StringIO()
+        estimate_tension._model_check_line(SimpleNamespace(model_check={"status": "ok"}), out)
+        assert out.getvalue() == ""
