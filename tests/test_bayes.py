@@ -20,6 +20,7 @@ def recovery(base_config):
 
 
 class TestBayes:
+    @pytest.mark.slow
     def test_posterior_contains_generating_predictions(self, recovery, tmp_path):
         config, _, result = recovery
         b = sample_posterior(result, rng=np.random.default_rng(5), max_steps=1500,

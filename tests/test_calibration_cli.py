@@ -77,6 +77,7 @@ class TestCli:
         assert "refusing to overwrite" in capsys.readouterr().err
         assert cli_setup.read_text() == before
 
+    @pytest.mark.slow
     def test_in_place_and_plots(self, cli_setup, tmp_path):
         from calibration.cli import main
 
@@ -94,6 +95,7 @@ class TestCli:
         assert "not found" in capsys.readouterr().err
         assert main([str(cli_setup), "--bogus"]) == 2
 
+    @pytest.mark.slow
     def test_keep_outliers_flag(self, cli_setup, tmp_path, capsys):
         from calibration.cli import main
 

@@ -32,12 +32,14 @@ def result():
     (plots.plot_residuals, (6.4, 1.9 * 3 + 0.8)),  # ln f1, ln f2, ln zeta1
     (plots.plot_correlation, (6.4, 4.0)),
 ])
+@pytest.mark.slow
 def test_writer_draws_a_png(result, tmp_path, writer, figsize):
     path = writer(result, tmp_path / "fig.png")
     assert path == tmp_path / "fig.png"
     assert_png(path, figsize, DPI)
 
 
+@pytest.mark.slow
 def test_write_plots_names(result, tmp_path):
     paths = plots.write_plots(result, tmp_path / "out")
     assert [p.name for p in paths] == ["M12x260_frequency.png", "M12x260_damping.png",

@@ -135,6 +135,7 @@ class TestReadTrainingCsv:
 
 
 class TestReadTrainingFolder:
+    @pytest.mark.slow
     def test_folder_of_recordings_through_the_signal_pipeline(self, tmp_path):
         # SYNTHETIC taps of a known bolt at known tensions, written as WAV files with a
         # manifest, are read back through identification to the training data.

@@ -59,6 +59,7 @@ class TestCalibrate:
         c = result.correlation
         assert np.allclose(np.diag(c), 1.0) and np.allclose(c, c.T)
 
+    @pytest.mark.slow
     def test_perturbed_starts_converge(self, base_config, recovery):
         _, data, result = recovery
         perturbed = base_config.replace_parameters(c1=3e5, c2=0.2, c3=30.0, c4=0.5,
@@ -89,6 +90,7 @@ class TestCalibrate:
                 assert res.values[name] == base_config.parameters()[name]
                 assert np.isnan(res.log_std[name])
 
+    @pytest.mark.slow
     def test_robust_loss_resists_outlier(self, base_config, recovery):
         _, data, _ = recovery
         f = data.frequency_hz.copy()
@@ -111,6 +113,7 @@ class TestCalibrate:
 
 
 class TestJointFit:
+    @pytest.mark.slow
     def test_joint_fit_recovers_generating_curves(self, base_config, recovery):
         _, data, _ = recovery
         res = calibrate(base_config, data, joint=True, multistart=2,

@@ -165,7 +165,7 @@ class TestOneBolt:
 
 
 class TestErrors:
-    def test_bad_loss(self, config, population):
+    def test_bad_loss(self, config):
+        data, _ = common_scale_population(config, np.random.default_rng(1), n_bolts=2)
         with pytest.raises(CalibrationError, match="loss must be one of"):
-            calibrate_population(config, population[0], rng=np.random.default_rng(0),
-                                 loss="l7")
+            calibrate_population(config, data, rng=np.random.default_rng(0), loss="l7")
