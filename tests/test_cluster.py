@@ -130,7 +130,7 @@ class TestLocalCluster:
                                  progress=kill_a_busy_worker)
         assert killed
         assert results_table(results).to_csv(index=False) == reference
-        client.wait_for_workers(2, timeout=START_TIMEOUT_S)  # the nanny restarted it
+        # (The nanny restarts the killed worker; this is the last test of the cluster.)
 
 
 
