@@ -15,8 +15,12 @@ from estimator.sim.worlds import WORLDS, oracle_population, world_gaussian
 
 @pytest.fixture(scope="module")
 def bolt():
-    """The shipped type without its population section (the discrepancy fallback)."""
-    return BoltModel(dataclasses.replace(load_bolt("M12x260").config, population=None))
+    """The shipped type without its population section (the discrepancy fallback), with a
+    fixed discrepancy so that the tests do not move with the shipped calibration."""
+    from estimator.model.config import Discrepancy
+
+    return BoltModel(dataclasses.replace(load_bolt("M12x260").config, population=None,
+                                         discrepancy=Discrepancy(1e-3, 0.1)))
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from estimator.inference.inversion import grid_posterior
-from estimator.model.bolt import load_bolt
 from estimator.model.config import load_config
 from estimator.sim.coverage import synthetic_measurement
 from estimator.sim.worlds import (
@@ -29,6 +28,19 @@ from estimator.sim.worlds import (
 @pytest.fixture(scope="module")
 def base():
     return load_config("M12x260")
+
+
+def pinned_bolt():
+    """The shipped type without its population, with a fixed discrepancy (0.1 % in f, 0.1
+    in ln zeta): these tests must not move when the shipped calibration does."""
+    import dataclasses
+
+    from estimator.model.bolt import BoltModel
+    from estimator.model.config import Discrepancy
+
+    cfg = load_config("M12x260")
+    return BoltModel(dataclasses.replace(cfg, population=None,
+                                         discrepancy=Discrepancy(1e-3, 0.1)))
 
 
 class TestWorlds:
@@ -68,7 +80,7 @@ class TestWorlds:
         assert np.sqrt(standin.between_bolt_cov[3, 3, 3]) < 1.0
 
     def test_damping_five_times_the_model_is_inconsistent(self):
-        bolt = load_bolt("M12x260")
+        bolt = pinned_bolt()
         rng = np.random.default_rng(4)
         for n in (3e3, 15e3, 30e3, 42e3):
             m = synthetic_measurement(bolt, n, rng)
@@ -80,7 +92,7 @@ class TestWorlds:
             assert "damping_ratio" in check["message"]
 
     def test_false_alarms_on_valid_taps(self):
-        bolt = load_bolt("M12x260")
+        bolt = pinned_bolt()
         rng = np.random.default_rng(5)
         flags = [grid_posterior(bolt, synthetic_measurement(bolt, n, rng),
                                 n_samples=200).model_check["status"] != "ok"
