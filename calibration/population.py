@@ -446,6 +446,20 @@ def _robust_z(resid, tension_N, rows_per_bin: int = 10):
     return z
 
 
+def _isolated(flags, groups, misfits, share: float = 0.25):
+    """Keep only isolated flags: when more than ``share`` (and more than 2) of one bolt's
+    cells of a column are beyond the threshold, that bolt deviates from the model's structure
+    there (a misfit of the bolt, recorded in ``misfits``), not a bad row, and none of them
+    is flagged."""
+    out = flags.copy()
+    for b, rows in enumerate(groups):
+        counts = flags[rows].sum(axis=0)
+        for j in np.flatnonzero((counts > 2) & (counts > share * rows.size)):
+            out[rows, j] = False
+            misfits[(b, j)] = int(counts[j])
+    return out
+
+
 def _fisher_info(problem, fit, names):
     """Fisher information of the marginal likelihood in the log-coefficients ``names``."""
     if not names:
@@ -650,12 +664,13 @@ def calibrate_population(config: BoltConfig, data: TrainingData, *, rng, loss="s
         notes.append(f"mode(s) {', '.join(map(str, dropped))} left out of the population: "
                      f"need >= {MIN_MODE_ROWS} rows from >= {MIN_MODE_BOLTS} bolts "
                      f"(and <= n_modes = {config.n_modes})")
-    total = MAX_PASSES + 2
+    total = MAX_PASSES + 3
     _progress(progress, 0, total, f"least-squares start on mode 1 ({data.n_points} rows)")
-    # The start is a plain (linear-loss) pooled fit: it then depends on the data and the
-    # initial values only, not on the config's current discrepancy (a robust loss scales
-    # with it), so recalibrating a calibrated config reproduces its result.
-    ls = calibrate(config, data, rng=rng, loss="linear")
+    # The start is a plain (linear-loss) pooled fit weighted by the default discrepancy: it
+    # then depends on the data and the initial values only, not on the config's current
+    # discrepancy, so recalibrating a calibrated config reproduces its result.
+    ls = calibrate(dataclasses.replace(config, discrepancy=Discrepancy()), data, rng=rng,
+                   loss="linear")
     free = ls.free
     free_map = {f.name: f for f in free}
     names = [f.name for f in free]
@@ -683,16 +698,19 @@ def calibrate_population(config: BoltConfig, data: TrainingData, *, rng, loss="s
     bounds = _bounds(problem, free_map)
     columns = _columns(modes)
     flags = np.zeros(y.shape, bool)
+    misfits: dict = {}
     outliers: list[Outlier] = []
     fit = None
     passes = 0
+    settled = False
     for passes in range(1, MAX_PASSES + 1):
         _progress(progress, passes, total, f"marginal-likelihood fit, pass {passes}")
         fit = _fit_once(problem, x, bounds)
         x = fit.x
         resid, _ = _conditional_residuals(problem, fit)
         z = _robust_z(resid, data.tension_N)
-        new_flags = np.isfinite(z) & (np.abs(z) > OUTLIER_Z)
+        new_flags = _isolated(np.isfinite(z) & (np.abs(z) > OUTLIER_Z), problem.groups,
+                              misfits)
         weights = _loss_weight(loss, (np.nan_to_num(resid) / (ROBUST_F_SCALE * fit.tap)) ** 2)
         weights = np.where(np.isfinite(resid), weights, 1.0)
         changed = not np.array_equal(new_flags, flags)
@@ -704,8 +722,18 @@ def calibrate_population(config: BoltConfig, data: TrainingData, *, rng, loss="s
             problem.mask = np.isfinite(y) & ~flags
         reweight = loss != "linear" and not np.allclose(weights, problem.weight, rtol=0.05)
         problem.weight = weights
-        if not (changed and not keep_outliers) and not reweight:
+        settled = not (changed and not keep_outliers) and not reweight
+        if settled:
             break
+    if not settled:  # the last pass changed the cells or weights: fit once more with them
+        _progress(progress, MAX_PASSES + 1, total, "final marginal-likelihood fit")
+        fit = _fit_once(problem, x, bounds)
+    for (b, j), n in misfits.items():
+        msg = (f"bolt {bolts[b]!r} deviates from the model's bolt-to-bolt structure in column "
+               f"'{columns[j]}' ({n} cells beyond {OUTLIER_Z:g} robust sigma): not an outlier "
+               "row; kept in the fit, its spread widens the tap std")
+        logger.warning(msg)
+        notes.append(msg)
     for o in outliers:
         logger.warning("outlier: %s", o)
     if outliers:
