@@ -11,7 +11,9 @@ temporary directory (never committed) and identified in a fresh subprocess, whic
 peak resident memory (VmHWM) and its wall and CPU time; the 10 min file is also read whole, as
 before streaming, for comparison. Targets: <= 200 MB and <= 10 s for 1 h.
 
-Run as a script (``python benchmarks/bench_frontend.py``); :func:`main` returns the numbers.
+Run as a script (``python benchmarks/bench_frontend.py``; ``--quick`` runs the hostile cases
+only, ``--cases hum,pink`` only the cases whose names contain those words); :func:`main`
+returns the numbers.
 """
 
 from __future__ import annotations
@@ -71,9 +73,13 @@ def _stats(errs):
             "zeta_std_over_actual": float(np.mean(e[:, 3]) / rz)}
 
 
-def _hostile(rng):
+def _hostile(rng, only=None):
     out = {}
     for name in HOSTILE_CASES:
+        if only and not any(w in name for w in only):
+            # Keep the seed stream of the full run: each case draws N_SEEDS seeds.
+            rng.integers(2**32, size=N_SEEDS)
+            continue
         errs, misses = [], 0
         for _ in range(N_SEEDS):
             c = hostile_case(name, np.random.default_rng(rng.integers(2**32)))
@@ -161,22 +167,35 @@ def _long_records(tmp):
     return out
 
 
-def main() -> dict:
-    """Run the benchmark; return the numbers (and print the tables)."""
+def main(argv=None) -> dict:
+    """Run the benchmark; return the numbers (and print the tables).
+
+    ``argv``: ``--quick`` (hostile cases only), ``--cases WORD[,WORD]`` (hostile cases whose
+    names contain a word; implies ``--quick``).
+    """
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="hostile cases only")
+    ap.add_argument("--cases", default="", help="comma-separated words of case names")
+    args = ap.parse_args(argv or [])  # run_all calls main() with no arguments
+    only = [w.strip() for w in args.cases.split(",") if w.strip()]
+    quick = args.quick or bool(only)
     logging.disable(logging.WARNING)  # the hostile cases warn by design
     rng = np.random.default_rng(SEED)
     t0 = time.perf_counter()
+    if quick:
+        result = {"hostile": _hostile(rng, only)}
+        logging.disable(logging.NOTSET)
+        _print_hostile(result)
+        result["elapsed_s"] = time.perf_counter() - t0
+        print(f"elapsed {result['elapsed_s']:.0f} s")
+        return result
     with tempfile.TemporaryDirectory(prefix="bench_frontend_") as tmp:
         result = {"hostile": _hostile(rng), "doublets": _doublets(rng),
                   "lossy": _lossy(rng, tmp), "long_records": _long_records(tmp)}
     logging.disable(logging.NOTSET)
-    print("\nhostile cases: RMSE / CRB (usable data) and reported std / actual RMSE")
-    print(f"{'case':<36}{'f rmse':>8}{'z rmse':>8}{'f hon.':>8}{'z hon.':>8}{'miss':>6}")
-    for name, s in result["hostile"].items():
-        if "f_rmse_over_crb" in s:
-            print(f"{name:<36}{s['f_rmse_over_crb']:8.2f}{s['zeta_rmse_over_crb']:8.2f}"
-                  f"{s['f_std_over_actual']:8.2f}{s['zeta_std_over_actual']:8.2f}"
-                  f"{s['misses']:6d}")
+    _print_hostile(result)
     print("\ndoublets: mean of the pair, RMSE / two-mode CRB and std / actual")
     for name, s in result["doublets"].items():
         print(f"{name:<40}{s['f_rmse_over_crb']:8.2f}{s['zeta_rmse_over_crb']:8.2f}"
@@ -199,5 +218,15 @@ def main() -> dict:
     return result
 
 
+def _print_hostile(result):
+    print("\nhostile cases: RMSE / CRB (usable data) and reported std / actual RMSE")
+    print(f"{'case':<36}{'f rmse':>8}{'z rmse':>8}{'f hon.':>8}{'z hon.':>8}{'miss':>6}")
+    for name, s in result["hostile"].items():
+        if "f_rmse_over_crb" in s:
+            print(f"{name:<36}{s['f_rmse_over_crb']:8.2f}{s['zeta_rmse_over_crb']:8.2f}"
+                  f"{s['f_std_over_actual']:8.2f}{s['zeta_std_over_actual']:8.2f}"
+                  f"{s['misses']:6d}")
+
+
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1:])

@@ -213,13 +213,59 @@ class TestNoiseFlatness:
         assert noise_flatness(hum + rng.normal(size=2400), FS) < WHITE_NOISE_FLATNESS
         assert np.isnan(noise_flatness(rng.normal(size=500), FS))
 
-    def test_structured_noise_warns(self):
+    def test_structured_noise_warns_when_left_in(self):
         from estimator.sim.hostile import hostile_case
 
         c = hostile_case("mains hum 50 Hz + 19 harmonics", np.random.default_rng(0))
-        seg = segment_hits(c.samples, c.fs_hz)
-        assert seg.noise_flatness < 0.1
-        assert any("noise is not white" in w for w in seg.warnings)
+        seg = segment_hits(c.samples, c.fs_hz, remove_hum=False)
+        assert seg.noise_flatness < 0.1 and seg.hum is None
+        assert any("not white" in w or "coloured" in w for w in seg.warnings)
         white = segment_hits(_record([0.1]), FS)
-        assert white.noise_flatness > 0.9
-        assert not any("not white" in w for w in white.warnings)
+        assert white.noise_flatness > 0.9 and white.hum is None and white.noise_is_white
+        assert not any("not white" in w or "coloured" in w for w in white.warnings)
+
+
+HUM_NOISE_RTOL = 0.1      # fit noise std after the hum is removed, vs the true std
+HUM_MAINS_TOL_HZ = 0.01   # mains frequency found
+PINK_BAND_RTOL = 0.3      # in-band noise std of pink noise (from a 0.04 s pre-trigger: about
+                          # 15 % scatter) vs the generator's expected in-band level
+
+
+class TestStructuredNoise:
+    """Hum and 1/f noise (issue 12): one hit, and the noise level the band fit sees."""
+
+    @pytest.mark.parametrize(("name", "mains", "n_lines"), [
+        ("mains hum 50 Hz + 19 harmonics", 50.0, 20), ("mains hum 60 Hz + 15 harmonics", 60.0, 16)])
+    @pytest.mark.parametrize("seed", range(2))
+    def test_hum_is_removed_and_the_hit_is_whole(self, name, mains, n_lines, seed):
+        from estimator.sim.hostile import hostile_case
+
+        c = hostile_case(name, np.random.default_rng(seed))
+        seg = segment_hits(c.samples, c.fs_hz)
+        assert len(seg) == 1 and seg.double_hits == 0
+        assert abs(seg[0].start_index - int(0.05 * FS)) <= 2 * ONSET_TOL_SAMPLES  # pulse
+        assert seg.hum is not None
+        assert seg.hum.fundamental_hz == pytest.approx(mains, abs=HUM_MAINS_TOL_HZ)
+        assert seg.hum.harmonics.size >= n_lines - 1
+        sigma = 0.5 / 10 ** (50.0 / 20)
+        assert seg.noise_std == pytest.approx(sigma, rel=HUM_NOISE_RTOL)
+        assert seg.noise_is_white
+        assert any("mains hum at" in w for w in seg.warnings)
+
+    @pytest.mark.parametrize("seed", range(3))
+    def test_pink_noise_one_hit_and_in_band_level(self, seed):
+        from estimator.sim.hostile import pink_in_band_std, pink_noise
+        from estimator.sim.taps import tap_response
+
+        rng = np.random.default_rng(seed)
+        tap = tap_response([800.0], [1.8e-3], [1.0], fs_hz=FS, duration_s=1.0, rng=rng,
+                           snr_db=None, pre_trigger_s=0.05, peak_amplitude=0.5)
+        noise = pink_noise(tap.samples.size, std=5e-3, rng=rng)
+        seg = segment_hits(tap.samples + noise, FS)
+        assert len(seg) == 1 and not seg.noise_is_white and seg.hum is None
+        assert abs(seg[0].start_index - int(0.05 * FS)) <= 2 * ONSET_TOL_SAMPLES
+        truth = pink_in_band_std(noise.size, FS, 800.0, std=5e-3)
+        assert seg.band_noise_std(800.0, 50.0) == pytest.approx(truth, rel=PINK_BAND_RTOL)
+        # The broadband std is not the in-band level of 1/f noise.
+        assert seg.noise_std < 0.7 * truth
+        assert any("coloured" in w for w in seg.warnings)

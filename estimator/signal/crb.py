@@ -25,6 +25,7 @@ __all__ = [
     "damped_sinusoids",
     "damped_sinusoids_jacobian",
     "cramer_rao_bound",
+    "line_basis",
     "undamped_frequency_crb_hz",
 ]
 
@@ -148,7 +149,7 @@ def damped_sinusoids_jacobian(n_samples, fs_hz, frequency_hz, damping_ratio, amp
 
 
 def cramer_rao_bound(n_samples, fs_hz, frequency_hz, damping_ratio, amplitude, noise_std,
-                     phase_rad=0.0) -> CramerRaoBound:
+                     phase_rad=0.0, *, nuisance_frequencies_hz=()) -> CramerRaoBound:
     """Exact Cramér–Rao bound of a real sum of damped sinusoids in white Gaussian noise.
 
     Parameters
@@ -167,6 +168,10 @@ def cramer_rao_bound(n_samples, fs_hz, frequency_hz, damping_ratio, amplitude, n
         Standard deviation of the white Gaussian noise, signal units.
     phase_rad : float or array_like, optional
         Phase of each component at t = 0, rad.
+    nuisance_frequencies_hz : sequence of float, optional
+        Undamped sinusoids of known frequency and unknown amplitude and phase fitted beside
+        the components (mains-hum lines in the band), Hz. Their columns are projected out of
+        the Jacobian (the bound of the parameters of interest with the nuisance unknown).
 
     Returns
     -------
@@ -182,6 +187,9 @@ def cramer_rao_bound(n_samples, fs_hz, frequency_hz, damping_ratio, amplitude, n
     sigma = as_positive(noise_std, "noise_std")
     jac = damped_sinusoids_jacobian(n_samples, fs_hz, frequency_hz, damping_ratio, amplitude,
                                     phase_rad)
+    lines = np.atleast_1d(np.asarray(nuisance_frequencies_hz, dtype=float))
+    if lines.size:
+        jac = jac - _project_onto(line_basis(jac.shape[0], fs_hz, lines), jac)
     fisher = jac.T @ jac / sigma**2
     # Scale to unit diagonal before inverting: f (Hz) and zeta differ by many decades.
     d = np.sqrt(np.diag(fisher))
@@ -199,6 +207,22 @@ def cramer_rao_bound(n_samples, fs_hz, frequency_hz, damping_ratio, amplitude, n
         phase_std_rad=std[:, 1].copy(),
         covariance=cov,
     )
+
+
+def line_basis(n_samples, fs_hz, frequencies_hz) -> np.ndarray:
+    """Orthonormal basis (N, 2L) of cosines and sines at ``frequencies_hz`` (Hz), N samples."""
+    t = np.arange(int(n_samples)) / float(fs_hz)
+    f = np.atleast_1d(np.asarray(frequencies_hz, dtype=float))
+    if f.size == 0:
+        return np.zeros((t.size, 0))
+    arg = 2 * np.pi * np.outer(t, f)
+    q, _ = np.linalg.qr(np.hstack([np.cos(arg), np.sin(arg)]))
+    return q
+
+
+def _project_onto(q, v):
+    """Projection of the columns of ``v`` onto the span of orthonormal ``q``."""
+    return q @ (q.T @ v)
 
 
 def undamped_frequency_crb_hz(n_samples, fs_hz, amplitude, noise_std) -> float:

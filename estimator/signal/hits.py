@@ -14,18 +14,26 @@ weighted by t^2), so the segment deliberately runs past it.
 A *double hit* (a rebound of the hammer within ``double_hit_window_s`` of the impact) shows as a
 second force pulse or as a re-growth of the envelope by ``regrowth_db``. It is flagged and the
 segment starts after the rebound, where the response is again a free decay.
+
+Structured noise (:mod:`estimator.signal.noise`): a mains hum (50/60 Hz and harmonics) is
+estimated over the whole record and subtracted first, so that its beats do not pose as hits;
+the fit's noise std is then measured on the pre-trigger with every hum line projected out.
+Coloured noise (spectral flatness under :data:`WHITE_NOISE_FLATNESS`, e.g. 1/f) is whitened for
+the hit detector only (AR model fitted to the quiet pieces), so that its slow wander does not
+pose as many short hits, and :meth:`HitSegmentation.band_noise_std` gives the in-band level.
 """
 
 from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from estimator.constants import BAND_FLOOR_HZ, BAND_TOP_FRACTION_OF_FS, CLIP_COUNT
 from estimator.exceptions import SignalError
+from estimator.signal.noise import MainsHum, find_mains_hum, in_band_noise_std, whitening_filter
 from estimator.validation import as_finite_array, as_float, as_nonnegative, as_positive
 
 __all__ = ["WHITE_NOISE_FLATNESS", "HitSegment", "HitSegmentation", "noise_flatness",
@@ -125,6 +133,13 @@ class HitSegmentation:
         Where the noise level was measured (the pre-trigger, or the record's tail).
     noise_flatness : float
         Spectral flatness of that noise (1 = white; NaN when too short to judge).
+    hum : MainsHum or None
+        The mains hum subtracted from the record before segmentation (None: none found).
+    noise_is_white : bool
+        False when the noise was found coloured: the band fits then use
+        :meth:`band_noise_std`, the in-band level, instead of ``noise_std``.
+    noise_segment : int or None
+        Welch segment length for ``pre_trigger_noise`` when it is quiet pieces back to back.
     """
 
     segments: tuple[HitSegment, ...]
@@ -137,6 +152,30 @@ class HitSegmentation:
     rejected: tuple[str, ...] = field(default_factory=tuple)
     noise_source: str = "pre-trigger"
     noise_flatness: float = math.nan
+    hum: MainsHum | None = None
+    noise_is_white: bool = True
+    noise_segment: int | None = None
+
+    def band_noise_std(self, frequency_hz: float, half_band_hz: float = 0.0) -> float:
+        """Std of the white noise that has the record's noise PSD around ``frequency_hz``.
+
+        Parameters
+        ----------
+        frequency_hz : float
+            Centre of the band, Hz.
+        half_band_hz : float
+            Half-width over which the PSD is averaged, Hz.
+
+        Returns
+        -------
+        float
+            ``noise_std`` when the noise is white; otherwise the in-band level
+            (:func:`estimator.signal.noise.in_band_noise_std`), signal units.
+        """
+        if self.noise_is_white or self.pre_trigger_noise.size < 256:
+            return self.noise_std
+        return in_band_noise_std(self.pre_trigger_noise, self.fs_hz, frequency_hz,
+                                 half_band_hz, segment=self.noise_segment)
 
     def __len__(self) -> int:
         return len(self.segments)
@@ -244,7 +283,8 @@ def segment_hits(signal, fs_hz, *, force=None, threshold_db: float = 6.0,
                  min_separation_s: float = 0.05, double_hit_window_s: float = 0.02,
                  regrowth_db: float = 3.0, decay_time_constants: float = 8.0,
                  envelope_window_s: float = 4e-3, clipped: bool | None = None,
-                 min_unclipped_snr_db: float = MIN_UNCLIPPED_SNR_DB) -> HitSegmentation:
+                 min_unclipped_snr_db: float = MIN_UNCLIPPED_SNR_DB,
+                 remove_hum: bool = True) -> HitSegmentation:
     """Find the hits in a tap-test recording and return their DC-free decays.
 
     Parameters
@@ -279,6 +319,9 @@ def segment_hits(signal, fs_hz, *, force=None, threshold_db: float = 6.0,
     min_unclipped_snr_db : float
         A clipped hit whose ring after the last clipped sample peaks less than this over the
         noise std is rejected (listed in ``HitSegmentation.rejected``), dB.
+    remove_hum : bool
+        Look for a mains hum (:func:`estimator.signal.noise.find_mains_hum`) and subtract it
+        before segmentation (the segments are then hum-free).
 
     Returns
     -------
@@ -294,9 +337,59 @@ def segment_hits(signal, fs_hz, *, force=None, threshold_db: float = 6.0,
     """
     p = _settings(signal, fs_hz, force, threshold_db, min_separation_s, double_hit_window_s,
                   regrowth_db, decay_time_constants, envelope_window_s, min_unclipped_snr_db)
-    x, trig = p.x, (p.x if p.force is None else p.force)
     notes: list[str] = []
-    level = _noise_level(x, trig, p, notes)
+    rails = _rails(p.x) if clipped is not False else None  # on the record as recorded
+    hum = find_mains_hum(p.x, p.fs) if remove_hum else None
+    if hum is not None:
+        p = replace(p, x=p.x - hum.waveform(p.x.size, p.fs), raw=p.x)
+        notes.append(f"{hum.describe()}: subtracted before the hits are found; the lines "
+                     "inside a mode's band are fitted with it")
+    x, trig = p.x, (p.x if p.force is None else p.force)
+    first_notes: list[str] = []
+    level = _noise_level(x, trig, p, first_notes)
+    if hum is not None and level.piece is None:
+        # A bolt mode on a harmonic leaks into the whole-record estimate of that line: check
+        # each line on the pre-trigger (no mode there) and take that estimate where they differ.
+        fixed = _hum_checked_on_pretrigger(p.raw, hum, level.pre.size, p.fs)
+        if fixed is not hum:
+            hum = fixed
+            p = replace(p, x=p.raw - hum.waveform(p.raw.size, p.fs))
+            x, trig = p.x, (p.x if p.force is None else p.force)
+            first_notes = []
+            level = _noise_level(x, trig, p, first_notes)
+    if hum is not None and level.piece is None:
+        lines = hum.all_lines_hz(hum.frequencies_hz.max() + 1.0)
+        level = replace(level, noise_std=_std_without_lines(level.pre, p.fs, lines),
+                        pre=_without_lines(level.pre, p.fs, lines))
+    # The noise's colour: from the pre-trigger, or (too short, or none) from the record's
+    # quietest windows, each with its own mean removed (a drift is not colour).
+    colour_from = level if level.piece is None else None
+    flat0 = noise_flatness(level.pre, p.fs) if colour_from is not None else math.nan
+    if not np.isfinite(flat0) and level.piece is None:
+        # (Not for a record that starts with its hit: its quietest windows may be the ring.)
+        colour_from = _quiet_level(x, p)
+        flat0 = _pieces_flatness(colour_from, p)
+    segment = None if level.piece is None else level.piece
+    if p.force is None and flat0 < WHITE_NOISE_FLATNESS:
+        # Coloured noise: find the hits on the record whitened by an AR model of its quiet
+        # pieces (the 1/f wander would pose as many short hits); cut and fit the record itself.
+        a = whitening_filter(_noise_pieces(colour_from))
+        from scipy import signal as sps
+
+        p = replace(p, detector=sps.lfilter(a, [1.0], x - level.dc))
+        hum_std = level.noise_std
+        level = _noise_level(x, p.detector, p, notes)
+        if hum is not None and level.piece is None:
+            lines = hum.all_lines_hz(hum.frequencies_hz.max() + 1.0)
+            level = replace(level, noise_std=_std_without_lines(level.pre, p.fs, lines),
+                            pre=_without_lines(level.pre, p.fs, lines))
+        elif hum is not None:
+            level = replace(level, noise_std=hum_std)
+        segment = level.piece
+        notes.append(f"the noise is coloured (spectral flatness {flat0:.2f}): hits found on "
+                     "the whitened record, each band's noise level measured in the band")
+    else:
+        notes.extend(first_notes)
     rms, runmax = _envelopes(level.trig_d, p.block, p.window)
     onsets = _onsets(rms, runmax, p.thr * level.trig_noise, p.regrow,
                      settle=max(1, p.window // p.block))
@@ -307,7 +400,6 @@ def segment_hits(signal, fs_hz, *, force=None, threshold_db: float = 6.0,
                           "over the pre-trigger noise")
     hits = _group_onsets(onsets, int(np.ceil(p.dh_win * p.fs / p.block)),
                          max(1, int(round(p.min_sep * p.fs / p.block))))
-    rails = _rails(x) if clipped is not False else None
     segments, rejected = [], []
     n_double = 0
     for k, group in enumerate(hits):
@@ -319,8 +411,8 @@ def segment_hits(signal, fs_hz, *, force=None, threshold_db: float = 6.0,
             notes.append(problem)
         else:
             segments.append(seg)
-    flatness = noise_flatness(level.pre, p.fs)
-    if flatness < WHITE_NOISE_FLATNESS:
+    flatness = flat0 if np.isfinite(flat0) else _pieces_flatness(level, p)
+    if flatness < WHITE_NOISE_FLATNESS and hum is None and p.detector is None:
         notes.append(f"the noise is not white (spectral flatness {flatness:.2f} < "
                      f"{WHITE_NOISE_FLATNESS:g}: mains hum, 1/f noise or another structure): "
                      "hits may be split and the stds, which assume white noise, may be far "
@@ -333,7 +425,123 @@ def segment_hits(signal, fs_hz, *, force=None, threshold_db: float = 6.0,
                            dc_offset=level.dc, pre_trigger_noise=level.pre,
                            double_hits=int(n_double), fs_hz=p.fs, warnings=tuple(notes),
                            rejected=tuple(rejected), noise_source=level.source,
-                           noise_flatness=flatness)
+                           noise_flatness=flatness, hum=hum,
+                           noise_is_white=p.detector is None, noise_segment=segment)
+
+
+def _noise_pieces(level) -> list[np.ndarray]:
+    """The noise samples as contiguous pieces (one pre-trigger, or the tail's blocks)."""
+    if level.piece is None:
+        return [level.pre]
+    k = level.piece
+    return [level.pre[i:i + k] for i in range(0, level.pre.size - k + 1, k)]
+
+
+def _pieces_flatness(level, p) -> float:
+    """Spectral flatness of the noise (pre-trigger, or averaged over the tail's blocks)."""
+    if level.piece is None:
+        return noise_flatness(level.pre, p.fs)
+    from scipy import signal as sps
+
+    pieces = _noise_pieces(level)
+    if len(pieces) < 4:
+        return math.nan
+    psd = np.mean([sps.periodogram(q, p.fs, window="hann", detrend="linear")[1]
+                   for q in pieces], axis=0)
+    freqs = np.fft.rfftfreq(level.piece, 1 / p.fs)
+    sel = (freqs >= BAND_FLOOR_HZ) & (freqs <= BAND_TOP_FRACTION_OF_FS * p.fs)
+    psd = psd[sel]
+    if psd.size < 4 or not np.all(psd > 0):
+        return math.nan
+    return float(np.exp(np.mean(np.log(psd))) / np.mean(psd))
+
+
+#: A hum line whose pre-trigger estimate differs from the whole-record one by more than this
+#: many of its standard errors takes the pre-trigger estimate.
+_HUM_LEAK_SIGMAS = 5.0
+
+
+def _hum_checked_on_pretrigger(raw: np.ndarray, hum: MainsHum, n_pre: int,
+                               fs: float) -> MainsHum:
+    """The hum with lines re-estimated on the pre-trigger where the record's estimate leaked."""
+    from estimator.signal.crb import line_basis  # noqa: F401  (same basis convention)
+
+    f = hum.frequencies_hz
+    n_cols = 2 * f.size + 2
+    if n_pre < 4 * n_cols or n_pre < 1.5 * fs / hum.fundamental_hz:
+        return hum
+    t = np.arange(n_pre) / fs
+    arg = 2 * np.pi * np.outer(t, f)
+    X = np.hstack([np.cos(arg), -np.sin(arg), np.ones((n_pre, 1)), t[:, None]])
+    y = raw[:n_pre]
+    coef, *_ = np.linalg.lstsq(X, y, rcond=None)
+    r = y - X @ coef
+    s2 = float(r @ r) / max(1, n_pre - n_cols)
+    cov = s2 * np.linalg.pinv(X.T @ X)
+    se = np.sqrt(np.diag(cov)[:f.size] + np.diag(cov)[f.size:2 * f.size])
+    c_pre = coef[:f.size] + 1j * coef[f.size:2 * f.size]
+    c_rec = hum.amplitudes * np.exp(1j * hum.phases_rad)
+    leak = np.abs(c_pre - c_rec) > _HUM_LEAK_SIGMAS * se
+    if not np.any(leak):
+        return hum
+    logger.info("hum lines re-estimated on the pre-trigger (leak of a mode): %s Hz",
+                np.round(f[leak], 1).tolist())
+    c = np.where(leak, c_pre, c_rec)
+    return replace(hum, amplitudes=np.abs(c), phases_rad=np.angle(c))
+
+
+def _quiet_level(x, p):
+    """A stand-in noise level made of the record's quietest envelope windows (pieces)."""
+    # Local std (each window's own mean removed): a drift does not make a window look loud.
+    xc = x - np.median(x)
+    c1, c2 = np.concatenate([[0.0], np.cumsum(xc)]), np.concatenate([[0.0], np.cumsum(xc * xc)])
+    ends = np.arange(p.window, x.size + 1, p.block)
+    m1 = (c1[ends] - c1[ends - p.window]) / p.window
+    rms0 = np.sqrt(np.maximum((c2[ends] - c2[ends - p.window]) / p.window - m1 * m1, 0.0))
+    quiet_n = max(3, rms0.size // 20)
+    # Windows that do not overlap: every (window // block)-th of the quietest blocks.
+    quiet = np.sort(np.argsort(rms0)[:quiet_n])
+    keep, last = [], -10**9
+    for i in quiet:
+        if (i - last) * p.block >= p.window:
+            keep.append(i)
+            last = i
+    pre = np.concatenate([x[i * p.block:i * p.block + p.window] for i in keep]
+                         ) if keep else x[:0]
+    return _NoiseLevel(dc=0.0, pre=pre - np.median(x), noise_std=0.0, trig_d=x, trig_noise=0.0,
+                       source="quiet windows", starts_at_zero=False, piece=p.window)
+
+
+def _without_lines(pre: np.ndarray, fs: float, lines_hz) -> np.ndarray:
+    """A pre-trigger with a constant and the hum's lines projected out."""
+    from estimator.signal.crb import line_basis
+
+    lines = np.asarray(lines_hz, float)
+    if pre.size < 4 * (2 * lines.size + 1):
+        return pre
+    q = np.hstack([np.full((pre.size, 1), 1 / math.sqrt(pre.size)),
+                   line_basis(pre.size, fs, lines)])
+    q, _ = np.linalg.qr(q)
+    return pre - q @ (q.T @ pre)
+
+
+def _std_without_lines(pre: np.ndarray, fs: float, lines_hz) -> float:
+    """Noise std of a pre-trigger with the hum's lines projected out (dof-corrected).
+
+    What the whole-record hum fit leaves under a bolt mode sitting on a harmonic is not noise
+    the band fit sees (it fits those lines), so it must not inflate the noise std.
+    """
+    from estimator.signal.crb import line_basis
+
+    lines = np.asarray(lines_hz, float)
+    n_cols = 2 * lines.size + 1
+    if pre.size < 4 * n_cols:
+        return float(np.std(pre))
+    q = np.hstack([np.full((pre.size, 1), 1 / math.sqrt(pre.size)),
+                   line_basis(pre.size, fs, lines)])
+    q, _ = np.linalg.qr(q)
+    r = pre - q @ (q.T @ pre)
+    return float(np.sqrt(r @ r / (pre.size - q.shape[1])))
 
 
 @dataclass(frozen=True)
@@ -352,6 +560,8 @@ class _Settings:
     window: int
     block: int
     min_unclipped: float
+    detector: np.ndarray | None = None
+    raw: np.ndarray | None = None
 
 
 def noise_flatness(noise, fs_hz: float) -> float:
@@ -426,6 +636,7 @@ class _NoiseLevel:
     trig_noise: float
     source: str
     starts_at_zero: bool
+    piece: int | None = None
 
 
 def _noise_level(x, trig, p: _Settings, notes: list[str]) -> _NoiseLevel:
@@ -434,7 +645,9 @@ def _noise_level(x, trig, p: _Settings, notes: list[str]) -> _NoiseLevel:
     # First pass: the noise of the quietest blocks locates the first trigger.
     rms0, _ = _envelopes(trig - np.median(trig), block, window)
     quiet_n = max(3, rms0.size // 20)
-    noise0 = float(np.median(np.sort(rms0)[:quiet_n]))
+    # After a hum subtraction, what the fit left under a mode sitting on a harmonic beats with
+    # its tail: a few blocks there are quieter than the noise. A wider quiet share ignores them.
+    noise0 = float(np.median(np.sort(rms0)[:quiet_n * (10 if p.raw is not None else 1)]))
     if noise0 == 0.0:
         noise0 = float(np.max(rms0)) * 1e-9
     if noise0 == 0.0:
@@ -449,7 +662,8 @@ def _noise_level(x, trig, p: _Settings, notes: list[str]) -> _NoiseLevel:
     first_block = int(first[0]) if first.size else 0
     # Second pass: DC and noise from the pre-trigger proper (ends a window before the trigger).
     pre_stop = max(0, (first_block + 1) * block - 2 * window)
-    f_chan = p.force
+    f_chan = p.force if p.force is not None else p.detector
+    piece = None
     if pre_stop >= _MIN_PRE_TRIGGER_SAMPLES:
         source = f"pre-trigger (first {pre_stop / p.fs:.3g} s)"
         dc = float(np.mean(x[:pre_stop]))
@@ -467,6 +681,7 @@ def _noise_level(x, trig, p: _Settings, notes: list[str]) -> _NoiseLevel:
         dc = float(np.median(x))
         pieces = [slice(max(0, (i + 1) * block - window), (i + 1) * block) for i in quiet]
         pre = np.concatenate([x[s] for s in pieces]) - dc
+        piece = window
         trig_dc = float(np.median(trig))
         trig_pre = pre if f_chan is None else np.concatenate([trig[s] for s in pieces]) - trig_dc
     noise_std = float(np.std(pre))
@@ -478,7 +693,8 @@ def _noise_level(x, trig, p: _Settings, notes: list[str]) -> _NoiseLevel:
         float(np.std(trig_pre)) or float(np.max(np.abs(trig_d))) * 1e-9)
     return _NoiseLevel(dc=dc, pre=pre, noise_std=noise_std, trig_d=trig_d,
                        trig_noise=trig_noise, source=source,
-                       starts_at_zero=starts_at_zero and pre_stop < _MIN_PRE_TRIGGER_SAMPLES)
+                       starts_at_zero=starts_at_zero and pre_stop < _MIN_PRE_TRIGGER_SAMPLES,
+                       piece=piece)
 
 
 def _group_onsets(onsets, dh_blocks: int, min_gap: int) -> list[list[int]]:
@@ -566,7 +782,7 @@ def _cut_segment(k, group, next_onset, p: _Settings, level: _NoiseLevel, rails, 
     next_start = (next_onset + 1) * block - window - 2 * block if next_onset is not None else n
     next_start = max(next_start, impact + 1)
     # Fit only the ring inside the converter's range: start after the last clipped sample.
-    n_clip = _last_clipped(p.x[impact:next_start], rails)
+    n_clip = _last_clipped((p.x if p.raw is None else p.raw)[impact:next_start], rails)
     start = impact + n_clip
     is_clipped = bool(clipped) if clipped is not None else n_clip > 0
     name = f"hit {k + 1} at {impact / fs:.4f} s"
@@ -574,7 +790,8 @@ def _cut_segment(k, group, next_onset, p: _Settings, level: _NoiseLevel, rails, 
         return None, (f"{name} is clipped to its end ({n_clip} samples at full scale): "
                       "no unclipped ring left to fit")
     xd = p.x[start:next_start] - level.dc
-    tau = _decay_time(xd, p, level.noise_std)
+    # The floor the envelope meets is the noise as recorded (hum residue included).
+    tau = _decay_time(xd, p, max(level.noise_std, float(np.std(level.pre))))
     stop = next_start if not np.isfinite(tau) else min(
         next_start, start + max(_MIN_SEGMENT_SAMPLES, int(np.ceil(p.n_tau * tau * fs))))
     stop = min(stop, n)

@@ -446,16 +446,26 @@ def _trend_basis(n: int) -> np.ndarray:
     return q
 
 
-def _refine(x, fs, comps, n_iter=8, rtol=1e-9):
+def _nuisance_basis(n: int, fs: float, lines_hz=()) -> np.ndarray:
+    """Orthonormal basis of the quadratic baseline and of the hum lines ``lines_hz`` (Hz)."""
+    q = _trend_basis(n)
+    if len(lines_hz):
+        q, _ = np.linalg.qr(np.hstack([q, crb.line_basis(n, fs, lines_hz)]))
+    return q
+
+
+def _refine(x, fs, comps, n_iter=8, rtol=1e-9, nuisance_hz=()):
     """Levenberg-Marquardt least squares of the real model on the full-rate record.
 
     A quadratic baseline is a nuisance fitted jointly (projected out of the residual and of
     the Jacobian, variable projection): a DC drift or the slow part of 1/f noise would
     otherwise leak into the damping. Three nuisance columns cost a free decay of thousands
-    of samples nothing measurable in efficiency.
+    of samples nothing measurable in efficiency. Mains-hum lines in the band (``nuisance_hz``)
+    are nuisance columns too: undamped sinusoids of known frequency, so that what the hum
+    subtraction left under a mode does not bias it (a line on the mode costs ~1.2x in std).
     """
     n = x.size
-    q = _trend_basis(n)
+    q = _nuisance_basis(n, fs, nuisance_hz)
 
     def project(v):
         return v - q @ (q.T @ v)
@@ -514,7 +524,8 @@ class _BandFit:
     window: int
 
 
-def _fit_band(x, fs, fc, tau0, f_keep, noise_std, method, refine, spread_hz=0.0):
+def _fit_band(x, fs, fc, tau0, f_keep, noise_std, method, refine, spread_hz=0.0,
+              nuisance_hz=()):
     """Identify the poles near ``fc``; returns _BandFit on the first ``window`` samples.
 
     ``spread_hz`` is the largest distance of a grouped peak from ``fc``: the passband must
@@ -553,13 +564,21 @@ def _fit_band(x, fs, fc, tau0, f_keep, noise_std, method, refine, spread_hz=0.0)
         amp = 2 * ck / gain
         comps.append(_Component(f=f, z=max(z, 1e-7), a=float(abs(amp)),
                                 p=float(np.angle(amp))))
+    if len(nuisance_hz) and comps:
+        # A pole on a hum line that hardly decays over the window is the line (what the hum
+        # subtraction left): the refinement carries it as a nuisance, not as a mode.
+        t_win = n_win / fs
+        lines = np.asarray(nuisance_hz, float)
+        hum_like = [cp for cp in comps if np.min(np.abs(lines - cp.f)) < 2.0 / t_win
+                    and cp.z * 2 * np.pi * cp.f * t_win < 1.0]
+        comps = [cp for cp in comps if cp not in hum_like] or comps
     if not comps:
         return _BandFit([], math.inf, method, n_win)
     # Drop components below the noise: each must carry SNR > 0 dB at the full rate.
     comps = [cp for cp in comps if cp.a > noise_std] or [max(comps, key=lambda cp: cp.a)]
     if refine:
         try:
-            comps = _refine(x[:n_win], fs, comps)
+            comps = _refine(x[:n_win], fs, comps, nuisance_hz=nuisance_hz)
         except (linalg.LinAlgError, ValueError, FloatingPointError):
             logger.debug("refinement failed; keeping the subspace estimate")
         comps = [cp for cp in comps if f_keep[0] <= cp.f <= f_keep[1]]
@@ -574,11 +593,12 @@ def _fit_band(x, fs, fc, tau0, f_keep, noise_std, method, refine, spread_hz=0.0)
     return _BandFit(comps, resid, method, n_win)
 
 
-def _crb_std(comps, n, fs, noise_std):
+def _crb_std(comps, n, fs, noise_std, nuisance_hz=()):
     """CRB stds (frequency Hz, damping ratio) of a band's components, and the full bound."""
     try:
         b = crb.cramer_rao_bound(n, fs, [c.f for c in comps], [c.z for c in comps],
-                                 [c.a for c in comps], noise_std, [c.p for c in comps])
+                                 [c.a for c in comps], noise_std, [c.p for c in comps],
+                                 nuisance_frequencies_hz=nuisance_hz)
         return b.frequency_std_hz, b.damping_ratio_std, b.covariance
     except ValueError:
         return np.full(len(comps), np.inf), np.full(len(comps), np.inf), None
@@ -607,8 +627,13 @@ def _band_edges(peaks, f_range, rel=0.15):
 
 
 def _identify_one(x, fs, noise_std, f_range, method, refine, doublet_rel_tol, rng,
-                  n_bootstrap):
-    """Modes of one DC-free decay in f_range, and the warnings raised."""
+                  n_bootstrap, noise_at=None, hum_lines=()):
+    """Modes of one DC-free decay in f_range, and the warnings raised.
+
+    ``noise_at(f_hz, half_band_hz)`` gives the in-band noise std of coloured noise (None:
+    white, ``noise_std`` everywhere); ``hum_lines`` are mains-hum frequencies, Hz, fitted as
+    nuisance lines in the bands they fall in.
+    """
     warns: list[str] = []
     refine = refine and method not in ("prony", "halfpower")  # prony is shown as it is
     # Model every strong peak, report those in f_range: a strong mode outside the range would
@@ -631,6 +656,10 @@ def _identify_one(x, fs, noise_std, f_range, method, refine, doublet_rel_tol, rn
         tau_rec = x.size / fs
         z0 = max(z0, 1.0 / (2 * np.pi * f0 * tau_rec), 1e-6)
         tau0 = 1.0 / (2 * np.pi * f0 * z0)
+        # The band's noise: the in-band level of coloured noise, and the hum lines in it.
+        pad = _PASSBAND_REL * fc
+        lines = tuple(f for f in hum_lines if keep[0] - pad <= f <= keep[1] + pad)
+        sigma_b = noise_std if noise_at is None else float(noise_at(fc, max(pad, 2 / tau0)))
         if method == "halfpower":
             fit = _halfpower_band(x, fs, group, keep, noise_std, rng, n_bootstrap, warns)
             results.extend(fit)
@@ -644,38 +673,40 @@ def _identify_one(x, fs, noise_std, f_range, method, refine, doublet_rel_tol, rn
         for name in names:
             # auto: ESPRIT, and the matrix pencil only when ESPRIT fails or finds nothing.
             try:
-                best = _fit_band(x, fs, fc, tau0, keep, noise_std, name, polish_now,
-                                 spread_hz=max(abs(g - fc) for g in group))
+                best = _fit_band(x, fs, fc, tau0, keep, sigma_b, name, polish_now,
+                                 spread_hz=max(abs(g - fc) for g in group),
+                                 nuisance_hz=lines)
             except (linalg.LinAlgError, ValueError) as exc:
                 logger.debug("%s failed in band %.1f Hz: %s", name, fc, exc)
                 continue
             if best.comps:
                 break
         if best is not None and best.comps:
-            fits.append((best, fc, tau0, keep, inside))
+            fits.append((best, fc, tau0, keep, inside, sigma_b, lines))
     if refine and len(fits) > 1:
         # Each band again with the other bands' modes subtracted (their leakage would bias it).
-        for i, (fit, *_rest, inside) in enumerate(fits):
+        for i, (fit, *_rest, inside, _sb, lines) in enumerate(fits):
             if not inside:
                 continue
             others = [c for j, (g, *_r) in enumerate(fits) if j != i for c in g.comps]
             xi = x[:fit.window] - _model(fit.window, fs, others)
-            fit.comps = sorted(_refine(xi, fs, fit.comps), key=lambda cp: cp.f)
-    for best, fc, tau0, keep, inside in fits:
+            fit.comps = sorted(_refine(xi, fs, fit.comps, nuisance_hz=lines),
+                               key=lambda cp: cp.f)
+    for best, fc, tau0, keep, inside, sigma_b, lines in fits:
         best.comps = [c for c in best.comps if f_range[0] <= c.f <= f_range[1]]
         if not inside or not best.comps:
             continue
         cov = None
         if best.method == "prony":
-            fstd, zstd = _bootstrap_std(x, fs, best, noise_std, fc, tau0, keep, "prony",
+            fstd, zstd = _bootstrap_std(x, fs, best, sigma_b, fc, tau0, keep, "prony",
                                         rng, n_bootstrap)
         else:
-            fstd, zstd, cov = _crb_std(best.comps, best.window, fs, noise_std)
+            fstd, zstd, cov = _crb_std(best.comps, best.window, fs, sigma_b, lines)
         used = "auto:" + best.method if method == "auto" else best.method
         for k, (cp, fs_, zs_) in enumerate(zip(best.comps, fstd, zstd, strict=True)):
             mode = Mode(frequency_hz=float(cp.f), damping_ratio=float(cp.z),
                         frequency_std_hz=float(fs_), damping_ratio_std=float(zs_),
-                        amplitude=float(cp.a), snr_db=float(20 * np.log10(cp.a / noise_std)),
+                        amplitude=float(cp.a), snr_db=float(20 * np.log10(cp.a / sigma_b)),
                         residual=float(best.residual), method=used, phase_rad=float(cp.p))
             results.append(mode)
             if cov is not None:
@@ -1003,10 +1034,13 @@ def identify(signal, fs, f_range_hz=None, method="auto", *, force=None, refine=T
     per_hit, hits = [], []
     guard = int(round(as_nonnegative(impact_guard_s, "impact_guard_s", error=SignalError)
                       * fs))
+    noise_at = None if seg.noise_is_white else seg.band_noise_std
+    hum_lines = () if seg.hum is None else tuple(
+        seg.hum.all_lines_hz(seg.hum.frequencies_hz.max() + 1.0))
     for s in seg.segments:
         samples = s.samples[guard:] if s.samples.size > 4 * guard else s.samples
         modes, w = _identify_one(samples, fs, s.noise_std, band, method, refine,
-                                 doublet_rel_tol, rng, n_bootstrap)
+                                 doublet_rel_tol, rng, n_bootstrap, noise_at, hum_lines)
         modes = _screen_low_snr(modes, f"hit {len(hits) + 1} at {s.start_index / fs:.4f} s", w)
         warns.extend(w)
         per_hit.append(modes)

@@ -28,7 +28,8 @@ from estimator.signal import crb
 from estimator.validation import as_nonnegative, as_positive
 
 __all__ = ["HOSTILE_CASES", "HostileCase", "clip_at", "clip_level_for", "dc_drift",
-           "hostile_case", "mains_hum", "pink_noise", "two_mode_doublet", "write_long_wav"]
+           "hostile_case", "mains_hum", "pink_in_band_std", "pink_noise", "two_mode_doublet",
+           "write_long_wav"]
 
 
 def clip_at(samples, level: float) -> np.ndarray:
@@ -133,6 +134,39 @@ def pink_noise(n: int, *, std: float, rng, f_min_fraction: float = 1e-4) -> np.n
     spec[0] = 0.0
     x = np.fft.irfft(spec, n)
     return x * (as_positive(std, "std") / np.std(x))
+
+
+def pink_in_band_std(n: int, fs_hz: float, frequency_hz: float, *, std: float,
+                     f_min_fraction: float = 1e-4) -> float:
+    """Std of the white noise with the expected PSD of :func:`pink_noise` at ``frequency_hz``.
+
+    The PSD of the shaped noise is ``c / max(f, f_min)``; ``c`` follows from its std (the sum
+    of ``1 / max(f_k, f_min)`` over the FFT bins). This is the noise level of the Cramér-Rao
+    bound of a narrow band at ``frequency_hz`` (locally white noise), exact for the generator.
+
+    Parameters
+    ----------
+    n : int
+        Number of samples of the noise record.
+    fs_hz : float
+        Sampling rate, Hz.
+    frequency_hz : float
+        Frequency of the band, Hz.
+    std : float
+        Std of the pink noise, signal units.
+    f_min_fraction : float
+        As in :func:`pink_noise`.
+
+    Returns
+    -------
+    float
+        ``sqrt(PSD(f) fs / 2)``, signal units.
+    """
+    n = int(n)
+    f = np.fft.rfftfreq(n)[1:]
+    var_unit = 2.0 / n * float(np.sum(1.0 / np.maximum(f, f_min_fraction)))
+    f0 = as_positive(frequency_hz, "frequency_hz") / as_positive(fs_hz, "fs_hz")
+    return float(as_positive(std, "std") * math.sqrt((1.0 / max(f0, f_min_fraction)) / var_unit))
 
 
 def dc_drift(n: int, fs_hz: float, *, span: float, period_s: float = 20.0) -> np.ndarray:
@@ -331,14 +365,6 @@ def _bound(tap, n_skip=0, noise_std=None):
     return float(b.frequency_std_hz[0]), float(b.damping_ratio_std[0])
 
 
-def _in_band_std(noise, fs, f0):
-    """Std of the white noise with the same PSD as ``noise`` at ``f0`` (Welch), signal units."""
-    from scipy import signal as sps
-
-    freqs, psd = sps.welch(noise, fs, nperseg=4096)
-    return float(np.sqrt(np.interp(f0, freqs, psd) * fs / 2))
-
-
 def _case_clipped(rng):
     tap = _tap(rng, _F0, _Z0, duration_s=3.0, snr_db=50.0, peak=1.0)
     level = clip_level_for(1.0, _F0, _Z0, 0.4)
@@ -381,7 +407,8 @@ def _case_pink(rng):
     tap = _tap(rng, _F1, _Z1, duration_s=1.0, snr_db=None)
     sigma = 0.5 / 10 ** (40.0 / 20)
     noise = pink_noise(tap.samples.size, std=sigma, rng=rng)
-    return tap, tap.samples + noise, _bound(tap, noise_std=_in_band_std(noise, _FS, _F1)), None
+    level = pink_in_band_std(noise.size, _FS, _F1, std=sigma)
+    return tap, tap.samples + noise, _bound(tap, noise_std=level), None
 
 
 def _case_drift(rng):
