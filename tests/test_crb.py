@@ -95,3 +95,31 @@ class TestUndampedClosedForm:
     def test_invalid(self):
         with pytest.raises(ValueError, match="amplitude"):
             crb.undamped_frequency_crb_hz(100, 1000.0, 0.0, 0.1)
+
+
+class TestNuisanceLines:
+    """Hum lines fitted beside a mode: a line far from it costs nothing, one on it ~1.2x."""
+
+    FS, F, Z, A, SIGMA = 48_000.0, 800.0, 1.8e-3, 0.5, 1.6e-3
+
+    def _bounds(self, lines):
+        n = int(8 / (2 * np.pi * self.F * self.Z) * self.FS)
+        plain = crb.cramer_rao_bound(n, self.FS, self.F, self.Z, self.A, self.SIGMA, 0.3)
+        with_lines = crb.cramer_rao_bound(n, self.FS, self.F, self.Z, self.A, self.SIGMA, 0.3,
+                                          nuisance_frequencies_hz=lines)
+        return (with_lines.frequency_std_hz[0] / plain.frequency_std_hz[0],
+                with_lines.damping_ratio_std[0] / plain.damping_ratio_std[0])
+
+    def test_far_line_costs_nothing(self):
+        rf, rz = self._bounds([750.0, 850.0])
+        assert rf == pytest.approx(1.0, abs=1e-3) and rz == pytest.approx(1.0, abs=1e-3)
+
+    def test_line_on_the_mode(self):
+        rf, rz = self._bounds([800.0])
+        assert rf == pytest.approx(1.22, abs=0.02) and rz == pytest.approx(1.22, abs=0.02)
+
+    def test_line_basis_is_orthonormal(self):
+        q = crb.line_basis(4800, self.FS, [50.0, 100.0])
+        assert q.shape == (4800, 4)
+        np.testing.assert_allclose(q.T @ q, np.eye(4), atol=1e-10)
+        assert crb.line_basis(10, self.FS, []).shape == (10, 0)
