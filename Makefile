@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 export OMP_NUM_THREADS ?= 1
 export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: demo test test-fast bench figures samples training clean
+.PHONY: demo test test-fast bench figures samples training section5-docs clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -42,3 +42,7 @@ training: $(STAMP)
 
 clean:
 	rm -rf $(VENV) build *.egg-info
+
+# Regenerate docs/section5.md from the Section 5 measurements (several minutes).
+section5-docs: $(STAMP)
+	$(BIN)/python scripts/make_section5_docs.py

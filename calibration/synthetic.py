@@ -32,8 +32,8 @@ __all__ = ["PopulationWorld", "draw_bolt", "population_training_data", "tension_
 logger = logging.getLogger(__name__)
 
 
-#: Caption parameters of the paper's Figs. 3 and 5 (paper-notes: c_u = c_theta = 1, d_i = 0):
-#: the centre of each shipped type's synthetic population.
+#: Caption parameters of the paper's Figs. 3 and 5 (docs/assumptions.md#eq-21, #eq-19:
+#: c_u = c_theta = 1, d_i = 0): the centre of each shipped type's synthetic population.
 CAPTION = {
     "M12x260": {"c1": 2.0e5, "c2": 0.35, "c3": 20.0, "c4": 0.8, "c_u": 1.0, "c_theta": 1.0,
                 "cbar_u": 1.2e-3, "cbar_theta": 1.2e-3, "d_e": 5.0e-3, "d_i": 0.0},

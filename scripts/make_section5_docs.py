@@ -563,7 +563,8 @@ def findings_section(res: Results) -> str:
            "weaker sense." if weak else "."),
         "- **Not reproduced: Fig. 7a's single component.** The first-mode share of the "
         "spectrum " + ("falls" if share_falls else "does not rise") + " as chains are added.",
-        "- **Method choices** where the paper is silent or contradictory (paper-notes): impact "
+        "- **Method choices** where the paper is silent or contradictory "
+        "(docs/assumptions.md#section-5): impact "
         "and observation at mass 3 (Fig. 7's caption, not Eq. (26)); Eq. (28) with the damping "
         "term; the band capped below 2 ω1; the consistent fit; k2 of Eq. (30) reported as null "
         "because the band carries no information on it; the captions' values read as SI.\n",

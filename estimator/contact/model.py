@@ -5,13 +5,13 @@ structure (paper Fig. 6a). The multi-degree-of-freedom system is Eq. (24)::
 
     M ẍ + C ẋ + Kc x + K x + K̄ x³ = F̄
 
-with K of Eq. (25), k times the graph Laplacian of the 3 x n grid of masses (paper-notes:
-mass j of chain i is coupled to masses j±1 of its chain and to mass j of chains i±1), and the
-diagonal C, Kc, M = m I, K̄ and the load F̄ of Eq. (26): masses 1, 4, 7, ... sit on the base
-through ``k_c``, ``c`` and the cubic spring ``k̄``; masses 3, 6, 9, ... carry the preloads
-``P_i``.
+with K of Eq. (25), k times the graph Laplacian of the 3 x n grid of masses
+(docs/assumptions.md#eq-25: mass j of chain i is coupled to masses j±1 of its chain and to
+mass j of chains i±1), and the diagonal C, Kc, M = m I, K̄ and the load F̄ of Eq. (26):
+masses 1, 4, 7, ... sit on the base through ``k_c``, ``c`` and the cubic spring ``k̄``;
+masses 3, 6, 9, ... carry the preloads ``P_i``.
 
-Choices where the paper is silent (paper-notes, Section 5; findings in ``docs/section5.md``):
+Choices where the paper is silent (docs/assumptions.md#section-5; findings in ``docs/section5.md``):
 the captions' dimensionless values are read as SI units, and the coupling stiffness k, which
 the paper does not give, defaults to :data:`DEFAULT_COUPLING_N_PER_M`.
 """
@@ -301,7 +301,7 @@ def coupling_matrix(n_chains: int, coupling_stiffness_N_per_m: float) -> np.ndar
     """K of Eq. (25): k times the graph Laplacian of the 3 x n grid of masses.
 
     Mass j of chain i (0-based index ``3 i + j``) is coupled to masses j±1 of its chain and to
-    mass j of chains i±1 (paper-notes: Eq. (25)). For one chain
+    mass j of chains i±1 (docs/assumptions.md#eq-25). For one chain
     ``K = k [[1, -1, 0], [-1, 2, -1], [0, -1, 1]]``.
 
     Parameters

@@ -6,14 +6,14 @@ Eq. (27) (paper Fig. 6b)::
     m ẍ + c ẋ + k_c x + F_cor(x) = 0
 
 The correction force comes from the frequency domain around the first mode, Eq. (28), with
-the damping term that the paper's text omits (paper-notes)::
+the damping term that the paper's text omits (docs/assumptions.md#eq-28)::
 
     F̄cor(ω) = -(-m ω² + k_c + i ω c) x̄(ω)
 
 and is fitted by least squares with ``k1 x + k3 x³`` (Eq. 29) or ``k1 x + k2 x² + k3 x³``
 (Eq. 30).
 
-Choices where the paper is silent (paper-notes, Section 5; their effect is measured in
+Choices where the paper is silent (docs/assumptions.md#section-5; their effect is measured in
 ``docs/section5.md``):
 
 * the observed mass is the one the first mode moves most
@@ -227,7 +227,7 @@ def correction_force(response: ChainResponse, parameters: ChainParameters | None
     """Band-limited x(t) and F_cor(t) of one mass by Eq. (28) and an inverse FFT.
 
     ``F̄cor(ω) = -(-m ω² + k_c + i ω c) x̄(ω)`` (Eq. (28) with the damping the paper's text
-    omits, paper-notes), kept only in the band around the first mode.
+    omits, docs/assumptions.md#eq-28), kept only in the band around the first mode.
 
     Method:
 

@@ -4,7 +4,7 @@ The system starts at its preloaded static equilibrium and is driven by the impul
 ``f0 δ(t)`` of Eq. (26), applied as the initial velocity ``f0/m`` of the struck mass
 (momentum jump; positions are continuous). Eq. (26) puts the impulse on mass 1, the caption
 of Fig. 7 says "impact at m3"; we strike mass 3 of chain 1 (:data:`DEFAULT_IMPACT_MASS`),
-and ``impact_mass=0`` gives Eq. (26)'s choice (paper-notes, Section 5).
+and ``impact_mass=0`` gives Eq. (26)'s choice (docs/assumptions.md#impact-mass).
 
 :func:`simulate_oscillator` integrates a single oscillator whose correction force of
 Eq. (27) is known exactly: the ground truth on which the reduction of

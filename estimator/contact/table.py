@@ -8,9 +8,10 @@ linearised control run; :func:`coupling_sweep` repeats the table over the coupli
 k, which the paper does not give.
 
 Table 1's digits depend on the unknown k and on how the paper normalised F_cor and x
-(paper-notes): raw coefficients are SI, the ``*_norm`` ones are ``k1/k_c``, ``k2 A/k_c`` and
-``k3 A²/k_c`` (A = peak envelope of the band-limited displacement). The measured tables and
-what they show are in ``docs/section5.md``, written by ``scripts/make_section5_docs.py``.
+(docs/assumptions.md#normalisation): raw coefficients are SI, the ``*_norm`` ones are
+``k1/k_c``, ``k2 A/k_c`` and ``k3 A²/k_c`` (A = peak envelope of the band-limited
+displacement). The measured tables and what they show are in ``docs/section5.md``, written
+by ``scripts/make_section5_docs.py``.
 """
 
 from __future__ import annotations

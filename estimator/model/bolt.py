@@ -64,7 +64,8 @@ def section_properties(length_m: float, diameter_m: float, youngs_modulus_pa: fl
     length_m : float
         Effective bolt length l (m).
     diameter_m : float
-        Shank diameter d (m); paper-notes: the nominal 12 mm, I = pi d^4/64, A = pi d^2/4.
+        Shank diameter d (m); docs/assumptions.md#geometry: the nominal 12 mm,
+        I = pi d^4/64, A = pi d^2/4.
     youngs_modulus_pa : float
         Young's modulus E (Pa).
     density_kg_m3 : float
@@ -97,7 +98,7 @@ def normal_stiffness(p, c1: float, c2: float, c3: float, c4: float):
     """Nondimensional normal boundary stiffness k_n(p), Eq. (20).
 
     k_n = c1 tanh(c2 p) / (1 + c3 exp(-c4 p)); all arguments nondimensional
-    (paper-notes: c1..c4 act on the nondimensional p).
+    (docs/assumptions.md#eq-20: c1..c4 act on the nondimensional p).
     """
     p = np.asarray(p, dtype=float)
     return c1 * np.tanh(c2 * p) / (1.0 + c3 * np.exp(-c4 * p))  # Eq. (20)
@@ -124,7 +125,7 @@ def boundary_coefficients(p, c1, c2, c3, c4, c_u=1.0, c_theta=1.0, cbar_u=0.0,
     c1, c2, c3, c4 : float
         Coefficients of Eq. (20), nondimensional.
     c_u, c_theta : float
-        Eq. (21): k_u = c_u k_n, k_theta = c_theta k_n (paper-notes default 1).
+        Eq. (21): k_u = c_u k_n, k_theta = c_theta k_n (default 1, docs/assumptions.md#eq-21).
     cbar_u, cbar_theta : float
         Eq. (23): d_u = cbar_u k_u, d_theta = cbar_theta k_theta.
     """

@@ -28,7 +28,8 @@ Schema (all SI unless the key says otherwise)::
       method: "..."
     provenance: {...}                     # optional, free-form: written by calibrate-bolt
 
-Every coefficient is nondimensional as in Eq. (6) (paper-notes: c1..c4 act on p = N l^2/EI).
+Every coefficient is nondimensional as in Eq. (6) (docs/assumptions.md#eq-20: c1..c4 act on
+p = N l^2/EI).
 A missing, negative, non-numeric or unknown field raises :class:`ConfigError` naming the
 field and the file.
 """
@@ -94,7 +95,7 @@ class Boundary:
     c2: float
     c3: float
     c4: float
-    c_u: float = 1.0  # paper-notes: c_u = c_theta = 1 (captions give none)
+    c_u: float = 1.0  # docs/assumptions.md#eq-21: c_u = c_theta = 1
     c_theta: float = 1.0
 
 

@@ -197,7 +197,7 @@ def tap_response(frequencies_hz, damping_ratios, amplitudes, *, fs_hz, duration_
     if snr == -math.inf:
         raise ValueError("snr_db must not be -inf")
 
-    # Poles s_k = w_k (-zeta_k + i sqrt(1 - zeta_k^2)) (paper-notes: f is the natural freq.)
+    # Poles s_k = w_k (-zeta_k + i sqrt(1 - zeta_k^2)) (docs/assumptions.md#frequency-scale)
     w = 2 * math.pi * f
     s = (w * (-z + 1j * np.sqrt(1 - z**2)))[:, None]
     clean, force = _hammer_response(s, a, hits, hit_amp, T, n, fs)
