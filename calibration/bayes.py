@@ -298,7 +298,20 @@ def posterior_predictive(problem, names, samples, values, tension_N, n_modes):
 
 
 def predictive_grid(config, n: int = 40) -> np.ndarray:
-    """Tension grid (N) over the config's range: geometric from max(low, 1 % of high)."""
+    """Tension grid (N) over the config's range: geometric from max(low, 1 % of high).
+
+    Parameters
+    ----------
+    config : BoltConfig
+        Its ``tension_range_N`` (low, high), N, bounds the grid.
+    n : int, optional
+        Number of tensions.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        Tensions, N, increasing.
+    """
     lo, hi = config.tension_range_N
     return np.geomspace(max(lo, 0.01 * hi), hi, n)
 
@@ -308,6 +321,28 @@ def predictive_spread(problem, names, samples, values, config, rng, n_draws: int
 
     Returns a dict with ``tension_N`` (m,), ``frequency_rel_std`` and ``damping_log_std``
     (n_modes, m), the layout :meth:`estimator.model.bolt.BoltModel.model_uncertainty` reads.
+
+    Parameters
+    ----------
+    problem : calibration.fit.CalibrationProblem
+    names : list of str
+        Names of the columns of ``samples``.
+    samples : ndarray, shape (n_samples, >= len(names))
+        Posterior draws, natural units.
+    values : dict
+        Values of the coefficients not sampled.
+    config : BoltConfig
+        Gives the tension grid (:func:`predictive_grid`, N) and the number of modes.
+    rng : numpy.random.Generator
+        Picks the draws (without replacement).
+    n_draws : int, optional
+        Number of draws, at most ``n_samples``.
+
+    Returns
+    -------
+    dict
+        ``tension_N`` (N); ``frequency_rel_std`` (std of f/median(f), dimensionless) and
+        ``damping_log_std`` (std of ln zeta, dimensionless).
     """
     idx = rng.choice(samples.shape[0], size=min(n_draws, samples.shape[0]), replace=False)
     grid = predictive_grid(config)
@@ -318,7 +353,15 @@ def predictive_spread(problem, names, samples, values, config, rng, n_draws: int
 
 
 def save_samples(bayes: BayesResult, path) -> None:
-    """Write the posterior samples to ``path`` (npz, atomic): names, samples, log_prob, tau."""
+    """Write the posterior samples to ``path`` (npz, atomic): names, samples, log_prob, tau.
+
+    Parameters
+    ----------
+    bayes : BayesResult
+        The posterior; also written: the fixed coefficients, acceptance, steps, convergence.
+    path : str or os.PathLike
+        Output ``.npz`` file (its folder is created if needed).
+    """
     import io
 
     from estimator.atomic import write_bytes_atomic
@@ -334,7 +377,15 @@ def save_samples(bayes: BayesResult, path) -> None:
 
 
 def save_predictive(spread: dict, path) -> None:
-    """Write the posterior predictive spread (npz, atomic) for ``BoltModel.model_uncertainty``."""
+    """Write the posterior predictive spread (npz, atomic) for ``BoltModel.model_uncertainty``.
+
+    Parameters
+    ----------
+    spread : dict
+        As :func:`predictive_spread` returns it (``tension_N`` in N).
+    path : str or os.PathLike
+        Output ``.npz`` file (its folder is created if needed).
+    """
     import io
 
     from estimator.atomic import write_bytes_atomic

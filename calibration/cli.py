@@ -240,7 +240,19 @@ def _body(argv: list[str] | None) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``calibrate-bolt``; returns the exit code."""
+    """Entry point of ``calibrate-bolt``; returns the exit code.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Command-line arguments (``calibrate-bolt --help`` lists them); None reads ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        Exit code: 0 on success, 1 on an error, 2 on a usage error, 130 when interrupted
+        (:func:`estimator.cli.common.run_main`).
+    """
     return run_main(PROG, _body, argv)
 
 

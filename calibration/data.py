@@ -52,12 +52,34 @@ HIGHER_MODE_TOLERANCE = 0.08
 
 
 def frequency_column(mode: int) -> str:
-    """CSV column of mode ``mode``'s frequency (Hz): ``frequency_hz``, ``frequency_2_hz``..."""
+    """CSV column of mode ``mode``'s frequency (Hz): ``frequency_hz``, ``frequency_2_hz``...
+
+    Parameters
+    ----------
+    mode : int
+        Bending mode number, 1 for the fundamental.
+
+    Returns
+    -------
+    str
+        The column name; the column holds frequencies in Hz.
+    """
     return "frequency_hz" if mode == 1 else f"frequency_{mode}_hz"
 
 
 def damping_column(mode: int) -> str:
-    """CSV column of mode ``mode``'s damping ratio: ``damping_ratio``, ``damping_ratio_2``..."""
+    """CSV column of mode ``mode``'s damping ratio: ``damping_ratio``, ``damping_ratio_2``...
+
+    Parameters
+    ----------
+    mode : int
+        Bending mode number, 1 for the fundamental.
+
+    Returns
+    -------
+    str
+        The column name; the column holds damping ratios (dimensionless).
+    """
     return "damping_ratio" if mode == 1 else f"damping_ratio_{mode}"
 
 

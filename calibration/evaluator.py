@@ -44,7 +44,28 @@ _STEP = 0.1  # grid step in s = ln k_n; gives ~1e-8 relative error in f (see tes
 def damping_ratio(omega, b_u, b_theta, k_n, c_u, c_theta, cbar_u, cbar_theta, d_e, d_i):
     """Eq. (19) with Eqs. (21), (23): end dampers d_u = cbar_u c_u k_n, d_theta = cbar_theta
     c_theta k_n; every argument nondimensional (Eq. 6). Eq. (19) itself is
-    :func:`estimator.model.beam.damping_ratio_eq19`."""
+    :func:`estimator.model.beam.damping_ratio_eq19`.
+
+    Parameters
+    ----------
+    omega : array_like
+        Nondimensional natural frequency w of the mode (Eq. 16), > 0.
+    b_u, b_theta : array_like
+        Boundary integrals of the mass-normalised mode shape, dimensionless.
+    k_n : array_like
+        Nondimensional normal boundary stiffness (Eq. 20).
+    c_u, c_theta : float or array_like
+        Eq. (21): k_u = c_u k_n, k_theta = c_theta k_n; dimensionless.
+    cbar_u, cbar_theta : float or array_like
+        Eq. (23): d_u = cbar_u k_u, d_theta = cbar_theta k_theta; dimensionless.
+    d_e, d_i : float or array_like
+        Nondimensional external and internal damping (Eq. 6).
+
+    Returns
+    -------
+    ndarray
+        Damping ratio zeta, dimensionless, broadcast over the arguments.
+    """
     d_u = cbar_u * c_u * k_n  # Eqs. (21), (23)
     d_theta = cbar_theta * c_theta * k_n
     return damping_ratio_eq19(omega, b_u, b_theta, d_u, d_theta, d_e, d_i)

@@ -18,7 +18,19 @@ __all__ = ["parameters_table", "result_dict", "summary_text", "covariance_tables
 
 
 def parameters_table(result):
-    """One row per free parameter (pandas DataFrame)."""
+    """One row per free parameter (pandas DataFrame).
+
+    Parameters
+    ----------
+    result : calibration.fit.CalibrationResult
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns ``name``, ``value``, ``initial``, ``lower``, ``upper`` (the coefficient's
+        natural units, dimensionless for c1..c4 and the ratios), ``std_error`` (same units,
+        value x log_std), ``log_std`` (std of the log, dimensionless) and ``identified``.
+    """
     import pandas as pd
 
     rows = []
@@ -32,7 +44,20 @@ def parameters_table(result):
 
 
 def result_dict(result) -> dict:
-    """JSON/YAML-ready summary of a calibration (plain floats, lists and strings)."""
+    """JSON/YAML-ready summary of a calibration (plain floats, lists and strings).
+
+    Parameters
+    ----------
+    result : calibration.fit.CalibrationResult
+
+    Returns
+    -------
+    dict
+        Method, loss, parameters (value, ``log_std``, identified), correlation, the residual
+        scatter ``sigma_f`` (relative) and ``sigma_zeta`` (log), its bins by tension (kN),
+        ``rmse_frequency_hz`` (Hz), ``rmse_damping`` (dimensionless), stages, notes,
+        ``elapsed_s`` (s), and ``bayes`` when the calibration was Bayesian.
+    """
     stages = {k: {"parameters": list(s.names), "fixed_unconstrained": list(s.fixed),
                   "cost": float(s.cost), "starts": int(s.n_starts),
                   "starts_converged": int(s.n_converged), "nfev": int(s.nfev)}
@@ -65,7 +90,18 @@ def _f(v):
 
 
 def summary_text(result) -> str:
-    """Readable multi-line summary of a calibration."""
+    """Readable multi-line summary of a calibration.
+
+    Parameters
+    ----------
+    result : calibration.fit.CalibrationResult
+
+    Returns
+    -------
+    str
+        Data (tension range in kN), stages, parameter table, correlations >= 0.5, residual
+        scatter, RMSE (Hz; damping ratio), notes and, if present, the Bayesian posterior.
+    """
     d = result.data
     lines = [f"Calibration of {result.config.name}: {d.n_points} points from "
              f"{d.source if d.source else 'arrays'} ({d.kind}), tests {', '.join(d.tests)}, "
@@ -156,7 +192,19 @@ def covariance_tables(population, tensions_kN=None):
 
 
 def population_dict(result) -> dict:
-    """JSON/YAML-ready summary of a population calibration (plain data)."""
+    """JSON/YAML-ready summary of a population calibration (plain data).
+
+    Parameters
+    ----------
+    result : calibration.population.PopulationCalibration
+
+    Returns
+    -------
+    dict
+        Points, bolts, modes, loss, passes, type parameters (value, ``log_std``,
+        identified), ``random_effects_std`` and ``tap_std`` (log units), outliers, notes,
+        ``nll`` and ``elapsed_s`` (s).
+    """
     params = result.config.parameters()
     return {
         "n_points": int(result.data.n_points), "n_bolts": int(result.n_bolts),
@@ -176,7 +224,19 @@ def population_dict(result) -> dict:
 
 
 def population_summary(result) -> str:
-    """Readable summary of a population calibration, with the cross-mode covariance."""
+    """Readable summary of a population calibration, with the cross-mode covariance.
+
+    Parameters
+    ----------
+    result : calibration.population.PopulationCalibration
+
+    Returns
+    -------
+    str
+        Data (tension range in kN), type coefficients, between-bolt and tap-to-tap std (log
+        units), the std (%) and correlation of a new bolt's curves at tensions in kN, the
+        single-curve discrepancy, outliers and notes.
+    """
     d = result.data
     pop = result.population
     lines = [f"Population calibration of {result.config.name}: {d.n_points} rows from "

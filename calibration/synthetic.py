@@ -45,7 +45,24 @@ CAPTION = {
 def nominal_config(config: BoltConfig) -> BoltConfig:
     """The shipped type's nominal bolt: its geometry and material with the caption
     coefficients (the calibrated values of the shipped config are the *result* of the
-    synthetic training sets, so they cannot be their source)."""
+    synthetic training sets, so they cannot be their source).
+
+    Parameters
+    ----------
+    config : BoltConfig
+        A shipped bolt type (its ``name`` is a key of ``CAPTION``).
+
+    Returns
+    -------
+    BoltConfig
+        A copy without calibration, posterior, provenance or population, with the caption
+        coefficients.
+
+    Raises
+    ------
+    KeyError
+        ``config.name`` has no caption coefficients.
+    """
     bare = dataclasses.replace(config, calibration=None, posterior=None, provenance=None,
                                population=None)
     return bare.replace_parameters(**CAPTION[config.name])
@@ -126,7 +143,22 @@ def draw_bolt(config: BoltConfig, world: PopulationWorld, rng: np.random.Generat
 def tension_levels_kN(n_levels: int = 16, low_kN: float = 0.5, high_kN: float = 40.0,
                       rng: np.random.Generator | None = None) -> np.ndarray:
     """Geometric tension levels (kN) of one tightening; with ``rng`` each level is moved by up
-    to +/-3 % (a real tightening does not hit the same levels twice), kept <= ``high_kN``."""
+    to +/-3 % (a real tightening does not hit the same levels twice), kept <= ``high_kN``.
+
+    Parameters
+    ----------
+    n_levels : int, optional
+        Number of levels.
+    low_kN, high_kN : float, optional
+        First and last level of the geometric grid, kN.
+    rng : numpy.random.Generator, optional
+        Source of the jitter; none without it.
+
+    Returns
+    -------
+    ndarray, shape (n_levels,)
+        Tension levels, kN, rounded to 0.01 kN.
+    """
     levels = np.geomspace(low_kN, high_kN, n_levels)
     if rng is not None:
         levels = np.minimum(levels * np.exp(rng.uniform(-0.03, 0.03, n_levels)), high_kN)

@@ -57,7 +57,13 @@ class UsageError(Exception):
 
 
 def add_common_options(parser: argparse.ArgumentParser) -> None:
-    """Add ``--debug`` and ``--quiet`` to ``parser``."""
+    """Add ``--debug`` and ``--quiet`` to ``parser``.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        Parser of a command; modified in place.
+    """
     parser.add_argument("--debug", action="store_true",
                         help="show full tracebacks and debug logging")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
@@ -129,7 +135,15 @@ def add_parallel_options(parser: argparse.ArgumentParser) -> None:
 
 
 def configure_logging(debug: bool = False, quiet: bool = False) -> None:
-    """Route library logging to stderr: warnings by default, everything with ``--debug``."""
+    """Route library logging to stderr: warnings by default, everything with ``--debug``.
+
+    Parameters
+    ----------
+    debug : bool, optional
+        Log everything (DEBUG level); takes precedence over ``quiet``.
+    quiet : bool, optional
+        Log errors only (ERROR level).
+    """
     level = logging.DEBUG if debug else (logging.ERROR if quiet else logging.WARNING)
     logging.basicConfig(level=level, format="%(levelname)s: %(message)s", stream=sys.stderr,
                         force=True)
@@ -152,6 +166,27 @@ def run_main(prog: str, body: Callable[[list[str] | None], int],
 
     A :class:`UsageError` exits 2; a :class:`BoltTensionError` or ``OSError`` exits 1 with
     ``prog: error: message`` on stderr. With ``--debug`` in ``argv`` the traceback is re-raised.
+
+    Parameters
+    ----------
+    prog : str
+        Command name, the prefix of the error messages.
+    body : callable
+        ``body(args) -> int``, the command itself; it gets the argument list.
+    argv : list of str or None
+        Command-line arguments; None reads ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        The exit code: ``body``'s, 2 on a usage error, 1 on a :class:`BoltTensionError`,
+        ``OSError`` or ``ValueError``, 130 on Ctrl-C.
+
+    Raises
+    ------
+    BoltTensionError
+        Only with ``--debug`` in ``argv`` (likewise ``OSError`` and ``ValueError``), so that the
+        traceback is shown.
     """
     single_threaded_blas()
     args = list(sys.argv[1:] if argv is None else argv)

@@ -285,7 +285,21 @@ def _body(argv) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``estimate-tension``; returns the exit code."""
+    """Entry point of ``estimate-tension``; returns the exit code.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Command-line arguments (``estimate-tension --help`` lists them); None reads
+        ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        Exit code: 0 when at least one recording gave a tension, 1 when every recording
+        failed or on an error, 2 on a usage error, 130 when interrupted
+        (:func:`estimator.cli.common.run_main`).
+    """
     return run_main(PROG, _body, argv)
 
 

@@ -75,7 +75,19 @@ def _body(argv) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``tension-server``; returns the exit code."""
+    """Entry point of ``tension-server``; returns the exit code.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Command-line arguments (``tension-server --help`` lists them); None reads ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        Exit code: 0 on success, 1 on an error, 2 on a usage error, 130 when interrupted
+        (:func:`estimator.cli.common.run_main`).
+    """
     return run_main(PROG, _body, argv)
 
 

@@ -217,6 +217,16 @@ def population_of(bolt):
 
     ``bolt.population`` (a :class:`~estimator.model.bolt.BoltModel` returns its config's
     section, or a population it was built with), else ``bolt.config.population``.
+
+    Parameters
+    ----------
+    bolt : BoltModel or object
+        Anything with a ``population`` attribute or a ``config.population``.
+
+    Returns
+    -------
+    population or None
+        The population section (interface 1), or None when the bolt has none.
     """
     pop = getattr(bolt, "population", None)
     if pop is None:

@@ -99,6 +99,18 @@ def normal_stiffness(p, c1: float, c2: float, c3: float, c4: float):
 
     k_n = c1 tanh(c2 p) / (1 + c3 exp(-c4 p)); all arguments nondimensional
     (docs/assumptions.md#eq-20: c1..c4 act on the nondimensional p).
+
+    Parameters
+    ----------
+    p : array_like
+        Nondimensional tension p = N l^2 / EI (Eq. 6), dimensionless (:meth:`BoltModel.p`).
+    c1, c2, c3, c4 : float or array_like
+        Stiffness coefficients of Eq. (20), dimensionless; broadcast against ``p``.
+
+    Returns
+    -------
+    ndarray
+        k_n, dimensionless, of the broadcast shape of the arguments.
     """
     p = np.asarray(p, dtype=float)
     return c1 * np.tanh(c2 * p) / (1.0 + c3 * np.exp(-c4 * p))  # Eq. (20)
@@ -333,6 +345,22 @@ def load_bolt(name_or_path: str | os.PathLike | BoltConfig) -> BoltModel:
 
     Models loaded by name or path are cached per process, so their surrogates are built
     once.
+
+    Parameters
+    ----------
+    name_or_path : str, os.PathLike or BoltConfig
+        A shipped bolt name, the path of a YAML config (an edited file, new modification time
+        or size, is loaded again), or a config (never cached).
+
+    Returns
+    -------
+    BoltModel
+
+    Raises
+    ------
+    ConfigError
+        Unknown bolt name, or a YAML config that is unreadable or invalid
+        (:func:`estimator.model.config.load_config`).
     """
     if isinstance(name_or_path, BoltConfig):
         return BoltModel(name_or_path)

@@ -652,7 +652,23 @@ def shipped_bolts() -> list[str]:
 
 
 def shipped_config_path(name: str) -> Path:
-    """Filesystem path of a shipped config by bolt name (``"M12x260"``)."""
+    """Filesystem path of a shipped config by bolt name (``"M12x260"``).
+
+    Parameters
+    ----------
+    name : str
+        Shipped bolt name, e.g. ``"M12x260"`` (see :func:`shipped_bolts`).
+
+    Returns
+    -------
+    Path
+        The packaged ``<name>.yaml``.
+
+    Raises
+    ------
+    ConfigError
+        ``name`` is not a shipped bolt.
+    """
     candidate = _shipped_dir() / f"{name}.yaml"
     if not candidate.is_file():
         raise ConfigError(f"unknown bolt {name!r}: shipped bolts are "
@@ -693,7 +709,22 @@ def load_config(name_or_path: str | os.PathLike | BoltConfig) -> BoltConfig:
 
 
 def dump_config(config: BoltConfig, path: str | os.PathLike, *, header: str = "") -> Path:
-    """Write ``config`` as YAML to ``path`` atomically; ``header`` lines become comments."""
+    """Write ``config`` as YAML to ``path`` atomically; ``header`` lines become comments.
+
+    Parameters
+    ----------
+    config : BoltConfig
+        The config to write (:meth:`BoltConfig.to_dict`, units as in the YAML schema).
+    path : str or os.PathLike
+        Output file (its folder is created if needed).
+    header : str, optional
+        Text written first, each line as a ``# `` comment; none when empty.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
     body = yaml.safe_dump(config.to_dict(), sort_keys=False, default_flow_style=None)
     comment = "".join(f"# {line}\n" for line in header.splitlines()) if header else ""
     return write_text_atomic(path, comment + body)

@@ -51,7 +51,7 @@ from estimator.service.uploads import (
 
 __all__ = ["Settings", "create_app", "ApiError"]
 
-log = logging.getLogger(__name__)
+logger = logging.getLogger(__name__)
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
 MB = 1_000_000
@@ -188,11 +188,11 @@ class Service:
             try:
                 cfg = load_config(path)
             except BoltTensionError as exc:
-                log.warning("extra config skipped: %s", exc)
+                logger.warning("extra config skipped: %s", exc)
                 continue
             if cfg.name in out:
-                log.warning("%s: bolt %s is shipped; the shipped config is served", path,
-                            cfg.name)
+                logger.warning("%s: bolt %s is shipped; the shipped config is served", path,
+                               cfg.name)
                 continue
             out[cfg.name] = _describe(cfg, str(path.resolve()), "data-dir")
         self._bolts = (key, out)
@@ -240,7 +240,7 @@ class Service:
         try:
             return await loop.run_in_executor(self.executor, fn, *args)
         except BrokenProcessPool:
-            log.error("a worker process died; restarting the pool")
+            logger.error("a worker process died; restarting the pool")
             self.executor.shutdown(wait=False, cancel_futures=True)
             self.start_pool_only()
             raise ApiError(500, "a worker process died during the estimate; retry") from None
@@ -269,7 +269,7 @@ class Service:
             self.store.set_job_status(job_id, "failed", "the job's stored inputs were lost "
                                       "before a restart")
             return
-        log.info("job %s: resumed after a restart", job_id)
+        logger.info("job %s: resumed after a restart", job_id)
         self.store.set_job_status(job_id, "queued", None, done=0)
         self.pending += 1
         self.launch(job_id)
@@ -288,7 +288,7 @@ class Service:
                                  job["inputs"], str(self.job_root(job_id) / "unzipped"),
                                  params, self.settings.scheduler)
         except Exception as exc:  # the job fails with a reason; the server keeps serving
-            log.warning("job %s failed", job_id, exc_info=True)
+            logger.warning("job %s failed", job_id, exc_info=True)
             reason = exc.message if isinstance(exc, ApiError) else _one_line(exc)
             self.store.set_job_status(job_id, "failed", reason)
             return
@@ -413,7 +413,18 @@ BoltF = Annotated[str, Form(description="a bolt name from GET /v1/bolts")]
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
-    """Build the service. Workers start (and stored jobs resume) at application start-up."""
+    """Build the service. Workers start (and stored jobs resume) at application start-up.
+
+    Parameters
+    ----------
+    settings : Settings, optional
+        Server settings (upload limits in MB, ``retry_after_s`` in s); the defaults when None.
+
+    Returns
+    -------
+    FastAPI
+        The application; errors are answered as ``{"error": message}`` with a status code.
+    """
     settings = settings or Settings()
     service = Service(settings)
     max_bytes = int(settings.max_upload_mb * MB)
@@ -462,7 +473,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @app.exception_handler(Exception)
     async def _bug(request: Request, exc: Exception):
-        log.error("internal error on %s %s", request.method, request.url.path, exc_info=exc)
+        logger.error("internal error on %s %s", request.method, request.url.path, exc_info=exc)
         return _error(500, f"internal error: {_one_line(exc)}")
 
     # --- page and docs -------------------------------------------------------------------

@@ -28,7 +28,7 @@ from estimator.constants import N_PER_KN
 
 __all__ = ["Upload", "RunParams", "init_worker", "estimate_uploads", "run_job"]
 
-log = logging.getLogger(__name__)
+logger = logging.getLogger(__name__)
 
 _BOLTS: dict = {}
 SPECTRUM_POINTS = 1200
@@ -97,7 +97,14 @@ class RunParams:
 
 
 def init_worker(bolt_sources=()) -> None:
-    """Process initializer: quiet library logging, one BLAS thread, bolts loaded and warm."""
+    """Process initializer: quiet library logging, one BLAS thread, bolts loaded and warm.
+
+    Parameters
+    ----------
+    bolt_sources : iterable of str, optional
+        Shipped bolt names or config YAML paths to load (surrogates built) in this process; a
+        bolt that fails to load is logged as a warning and skipped, never raised.
+    """
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
     logging.getLogger("estimator").setLevel(logging.ERROR)
@@ -105,7 +112,7 @@ def init_worker(bolt_sources=()) -> None:
         try:
             _bolt(src)
         except Exception as exc:  # a bad extra config must not stop the workers
-            log.warning("bolt %s not preloaded: %s", src, exc)
+            logger.warning("bolt %s not preloaded: %s", src, exc)
 
 
 def _bolt(source: str):
@@ -187,7 +194,26 @@ def _hide_path(est, path: str, name: str) -> None:
 def plot_data(est, path: str, options) -> dict | None:
     """What the page draws for one estimate: the spectrum (dB re max, peak-preserving
     reduction to ~1200 points, :func:`estimator.app.plots.spectrum_view`), the identified
-    modes, the model band of mode 1 and the tension posterior as a density (kN)."""
+    modes, the model band of mode 1 and the tension posterior as a density (kN).
+
+    Parameters
+    ----------
+    est : SignalEstimate
+        The estimate of one recording (:mod:`estimator.app.pipeline`).
+    path : str
+        The stored recording, read again for the spectrum.
+    options : EstimateOptions
+        Channel options and sampling rate (``fs_hz``, Hz) used to read the recording.
+
+    Returns
+    -------
+    dict or None
+        ``spectrum`` (``frequency_hz``, Hz; ``db``, dB re max), ``band_hz`` ([low, high],
+        Hz), ``modes`` (``frequency_hz``, Hz; ``damping_ratio``, dimensionless; ``snr_db``,
+        dB; ``bending_mode``, the mode number it was used as, or None) and ``density``
+        (``tension_kN``, kN; ``density_per_kN``, 1/kN; None without a spread of samples).
+        None when the estimate failed or the recording cannot be read again (logged).
+    """
     if not est.ok:
         return None
     from estimator.app.plots import spectrum_view
@@ -201,7 +227,7 @@ def plot_data(est, path: str, options) -> dict | None:
                              [m.frequency_hz for m in est.identification],
                              max_points=SPECTRUM_POINTS, padding=2)
     except (OSError, ValueError) as exc:  # a plot never costs the result
-        log.warning("%s: no spectrum for the page (%s)", est.file, exc)
+        logger.warning("%s: no spectrum for the page (%s)", est.file, exc)
         return None
     used = {round(x.frequency_hz, 6): x.mode for x in est.measurements}
     modes = [{"frequency_hz": float(md.frequency_hz), "damping_ratio": float(md.damping_ratio),
@@ -244,11 +270,26 @@ def estimate_uploads(uploads: list[Upload], params: RunParams) -> dict:
     Several files are one sequence only with ``params.sequence`` (issue 15); otherwise each
     file is estimated on its own.
 
+    Parameters
+    ----------
+    uploads : list of Upload
+        Stored recordings (``path``) and their display names (``name``, the ``file`` of the
+        result), with their ``sha256``.
+    params : RunParams
+        The CLI options of the request (prior and increment in kN, ``fs_hz`` in Hz).
+
     Returns
     -------
     dict
         ``json``: the JSON text the CLI prints; ``rows``: one dict per file (``name``,
-        ``sha256``, ``result``, ``plot``) for the store; ``compute_s``: the time spent here.
+        ``sha256``, ``result``, ``plot``) for the store; ``compute_s``: the time spent here, s.
+
+    Raises
+    ------
+    ConfigError
+        ``params.bolt_source`` is neither a shipped bolt nor a valid config YAML
+        (:func:`estimator.model.bolt.load_bolt`). A recording that fails is a result with
+        status ``error``, not an exception.
     """
     from estimator.app.batch import results_json
 

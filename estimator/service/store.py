@@ -41,7 +41,19 @@ CREATE TABLE IF NOT EXISTS jobs (
 
 
 def connect(db_path: str | Path) -> sqlite3.Connection:
-    """A connection with the settings every user of the database shares."""
+    """A connection with the settings every user of the database shares.
+
+    Parameters
+    ----------
+    db_path : str or Path
+        The SQLite database file.
+
+    Returns
+    -------
+    sqlite3.Connection
+        Rows as :class:`sqlite3.Row`, WAL journal, a 30 s busy timeout, usable from any
+        thread.
+    """
     conn = sqlite3.connect(str(db_path), timeout=30.0, check_same_thread=False)
     conn.row_factory = sqlite3.Row
     conn.execute("PRAGMA journal_mode=WAL")
@@ -51,7 +63,17 @@ def connect(db_path: str | Path) -> sqlite3.Connection:
 
 def set_job_progress(db_path: str | Path, job_id: str, done: int, total: int) -> None:
     """Update a job's progress and mark it running (called from the worker that runs it,
-    with its own connection)."""
+    with its own connection).
+
+    Parameters
+    ----------
+    db_path : str or Path
+        The SQLite database file.
+    job_id : str
+        The job's id.
+    done, total : int
+        Files estimated so far, and files in the job.
+    """
     conn = connect(db_path)
     try:
         with conn:

@@ -54,6 +54,18 @@ def display_name(raw: str | None, fallback: str = "upload") -> str:
 
     Browsers send a bare name, other clients may send ``C:\\x\\y.wav`` or ``../../y.wav``:
     only ``y.wav`` is kept, and it is never used as a path.
+
+    Parameters
+    ----------
+    raw : str or None
+        The name the client sent (may be None or empty).
+    fallback : str, optional
+        Returned when nothing usable is left (empty, ``.`` or ``..``).
+
+    Returns
+    -------
+    str
+        The cleaned name, its last 200 characters at most.
     """
     text = _UNSAFE.sub("", raw or "").replace("\\", "/").split("/")[-1].strip()
     if text in ("", ".", ".."):
@@ -62,7 +74,18 @@ def display_name(raw: str | None, fallback: str = "upload") -> str:
 
 
 def recording_ext(name: str) -> str:
-    """The recording format extension of ``name`` (lower case), or ``".bin"`` if unknown."""
+    """The recording format extension of ``name`` (lower case), or ``".bin"`` if unknown.
+
+    Parameters
+    ----------
+    name : str
+        A file name (only its extension is read).
+
+    Returns
+    -------
+    str
+        One of :data:`estimator.app.batch.SIGNAL_EXTENSIONS`, or ``".bin"``.
+    """
     ext = os.path.splitext(name)[1].lower()
     return ext if ext in SIGNAL_EXTENSIONS else ".bin"
 
@@ -70,6 +93,24 @@ def recording_ext(name: str) -> str:
 def save_stream(fileobj, dest_dir: Path, tmp_dir: Path, *, name: str,
                 max_bytes: int) -> SavedUpload:
     """Copy a readable binary stream to ``dest_dir/<sha256><ext>`` in 1 MB chunks.
+
+    Parameters
+    ----------
+    fileobj : binary file-like
+        The stream, read to its end.
+    dest_dir : Path
+        Folder of the stored file.
+    tmp_dir : Path
+        Folder of the partial file (same file system as ``dest_dir``); removed on failure.
+    name : str
+        Display name: its extension (:func:`recording_ext`) and the error message.
+    max_bytes : int
+        Size limit, bytes.
+
+    Returns
+    -------
+    SavedUpload
+        Stored path, ``name``, sha256 (hex), size (bytes) and extension.
 
     Raises
     ------
@@ -102,6 +143,17 @@ def save_stream(fileobj, dest_dir: Path, tmp_dir: Path, *, name: str,
 
 
 def is_zip(path: str | Path) -> bool:
+    """Whether the file at ``path`` starts with the zip local-header signature ``PK\\x03\\x04``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file (its first 4 bytes are read).
+
+    Returns
+    -------
+    bool
+    """
     with open(path, "rb") as f:
         return f.read(4) == b"PK\x03\x04"
 
@@ -124,10 +176,27 @@ def check_zip(path: str | Path, *, archive: str, max_members: int,
               max_total_bytes: int) -> list[tuple[zipfile.ZipInfo, PurePosixPath]]:
     """Check an archive before extraction; returns the members to extract (regular files).
 
+    Parameters
+    ----------
+    path : str or Path
+        The archive on disk.
+    archive : str
+        Display name of the archive, for the error messages.
+    max_members : int
+        Limit of the number of entries (folders included).
+    max_total_bytes : int
+        Limit of the total uncompressed size, bytes (as the headers declare it).
+
+    Returns
+    -------
+    list of (zipfile.ZipInfo, PurePosixPath)
+        Each regular-file member and its cleaned relative path.
+
     Raises
     ------
     UploadError
-        Not a zip, encrypted, a link member, or a path that escapes the folder.
+        Not a zip, encrypted, a link member, a path that escapes the folder or has an
+        unsupported character, or no file at all.
     TooLargeError
         More than ``max_members`` entries or more than ``max_total_bytes`` uncompressed.
     """
@@ -165,6 +234,32 @@ def extract_zip(path: str | Path, dest: Path, *, archive: str, max_members: int,
     """Check and extract an archive into ``dest``; returns the number of files written.
 
     The bytes actually written are counted against the declared sizes and the limit.
+
+    Parameters
+    ----------
+    path : str or Path
+        The archive on disk.
+    dest : Path
+        Folder to extract into (created if needed).
+    archive : str
+        Display name of the archive, for the error messages.
+    max_members : int
+        Limit of the number of entries.
+    max_total_bytes : int
+        Limit of the total uncompressed size, bytes: declared, and counted while writing.
+
+    Returns
+    -------
+    int
+        Number of files written.
+
+    Raises
+    ------
+    UploadError
+        As :func:`check_zip`, or a member that resolves outside ``dest``.
+    TooLargeError
+        As :func:`check_zip`, or a member that inflates beyond its declared size or the
+        total beyond ``max_total_bytes``.
     """
     members = check_zip(path, archive=archive, max_members=max_members,
                         max_total_bytes=max_total_bytes)
@@ -193,6 +288,13 @@ def extract_zip(path: str | Path, dest: Path, *, archive: str, max_members: int,
 
 
 def remove_tree(path: Path) -> None:
+    """Remove the folder ``path`` and its content; errors (a missing folder) are ignored.
+
+    Parameters
+    ----------
+    path : Path
+        Folder to remove.
+    """
     shutil.rmtree(path, ignore_errors=True)
 
 
