@@ -236,7 +236,7 @@ class TestStructuredNoise:
 
     @pytest.mark.parametrize(("name", "mains", "n_lines"), [
         ("mains hum 50 Hz + 19 harmonics", 50.0, 20), ("mains hum 60 Hz + 15 harmonics", 60.0, 16)])
-    @pytest.mark.parametrize("seed", range(2))
+    @pytest.mark.parametrize("seed", [0, pytest.param(1, marks=pytest.mark.slow)])
     def test_hum_is_removed_and_the_hit_is_whole(self, name, mains, n_lines, seed):
         from estimator.sim.hostile import hostile_case
 

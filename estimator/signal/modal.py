@@ -27,6 +27,13 @@ Pipeline of :func:`identify`:
 4. The hits are combined per mode by inverse-variance weighting; when their scatter exceeds what
    the per-hit stds predict (Birge ratio > 1) the std is inflated by that ratio.
 
+Structured noise (:mod:`estimator.signal.noise`, issue 12): a mains hum found by the
+segmentation is subtracted, and its lines inside a band are fitted again there as undamped
+nuisance sinusoids (projected out with the quadratic baseline; the std is the bound with them).
+With coloured noise each band uses the in-band noise level
+(:meth:`estimator.signal.hits.HitSegmentation.band_noise_std`) for its model order, SNR and
+bound: the decimated band is narrow, so the noise is locally white there.
+
 Poles are converted by paper Eq. (12): ``lambda = -zeta w + i w sqrt(1 - zeta^2)``, i.e.
 ``w = |lambda|``, ``zeta = -Re(lambda) / |lambda|``.
 
