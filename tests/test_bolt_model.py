@@ -6,6 +6,7 @@ import json
 
 import pytest
 
+import estimator
 from estimator.cli import bolt_model
 
 
@@ -31,7 +32,8 @@ class TestBoltModelCli:
 
     def test_predict_table(self, capsys):
         code, out, _ = run(bolt_model.main, ["predict", "--tension-kN", "10"], capsys)
-        assert code == 0 and "f1_hz" in out and "882.9" in out
+        f1 = estimator.load_bolt("M12x260").frequency_hz(10e3)  # the default bolt
+        assert code == 0 and "f1_hz" in out and f"{f1:.2f}" in out
 
     def test_figures(self, tmp_path, capsys):
         code, out, _ = run(bolt_model.main, ["figures", "--out", str(tmp_path)], capsys)

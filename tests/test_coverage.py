@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import estimator
+import estimator.model.config  # noqa: F401  (the tests use estimator.model.config.*)
 from estimator.exceptions import BoltTensionError
 from estimator.sim.coverage import simulate_coverage
 

@@ -97,7 +97,9 @@ NIS_PROBABILITY = 0.999
 #: taps of one tension and decorrelates as exp(-|d ln N| / l) (the boundary dominates at low
 #: tension, the common frequency scale at high tension).
 OFFSET_CORRELATION_LENGTH = 1.5
-_ITER_TOL = 1e-5  # iterated update stops when the mean moves by less than this many std
+_ITER_TOL = 1e-3  # iterated update stops when the mean moves by less than this many std
+# (a thousandth of a std changes no reported digit; tighter, the iteration can cycle at the
+# 1e-4 std level on a sharply curved f(N) and would be flagged as not converged)
 _CHOL_JITTER = 1e-14  # added to the persistent covariance before its Cholesky factor
 
 

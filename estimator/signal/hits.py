@@ -653,6 +653,12 @@ def _noise_level(x, trig, p: _Settings, notes: list[str]) -> _NoiseLevel:
     if noise0 == 0.0:
         raise SignalError("no hit found: the signal is constant")
     first = np.flatnonzero(rms0 > p.thr * noise0)
+    if first.size == 0 and p.raw is None:
+        # A lightly damped mode rings through the whole record, so the quietest 5 % (50 ms of
+        # a 1 s record) can reach past a short pre-trigger into the ring and hide the hit:
+        # look again with the quietest 1 %.
+        noise0 = float(np.median(np.sort(rms0)[:max(3, rms0.size // 100)])) or noise0
+        first = np.flatnonzero(rms0 > p.thr * noise0)
     # A record that is loudest in its first envelope window starts with a hit (no
     # pre-trigger), even when its slow decay never falls threshold_db below its start.
     starts_at_zero = bool(int(np.argmax(rms0)) <= max(1, window // block) + 1)
