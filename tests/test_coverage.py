@@ -19,6 +19,7 @@ N_TRIALS = 120  # binomial std of a 90 % coverage estimate: 2.7 %
 COVERAGE90 = (0.85, 0.95)
 
 
+@pytest.mark.slow  # hundreds of synthetic taps through the whole pipeline
 @pytest.mark.parametrize("name", ["M12x260", "M12x140"])
 def test_credible_intervals_hold(name):
     bolt = estimator.load_bolt(name)

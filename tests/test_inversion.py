@@ -365,6 +365,7 @@ class TestTensionPosteriorOutput:
         assert isinstance(post, TensionPosterior)
 
 
+@pytest.mark.slow  # Monte Carlo over hundreds of synthetic measurements
 class TestCoverage:
     """Simulation-based calibration: truths from the prior, data from the generative model."""
 

@@ -115,6 +115,7 @@ class TestIdentify:
         assert m.frequency_std_hz > 0.2  # Birge-inflated to the 0.5 Hz scatter
         assert m.frequency_std_hz > 10 * ident.hits[0].modes[0].frequency_std_hz
 
+    @pytest.mark.slow  # a Monte Carlo of synthetic taps
     @pytest.mark.parametrize("method", ["esprit", "pencil"])
     def test_std_is_honest_monte_carlo(self, method):
         rng = np.random.default_rng(2024)
