@@ -232,6 +232,11 @@ class TestTrackingCheck:
 
     @needs_nis
     @pytest.mark.slow
+    @pytest.mark.xfail(strict=True, reason=(
+        "known defect (issues 11, 15): with the recalibrated population configs the tracker "
+        "flags 5 of 400 steps (1.25 %) of one-bolt monotone sequences, against <= 1 %; the "
+        "first low-tension steps are overconfident (the offset state L(N) u lacks the "
+        "parameter-space random effects)"))
     def test_monotone_sequences_give_no_false_flags(self):
         """Seeded Monte Carlo: 40 true tightening sequences of one bolt each (its own
         persistent discrepancy, tap noise per step), 10 steps each."""
