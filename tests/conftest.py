@@ -20,3 +20,16 @@ def _session_surrogate_cache(tmp_path_factory):
     mp.setenv("BOLT_TENSION_CACHE", str(tmp_path_factory.mktemp("surrogate-cache")))
     yield
     mp.undo()
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark slow the tests listed in ``slow_tests.txt`` (measured at 0.2 s or more each), so
+    that ``make test-fast`` (``-m "not slow"``) stays under a minute."""
+    from pathlib import Path
+
+    listed = Path(__file__).with_name("slow_tests.txt")
+    slow = {line.strip() for line in listed.read_text().splitlines()
+            if line.strip() and not line.startswith("#")}
+    for item in items:
+        if item.nodeid in slow:
+            item.add_marker(pytest.mark.slow)
