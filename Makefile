@@ -18,9 +18,10 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/estimate-tension sample_signals/M12x260/step_05.wav --bolt M12x260
 
+# Two pytest-xdist workers, one per core: the suite is CPU-bound and its tests are independent.
 test: $(STAMP)
 	$(BIN)/ruff check estimator calibration tests benchmarks scripts
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist worksteal
 
 # Everything but the tests marked slow (Monte Carlo coverage, Table 1, packaging): under 60 s.
 test-fast: $(STAMP)

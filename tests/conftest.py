@@ -22,6 +22,21 @@ def _session_surrogate_cache(tmp_path_factory):
     mp.undo()
 
 
+@pytest.fixture(autouse=True)
+def _restore_root_logging():
+    """Undo what a CLI's ``configure_logging`` did to the root logger (``--quiet`` sets it to
+    ERROR), so that a later test's ``caplog`` still sees warnings whatever the test order."""
+    import logging
+
+    root = logging.getLogger()
+    level = root.level
+    yield
+    root.setLevel(level)
+    for handler in list(root.handlers):
+        if type(handler) is logging.StreamHandler:  # basicConfig's, bound to a test's stderr
+            root.removeHandler(handler)
+
+
 def pytest_collection_modifyitems(config, items):
     """Mark slow the tests listed in ``slow_tests.txt`` (measured at 0.2 s or more each), so
     that ``make test-fast`` (``-m "not slow"``) stays under a minute."""
