@@ -25,6 +25,7 @@ __all__ = [
     "damped_sinusoids",
     "damped_sinusoids_jacobian",
     "cramer_rao_bound",
+    "bound_from_jacobian",
     "line_basis",
     "undamped_frequency_crb_hz",
 ]
@@ -190,7 +191,27 @@ def cramer_rao_bound(n_samples, fs_hz, frequency_hz, damping_ratio, amplitude, n
     lines = np.atleast_1d(np.asarray(nuisance_frequencies_hz, dtype=float))
     if lines.size:
         jac = jac - _project_onto(line_basis(jac.shape[0], fs_hz, lines), jac)
-    fisher = jac.T @ jac / sigma**2
+    return bound_from_jacobian(jac, sigma)
+
+
+def bound_from_jacobian(jacobian, noise_std) -> CramerRaoBound:
+    """Bound from a real Jacobian (rows: observations in white noise of std ``noise_std``).
+
+    Parameters
+    ----------
+    jacobian : ndarray
+        Shape ``(N, 4K)``, columns ``(A_k, phi_k, f_k, zeta_k)`` per component, per unit of
+        signal, rad, Hz and damping ratio; nuisance directions already projected out.
+    noise_std : float
+        Std of the white noise of each observation, signal units.
+
+    Raises
+    ------
+    ValueError
+        If the Fisher information is singular.
+    """
+    jac = np.asarray(jacobian, float)
+    fisher = jac.T @ jac / float(noise_std) ** 2
     # Scale to unit diagonal before inverting: f (Hz) and zeta differ by many decades.
     d = np.sqrt(np.diag(fisher))
     if np.any(d == 0) or not np.all(np.isfinite(d)):

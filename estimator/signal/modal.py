@@ -58,13 +58,16 @@ import logging
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
+from functools import lru_cache
 
 import numpy as np
+from scipy import fft as sp_fft
 from scipy import linalg
 from scipy import signal as sps
 
 from estimator.constants import BAND_FLOOR_HZ, BAND_TOP_FRACTION_OF_FS
 from estimator.exceptions import IdentificationError, SignalError
+from estimator.signal import band as bandfit
 from estimator.signal import crb
 from estimator.signal.hits import segment_hits
 from estimator.validation import as_finite_array, as_nonnegative, as_positive, as_range
@@ -275,8 +278,10 @@ def _from_pole(lam: complex) -> tuple[float, float]:
 
 def _spectrum(x: np.ndarray, fs: float, pad: int = 4):
     """Zero-padded power spectrum of x: (frequencies_hz, power)."""
-    nfft = int(2 ** math.ceil(math.log2(max(16, x.size * pad))))
-    spec = np.abs(np.fft.rfft(x, nfft)) ** 2
+    # A 5-smooth length (scipy.fft.next_fast_len) is ~3x faster than the next power of two.
+    nfft = sp_fft.next_fast_len(max(16, x.size * pad), real=True)
+    spec = sp_fft.rfft(x, nfft)
+    spec = spec.real**2 + spec.imag**2
     return np.fft.rfftfreq(nfft, 1 / fs), spec
 
 
@@ -288,8 +293,7 @@ def _find_peaks(x, fs, f_range, max_peaks=6):
     of a fast decay as a symmetric window would; the prominence is taken in dB so that it
     means the same for strong and weak modes.
     """
-    half = sps.windows.blackmanharris(2 * x.size)[x.size:]
-    freqs, spec = _spectrum(x * half, fs, pad=2)
+    freqs, spec = _spectrum(x * _falling_window(x.size), fs, pad=2)
     lo, hi = f_range
     sel = (freqs >= lo) & (freqs <= hi)
     if not np.any(sel):
@@ -306,12 +310,26 @@ def _find_peaks(x, fs, f_range, max_peaks=6):
     return sorted((float(freqs[i]), float(spec[i])) for i in idx)
 
 
-def _halfpower_peak(x, fs, f0, window_tau_s=None, pad=8):
-    """Half-power estimate of the peak nearest ``f0``: (f_hz, zeta, amplitude, ok)."""
+@lru_cache(maxsize=32)
+def _falling_window(n: int) -> np.ndarray:
+    """Falling half of a Blackman-Harris window of 2n samples (read-only, cached)."""
+    w = sps.windows.blackmanharris(2 * n)[n:]
+    w.setflags(write=False)
+    return w
+
+
+def _halfpower_peak(x, fs, f0, window_tau_s=None, pad=8, spectrum=None):
+    """Half-power estimate of the peak nearest ``f0``: (f_hz, zeta, amplitude, ok).
+
+    ``spectrum`` is ``_spectrum(x, fs, pad)`` when the caller already has it (one per hit).
+    """
     n = x.size
-    t = np.arange(n) / fs
-    w = np.ones(n) if window_tau_s is None else np.exp(-t / window_tau_s)
-    freqs, spec = _spectrum(x * w, fs, pad=pad)
+    if spectrum is not None and window_tau_s is None:
+        freqs, spec = spectrum
+    else:
+        w = (np.ones(n) if window_tau_s is None
+             else np.exp(-np.arange(n) / (fs * window_tau_s)))
+        freqs, spec = _spectrum(x * w, fs, pad=pad)
     df = freqs[1]
     i0 = int(round(f0 / df))
     span = max(3, int(round(0.02 * f0 / df)))
@@ -354,17 +372,8 @@ def _baseband(x, fs, fc, decimation, n_taps):
     after ``m D``, so a free decay starting at sample 0 stays an exact sum of exponentials with
     poles ``(z exp(-i wc / fs))^D``. Returns (y, h).
     """
-    cutoff = 0.8 / decimation
-    h = sps.firwin(n_taps, cutoff, window=("kaiser", 6.0)) if decimation > 1 else np.ones(1)
-    n = np.arange(x.size)
-    xm = x * np.exp(-2j * np.pi * fc / fs * n)
-    if decimation > 1:
-        # Only every D-th output is needed: windows times taps (8x faster than convolving
-        # at the full rate and discarding), equal to convolve(xm, h[::-1], "valid")[::D].
-        y = np.lib.stride_tricks.sliding_window_view(xm, h.size)[::decimation] @ h
-    else:
-        y = xm
-    return y, h
+    b = bandfit.decimate_band(x, fs, fc, decimation, n_taps)
+    return b.y, b.h
 
 
 # ---------------------------------------------------------------------- subspace methods
@@ -529,6 +538,7 @@ class _BandFit:
     residual: float
     method: str
     window: int
+    band: bandfit.Band | None = None   # the decimated band the fit ran on (None: full rate)
 
 
 def _fit_band(x, fs, fc, tau0, f_keep, noise_std, method, refine, spread_hz=0.0,
@@ -552,7 +562,8 @@ def _fit_band(x, fs, fc, tau0, f_keep, noise_std, method, refine, spread_hz=0.0,
         n_taps = _TAPS_PER_DECIMATION * dec + 1 if dec > 1 else 1
         if n_win - n_taps < 16:
             dec, n_taps = 1, 1
-    y, h = _baseband(xw, fs, fc, dec, n_taps)
+    sub = bandfit.decimate_band(xw, fs, fc, dec, n_taps)
+    y, h = sub.y, sub.h
     noise_var = noise_std**2 * float(np.sum(h**2))
     poles = _subspace_poles(y, noise_var, method)
     fs_d = fs / dec
@@ -583,29 +594,49 @@ def _fit_band(x, fs, fc, tau0, f_keep, noise_std, method, refine, spread_hz=0.0,
         return _BandFit([], math.inf, method, n_win)
     # Drop components below the noise: each must carry SNR > 0 dB at the full rate.
     comps = [cp for cp in comps if cp.a > noise_std] or [max(comps, key=lambda cp: cp.a)]
+    # The maximum-likelihood polish runs on a finer decimated band of the same window (exact
+    # model, white in-band noise: estimator.signal.band), or at the full rate where that
+    # band's noise model fails (short windows, bands near 0 Hz).
+    fb = bandfit.fit_band(xw, fs, fc, max(1, int(0.4 * fs / max(half_band, 1e-9))))
     if refine:
         try:
-            comps = _refine(x[:n_win], fs, comps, nuisance_hz=nuisance_hz)
+            comps = _polish(xw, fs, fb, comps, nuisance_hz)
         except (linalg.LinAlgError, ValueError, FloatingPointError):
             logger.debug("refinement failed; keeping the subspace estimate")
         comps = [cp for cp in comps if f_keep[0] <= cp.f <= f_keep[1]]
     comps.sort(key=lambda cp: cp.f)
-    # Band residual on the decimated data.
+    # Band residual on the decimated data (the exact band model of the components).
     if comps:
-        model = _model(n_win, fs, comps)
-        ym, _ = _baseband(model, fs, fc, dec, n_taps)
+        ym = bandfit.band_model(sub, _params(comps))
         resid = float(np.linalg.norm(y - ym) / max(np.linalg.norm(y), 1e-300))
     else:
         resid = math.inf
-    return _BandFit(comps, resid, method, n_win)
+    return _BandFit(comps, resid, method, n_win, fb)
 
 
-def _crb_std(comps, n, fs, noise_std, nuisance_hz=()):
-    """CRB stds (frequency Hz, damping ratio) of a band's components, and the full bound."""
+def _polish(xw, fs, fb, comps, nuisance_hz=(), others=()):
+    """Maximum-likelihood polish of a band's components (``others``: other bands' modes)."""
+    if fb is None:
+        xi = xw - _model(xw.size, fs, list(others)) if others else xw
+        return _refine(xi, fs, comps, nuisance_hz=nuisance_hz)
+    target = fb.y - bandfit.band_model(fb, _params(others)) if others else None
+    theta = bandfit.refine_band(fb, _params(comps), target, lines_hz=nuisance_hz)
+    return _unpack(theta)
+
+
+def _crb_std(comps, n, fs, noise_std, nuisance_hz=(), band=None):
+    """CRB stds (frequency Hz, damping ratio) of a band's components, and the full bound.
+
+    With ``band`` the bound is that of the decimated band the fit used (white in-band noise,
+    baseline and hum lines projected out); otherwise that of the full-rate window.
+    """
     try:
-        b = crb.cramer_rao_bound(n, fs, [c.f for c in comps], [c.z for c in comps],
-                                 [c.a for c in comps], noise_std, [c.p for c in comps],
-                                 nuisance_frequencies_hz=nuisance_hz)
+        if band is not None:
+            b = bandfit.band_bound(band, _params(comps), noise_std, nuisance_hz)
+        else:
+            b = crb.cramer_rao_bound(n, fs, [c.f for c in comps], [c.z for c in comps],
+                                     [c.a for c in comps], noise_std, [c.p for c in comps],
+                                     nuisance_frequencies_hz=nuisance_hz)
         return b.frequency_std_hz, b.damping_ratio_std, b.covariance
     except ValueError:
         return np.full(len(comps), np.inf), np.full(len(comps), np.inf), None
@@ -647,6 +678,7 @@ def _identify_one(x, fs, noise_std, f_range, method, refine, doublet_rel_tol, rn
     # otherwise leak into the full-rate fit of the modes inside it.
     full = (min(f_range[0], BAND_FLOOR_HZ), max(f_range[1], BAND_TOP_FRACTION_OF_FS * fs))
     peaks = _find_peaks(x, fs, full)
+    spectrum = _spectrum(x, fs, pad=2)   # shared by the bands' half-power starts
     if not any(f_range[0] <= p[0] <= f_range[1] for p in peaks):
         peaks = sorted(peaks + _find_peaks(x, fs, f_range))
     if not peaks:
@@ -659,7 +691,7 @@ def _identify_one(x, fs, noise_std, f_range, method, refine, doublet_rel_tol, rn
         inside = keep[1] >= f_range[0] and keep[0] <= f_range[1]
         if not inside and (method == "halfpower" or not refine):
             continue
-        f0, z0, _, ok = _halfpower_peak(x, fs, strongest, pad=2)
+        f0, z0, _, ok = _halfpower_peak(x, fs, strongest, pad=2, spectrum=spectrum)
         tau_rec = x.size / fs
         z0 = max(z0, 1.0 / (2 * np.pi * f0 * tau_rec), 1e-6)
         tau0 = 1.0 / (2 * np.pi * f0 * z0)
@@ -696,8 +728,7 @@ def _identify_one(x, fs, noise_std, f_range, method, refine, doublet_rel_tol, rn
             if not inside:
                 continue
             others = [c for j, (g, *_r) in enumerate(fits) if j != i for c in g.comps]
-            xi = x[:fit.window] - _model(fit.window, fs, others)
-            fit.comps = sorted(_refine(xi, fs, fit.comps, nuisance_hz=lines),
+            fit.comps = sorted(_polish(x[:fit.window], fs, fit.band, fit.comps, lines, others),
                                key=lambda cp: cp.f)
     for best, fc, tau0, keep, inside, sigma_b, lines in fits:
         best.comps = [c for c in best.comps if f_range[0] <= c.f <= f_range[1]]
@@ -708,7 +739,7 @@ def _identify_one(x, fs, noise_std, f_range, method, refine, doublet_rel_tol, rn
             fstd, zstd = _bootstrap_std(x, fs, best, sigma_b, fc, tau0, keep, "prony",
                                         rng, n_bootstrap)
         else:
-            fstd, zstd, cov = _crb_std(best.comps, best.window, fs, sigma_b, lines)
+            fstd, zstd, cov = _crb_std(best.comps, best.window, fs, sigma_b, lines, best.band)
         used = "auto:" + best.method if method == "auto" else best.method
         for k, (cp, fs_, zs_) in enumerate(zip(best.comps, fstd, zstd, strict=True)):
             mode = Mode(frequency_hz=float(cp.f), damping_ratio=float(cp.z),

@@ -1,0 +1,351 @@
+"""The decimated complex band of a free decay: exact model, least-squares fit and its bound.
+
+A band of a real record ``x`` (``fs`` Hz) around ``fc`` Hz is mixed to 0 Hz, low-pass
+filtered by a short *anti-causal* FIR ``h`` (Kaiser-windowed, cutoff ``0.4 fs / D``) and
+decimated by ``D``:
+
+    y[m] = sum_j h[j] x[m D + j] exp(-i wc (m D + j) / fs),     wc = 2 pi fc.
+
+For one damped sinusoid ``x = A e^{-zeta w t} cos(w_d t + phi) = (A/2)(e^{i phi} e^{lambda t} +
+e^{-i phi} e^{conj(lambda) t})`` with the pole of paper Eq. (12), ``lambda = -zeta w + i w
+sqrt(1 - zeta^2)``, every output is *exactly*
+
+    y[m] = (A/2) e^{i phi} G(mu+) e^{mu+ t_m} + (A/2) e^{-i phi} G(mu-) e^{mu- t_m},
+    mu+ = lambda - i wc,  mu- = conj(lambda) - i wc,  t_m = m D / fs,
+    G(mu) = sum_j h[j] e^{mu j / fs}
+
+(the filter only looks forward, so a decay that starts at sample 0 stays a sum of
+exponentials). The model and its Jacobian therefore cost ``O(M K)`` for ``M ~ 240`` outputs
+instead of ``O(N K)`` for the ``N`` full-rate samples (48 000 for a 1 s record at 48 kHz).
+
+Noise: white noise of std ``sigma`` at the full rate becomes, in the band, circular complex
+noise whose spectrum at the mode is ``sigma^2 / D`` per output (the filter's gain is 1 in the
+passband and the aliases fall in its stopband). Where a mode carries its information the
+band noise is therefore white with variance ``sigma^2 / (2 D)`` in each of the real and
+imaginary parts: the least-squares fit of the stacked real and imaginary parts is the
+maximum-likelihood estimate, and ``J^T J 2 D / sigma^2`` is the Fisher information (the bound
+then equals the full-rate bound up to the few filter lengths at the end of the window, whose
+information the last outputs only partly hold).
+
+Nuisance terms (a quadratic baseline, mains-hum lines of known frequency) are decimated the
+same way, analytically, and projected out with real coefficients (variable projection).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from scipy import linalg
+from scipy import signal as sps
+
+from estimator.signal import crb
+
+__all__ = ["Band", "fir_taps", "fit_band", "noncircularity", "decimate_band", "band_model",
+           "band_nuisance", "refine_band", "band_bound"]
+
+# Smallest decimation for which the band noise is circular and white at the mode (below it
+# the full-rate fit is cheap anyway).
+MIN_DECIMATION = 4
+
+
+# The fit's band: short filter (its first and last half-lengths of samples are only partly
+# seen by the outputs, which costs the bound ~ half-length / decay time) with enough
+# stopband (~45 dB) that the noise aliased onto the mode is negligible; ~2000 outputs.
+FIT_TAPS_PER_DECIMATION = 4
+FIT_KAISER_BETA = 4.0
+FIT_OUTPUTS = 2000
+_MAX_NONCIRCULARITY = 1e-2
+
+
+@lru_cache(maxsize=256)
+def fir_taps(n_taps: int, decimation: int, beta: float = 6.0) -> np.ndarray:
+    """Read-only low-pass taps of the band filter (cutoff 0.4 fs / decimation), DC gain 1."""
+    if decimation <= 1:
+        h = np.ones(1)
+    else:
+        h = sps.firwin(n_taps, 0.8 / decimation, window=("kaiser", beta))
+    h.setflags(write=False)
+    return h
+
+
+def noncircularity(h, fc_over_fs: float) -> float:
+    """|E[n^2]| / E[|n|^2] of the band noise: 0 when the image at -fc is filtered away."""
+    j = np.arange(h.size)
+    return float(abs(np.sum(h * h * np.exp(-4j * np.pi * fc_over_fs * j))) / np.sum(h * h))
+
+
+def fit_band(x, fs, fc, max_decimation):
+    """The band the least-squares fit runs on, or None where its noise model fails.
+
+    The decimation gives about :data:`FIT_OUTPUTS` outputs, at most ``max_decimation`` (the
+    passband must hold the band) and at least :data:`MIN_DECIMATION`; the band noise must be
+    circular (the image of the mode at ``-fc`` outside the filter).
+    """
+    d = max(MIN_DECIMATION, x.size // FIT_OUTPUTS)
+    while d <= max_decimation:
+        n_taps = FIT_TAPS_PER_DECIMATION * d + 1
+        if x.size - n_taps >= 16 * d:
+            h = fir_taps(n_taps, d, FIT_KAISER_BETA)
+            if noncircularity(h, fc / fs) < _MAX_NONCIRCULARITY:
+                return decimate_band(x, fs, fc, d, n_taps, beta=FIT_KAISER_BETA)
+        d = max(d + 1, int(d * 1.25))
+    return None
+
+
+@dataclass(frozen=True)
+class Band:
+    """A decimated complex band of a record.
+
+    Attributes
+    ----------
+    y : ndarray of complex
+        Band outputs, signal units.
+    h : ndarray
+        Filter taps (real).
+    fs : float
+        Full sampling rate, Hz.
+    fc : float
+        Mixing frequency, Hz.
+    decimation : int
+        Decimation factor D.
+    n : int
+        Full-rate samples the band was cut from.
+    """
+
+    y: np.ndarray
+    h: np.ndarray
+    fs: float
+    fc: float
+    decimation: int
+    n: int
+
+    @property
+    def t(self) -> np.ndarray:
+        """Time of each output's first sample, s."""
+        return np.arange(self.y.size) * (self.decimation / self.fs)
+
+    @property
+    def noise_scale(self) -> float:
+        """In-band noise variance per real component over the full-rate variance, 1/(2 D)."""
+        return 1.0 / (2 * self.decimation)
+
+
+def decimate_band(x, fs, fc, decimation, n_taps, beta: float = 6.0) -> Band:
+    """Mix ``x`` to ``fc`` Hz, filter with the anti-causal FIR and decimate (polyphase).
+
+    Equal to ``convolve(x e^{-i wc n}, h[::-1], "valid")[::D]`` at a fraction of the cost:
+    the mixing goes into complex taps, and only every D-th output is formed.
+    """
+    x = np.asarray(x, float)
+    d = int(decimation)
+    h = fir_taps(int(n_taps), d, beta)
+    wc = 2 * np.pi * fc / fs
+    n = x.size
+    if d <= 1:
+        return Band(x * np.exp(-1j * wc * np.arange(n)), h, fs, fc, 1, n)
+    m = (n - h.size) // d + 1
+    q = -(-h.size // d)
+    hc = np.zeros(q * d, complex)
+    hc[:h.size] = h * np.exp(-1j * wc * np.arange(h.size))
+    need = (m + q - 1) * d
+    xp = x[:need] if n >= need else np.concatenate([x, np.zeros(need - n)])
+    hq = hc.reshape(q, d)
+    z = xp.reshape(m + q - 1, d) @ np.concatenate([hq.real.T, hq.imag.T], axis=1)
+    zc = z[:, :q] + 1j * z[:, q:]
+    y = zc[:m, 0].copy()
+    for k in range(1, q):
+        y += zc[k:k + m, k]
+    y *= np.exp(-1j * wc * d * np.arange(m))
+    return Band(y, h, fs, fc, d, n)
+
+
+def _gains(band: Band, mus: np.ndarray):
+    """G(mu) and dG/dmu of the filter at continuous exponents ``mus`` (1/s)."""
+    tj = np.arange(band.h.size) / band.fs
+    e = np.exp(np.outer(mus, tj))
+    return e @ band.h, e @ (band.h * tj)
+
+
+def band_model(band: Band, theta, jacobian: bool = False):
+    """Exact band outputs of the components ``theta`` (A, phi, f_hz, zeta per component).
+
+    Returns the model (M,) complex and, when ``jacobian``, its Jacobian (M, 4K) complex in the
+    parameter order of :mod:`estimator.signal.crb`.
+    """
+    th = np.asarray(theta, float).reshape(-1, 4)
+    a, p, f, z = th[:, 0], th[:, 1], th[:, 2], np.abs(th[:, 3])
+    k = a.size
+    w = 2 * np.pi * f
+    root = np.sqrt(1 - z * z)
+    lam = -z * w + 1j * w * root                                   # Eq. (12)
+    wc = 2j * np.pi * band.fc
+    mus = np.concatenate([lam - wc, np.conj(lam) - wc])
+    g, gp = _gains(band, mus)
+    t = band.t
+    e = np.exp(np.outer(t, mus))                                   # (M, 2K)
+    half = 0.5 * np.exp(1j * np.concatenate([p, -p]))              # e^{+-i phi} / 2
+    amp = np.concatenate([a, a])
+    terms = e * (amp * half * g)
+    y = terms[:, :k].sum(axis=1) + terms[:, k:].sum(axis=1)
+    if not jacobian:
+        return y
+    d_a = e * (half * g)
+    d_a = d_a[:, :k] + d_a[:, k:]
+    d_p = 1j * (terms[:, :k] - terms[:, k:])
+    d_mu = e * (amp * half) * (gp + g * t[:, None])                # d term / d exponent
+    lam_f = 2 * np.pi * (-z + 1j * root)
+    lam_z = w * (-1 - 1j * z / root)
+    d_f = d_mu[:, :k] * lam_f + d_mu[:, k:] * np.conj(lam_f)
+    d_z = d_mu[:, :k] * lam_z + d_mu[:, k:] * np.conj(lam_z)
+    jac = np.stack([d_a, d_p, d_f, d_z], axis=2).reshape(t.size, 4 * k)
+    return y, jac
+
+
+def _stack(v: np.ndarray) -> np.ndarray:
+    """Real and imaginary parts stacked along the first axis."""
+    return np.concatenate([v.real, v.imag], axis=0)
+
+
+def band_nuisance(band: Band, lines_hz=()) -> np.ndarray:
+    """Orthonormal real basis (2M, P) of the decimated quadratic baseline and hum lines.
+
+    The baseline ``1, n, n^2`` (span of the full-rate trend basis) is decimated exactly from
+    the moments of the complex taps; a line ``cos``/``sin(w_l t)`` from the filter's gain at
+    ``+-i w_l``. Columns are stacked real/imaginary parts, fitted with real coefficients.
+    """
+    d, fs = band.decimation, band.fs
+    wc = 2 * np.pi * band.fc / fs
+    j = np.arange(band.h.size)
+    scale = float(max(band.n, 1))
+    hc = band.h * np.exp(-1j * wc * j)
+    u = j / scale
+    mom = [hc.sum(), (hc * u).sum(), (hc * u * u).sum()]
+    s = np.arange(band.y.size) * (d / scale)
+    rot = np.exp(-1j * wc * d * np.arange(band.y.size))
+    cols = [rot * mom[0], rot * (s * mom[0] + mom[1]),
+            rot * (s * s * mom[0] + 2 * s * mom[1] + mom[2])]
+    lines = np.atleast_1d(np.asarray(lines_hz, float))
+    if lines.size:
+        wl = 2j * np.pi * lines
+        mus = np.concatenate([wl, -wl]) - 2j * np.pi * band.fc
+        g, _ = _gains(band, mus)
+        e = np.exp(np.outer(band.t, mus)) * g
+        nl = lines.size
+        plus, minus = e[:, :nl], e[:, nl:]
+        cols += list((0.5 * (plus + minus)).T) + list((-0.5j * (plus - minus)).T)
+    q, _ = np.linalg.qr(_stack(np.stack(cols, axis=1)))
+    return q
+
+
+def refine_band(band: Band, theta, target=None, lines_hz=(), n_iter: int = 12,
+                rtol: float = 1e-10, step_tol: float = 1e-2):
+    """Levenberg-Marquardt least squares of the exact band model (variable projection).
+
+    Parameters
+    ----------
+    band : Band
+    theta : array_like
+        Start (A, phi, f_hz, zeta per component).
+    target : ndarray of complex, optional
+        Outputs to fit (default ``band.y``; the other bands' modes subtracted by the caller).
+    lines_hz : sequence of float
+        Hum lines fitted as nuisance beside the baseline, Hz.
+    n_iter : int
+        Largest number of Gauss-Newton steps.
+    rtol : float
+        Stop when the cost falls by less than this fraction.
+    step_tol : float
+        Stop when every step is below this fraction of the parameter's bound (noise-free
+        units: the bound scales out).
+
+    Returns
+    -------
+    ndarray
+        Refined parameters (amplitudes positive, phases in [-pi, pi)).
+    """
+    q = band_nuisance(band, lines_hz)
+
+    def project(v):
+        return v - q @ (q.T @ v)
+
+    yt = _stack(band.y if target is None else target)
+    yt = project(yt)
+    theta = np.asarray(theta, float).copy()
+    # Model and Jacobian in one pass, at every accepted point.
+    ym, jc = band_model(band, theta, jacobian=True)
+    r = yt - project(_stack(ym))
+    cost = float(r @ r)
+    lam = 1e-3
+    for _ in range(n_iter):
+        jac = project(_stack(jc))
+        dn = np.sqrt(np.sum(jac * jac, axis=0)) + 1e-300
+        js = jac / dn
+        g = js.T @ r
+        a = js.T @ js
+        improved = False
+        for _ in range(8):
+            try:
+                step_s = linalg.solve(a + lam * np.diag(np.diag(a)), g, assume_a="pos")
+            except (linalg.LinAlgError, ValueError):
+                lam *= 10
+                continue
+            cand = theta + step_s / dn
+            tq = cand.reshape(-1, 4)
+            if np.any(tq[:, 2] <= 0) or np.any(np.abs(tq[:, 3]) >= 1):
+                lam *= 10
+                continue
+            tq[:, 3] = np.abs(tq[:, 3])
+            ymc, jcc = band_model(band, cand, jacobian=True)
+            rc = yt - project(_stack(ymc))
+            cc = float(rc @ rc)
+            if cc <= cost:
+                rel = (cost - cc) / max(cost, 1e-300)
+                theta, r, cost, jc, improved = cand, rc, cc, jcc, True
+                lam = max(lam / 10, 1e-9)
+                break
+            lam *= 10
+        if not improved or rel < rtol:
+            break
+        # Step against the bound: sqrt(diag(inv(J^T J))) in the same (noise-free) units,
+        # with the residual's own scale standing in for the noise.
+        try:
+            cov_s = linalg.inv(a)
+        except (linalg.LinAlgError, ValueError):
+            continue
+        s2 = cost / max(r.size - theta.size, 1)
+        if np.all(np.abs(step_s) <= step_tol * np.sqrt(np.abs(np.diag(cov_s)) * s2) + 1e-300):
+            break
+    th = theta.reshape(-1, 4)
+    neg = th[:, 0] < 0
+    th[neg, 0] *= -1
+    th[neg, 1] += np.pi
+    th[:, 1] = (th[:, 1] + np.pi) % (2 * np.pi) - np.pi
+    return theta
+
+
+def band_bound(band: Band, theta, noise_std: float, lines_hz=()) -> crb.CramerRaoBound:
+    """Cramér-Rao bound of the components from the band (white in-band noise, see module doc).
+
+    Parameters
+    ----------
+    band : Band
+    theta : array_like
+        Parameters (A, phi, f_hz, zeta per component).
+    noise_std : float
+        Full-rate white-noise std (the in-band level for coloured noise), signal units.
+    lines_hz : sequence of float
+        Nuisance hum lines, Hz.
+
+    Raises
+    ------
+    ValueError
+        If the Fisher information is singular.
+    """
+    q = band_nuisance(band, lines_hz)
+    _, jc = band_model(band, theta, jacobian=True)
+    jac = _stack(jc)
+    jac = jac - q @ (q.T @ jac)
+    return crb.bound_from_jacobian(jac, noise_std * math.sqrt(band.noise_scale))
