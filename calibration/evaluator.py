@@ -33,12 +33,15 @@ from scipy.interpolate import CubicSpline
 from estimator.model.beam import damping_ratio_eq19, solve_modes_many
 from estimator.model.bolt import normal_stiffness
 
-__all__ = ["ModalTable", "DirectEvaluator", "modal_quantities", "damping_ratio"]
+__all__ = ["ModalTable", "DirectEvaluator", "modal_quantities", "damping_ratio",
+           "modal_table"]
 
 
 _S_MIN = math.log(1e-8)  # below this the lowest mode is rigid-like to double precision
 _S_MAX = math.log(1e12)  # above this the ends are clamped to ~1e-12 relative
 _STEP = 0.1  # grid step in s = ln k_n; gives ~1e-8 relative error in f (see tests)
+_TABLE_CACHE: dict = {}  # modal_table(): recent tables by their exact inputs
+_TABLE_CACHE_SIZE = 8
 
 
 def damping_ratio(omega, b_u, b_theta, k_n, c_u, c_theta, cbar_u, cbar_theta, d_e, d_i):
@@ -168,6 +171,37 @@ class ModalTable:
         j = np.broadcast_to(j, k_n.shape)
         s = np.log(np.maximum(k_n, 1e-300))
         return {key: np.exp(self._interp(key, s, j)) for key in self._coef}
+
+
+def modal_table(p, c_u: float, c_theta: float, k_range=None, n_modes: int = 1,
+                step: float = _STEP) -> ModalTable:
+    """A :class:`ModalTable`, reused when the same inputs were tabulated recently.
+
+    Refits of one data set (multistart, a robust refit, the joint refinement, a Bayesian
+    run after the least squares) tabulate the same tensions over the same k_n box; the
+    table is a pure function of its inputs and is never modified, so the last
+    ``_TABLE_CACHE_SIZE`` tables are kept, keyed by the exact bytes of every input.
+
+    Parameters
+    ----------
+    p, c_u, c_theta, k_range, n_modes, step
+        As :class:`ModalTable` (nondimensional).
+
+    Returns
+    -------
+    ModalTable
+    """
+    p = np.atleast_1d(np.asarray(p, dtype=float))
+    rng_key = None if k_range is None else tuple(
+        np.broadcast_to(np.asarray(r, dtype=float), p.shape).tobytes() for r in k_range)
+    key = (p.tobytes(), float(c_u), float(c_theta), rng_key, int(n_modes), float(step))
+    table = _TABLE_CACHE.pop(key, None)
+    if table is None:
+        table = ModalTable(p, c_u, c_theta, k_range=k_range, n_modes=n_modes, step=step)
+    _TABLE_CACHE[key] = table  # most recent last
+    while len(_TABLE_CACHE) > _TABLE_CACHE_SIZE:
+        _TABLE_CACHE.pop(next(iter(_TABLE_CACHE)))
+    return table
 
 
 class DirectEvaluator:

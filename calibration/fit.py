@@ -48,7 +48,7 @@ from estimator.model.bolt import BoltModel, normal_stiffness
 from estimator.model.config import PARAMETER_NAMES, BoltConfig, Discrepancy
 
 from .data import TrainingData
-from .evaluator import DirectEvaluator, ModalTable, modal_quantities
+from .evaluator import DirectEvaluator, modal_quantities, modal_table
 
 __all__ = [
     "FreeParameter",
@@ -183,8 +183,8 @@ class CalibrationProblem:
                         "evaluation (slow, seconds per iteration)")
             self.evaluator = DirectEvaluator(self.p)
         else:
-            self.evaluator = ModalTable(self.p, self.fixed["c_u"], self.fixed["c_theta"],
-                                        k_range=self._k_range())
+            self.evaluator = modal_table(self.p, self.fixed["c_u"], self.fixed["c_theta"],
+                                         k_range=self._k_range())
         self.build_time_s = time.perf_counter() - t0
         self.log_f_obs = np.log(data.frequency_hz)
         self.log_z_obs = np.log(data.damping_ratio)

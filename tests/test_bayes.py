@@ -23,10 +23,12 @@ class TestBayes:
     @pytest.mark.slow
     def test_posterior_contains_generating_predictions(self, recovery, tmp_path):
         config, _, result = recovery
-        b = sample_posterior(result, rng=np.random.default_rng(5), max_steps=1500,
-                             min_steps=1500)
+        # 600 steps (about 10 tau): enough for the 0.5-99.5 % predictive band to hold the
+        # generating curves (seeds 5-7 all do), far from converged (said plainly, asserted).
+        b = sample_posterior(result, rng=np.random.default_rng(5), max_steps=600,
+                             min_steps=600)
         assert b.samples.shape[1] == len(b.names) and b.names[-2:] == ["sigma_f", "sigma_zeta"]
-        assert not b.converged  # 1500 steps cannot be 50 tau here: said plainly
+        assert not b.converged  # 600 steps cannot be 50 tau here: said plainly
         assert any("NOT CONVERGED" in m for m in b.messages)
         grid = np.array([0.8e3, 3e3, 10e3, 35e3])
         f_true, z_true = curves(config.replace_parameters(**TRUE), grid)

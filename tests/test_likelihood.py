@@ -18,6 +18,7 @@ from estimator.inference.likelihood import (
     ModalMeasurement,
     TensionLikelihood,
     as_measurements,
+    population_predictive,
     t_scale2,
 )
 from estimator.model.config import Population
@@ -138,8 +139,9 @@ class TestTensionLikelihood:
                          tap_std=np.array([1e-3]), method="test")
         bolt = PopulationBolt(pop)
         lik = TensionLikelihood(bolt, measure(bolt, 20e3), use_damping=False)
+        # Between-bolt x (n + 1) / n for a new bolt of a 5-bolt population, + mean + tap.
         assert lik.model_covariance(np.array([10e3]))[0, 0, 0] == pytest.approx(
-            4e-6 * 1.25 + 1e-6)
+            4e-6 * 6 / 5 + 1e-6 + 1e-6)
 
     def test_model_check_ok_on_exact_data(self):
         bolt = FakeBolt()
@@ -166,6 +168,50 @@ class TestTensionLikelihood:
             TensionLikelihood(bad, m)
         with pytest.raises(InversionError, match="BoltModel"):
             TensionLikelihood(object(), m)
+
+
+def one_mode_population(n_bolts, between=4e-6, default=False):
+    grid = np.linspace(0.0, 45.0, 9)
+    return Population(n_bolts=n_bolts, modes=(1,), observables=("ln_f1",), tension_kN=grid,
+                      between_bolt_cov=np.full((9, 1, 1), between),
+                      mean_cov=np.zeros((9, 1, 1)), tap_std=np.array([1e-6]),
+                      default_between_bolt=default, method="test")
+
+
+class TestPopulationPredictive:
+    def test_few_bolts_give_a_wider_heavier_t(self):
+        pred = population_predictive(one_mode_population(5))
+        assert pred.dof == 4.0 and pred.between_scale == pytest.approx(1.2)
+        # The likelihood is then exactly t_4 with scale Sigma (n+1)/n (+ tap, measurement):
+        # its 90 % interval is t_4's, 1.30 x the Gaussian's for the same Sigma.
+        bolt = PopulationBolt(one_mode_population(5))
+        m = measure(bolt, 20e3)[0]
+        lik = TensionLikelihood(bolt, m, use_damping=False)
+        assert lik.dof == 4.0 and lik.c2 == pytest.approx(1.0)
+        s2 = 4e-6 * 1.2 + 1e-12 + (F_STD_HZ / m.frequency_hz) ** 2
+        n = np.array([19e3, 20e3, 22e3])
+        e = math.log(m.frequency_hz) - np.log(bolt.frequency_hz(n))
+        expected = stats.t.logpdf(e / math.sqrt(s2), 4.0) - 0.5 * math.log(s2)
+        np.testing.assert_allclose(lik.log_likelihood(n), expected, rtol=1e-6)
+
+    def test_many_bolts_keep_the_gaussian_interval(self):
+        pred = population_predictive(one_mode_population(400))
+        assert pred.between_scale == pytest.approx(401 / 400)
+        bolt = PopulationBolt(one_mode_population(400))
+        lik = TensionLikelihood(bolt, measure(bolt, 20e3), use_damping=False)
+        assert lik.dof == DEFAULT_DOF
+        half = math.sqrt(lik.c2) * stats.t.ppf(0.95, lik.dof)
+        assert half == pytest.approx(stats.t.ppf(0.95, 399), rel=1e-9)
+        assert half == pytest.approx(stats.norm.ppf(0.95), rel=0.01)
+
+    def test_edge_cases(self):
+        assert population_predictive(None).dof == math.inf
+        one = population_predictive(one_mode_population(1))
+        assert one.dof == math.inf and one.between_scale == 1.0
+        default = population_predictive(one_mode_population(3, default=True))
+        assert default.dof == math.inf  # the tolerance default is taken as it is
+        two = population_predictive(one_mode_population(2))
+        assert two.dof == 2.0 and two.between_scale == 1.5  # t_1 floored at t_2
 
 
 class TestAsMeasurements:

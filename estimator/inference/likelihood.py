@@ -23,6 +23,20 @@ Covariance (full, d x d, depends on N)
       (``force_higher_modes=True``) and then gets a wide, independent ln f std of
       :data:`FORCED_MODE_LOG_STD` on top of its discrepancy, flagged ``forced_mode``.
 
+A NEW bolt of a type calibrated on few bolts (:func:`population_predictive`)
+    ``Sigma_hat`` from n bolts is itself uncertain, so the spread of a bolt the calibration
+    never saw is wider and heavier-tailed than ``Sigma_hat``: the predictive of a new draw
+    from a normal whose covariance (and centre) were estimated from n draws is a Student-t
+    with ``n - 1`` degrees of freedom and scale ``Sigma_hat (n + 1) / n`` (the multivariate
+    t predictive of the normal-inverse-Wishart model, in its one-dimensional form; Gelman et
+    al., *Bayesian Data Analysis*, Sec. 3.6). The between-bolt covariance is scaled by
+    ``(n + 1) / n`` (the centre: the type's mean curves carry a common-scale offset that
+    ``mean_cov`` does not hold), and the density's degrees of freedom become
+    ``min(dof, n - 1)`` (at least :data:`MIN_POPULATION_DOF`), with ``c^2`` chosen so that
+    a 1-D 90 % interval is the t_{n-1} predictive's. A population of one bolt (the
+    documented default from tolerances, already conservative) or of many bolts (an oracle)
+    is left as it is.
+
 Density: multivariate Student-t with a leave-one-out mixture
     ``p(z | N) = (1 - eps) t_nu(z; mu, c^2 S) + eps/d sum_j t_nu(z_-j; mu_-j, c^2 S_-j) q_j(z_j)``
     with ``nu = 5`` (:data:`DEFAULT_DOF`). The t gives the whole vector heavy tails; the
@@ -31,8 +45,10 @@ Density: multivariate Student-t with a leave-one-out mixture
     all the others. A frequency is a candidate only when another (not forced) frequency
     remains: the damping alone (or a forced mode) locates the tension so loosely that its
     component would only fatten the far tails (and the reported std) of every valid tap.
-    ``c^2 = (z_0.95 / t_nu,0.95)**2`` makes the 1-D t's 90 % interval the
-    Gaussian's: in a Gaussian world the intervals keep their coverage. Marginals of the
+    ``c^2 = (q_0.95 / t_nu,0.95)**2`` makes the 1-D t's 90 % interval the
+    predictive's: ``q = z`` (the Gaussian's; in a Gaussian world the intervals keep their
+    coverage) for a population of many bolts or none, ``q = t_{n-1}`` for one estimated
+    from n bolts. Marginals of the
     Gaussian part come from the precision matrix P = S^-1 (Schur complement):
     ``Q_-j = Q - (P e)_j**2 / P_jj``, ``ln det S_-j = ln det S + ln P_jj``.
 
@@ -62,7 +78,10 @@ __all__ = [
     "surrogate_of",
     "population_of",
     "t_scale2",
+    "population_predictive",
+    "PopulationPredictive",
     "DEFAULT_DOF",
+    "MIN_POPULATION_DOF",
     "DISCREPANCY_TAP_SHARE",
     "FORCED_MODE_LOG_STD",
     "OUTLIER_LOG_STD",
@@ -79,6 +98,9 @@ logger = logging.getLogger(__name__)
 DISCREPANCY_TAP_SHARE = 0.25
 #: Degrees of freedom of the multivariate Student-t (heavy tails, finite variance).
 DEFAULT_DOF = 5.0
+#: Smallest degrees of freedom of a new bolt's predictive (two training bolts give t_1, whose
+#: variance is infinite; t_2 keeps the reported std finite-ish while staying very wide).
+MIN_POPULATION_DOF = 2.0
 #: ln f std added to a forced higher mode the calibration does not cover: 5 %, larger than
 #: the common-mode spread of a bolt type from E, rho, l and d tolerances (about 2-3 %).
 FORCED_MODE_LOG_STD = 0.05
@@ -253,6 +275,63 @@ def t_scale2(dof: float) -> float:
     return float((stats.norm.ppf(0.95) / stats.t.ppf(0.95, dof)) ** 2)
 
 
+@dataclass(frozen=True)
+class PopulationPredictive:
+    """How the spread of a NEW bolt follows from a population estimated on few bolts.
+
+    Attributes
+    ----------
+    dof : float
+        Degrees of freedom of the predictive Student-t (``inf``: Gaussian, the covariance
+        taken as known).
+    between_scale : float
+        Factor on the between-bolt covariance (dimensionless, >= 1).
+    reason : str
+        One line: why.
+    """
+
+    dof: float
+    between_scale: float
+    reason: str
+
+
+def population_predictive(population) -> PopulationPredictive:
+    """Predictive of a new bolt given a population fitted on ``population.n_bolts`` bolts.
+
+    With n >= 2 fitted bolts: Student-t with ``max(n - 1, MIN_POPULATION_DOF)`` dof and the
+    between-bolt covariance times ``(n + 1) / n`` (module doc). A one-bolt population (its
+    ``default_between_bolt`` is the conservative default from tolerances) and a population
+    without ``n_bolts`` are taken as they are (dof ``inf``, scale 1).
+
+    Parameters
+    ----------
+    population : Population or None
+        Interface 1 (``n_bolts``, ``default_between_bolt``).
+
+    Returns
+    -------
+    PopulationPredictive
+    """
+    if population is None:
+        return PopulationPredictive(math.inf, 1.0, "no population")
+    n = getattr(population, "n_bolts", None)
+    if getattr(population, "default_between_bolt", False) or n is None or int(n) < 2:
+        return PopulationPredictive(math.inf, 1.0, "between-bolt default, taken as known")
+    n = int(n)
+    return PopulationPredictive(
+        max(float(n - 1), MIN_POPULATION_DOF), (n + 1) / n,
+        f"between-bolt covariance estimated from {n} bolts: Student-t({n - 1}) predictive, "
+        f"scale x {(n + 1) / n:.3g}")
+
+
+@functools.lru_cache(maxsize=32)
+def _t_quantile95(dof: float) -> float:
+    """The 95 % point of Student-t(dof); the normal's for infinite dof."""
+    from scipy import stats
+
+    return float(stats.norm.ppf(0.95) if math.isinf(dof) else stats.t.ppf(0.95, dof))
+
+
 def _parse_axis(name: str) -> tuple[str, int]:
     """('f' | 'zeta', mode) of a population observable name such as ``ln_f2``."""
     text = str(name).strip()
@@ -332,7 +411,8 @@ class TensionLikelihood:
     force_higher_modes : bool
         Let higher modes the calibration does not cover join, with wide marked uncertainty.
     dof : float
-        Student-t degrees of freedom (> 2).
+        Student-t degrees of freedom (> 2); a population estimated from few bolts lowers
+        the density's dof to its predictive's (:func:`population_predictive`).
     population : object, optional
         Override the bolt's population (attributes of interface 1).
 
@@ -344,6 +424,10 @@ class TensionLikelihood:
         Measured observables (log units).
     flags : list of (str, str)
         Codes and messages about the choice of observables.
+    predictive : PopulationPredictive
+        The new-bolt predictive of the population (dof, between-bolt scale).
+    dof, c2 : float
+        The density's degrees of freedom and scale factor (module doc).
     """
 
     def __init__(self, bolt, measurements, *, use_damping=True, force_higher_modes=False,
@@ -354,11 +438,15 @@ class TensionLikelihood:
         low, high = self.tension_range_N
         if not high > low:
             raise InversionError(f"bolt.tension_range_N must be increasing, got {(low, high)}")
-        self.dof = float(as_positive(dof, "dof", error=InversionError))
-        if self.dof <= 2:
-            raise InversionError(f"dof must be > 2, got {self.dof}")
-        self.c2 = t_scale2(self.dof)
+        dof = float(as_positive(dof, "dof", error=InversionError))
+        if dof <= 2:
+            raise InversionError(f"dof must be > 2, got {dof}")
         self.population = population_of(bolt) if population is None else population
+        # A population from few bolts: its new bolt is a heavier-tailed, wider t (module doc).
+        self.predictive = population_predictive(self.population)
+        self.dof = min(dof, self.predictive.dof)
+        self.c2 = (t_scale2(self.dof) if math.isinf(self.predictive.dof) else
+                   (_t_quantile95(self.predictive.dof) / _t_quantile95(self.dof)) ** 2)
         self.flags: list[tuple[str, str]] = []
         self._choose_axes(bool(use_damping), bool(force_higher_modes))
         self._tabulate_mean()
@@ -440,7 +528,8 @@ class TensionLikelihood:
         if ip:
             jp = [self.pop_index[i] for i in ip]
             t_pop = np.asarray(pop.tension_kN, dtype=float) * N_PER_KN
-            between = np.asarray(pop.between_bolt_cov, dtype=float)[:, jp][:, :, jp]
+            between = (self.predictive.between_scale
+                       * np.asarray(pop.between_bolt_cov, dtype=float)[:, jp][:, :, jp])
             mean = np.asarray(pop.mean_cov, dtype=float)[:, jp][:, :, jp]
             block = _interp_matrices(t_pop, between + mean, nodes)
             persistent[np.ix_(np.arange(nodes.size), ip, ip)] = block
