@@ -27,14 +27,15 @@ maximum-likelihood estimate, and ``J^T J 2 D / sigma^2`` is the Fisher informati
 then equals the full-rate bound up to the few filter lengths at the end of the window, whose
 information the last outputs only partly hold).
 
-Nuisance terms (a quadratic baseline, mains-hum lines of known frequency) are decimated the
-same way, analytically, and projected out with real coefficients (variable projection).
+Nuisance terms: mains-hum lines of known frequency in the band are decimated the same way,
+analytically, and projected out with real coefficients (variable projection); the quadratic
+baseline is removed from the full-rate window before the band is cut (:func:`fit_band`).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
@@ -51,12 +52,15 @@ __all__ = ["Band", "fir_taps", "fit_band", "noncircularity", "decimate_band", "b
 MIN_DECIMATION = 4
 
 
-# The fit's band: short filter (its first and last half-lengths of samples are only partly
-# seen by the outputs, which costs the bound ~ half-length / decay time) with enough
-# stopband (~45 dB) that the noise aliased onto the mode is negligible; ~2000 outputs.
-FIT_TAPS_PER_DECIMATION = 4
-FIT_KAISER_BETA = 4.0
-FIT_OUTPUTS = 2000
+# The fit's band: a short filter (the first and last half-length of the window's samples are
+# only partly seen by the outputs, which costs the bound ~ half-length / decay time) whose
+# stopband (~30 dB) still makes the noise aliased onto the mode negligible; ~1000 outputs.
+# A Monte Carlo (300 seeds, 866/2343/4515 Hz, 1-8 decay times) gave the same RMSE over the
+# full-rate bound (0.98-1.03) for 2000 outputs with 4 D taps, 1000 with 3 D and 1000 with
+# 2 D; the band's own bound is 0.4-1.3 % above the full-rate one.
+FIT_TAPS_PER_DECIMATION = 3
+FIT_KAISER_BETA = 3.0
+FIT_OUTPUTS = 1000
 _MAX_NONCIRCULARITY = 1e-2
 
 
@@ -85,6 +89,7 @@ def fit_band(x, fs, fc, max_decimation):
     circular (the image of the mode at ``-fc`` outside the filter).
     """
     d = max(MIN_DECIMATION, x.size // FIT_OUTPUTS)
+    x = detrend_quadratic(np.asarray(x, float))
     while d <= max_decimation:
         n_taps = FIT_TAPS_PER_DECIMATION * d + 1
         if x.size - n_taps >= 16 * d:
@@ -121,6 +126,7 @@ class Band:
     fc: float
     decimation: int
     n: int
+    _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def t(self) -> np.ndarray:
@@ -210,34 +216,49 @@ def _stack(v: np.ndarray) -> np.ndarray:
 
 
 def band_nuisance(band: Band, lines_hz=()) -> np.ndarray:
-    """Orthonormal real basis (2M, P) of the decimated quadratic baseline and hum lines.
+    """Orthonormal real basis (2M, 2L) of the decimated hum lines ``lines_hz`` (Hz).
 
-    The baseline ``1, n, n^2`` (span of the full-rate trend basis) is decimated exactly from
-    the moments of the complex taps; a line ``cos``/``sin(w_l t)`` from the filter's gain at
-    ``+-i w_l``. Columns are stacked real/imaginary parts, fitted with real coefficients.
+    A line ``cos``/``sin(w_l t)`` is decimated exactly from the filter's gain at ``+-i w_l``.
+    Columns are stacked real/imaginary parts, fitted with real coefficients. The quadratic
+    baseline is not a band nuisance: it is fitted on the full-rate window before the band is
+    cut (:func:`fit_band`), because the band only sees its stopband leak, whose *direction*
+    can alias onto the mode (fc D / fs an integer) while its size is negligible.
     """
-    d, fs = band.decimation, band.fs
-    wc = 2 * np.pi * band.fc / fs
-    j = np.arange(band.h.size)
-    scale = float(max(band.n, 1))
-    hc = band.h * np.exp(-1j * wc * j)
-    u = j / scale
-    mom = [hc.sum(), (hc * u).sum(), (hc * u * u).sum()]
-    s = np.arange(band.y.size) * (d / scale)
-    rot = np.exp(-1j * wc * d * np.arange(band.y.size))
-    cols = [rot * mom[0], rot * (s * mom[0] + mom[1]),
-            rot * (s * s * mom[0] + 2 * s * mom[1] + mom[2])]
+    key = ("nuisance", tuple(np.atleast_1d(np.asarray(lines_hz, float)).tolist()))
+    if key not in band._cache:
+        band._cache[key] = _nuisance(band, lines_hz)
+    return band._cache[key]
+
+
+def _nuisance(band: Band, lines_hz) -> np.ndarray:
+    """Uncached :func:`band_nuisance`."""
     lines = np.atleast_1d(np.asarray(lines_hz, float))
-    if lines.size:
-        wl = 2j * np.pi * lines
-        mus = np.concatenate([wl, -wl]) - 2j * np.pi * band.fc
-        g, _ = _gains(band, mus)
-        e = np.exp(np.outer(band.t, mus)) * g
-        nl = lines.size
-        plus, minus = e[:, :nl], e[:, nl:]
-        cols += list((0.5 * (plus + minus)).T) + list((-0.5j * (plus - minus)).T)
-    q, _ = np.linalg.qr(_stack(np.stack(cols, axis=1)))
+    if lines.size == 0:
+        return np.zeros((2 * band.y.size, 0))
+    wl = 2j * np.pi * lines
+    mus = np.concatenate([wl, -wl]) - 2j * np.pi * band.fc
+    g, _ = _gains(band, mus)
+    e = np.exp(np.outer(band.t, mus)) * g
+    nl = lines.size
+    plus, minus = e[:, :nl], e[:, nl:]
+    cols = np.concatenate([0.5 * (plus + minus), -0.5j * (plus - minus)], axis=1)
+    q, _ = np.linalg.qr(_stack(cols))
     return q
+
+
+@lru_cache(maxsize=16)
+def _trend_basis(n: int) -> np.ndarray:
+    """Orthonormal basis (n, 3) of a constant, a ramp and a parabola (read-only, cached)."""
+    u = np.linspace(-1.0, 1.0, n)
+    q, _ = np.linalg.qr(np.stack([np.ones(n), u, u * u], axis=1))
+    q.setflags(write=False)
+    return q
+
+
+def detrend_quadratic(x: np.ndarray) -> np.ndarray:
+    """``x`` less its least-squares quadratic baseline (a DC drift, the slow part of 1/f)."""
+    q = _trend_basis(x.size)
+    return x - q @ (q.T @ x)
 
 
 def refine_band(band: Band, theta, target=None, lines_hz=(), n_iter: int = 12,
@@ -269,7 +290,7 @@ def refine_band(band: Band, theta, target=None, lines_hz=(), n_iter: int = 12,
     q = band_nuisance(band, lines_hz)
 
     def project(v):
-        return v - q @ (q.T @ v)
+        return v - q @ (q.T @ v) if q.shape[1] else v
 
     yt = _stack(band.y if target is None else target)
     yt = project(yt)
@@ -319,6 +340,8 @@ def refine_band(band: Band, theta, target=None, lines_hz=(), n_iter: int = 12,
         if np.all(np.abs(step_s) <= step_tol * np.sqrt(np.abs(np.diag(cov_s)) * s2) + 1e-300):
             break
     th = theta.reshape(-1, 4)
+    # The Jacobian at the optimum serves the bound (band_bound) when nothing moves it.
+    band._cache["jacobian"] = (theta.copy(), jc)
     neg = th[:, 0] < 0
     th[neg, 0] *= -1
     th[neg, 1] += np.pi
@@ -345,7 +368,23 @@ def band_bound(band: Band, theta, noise_std: float, lines_hz=()) -> crb.CramerRa
         If the Fisher information is singular.
     """
     q = band_nuisance(band, lines_hz)
-    _, jc = band_model(band, theta, jacobian=True)
+    theta = np.asarray(theta, float)
+    last = band._cache.get("jacobian")
+    if last is not None and last[0].shape == theta.shape and np.array_equal(
+            np.abs(last[0][2::4]), np.abs(theta[2::4])) and np.array_equal(
+            np.abs(last[0][3::4]), np.abs(theta[3::4])) and np.array_equal(
+            np.abs(last[0][0::4]), np.abs(theta[0::4])):
+        jc = last[1]
+        # The sign/phase normalisation flips A and shifts phi by pi: J's A and phi columns
+        # change sign with A's sign, the f and zeta columns do not depend on it.
+        flip = np.sign(last[0][0::4]) != np.sign(theta[0::4])
+        if np.any(flip):
+            jc = jc.copy()
+            for k in np.flatnonzero(flip):
+                jc[:, 4 * k + 0] *= -1
+    else:
+        _, jc = band_model(band, theta, jacobian=True)
     jac = _stack(jc)
-    jac = jac - q @ (q.T @ jac)
+    if q.shape[1]:
+        jac = jac - q @ (q.T @ jac)
     return crb.bound_from_jacobian(jac, noise_std * math.sqrt(band.noise_scale))

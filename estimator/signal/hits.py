@@ -28,6 +28,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 
 import numpy as np
 
@@ -249,7 +250,11 @@ def _onsets(rms: np.ndarray, runmax: np.ndarray, threshold: float, regrowth: flo
     armed_at = None  # first block after the impact's own rise
     flat = 0  # consecutive blocks without a rise of the running max
     # Plain lists: this loop reads single elements, where numpy scalars are ~10x slower.
-    rms, runmax = rms.tolist(), runmax.tolist()
+    # Running min of the last ``settle`` blocks before each block (the usual regrowth base).
+    rmin = np.full(runmax.size, np.inf)
+    if settle >= 1 and runmax.size > settle:
+        rmin[settle:] = np.lib.stride_tricks.sliding_window_view(runmax, settle)[:-1].min(axis=1)
+    rms, runmax, rmin = rms.tolist(), runmax.tolist(), rmin.tolist()
     for i in range(len(rms)):
         if not above:
             if rms[i] > threshold:
@@ -273,7 +278,8 @@ def _onsets(rms: np.ndarray, runmax: np.ndarray, threshold: float, regrowth: flo
             continue
         # A sharp rise (within ``settle`` blocks) after the rise of the impact: a new impact,
         # not the slow beat of a doublet.
-        if runmax[i] > regrowth * min(runmax[lo:i]) and rms[i] > 2 * threshold:
+        base = rmin[i] if lo == i - settle else min(runmax[lo:i])
+        if runmax[i] > regrowth * base and rms[i] > 2 * threshold:
             out.append((i, True))
             armed_at, flat = None, 0
     return out
@@ -564,6 +570,29 @@ class _Settings:
     raw: np.ndarray | None = None
 
 
+@lru_cache(maxsize=8)
+def _detrend_window(nper: int) -> tuple[np.ndarray, np.ndarray]:
+    """Orthonormal (constant, ramp) basis and Hann window of ``nper`` samples (read-only)."""
+    q, _ = np.linalg.qr(np.stack([np.ones(nper), np.arange(nper, dtype=float)], axis=1))
+    w = np.hanning(nper + 1)[:-1]   # periodic Hann, as scipy.signal.welch
+    q.setflags(write=False)
+    w.setflags(write=False)
+    return q, w
+
+
+def _welch_linear_detrend(v: np.ndarray, fs: float, nper: int):
+    """Welch PSD shape (Hann, half overlap, linear detrend per segment), unnormalised.
+
+    Proportional to ``scipy.signal.welch(v, fs, nperseg=nper, detrend="linear")`` away from
+    0 Hz and Nyquist, in one vectorised pass (scipy detrends segment by segment).
+    """
+    segs = np.lib.stride_tricks.sliding_window_view(v, nper)[::nper // 2]
+    q, w = _detrend_window(nper)
+    segs = segs - (segs @ q) @ q.T
+    spec = np.fft.rfft(segs * w, axis=1)
+    return np.fft.rfftfreq(nper, 1 / fs), np.mean(spec.real**2 + spec.imag**2, axis=0)
+
+
 def noise_flatness(noise, fs_hz: float) -> float:
     """Spectral flatness of noise samples: 1 for white noise, near 0 for hum or 1/f noise.
 
@@ -582,12 +611,10 @@ def noise_flatness(noise, fs_hz: float) -> float:
         ``BAND_FLOOR_HZ`` and ``BAND_TOP_FRACTION_OF_FS * fs_hz``, dimensionless; NaN for fewer
         than 768 samples (too few segments to tell).
     """
-    from scipy import signal as sps
-
     v = np.asarray(noise, dtype=np.float64)
     if v.size < 768:
         return math.nan
-    freqs, psd = sps.welch(v, fs_hz, nperseg=256, detrend="linear")
+    freqs, psd = _welch_linear_detrend(v, fs_hz, 256)
     sel = (freqs >= BAND_FLOOR_HZ) & (freqs <= BAND_TOP_FRACTION_OF_FS * fs_hz)
     psd = psd[sel]
     if psd.size < 4 or not np.all(psd > 0):

@@ -405,7 +405,10 @@ def _subspace_poles(y, noise_var, method, order=None, max_order=_MAX_ORDER):
         return np.roots(np.r_[1.0, -coef[::-1]])
     # Right singular vectors from the small Gram matrix (cheaper than a full SVD); the row
     # space of a Hankel matrix of exponentials has the same shift invariance as its columns.
-    w, vec = linalg.eigh(H.conj().T @ H)
+    # Only the leading eigenpairs are needed (the order is capped at max_order): half the cost.
+    ncol = H.shape[1]
+    n_top = min(ncol, max(max_order, order or 0) + 1)
+    w, vec = linalg.eigh(H.conj().T @ H, subset_by_index=[ncol - n_top, ncol - 1])
     w, vec = w[::-1], vec[:, ::-1]
     s = np.sqrt(np.maximum(w, 0.0))
     k = order or _model_order(s, noise_var, *H.shape, max_order)

@@ -27,6 +27,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import fft as sp_fft
 from scipy import linalg
 from scipy import signal as sps
 
@@ -99,11 +100,19 @@ class MainsHum:
 def _weights(x: np.ndarray, fs: float) -> np.ndarray:
     """1 / local power (floored at the quiet level): the loud part of a hit counts little."""
     win = max(8, int(_ENVELOPE_S * fs))
-    c = np.concatenate([[0.0], np.cumsum(x * x)])
-    i = np.arange(x.size)
-    lo, hi = np.maximum(0, i - win // 2), np.minimum(x.size, i + win // 2 + 1)
-    power = (c[hi] - c[lo]) / (hi - lo)
-    floor = float(np.quantile(power, 0.2)) or float(np.max(power)) * 1e-12 or 1.0
+    n, half = x.size, win // 2
+    c = np.empty(n + 1)
+    c[0] = 0.0
+    np.cumsum(x * x, out=c[1:])
+    # Centred window of 2 half + 1 samples, cut at the ends (slices, not index arrays).
+    power = np.empty(n)
+    if n > 2 * half + 1:
+        power[half:n - half] = (c[2 * half + 1:] - c[:n - 2 * half]) / (2 * half + 1)
+    ends = np.r_[0:min(half, n), max(half, n - half):n]
+    lo, hi = np.maximum(0, ends - half), np.minimum(n, ends + half + 1)
+    power[ends] = (c[hi] - c[lo]) / (hi - lo)
+    floor = (float(np.partition(power, int(0.2 * (n - 1)))[int(0.2 * (n - 1))])
+             or float(np.max(power)) * 1e-12 or 1.0)
     return 1.0 / np.maximum(power, floor)
 
 
@@ -213,8 +222,9 @@ def find_mains_hum(samples, fs_hz: float, *, mains_hz=MAINS_HZ,
         return None  # under 5 periods of the mains: nothing to tell a line from a mode by
     t = np.arange(x.size) / fs
     w0 = _weights(x, fs)
-    spec = np.fft.rfft(w0 * x, 2 * x.size)
-    df = fs / (2 * x.size)
+    nfft = sp_fft.next_fast_len(2 * x.size, real=True)
+    spec = sp_fft.rfft(w0 * x, nfft)
+    df = fs / nfft
     screened = []
     for nominal in mains_hz:
         k_max = int(min(max_harmonics, BAND_TOP_FRACTION_OF_FS * fs // nominal))
