@@ -315,8 +315,9 @@ class TestEstimateTension:
 
         m = exact_measurement(bolt, 20e3)
         # The default stretch move accepts ~80 % of proposals on this 1-D posterior.
+        # 200 steps measure the acceptance well (6400 proposals); the run need not converge.
         post = estimate_tension(bolt, m, rng=np.random.default_rng(1),
-                                moves=emcee.moves.StretchMove())
+                                moves=emcee.moves.StretchMove(), max_steps=200)
         assert post.acceptance > 0.5
         assert "acceptance" in post.flags and not post.converged
 
@@ -377,7 +378,10 @@ class TestCoverage:
         in90 = in68 = 0
         err2, var = [], []
         for n_true in truths:
-            post = grid_posterior(bolt, synthetic_measurement(bolt, n_true, rng), n_samples=10)
+            # 401 nodes over the mass put the 5 % and 95 % quantiles within ~1e-3 posterior
+            # std of the 2001-node grid: far below what 400 trials resolve in coverage.
+            post = grid_posterior(bolt, synthetic_measurement(bolt, n_true, rng), n_samples=10,
+                                  n_grid=401)
             in90 += post.ci90_N[0] <= n_true <= post.ci90_N[1]
             in68 += post.ci68_N[0] <= n_true <= post.ci68_N[1]
             err2.append((post.median_N - n_true) ** 2)

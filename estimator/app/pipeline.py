@@ -224,7 +224,10 @@ def estimate_signal(recording, bolt, *, rng, options: EstimateOptions | None = N
         # the higher modes where that posterior says they must be.
         first = grid_posterior(bolt, meas, **kwargs)
         meas.extend(_higher_modes(bolt, ident, mode1, first, top_mode))
-    posterior = estimate_tension(bolt, meas, rng=rng, method=options.inversion, **kwargs)
+    if first is not None and len(meas) == 1 and options.inversion == "grid":
+        posterior = first  # no higher mode joined: the mode-1 grid posterior is the result
+    else:
+        posterior = estimate_tension(bolt, meas, rng=rng, method=options.inversion, **kwargs)
     if first is not None and len(posterior.observables) > len(first.observables):
         lo1, hi1 = first.ci90_N
         lo, hi = posterior.ci90_N
@@ -234,8 +237,9 @@ def estimate_signal(recording, bolt, *, rng, options: EstimateOptions | None = N
                 f"{hi / N_PER_KN:.2f} kN misses mode 1's {lo1 / N_PER_KN:.2f}-"
                 f"{hi1 / N_PER_KN:.2f} kN; the result uses mode 1 only")
             meas = meas[:1]
-            posterior = estimate_tension(bolt, meas, rng=rng, method=options.inversion,
-                                         **kwargs)
+            posterior = (first if options.inversion == "grid" else
+                         estimate_tension(bolt, meas, rng=rng, method=options.inversion,
+                                          **kwargs))
     for m in meas:
         if m.snr_db is not None and m.snr_db < _LOW_SNR_DB:
             warnings.append(f"mode {m.mode} was identified at SNR {m.snr_db:.1f} dB "
@@ -295,9 +299,13 @@ def _higher_modes(bolt, ident, mode1, posterior, n_model):
         spread = float(np.max(rel))
         name = f"ln_f{m}"
         if pop is not None and name in pop.observables:
+            # The between-bolt spread where mode 1 puts the tension (it is ten times larger
+            # near 0 kN than at working tensions; its maximum over the range would let a
+            # mode 3 peak pass for mode 2).
             j = list(pop.observables).index(name)
             between = np.asarray(pop.between_bolt_cov, dtype=float)[:, j, j]
-            spread = max(spread, float(np.sqrt(np.max(between))))
+            t_pop = np.asarray(pop.tension_kN, dtype=float) * N_PER_KN
+            spread = max(spread, float(np.sqrt(np.max(np.interp(grid, t_pop, between)))))
         widen = _HIGHER_MODE_SIGMAS * spread
         lo, hi = float(f.min()) * (1 - widen), float(f.max()) * (1 + widen)
         cands = [x for x in ident if lo <= x.frequency_hz <= hi and id(x) not in used

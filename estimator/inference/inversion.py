@@ -17,15 +17,18 @@ posterior-predictive p-value, ``ok``/``inconsistent``).
 Two methods share this posterior:
 
 - ``"grid"``: deterministic, a dense grid refined over the region holding the mass;
-- ``"emcee"``: :class:`emcee.EnsembleSampler` (``vectorize=True``) started in a small ball
-  around the grid MAP (polished with :func:`scipy.optimize.minimize_scalar`), over the log
-  posterior tabulated on the refined grid (linear interpolation; exact outside), run in chunks
-  until the kept chain is at least 50 integrated autocorrelation times long, as in emcee's
-  autocorrelation guide.
+- ``"emcee"``: :class:`emcee.EnsembleSampler` (``vectorize=True``: one call per half-ensemble
+  update) over the log posterior tabulated on the refined grid (linear interpolation; exact
+  outside). The walkers start at a stratified draw from the grid posterior, i.e. in the
+  stationary distribution, so no burn-in is discarded. The run length comes from the
+  integrated autocorrelation time tau (:func:`integrated_time`, emcee's estimator): a first
+  run of 50 x a typical tau, then top-ups until the chain is at least 50 tau long, as in
+  emcee's autocorrelation guide.
 
-For this 1-D problem the default stretch move accepts ~80 % of proposals (tau ~ 27 steps);
+For this 1-D problem the default stretch move accepts ~80 % of proposals (tau ~ 22 steps);
 the default move here is :class:`emcee.moves.DEMove` with ``gamma0=2.0``, which lands at an
-acceptance of ~0.38 with tau ~ 4-8 steps, inside the 0.2-0.5 target.
+acceptance of ~0.39 with tau ~ 4.3 steps (the best of gamma0 = 1.4-2.4 and of a DE/snooker
+mix), inside the 0.2-0.5 target: about 215 steps of 32 walkers, ~1 ms each.
 
 Flags (never a silent clamp): posterior piled at a range edge, a frequency outside the model's
 reach, multimodal or flat posterior, and a sampler run that has not converged.
@@ -33,6 +36,7 @@ reach, multimodal or flat posterior, and a sampler run that has not converged.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 from collections.abc import Callable
@@ -50,6 +54,7 @@ __all__ = [
     "TensionPosterior",
     "estimate_tension",
     "grid_posterior",
+    "integrated_time",
     "log_posterior_function",
 ]
 
@@ -78,6 +83,12 @@ _MODE_MASS = 0.05  # minimum mass of each mode for the multimodal flag
 _VALLEY_RATIO = 0.5  # valley / lower peak density below which two peaks are separated
 _ACCEPTANCE_RANGE = (0.2, 0.5)
 _N_UNCERTAINTY_NODES = 513  # nodes of the tabulated model_uncertainty (smooth in N)
+_MAP_SUBGRID = 65  # points of the sub-grid that polishes the MAP between two grid cells
+# Typical integrated autocorrelation time (steps) of DEMove(gamma0=2.0) on a 1-D posterior
+# (4.3 measured on a Gaussian); the first run is tau_factor times a little less than this, and
+# the measured tau decides how many steps follow.
+_TAU_FIRST_GUESS = 3.0
+_TOP_UP_MARGIN = 1.05  # a top-up run aims this much past tau_factor * tau
 
 
 @dataclass(frozen=True)
@@ -235,6 +246,9 @@ class _Problem:
     def __init__(self, bolt, measurements, prior, use_damping, force_higher_modes=False):
         self.likelihood = TensionLikelihood(bolt, measurements, use_damping=use_damping,
                                             force_higher_modes=force_higher_modes)
+        # reach() depends on the measurements only, and both the reach flags and the model
+        # check ask for it: compute it once (a pure function of this likelihood).
+        self.likelihood.reach = functools.lru_cache(maxsize=1)(self.likelihood.reach)
         self.tension_range_N = self.likelihood.tension_range_N
         self.measurements = self.likelihood.measurements
         self.log_prior_fn = _as_prior(prior, self.tension_range_N)
@@ -286,15 +300,99 @@ class _Grid:
         return np.interp(q, self.cdf, self.tension_N)
 
 
+def integrated_time(chain: np.ndarray, c: float = 5.0) -> float:
+    """Integrated autocorrelation time of an ensemble's 1-D chain, in steps.
+
+    The estimator of emcee's autocorrelation guide (:func:`emcee.autocorr.integrated_time`):
+    the normalised autocorrelation function of each walker, averaged over the walkers, summed
+    with Sokal's automatic window (the smallest M >= c tau(M)); here one batched FFT over all
+    walkers instead of one per walker.
+
+    Parameters
+    ----------
+    chain : numpy.ndarray
+        Shape (n_steps, n_walkers).
+    c : float
+        Window constant (5 as in emcee).
+
+    Returns
+    -------
+    float
+        tau in steps; NaN when a walker never moved.
+    """
+    from emcee.autocorr import auto_window
+
+    x = np.asarray(chain, dtype=float)
+    n = x.shape[0]
+    size = 1 << (2 * n - 1).bit_length()
+    x = x - x.mean(axis=0)
+    spec = np.fft.rfft(x, n=size, axis=0)
+    acf = np.fft.irfft(spec * np.conj(spec), n=size, axis=0)[:n]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        acf = acf / acf[0]
+    rho = acf.mean(axis=1)
+    if not np.all(np.isfinite(rho)):
+        return math.nan
+    taus = 2.0 * np.cumsum(rho) - 1.0
+    return float(taus[auto_window(taus, c)])
+
+
+@functools.cache
+def _sampler_class():
+    """:class:`emcee.EnsembleSampler` without the copy of its generator state at every step.
+
+    emcee stores ``RandomState.get_state()`` in the State after each step (about 0.3 ms, 40 %
+    of a step here) only so that a State handed back to ``run_mcmc`` can restore it; handed
+    back to the same sampler, the generator already is in that state, and emcee documents that
+    a state it cannot set "lets the generator stay in its current state". The stream, and so
+    the chain for a given seed, is the same.
+    """
+    import emcee
+
+    class Sampler(emcee.EnsembleSampler):
+        @property
+        def random_state(self):
+            return None
+
+        @random_state.setter
+        def random_state(self, state):
+            if state is not None:
+                self._random.set_state(state)
+
+    return Sampler
+
+
 def _trapezoid_cumulative(y, x):
     out = np.zeros_like(y)
     out[1:] = np.cumsum(0.5 * (y[1:] + y[:-1]) * np.diff(x))
     return out
 
 
-def _grid(problem: _Problem, n_grid: int) -> _Grid:
-    from scipy.optimize import minimize_scalar
+def _polish_map(problem: _Problem, nodes: np.ndarray, lp: np.ndarray) -> float:
+    """MAP between the grid nodes: the log posterior on a finer sub-grid of the two cells
+    around the grid maximum, then the vertex of the parabola through the best three points
+    (it lies between them since the middle one is the largest): one vectorised call instead
+    of a scalar optimiser's dozen single-point calls."""
+    i = int(np.argmax(lp))
+    a, b = nodes[max(i - 1, 0)], nodes[min(i + 1, nodes.size - 1)]
+    best_n, best_lp = float(nodes[i]), float(lp[i])
+    if not b > a:
+        return best_n
+    sub = np.linspace(a, b, _MAP_SUBGRID)
+    lp_sub = problem.log_posterior(sub)
+    j = int(np.argmax(lp_sub))
+    if lp_sub[j] > best_lp:
+        best_n, best_lp = float(sub[j]), float(lp_sub[j])
+    if 0 < j < sub.size - 1 and np.all(np.isfinite(lp_sub[j - 1:j + 2])):
+        y0, y1, y2 = lp_sub[j - 1:j + 2]
+        curv = y0 - 2.0 * y1 + y2
+        if curv < 0:
+            h = sub[1] - sub[0]
+            best_n = float(sub[j] + 0.5 * h * (y0 - y2) / curv)
+    return best_n
 
+
+def _grid(problem: _Problem, n_grid: int) -> _Grid:
     low, high = problem.tension_range_N
     coarse = np.linspace(low, high, 2 * n_grid + 1)
     lp = problem.log_posterior(coarse)
@@ -313,15 +411,7 @@ def _grid(problem: _Problem, n_grid: int) -> _Grid:
     mean = float(np.trapezoid(dens * fine, fine))
     std = float(math.sqrt(max(np.trapezoid(dens * (fine - mean) ** 2, fine), 0.0)))
 
-    i = int(np.argmax(lp))
-    a, b = fine[max(i - 1, 0)], fine[min(i + 1, fine.size - 1)]
-    map_N = float(fine[i])
-    if b > a:
-        res = minimize_scalar(lambda n: -problem.log_posterior(np.array([n]))[0],
-                              bounds=(a, b), method="bounded",
-                              options={"xatol": 1e-6 * (b - a) + 1e-9})
-        if res.success and -res.fun >= lp[i]:
-            map_N = float(res.x)
+    map_N = _polish_map(problem, fine, lp)
     return _Grid(fine, dens, cdf, lp, map_N, mean, std)
 
 
@@ -518,7 +608,7 @@ def grid_posterior(bolt, measurements, *, prior=None, use_damping=True, n_grid=2
 
 
 def estimate_tension(bolt, measurements, *, rng=None, prior=None, method="emcee",
-                     use_damping=True, n_walkers=32, moves=None, chunk_steps=50,
+                     use_damping=True, n_walkers=32, moves=None, chunk_steps=16,
                      max_steps=5000, n_grid=2001, tau_factor=50.0,
                      force_higher_modes=False) -> TensionPosterior:
     """Posterior of the bolt tension from identified modes.
@@ -544,11 +634,13 @@ def estimate_tension(bolt, measurements, *, rng=None, prior=None, method="emcee"
     moves : emcee move or list of (move, weight), optional
         Default ``emcee.moves.DEMove(gamma0=2.0)`` (acceptance ~0.38 for this 1-D problem).
     chunk_steps : int
-        Steps run between convergence checks.
+        Least number of steps of a run between two autocorrelation checks (the first run is
+        at least ``tau_factor`` x 3 steps; each later one what the measured tau still asks).
     max_steps : int
         Cap on the steps per walker; a run that reaches it unconverged is flagged.
     n_grid : int
-        Points of the grid used to find the MAP start and the flags.
+        Points of the refined grid: its posterior gives the start, the tabulated log
+        posterior the walkers move on, the MAP and the flags.
     tau_factor : float
         Required kept chain length in autocorrelation times (50 per emcee's guide).
     force_higher_modes : bool
@@ -582,10 +674,11 @@ def estimate_tension(bolt, measurements, *, rng=None, prior=None, method="emcee"
     grid = _grid(problem, n_grid)
     low, high = problem.tension_range_N
 
-    # Small ball around the MAP, clipped inside the prior range.
-    radius = max(0.1 * grid.std_N, 1e-6 * (high - low))
-    start = grid.map_N + radius * rng.standard_normal(n_walkers)
-    start = np.clip(start, low + 1e-9 * (high - low), high - 1e-9 * (high - low))
+    # Start in the stationary distribution: a stratified draw from the grid posterior (one
+    # walker per 1/n_walkers of its mass). A chain started there needs no burn-in, so every
+    # step is kept (emcee's guide: burn-in only removes the memory of a poor start).
+    u = (rng.permutation(n_walkers) + rng.random(n_walkers)) / n_walkers
+    start = np.clip(grid.quantile(u), low, high)
     ok = np.isfinite(problem.log_posterior(start))
     start[~ok] = grid.map_N
 
@@ -606,32 +699,29 @@ def estimate_tension(bolt, measurements, *, rng=None, prior=None, method="emcee"
             out[~inside] = problem.log_posterior(n[~inside])
         return out
 
-    sampler = emcee.EnsembleSampler(n_walkers, 1, log_prob, vectorize=True, moves=moves)
+    sampler = _sampler_class()(n_walkers, 1, log_prob, vectorize=True, moves=moves)
     state = emcee.State(start[:, None],
                         random_state=np.random.RandomState(
                             int(rng.integers(2**32 - 1))).get_state())
-    tau, discard, converged = math.nan, 0, False
+    # Run length from the autocorrelation time (emcee's guide: the chain must be at least
+    # tau_factor = 50 integrated autocorrelation times long for tau, and the posterior
+    # summaries, to be trusted): a first run of tau_factor times a typical tau, then top-ups
+    # to what the measured tau asks for, re-measured after each.
+    tau, converged = math.nan, False
     n_steps = 0
-    while n_steps < max_steps:
-        steps = min(chunk_steps, max_steps - n_steps)
+    steps = min(max(chunk_steps, int(math.ceil(tau_factor * _TAU_FIRST_GUESS))), max_steps)
+    while steps > 0:
         state = sampler.run_mcmc(state, steps, progress=False)
         n_steps += steps
-        with np.errstate(invalid="ignore", divide="ignore"):
-            # Burn-in: the ensemble expands from the ball within a few tau; drop 5 tau.
-            tau_all = float(sampler.get_autocorr_time(tol=0)[0])
-            if not math.isfinite(tau_all):
-                continue
-            discard = min(int(math.ceil(5 * tau_all)), n_steps // 2)
-            try:
-                tau = float(sampler.get_autocorr_time(discard=discard, tol=tau_factor)[0])
-            except emcee.autocorr.AutocorrError as err:
-                tau = float(np.atleast_1d(err.tau)[0])
-                continue
-        # emcee's check passes for a NaN tau (a constant chain): require a finite one too.
-        if math.isfinite(tau) and n_steps - discard >= tau_factor * tau:
+        tau = integrated_time(sampler.get_chain()[:, :, 0])
+        # A NaN tau (a walker that never moved) is not converged.
+        if math.isfinite(tau) and n_steps >= tau_factor * tau:
             converged = True
             break
-    chain = sampler.get_chain(discard=discard)[:, :, 0]
+        want = (int(math.ceil(_TOP_UP_MARGIN * tau_factor * tau)) - n_steps
+                if math.isfinite(tau) else chunk_steps)
+        steps = min(max(want, chunk_steps), max_steps - n_steps)
+    chain = sampler.get_chain()[:, :, 0]
     samples = chain.ravel()
     acceptance = float(np.mean(sampler.acceptance_fraction))
     if not converged:
@@ -645,8 +735,7 @@ def estimate_tension(bolt, measurements, *, rng=None, prior=None, method="emcee"
         problem._flag("acceptance",
                       f"MCMC acceptance fraction {acceptance:.2f} is outside "
                       f"{lo_acc}-{hi_acc}; choose another move")
-    logger.debug("emcee: %d steps, discard %d, tau %.2f, acceptance %.3f",
-                 n_steps, discard, tau, acceptance)
+    logger.debug("emcee: %d steps, tau %.2f, acceptance %.3f", n_steps, tau, acceptance)
     return _summary(problem, grid, samples, "emcee", np.median(samples), np.mean(samples),
                     np.std(samples, ddof=1), np.quantile(samples, [0.16, 0.84]),
                     np.quantile(samples, [0.05, 0.95]), grid.map_N, converged=converged,
