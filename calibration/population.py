@@ -54,6 +54,10 @@ Prediction for a NEW bolt, tabulated on a tension grid (the config's ``populatio
 Jacobian of the observables in the log-coefficients and C the covariance of theta (inverse
 Fisher information of the marginal likelihood plus the weak prior ``PRIOR_LOG_STD``), so
 a direction the data do not see keeps its prior spread; ``tap_std = s``.
+The factors themselves are stored too (``random_effects_design`` Z(N), ``random_effects_cov``
+Sigma, ``mean_design`` J(N), ``mean_parameter_cov`` C): a bolt's offsets at two tensions are
+correlated as ``Z(N1) Sigma Z(N2)^T + J(N1) C J(N2)^T``, which the tracker's persistent state
+needs and the per-tension covariances cannot give.
 
 One bolt only: Sigma cannot be estimated. It is set to ``DEFAULT_SIGMA`` from tolerances
 (documented beside it), the report says so, and the section carries
@@ -779,7 +783,12 @@ def calibrate_population(config: BoltConfig, data: TrainingData, *, rng, loss="s
         observables=population_observables(modes, True),
         tension_kN=np.round(grid / N_PER_KN, 6), between_bolt_cov=_sig(between),
         mean_cov=_sig(mean_cov), tap_std=_sig(fit.tap), default_between_bolt=one_bolt,
-        method=method)
+        method=method,
+        # The factor form: the tracker needs how a bolt's offset at one tension relates to
+        # its offset at another (Z(N1) Sigma Z(N2)^T), which the covariances alone lose.
+        random_effects=tuple(effects), random_effects_design=_sig(zg),
+        random_effects_cov=_sig(np.diag(fit.sigma**2)), mean_parameters=tuple(all_names),
+        mean_design=_sig(jg), mean_parameter_cov=_sig(c_all))
     disc = Discrepancy(
         frequency_rel_std=float(math.sqrt(fit.tap[0] ** 2 + np.median(between[:, 0, 0]))),
         damping_log_std=float(math.sqrt(fit.tap[-1] ** 2 + np.median(between[:, -1, -1]))))

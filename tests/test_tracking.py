@@ -222,16 +222,17 @@ class TestTrackTension:
         rng = np.random.default_rng(4)
         truth, meas = draw_sequence(bolt, rng, 4, 3e3, 10e3, 0.5)
         steps = [None] + meas
-        post = grid_posterior(bolt, meas[0], n_samples=200)
+        post = grid_posterior(bolt, meas[0], n_samples=2000)
         tr = track_tension(bolt, steps, increment_scale_N=3e3, state="tension")
-        # The start is the moments of 200 stratified quantiles of the grid posterior.
-        assert tr.filtered_mean_N[1] == pytest.approx(post.mean_N, rel=1e-4)
-        assert tr.filtered_std_N[1] == pytest.approx(post.std_N, rel=0.03)
+        # The start is the first step's posterior (a Gaussian sum over a dense grid): its
+        # moments are the grid posterior's (2000 stratified quantiles) to 1 % of a std.
+        assert abs(tr.filtered_mean_N[1] - post.mean_N) < 0.01 * post.std_N
+        assert tr.filtered_std_N[1] == pytest.approx(post.std_N, rel=0.01)
         assert "no_initial_data" in tr.flags
         log = track_tension(bolt, steps, increment_scale_N=3e3)
         ln = np.log(post.samples_N)
-        assert log.filtered_state_mean[1] == pytest.approx(ln.mean(), rel=1e-12)
-        assert log.filtered_state_std[1] == pytest.approx(ln.std(), rel=1e-12)
+        assert abs(log.filtered_state_mean[1] - ln.mean()) < 0.01 * ln.std()
+        assert log.filtered_state_std[1] == pytest.approx(ln.std(), rel=0.01)
 
     def test_multimode_steps_and_ignored_mode(self):
         bolt = SqrtBolt(n_modes=2)
@@ -291,8 +292,11 @@ class TestInnovationCheck:
         assert tr.step_status[3] == "inconsistent" and tr.step_status[6] == "inconsistent"
         assert tr.nis[3] > tr.nis_threshold[3]
         assert any(w.startswith("step 3: innovation NIS") for w in tr.warnings)
-        assert tr.nis_dof.tolist() == [2] * 8
-        assert tr.nis_threshold[0] == pytest.approx(stats.chi2.ppf(0.999, 2))
+        # The first step's check is the profile statistic (the tension is fitted): one dof
+        # fewer than its observables.
+        assert tr.nis_dof.tolist() == [1] + [2] * 7
+        assert tr.nis_threshold[0] == pytest.approx(stats.chi2.ppf(0.999, 1))
+        assert tr.nis_threshold[1] == pytest.approx(stats.chi2.ppf(0.999, 2))
 
     def test_not_one_bolt_warning(self):
         bolt = SqrtBolt()

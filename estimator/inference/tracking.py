@@ -101,6 +101,18 @@ _ITER_TOL = 1e-3  # iterated update stops when the mean moves by less than this 
 # (a thousandth of a std changes no reported digit; tighter, the iteration can cycle at the
 # 1e-4 std level on a sharply curved f(N) and would be flagged as not converged)
 _CHOL_JITTER = 1e-14  # added to the persistent covariance before its Cholesky factor
+#: Principal components of the population's persistent offset whose RMS over the tension
+#: grid is under this many tap stds are left out of the state (their variance goes to R).
+PCA_DROP_RMS = 0.05
+#: Width in ln N of the Gaussian components of the state after the first measured step,
+#: the lowest tension they cover (fraction of the range's top) and the smallest weight kept
+#: (see _start_from_posterior).
+START_COMPONENT_WIDTH = 0.6
+START_LOW_FRACTION = 0.01
+START_MIN_WEIGHT = 1e-6
+#: A component whose weight falls under this fraction of the likeliest one's is dropped.
+PRUNE_WEIGHT = 1e-6
+_START_POINTS = 1200  # grid points of the first step's posterior (twice: range, bulk)
 
 
 @dataclass(frozen=True)
@@ -336,7 +348,7 @@ class _Sequence:
     tension_range_N: tuple[float, float]
     flags: list
     tables: _Tables | None = None
-    rho: list = dataclasses.field(default_factory=lambda: [1.0])
+    rho: list = dataclasses.field(default_factory=lambda: [np.ones(1)])
 
 
 def _validate(bolt, steps, increment_scale_N, monotone, state, use_damping,
@@ -380,8 +392,16 @@ def _union_likelihood(bolt, items, use_damping, force_higher_modes):
 
 class _Tables:
     """Fast h(x) ingredients over the union axes: the likelihood's tabulated mean, extended
-    linearly in N beyond the range, and the Cholesky factor L(N) of the persistent
-    covariance, interpolated elementwise from its nodes (both smooth in N)."""
+    linearly in N beyond the range, and the factor F(N) of the persistent offset (``F w``,
+    ``w ~ N(0, I)``), interpolated elementwise from its nodes (both smooth in N).
+
+    With the population's factor form (:meth:`~estimator.model.config.Population.
+    persistent_factors`) F is ``A(N) B^1/2 V`` on the population axes: the bolt's random
+    effects and the mean curves' coefficients, projected on the principal components V
+    that the sequence's observables can see (the rest, under :data:`PCA_DROP_RMS` tap std,
+    goes to R as ``dropped_var``), fully persistent (``ar`` False). Otherwise, and on the
+    axes the population does not cover, F is the Cholesky factor L(N) of the persistent
+    covariance and the offset is AR(1) in ln N (``ar`` True)."""
 
     def __init__(self, union: TensionLikelihood):
         self.union = union
@@ -392,10 +412,51 @@ class _Tables:
         self.slope = np.stack([(edge[:, 1] - edge[:, 0]) / h, (edge[:, 3] - edge[:, 2]) / h],
                               axis=1)
         d = len(union.names)
-        pers = union.persistent_table + _CHOL_JITTER * np.eye(d)[None]
         self.nodes_N = union.nodes_N
-        self.chol = np.linalg.cholesky(pers).reshape(self.nodes_N.size, d * d)
         self.d = d
+        pop = union.population
+        ip = [i for i, j in enumerate(union.pop_index) if j >= 0]
+        if pop is not None and ip and getattr(pop, "has_factors", False):
+            factor, ar, dropped = self._structured(union, pop, ip)
+        else:
+            pers = union.persistent_table + _CHOL_JITTER * np.eye(d)[None]
+            factor, ar, dropped = np.linalg.cholesky(pers), np.ones(d, bool), np.zeros(d)
+        self.structured = not bool(np.all(ar))
+        self.r = factor.shape[2]
+        self.factor = factor.reshape(self.nodes_N.size, d * self.r)
+        self.ar = ar
+        self.dropped_var = dropped
+
+    def _structured(self, union, pop, ip):
+        """(F at the nodes (n, d, r), AR flags (r,), dropped variance (d,)) from the
+        population's factor form on the axes ``ip``; the other axes keep L(N) and AR(1)."""
+        d = len(union.names)
+        jp = [union.pop_index[i] for i in ip]
+        nodes = self.nodes_N
+        design, cov = pop.persistent_factors(nodes)  # (n, d_pop, p), (p, p)
+        lam, vec = np.linalg.eigh(0.5 * (cov + cov.T))
+        half = vec * np.sqrt(np.clip(lam, 0.0, None))  # B^1/2
+        rows = design[:, jp, :] @ half  # (n, m, p)
+        # Principal components in tap-std units over the population grid inside the range.
+        grid = pop.tension_N[(pop.tension_N >= self.low) & (pop.tension_N <= self.high)]
+        g_design, _ = pop.persistent_factors(grid if grid.size else nodes)
+        white = 1.0 / np.sqrt(union.tap_var[ip] + 1e-300)
+        m_stack = (g_design[:, jp, :] @ half) * white[None, :, None]
+        _, sv, vt = np.linalg.svd(m_stack.reshape(-1, half.shape[1]), full_matrices=False)
+        rms = sv / math.sqrt(m_stack.shape[0])
+        keep = rms > PCA_DROP_RMS
+        v_keep, v_drop = vt[keep].T, vt[~keep].T
+        other = [i for i in range(d) if i not in ip]
+        r = int(keep.sum()) + len(other)
+        factor = np.zeros((nodes.size, d, r))
+        factor[:, ip, :v_keep.shape[1]] = rows @ v_keep
+        dropped = np.zeros(d)
+        dropped[ip] = np.max(np.sum((rows @ v_drop) ** 2, axis=2), axis=0)
+        for c, i in enumerate(other, start=v_keep.shape[1]):
+            factor[:, i, c] = np.sqrt(np.clip(union.persistent_table[:, i, i], 0.0, None))
+        ar = np.zeros(r, bool)
+        ar[v_keep.shape[1]:] = True
+        return factor, ar, dropped
 
     def mean_and_factor(self, tension_N):
         """(mu (d, n), L (n, d, d)) at tensions in N (any real value)."""
@@ -407,8 +468,12 @@ class _Tables:
             mu[:, below] = self.edge[:, [0]] + self.slope[:, [0]] * (t[below] - self.low)
         if np.any(above):
             mu[:, above] = self.edge[:, [1]] + self.slope[:, [1]] * (t[above] - self.high)
-        chol = np.stack([np.interp(inside, self.nodes_N, col) for col in self.chol.T], axis=1)
-        return mu, chol.reshape(-1, self.d, self.d)
+        # Linear interpolation of every column at once (np.interp per column is the cost).
+        nodes = self.nodes_N
+        idx = np.clip(np.searchsorted(nodes, inside, side="right") - 1, 0, nodes.size - 2)
+        frac = ((inside - nodes[idx]) / (nodes[idx + 1] - nodes[idx]))[:, None]
+        factor = self.factor[idx] * (1.0 - frac) + self.factor[idx + 1] * frac
+        return mu, factor.reshape(-1, self.d, self.r)
 
 
 class _StepModel:
@@ -422,7 +487,8 @@ class _StepModel:
         self.sel = np.array([names.index(n) for n in lik.names])
         self.names = lik.names
         self.z = lik.z.copy()
-        self.r = np.diag(lik.meas_var + seq.union.tap_var[self.sel])
+        self.r = np.diag(lik.meas_var + seq.union.tap_var[self.sel]
+                         + seq.tables.dropped_var[self.sel])
         self.seq = seq
 
     def drop_damping(self):
@@ -433,7 +499,7 @@ class _StepModel:
         self.names = tuple(n for n, k in zip(self.names, keep, strict=True) if k)
 
     def mean_and_factor(self, tension_N):
-        """Model observables over all union axes (d, n) and L(N) (n, d, d)."""
+        """Model observables over all union axes (d, n) and F(N) (n, d, r)."""
         return self.seq.tables.mean_and_factor(tension_N)
 
     def hx(self, x):
@@ -455,43 +521,90 @@ class _StepModel:
 
 
 def _start_from_posterior(seq: _Sequence, bolt, step_model: _StepModel, item):
-    """State (x, P) after the first measured step, and its NIS against the type's prediction.
+    """Gaussian components (x, P, weight) of the state after the first measured step, and
+    its profile NIS.
 
-    s from the moments of the grid posterior; u from the Gaussian conditional u | N, z
-    (``E = L^T S^-1 e``, ``Cov = I - L^T S^-1 L`` with ``S = L L^T + R`` on the step's
-    observables), moment-matched over the posterior.
+    The first step's posterior (its likelihood under the range prior, uniform in N) is
+    evaluated on a dense grid in s (over 1 %-100 % of the range, refined where the grid
+    posterior's samples lie) and split into bins of equal width in s
+    (:data:`START_COMPONENT_WIDTH` in ln N, or 1/10 of the range for the tension state),
+    each a Gaussian component weighted by its mass (bins under :data:`START_MIN_WEIGHT`
+    dropped): a wide or multimodal first posterior (a low-tension tap of a bolt whose
+    boundary is its own) becomes a Gaussian sum whose unlikely parts later steps can revive,
+    not one Gaussian that puts the truth many std away. In each bin: s from its weighted
+    moments; w from the Gaussian conditional w | N, z (``E = F^T S^-1 e``,
+    ``Cov = I - F^T S^-1 F`` with ``S = F F^T + R`` on the step's observables),
+    moment-matched over the bin.
+
+    The first step has no prediction to disagree with: its innovation check is the profile
+    statistic ``min_N e(N)^T S(N)^-1 e(N)`` (offset at its prior), chi-square with one
+    degree of freedom fewer (the tension is fitted), instead of evaluating the type's
+    prediction at a tension taken from the same data.
     """
+    low, high = seq.tension_range_N
     post = grid_posterior(bolt, item, use_damping=seq.use_damping, n_samples=200,
                           force_higher_modes=seq.force_higher_modes)
-    tensions = post.samples_N
-    mu, chol = step_model.mean_and_factor(tensions)
+    lo_s, hi_s = np.quantile(post.samples_N, [0.0, 1.0])
+    if seq.space.log:
+        s_lo = math.log(max(low, seq.space.floor_N, START_LOW_FRACTION * high))
+        grid = np.concatenate([np.linspace(s_lo, math.log(high), _START_POINTS),
+                               np.linspace(math.log(max(lo_s, seq.space.floor_N)),
+                                           math.log(max(hi_s, seq.space.floor_N)),
+                                           _START_POINTS)])
+        grid = np.unique(np.clip(grid, s_lo, math.log(high)))
+        tensions = np.exp(grid)
+        log_prior = grid  # uniform in N: dN = N ds
+        width = START_COMPONENT_WIDTH
+    else:
+        grid = np.unique(np.concatenate([np.linspace(low, high, _START_POINTS),
+                                         np.linspace(lo_s, hi_s, _START_POINTS)]))
+        tensions, log_prior = grid, np.zeros_like(grid)
+        width = 0.1 * (high - low)
+    log_post = step_model.likelihood.log_likelihood(tensions) + log_prior
+    spacing = np.gradient(grid) if grid.size > 1 else np.ones(1)
+    weight = np.exp(log_post - np.max(log_post)) * spacing
+    weight /= weight.sum()
+    mu, factor = step_model.mean_and_factor(tensions)
     sel = step_model.sel
-    d = chol.shape[1]
-    lsel = chol[:, sel, :]  # (n, m, d)
-    s_mat = lsel @ np.swapaxes(lsel, 1, 2) + step_model.r[None]
+    r = factor.shape[2]
+    fsel = factor[:, sel, :]  # (n, m, r)
+    s_mat = fsel @ np.swapaxes(fsel, 1, 2) + step_model.r[None]
     e = step_model.z[None] - mu[sel].T  # (n, m)
     e = np.where(np.isfinite(e), e, 0.0)
-    gain = np.swapaxes(lsel, 1, 2) @ np.linalg.inv(s_mat)  # (n, d, m)
+    gain = np.swapaxes(fsel, 1, 2) @ np.linalg.inv(s_mat)  # (n, r, m)
     u_mean = np.einsum("ndm,nm->nd", gain, e)
-    u_cov = np.eye(d)[None] - gain @ lsel
-    s_vals = np.log(np.maximum(tensions, seq.space.floor_N)) if seq.space.log else tensions
-    states = np.column_stack([s_vals, u_mean])
-    x = states.mean(axis=0)
-    dev = states - x
-    p = dev.T @ dev / states.shape[0]
-    p[1:, 1:] += u_cov.mean(axis=0)
-    i_med = int(np.argmin(np.abs(tensions - post.median_N)))
-    nis = float(e[i_med] @ np.linalg.solve(s_mat[i_med], e[i_med]))
-    return x, p, nis
+    u_cov = np.eye(r)[None] - gain @ fsel
+    states = np.column_stack([grid, u_mean])
+    q = np.einsum("ni,ni->n", e, np.linalg.solve(s_mat, e[..., None])[..., 0])
+    n_bins = max(1, math.ceil((grid[-1] - grid[0]) / width))
+    edges = np.linspace(grid[0], grid[-1], n_bins + 1)
+    which = np.clip(np.searchsorted(edges, grid, side="right") - 1, 0, n_bins - 1)
+    components = []
+    for b in range(n_bins):
+        rows = which == b
+        mass = float(weight[rows].sum())
+        if mass < START_MIN_WEIGHT:
+            continue
+        w = weight[rows] / mass
+        x = w @ states[rows]
+        dev = states[rows] - x
+        p = (w[:, None] * dev).T @ dev
+        p[1:, 1:] += np.einsum("n,nij->ij", w, u_cov[rows])
+        p[0, 0] = max(p[0, 0], 1e-12)
+        components.append((x, p, mass))
+    total = sum(c[2] for c in components)
+    components = [(x, p, m / total) for x, p, m in components]
+    return components, float(np.min(q))
 
 
-def _iterated_update(ukf, points, z, r, step, n_iterations) -> tuple[bool, float]:
+def _iterated_update(ukf, points, z, r, step, n_iterations):
     """UKF update, then iterated posterior linearisation (see module doc).
 
-    Returns (converged, NIS of the innovation against the one-step prediction)."""
+    Returns (converged, innovation y and its covariance S against the one-step
+    prediction)."""
     x_prior, p_prior = ukf.x.copy(), ukf.P.copy()
     ukf.update(z, R=r, hx=step.hx)  # iteration 1: statistical linearisation about the prior
-    nis = float(ukf.y @ ukf.SI @ ukf.y)
+    nis = (ukf.y.copy(), ukf.S.copy())
     if n_iterations == 1:
         return True, nis
     p_prior_inv = np.linalg.inv(p_prior)
@@ -532,12 +645,12 @@ def _make_filter(seq: _Sequence, dim_x: int, alpha, beta, kappa):
     if seq.space.log:
         def fx(x, dt):
             out = x * rho[0]
-            out[0] = math.log(math.exp(x[0]) + drift)
+            out[..., 0] = np.log(np.exp(x[..., 0]) + drift)
             return out
     else:
         def fx(x, dt):
             out = x * rho[0]
-            out[0] = x[0] + drift
+            out[..., 0] = x[..., 0] + drift
             return out
     if kappa is None:
         kappa = max(3.0 - dim_x, 0.0)
@@ -547,10 +660,12 @@ def _make_filter(seq: _Sequence, dim_x: int, alpha, beta, kappa):
     return ukf, points
 
 
-def _process_noise(seq: _Sequence, x, dim_x) -> tuple[np.ndarray, float]:
-    """Q of the next transition and the offset's correlation rho over it.
+def _process_noise(seq: _Sequence, x, dim_x) -> tuple[np.ndarray, np.ndarray]:
+    """Q of the next transition and the state's multipliers over it (1 for s).
 
-    The offset is AR(1) in ln N, ``u' = rho u + w``, ``rho = exp(-|d ln N| / l)`` with
+    The population's random effects and mean-curve coefficients are the bolt's for its
+    whole sequence: multiplier 1, no noise. A Cholesky-factor offset (no factor form) is
+    AR(1) in ln N, ``u' = rho u + w``, ``rho = exp(-|d ln N| / l)`` with
     l = :data:`OFFSET_CORRELATION_LENGTH` and ``cov(w) = (1 - rho**2) I``: stationary
     N(0, I), fully persistent between taps at the same tension."""
     q = np.zeros((dim_x, dim_x))
@@ -562,8 +677,11 @@ def _process_noise(seq: _Sequence, x, dim_x) -> tuple[np.ndarray, float]:
         q[0, 0] = seq.q_var
     step = math.log((n_now + seq.drift) / n_now) if seq.drift > 0 else 0.0
     rho = math.exp(-abs(step) / OFFSET_CORRELATION_LENGTH)
-    q[1:, 1:] = (1.0 - rho * rho) * np.eye(dim_x - 1)
-    return q, rho
+    mult = np.ones(dim_x)
+    ar = np.flatnonzero(seq.tables.ar) + 1 if seq.tables is not None else np.array([], int)
+    mult[ar] = rho
+    q[ar, ar] = 1.0 - rho * rho
+    return q, mult
 
 
 def _initial_prior(seq, initial_mean_N, initial_std_N, dim_x):
@@ -592,12 +710,28 @@ def _initial_prior(seq, initial_mean_N, initial_std_N, dim_x):
     return x, p, start
 
 
-def _run_filter(seq, bolt, ukf, points, start, n_iterations):
-    """Forward pass: filtered states, transition Qs and the NIS of every step."""
-    n, dim_x = len(seq.items), ukf.x.size
-    xs, ps, qs = np.zeros((n, dim_x)), np.zeros((n, dim_x, dim_x)), np.zeros((n, dim_x, dim_x))
-    nis, dof = np.full(n, np.nan), np.zeros(n, dtype=int)
-    rhos = np.ones(n)
+@dataclass
+class _Run:
+    """One Gaussian component's forward and backward pass."""
+
+    xs: np.ndarray
+    ps: np.ndarray
+    qs: np.ndarray
+    rhos: np.ndarray
+    innovations: list  # per step: (y, S) or None
+    log_lik: np.ndarray  # ln N(y; 0, S) per step (0 without an update)
+    flags: list
+    xs_s: np.ndarray | None = None
+    ps_s: np.ndarray | None = None
+
+
+def _run_filter(seq, bolt, ukf, points, start, n_iterations, run, start_state=None):
+    """Forward pass of one component (a generator: it yields after each step, so that the
+    components advance together and an unlikely one can be dropped): filtered states,
+    transition Qs and the innovations, into ``run``."""
+    dim_x = ukf.x.size
+    xs, ps, qs, rhos = run.xs, run.ps, run.qs, run.rhos
+    innovations, log_lik = run.innovations, run.log_lik
     bad_damping, not_converged = [], []
     for k, item in enumerate(seq.items):
         if k > 0:
@@ -608,30 +742,115 @@ def _run_filter(seq, bolt, ukf, points, start, n_iterations):
             # filterpy's update() reuses the sigma points of predict(); step 0 has none yet.
             ukf.sigmas_f = points.sigma_points(ukf.x, ukf.P)
         if item is not None:
-            step = _StepModel(seq, bolt, item)
             if k == start:
-                x, p, nis[k] = _start_from_posterior(seq, bolt, step, item)
-                ukf.x, ukf.P = x, p
+                ukf.x, ukf.P = start_state[0].copy(), start_state[1].copy()
             else:
+                step = _StepModel(seq, bolt, item)
                 if seq.use_damping and not step.damping_valid(
                         seq.space.to_N(ukf.sigmas_f[:, 0])):
                     step.drop_damping()
                     bad_damping.append(k)
-                converged, nis[k] = _iterated_update(ukf, points, step.z, step.r, step,
-                                                     n_iterations)
+                converged, (y, s_mat) = _iterated_update(ukf, points, step.z, step.r, step,
+                                                         n_iterations)
+                innovations[k] = (y, s_mat)
+                sign, logdet = np.linalg.slogdet(2 * math.pi * s_mat)
+                log_lik[k] = -0.5 * (y @ np.linalg.solve(s_mat, y) + logdet)
                 if not converged:
                     not_converged.append(k)
-            dof[k] = step.z.size
         xs[k], ps[k] = ukf.x, ukf.P
+        if k < len(seq.items) - 1:
+            yield k
+    flags = run.flags
     if bad_damping:
-        seq.flags.append(("damping_model_invalid",
-                          f"steps {bad_damping}: the model's damping ratio is not positive near "
-                          "the predicted tension; only the frequencies were used at these steps"))
+        flags.append(("damping_model_invalid",
+                      f"steps {bad_damping}: the model's damping ratio is not positive near "
+                      "the predicted tension; only the frequencies were used at these steps"))
     if not_converged:
-        seq.flags.append(("update_not_converged",
-                          f"steps {not_converged}: the iterated measurement update did not "
-                          f"converge in {n_iterations} iterations; the last iterate is used"))
-    return xs, ps, qs, rhos, nis, dof
+        flags.append(("update_not_converged",
+                      f"steps {not_converged}: the iterated measurement update did not "
+                      f"converge in {n_iterations} iterations; the last iterate is used"))
+    yield len(seq.items) - 1
+
+
+def _run_components(seq, bolt, components, start, make_filter, x0, p0, n_iterations):
+    """Filter every start component in step, dropping one whose posterior weight falls under
+    :data:`PRUNE_WEIGHT` of the likeliest; smooth the survivors."""
+    n, dim_x = len(seq.items), x0.size
+    runs, gens, filters = [], [], []
+    for x_start, p_start, _ in components:
+        ukf, points = make_filter()
+        ukf.x, ukf.P = x0.copy(), p0.copy()
+        run = _Run(np.zeros((n, dim_x)), np.zeros((n, dim_x, dim_x)),
+                   np.zeros((n, dim_x, dim_x)), np.ones((n, dim_x)), [None] * n, np.zeros(n),
+                   [], np.zeros((n, dim_x)), np.zeros((n, dim_x, dim_x)))
+        runs.append(run)
+        filters.append(ukf)
+        gens.append(_run_filter(seq, bolt, ukf, points, start, n_iterations, run,
+                                (x_start, p_start)))
+    log_w0 = np.log([c[2] for c in components])
+    alive = list(range(len(runs)))
+    for k in range(n):
+        for i in alive:
+            next(gens[i])
+        lw = np.array([log_w0[i] + runs[i].log_lik[:k + 1].sum() for i in alive])
+        keep = lw >= lw.max() + math.log(PRUNE_WEIGHT)
+        for i, kept in zip(list(alive), keep, strict=True):
+            if not kept:
+                runs[i].log_lik[k + 1:] = -np.inf
+                runs[i].log_lik[k] = -np.inf
+                gens[i].close()
+        alive = [i for i, kept in zip(alive, keep, strict=True) if kept]
+    for i in alive:
+        run = runs[i]
+        run.xs_s, run.ps_s = _smooth(seq, filters[i], run.xs, run.ps, run.qs, run.rhos)
+    return runs
+
+
+def _mixture(weights, means, covs):
+    """Moments of a Gaussian mixture: weights (c,), means (c, n), covs (c, n, n)."""
+    mean = np.einsum("c,cn->n", weights, means)
+    dev = means - mean
+    cov = np.einsum("c,cij->ij", weights, covs) + np.einsum("c,ci,cj->ij", weights, dev, dev)
+    return mean, cov
+
+
+def _combine(seq, runs, weights0, start, nis0):
+    """Mixture over the components: filtered (weights up to each step) and smoothed (final
+    weights) states, and the NIS of each step against the mixture's predictive."""
+    from scipy import stats
+
+    n = len(seq.items)
+    lw = np.log(np.asarray(weights0))[:, None] + np.cumsum(
+        np.stack([r.log_lik for r in runs]), axis=1)  # (c, n)
+    w_after = np.exp(lw - lw.max(axis=0))
+    w_after /= w_after.sum(axis=0)
+    dim_x = runs[0].xs.shape[1]
+    xs, ps = np.zeros((n, dim_x)), np.zeros((n, dim_x, dim_x))
+    xs_s, ps_s = np.zeros((n, dim_x)), np.zeros((n, dim_x, dim_x))
+    final = w_after[:, -1]
+    nis, dof = np.full(n, np.nan), np.zeros(n, dtype=int)
+    for k in range(n):
+        xs[k], ps[k] = _mixture(w_after[:, k], np.stack([r.xs[k] for r in runs]),
+                                np.stack([r.ps[k] for r in runs]))
+        xs_s[k], ps_s[k] = _mixture(final, np.stack([r.xs_s[k] for r in runs]),
+                                    np.stack([r.ps_s[k] for r in runs]))
+        if k == start:
+            nis[k], dof[k] = nis0
+            continue
+        if seq.items[k] is None:
+            continue
+        w_before = (w_after[:, k - 1] if k > 0 else np.asarray(weights0))
+        pairs = [(w, r.innovations[k]) for w, r in zip(w_before, runs, strict=True)
+                 if w > 0 and r.innovations[k] is not None]
+        # The predictive is a Gaussian sum: its tail probability is the weighted sum of the
+        # components' chi-square tails; NIS is the single-Gaussian value of that tail.
+        dof[k] = max(y.size for _, (y, _) in pairs)
+        tail = sum(w * stats.chi2.sf(float(y @ np.linalg.solve(sm, y)), y.size)
+                   for w, (y, sm) in pairs) / sum(w for w, _ in pairs)
+        nis[k] = float(stats.chi2.isf(max(tail, 1e-300), dof[k]))
+    best = runs[int(np.argmax(final))]
+    seq.flags.extend(best.flags)
+    return xs, ps, xs_s, ps_s, nis, dof, final
 
 
 def _smooth(seq, ukf, xs, ps, qs, rhos):
@@ -655,18 +874,18 @@ def _nis_check(seq, nis, dof):
     status = []
     bad = []
     for k in range(nis.size):
-        if dof[k] == 0:
+        if seq.items[k] is None:
             status.append("")
-        elif nis[k] > threshold[k]:
+        elif dof[k] == 0 or not nis[k] > threshold[k]:
+            status.append("ok")  # a first step with one observable has nothing to check
+        else:
             status.append("inconsistent")
             bad.append(k)
             seq.flags.append(("inconsistent_step",
                               f"step {k}: innovation NIS {nis[k]:.1f} > {threshold[k]:.1f} "
                               f"({100 * NIS_PROBABILITY:.1f} %): this tap disagrees with the "
                               "track (another bolt, a loosened bolt, or a bad identification?)"))
-        else:
-            status.append("ok")
-    n_measured = int(np.sum(dof > 0))
+    n_measured = sum(item is not None for item in seq.items)
     if n_measured and len(bad) > 0.5 * n_measured:
         seq.flags.append(("not_one_bolt",
                           f"{len(bad)} of {n_measured} measured steps disagree with the track: "
@@ -733,12 +952,21 @@ def track_tension(bolt, steps: Sequence, *, increment_scale_N=None, monotone=Tru
         raise InversionError("steps: no step has a measurement and no initial prior is given")
     if seq.union is not None:
         seq.flags.extend(seq.union.flags)
-    d = 0 if seq.union is None else len(seq.union.names)
+    d = 0 if seq.union is None else seq.tables.r
     dim_x = 1 + d
-    ukf, points = _make_filter(seq, dim_x, alpha, beta, kappa)
-    ukf.x, ukf.P, start = _initial_prior(seq, initial_mean_N, initial_std_N, dim_x)
-    xs, ps, qs, rhos, nis, dof = _run_filter(seq, bolt, ukf, points, start, n_iterations)
-    xs_s, ps_s = _smooth(seq, ukf, xs, ps, qs, rhos)
+    seq.rho[0] = np.ones(dim_x)
+    x0, p0, start = _initial_prior(seq, initial_mean_N, initial_std_N, dim_x)
+    if start is None:
+        components, nis0 = [(None, None, 1.0)], None
+    else:
+        step0 = _StepModel(seq, bolt, seq.items[start])
+        components, profile = _start_from_posterior(seq, bolt, step0, seq.items[start])
+        nis0 = (profile, step0.z.size - 1)  # the profile statistic: the tension is fitted
+    runs = _run_components(seq, bolt, components, start,
+                           lambda: _make_filter(seq, dim_x, alpha, beta, kappa), x0, p0,
+                           n_iterations)
+    xs, ps, xs_s, ps_s, nis, dof, final_weights = _combine(
+        seq, runs, [c[2] for c in components], start, nis0)
     threshold, status = _nis_check(seq, nis, dof)
     for code, message in seq.flags:
         logger.warning("tracking flag %s: %s", code, message)
@@ -747,9 +975,14 @@ def track_tension(bolt, steps: Sequence, *, increment_scale_N=None, monotone=Tru
     s_mean, s_std = space.report(xs_s[:, 0], ps_s[:, 0, 0])
     offset_mean = offset_std = None
     if d:
-        last = seq.tables.mean_and_factor(space.to_N(xs_s[-1:, 0]))[1][0]
-        offset_mean = last @ xs_s[-1, 1:]
-        offset_std = np.sqrt(np.diag(last @ ps_s[-1, 1:, 1:] @ last.T))
+        # The mixture of each component's offset F(N_last) w at the last step.
+        parts = []
+        for run in runs:
+            last = seq.tables.mean_and_factor(space.to_N(run.xs_s[-1:, 0]))[1][0]
+            parts.append((last @ run.xs_s[-1, 1:], last @ run.ps_s[-1, 1:, 1:] @ last.T))
+        offset_mean, offset_cov = _mixture(final_weights, np.stack([m for m, _ in parts]),
+                                           np.stack([c for _, c in parts]))
+        offset_std = np.sqrt(np.diag(offset_cov))
     return TrackResult(
         step=np.arange(len(seq.items)), measured=np.array([it is not None for it in seq.items]),
         filtered_mean_N=f_mean, filtered_std_N=f_std,

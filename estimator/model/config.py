@@ -26,6 +26,12 @@ Schema (all SI unless the key says otherwise)::
       tap_std: [...]                      #   d values, log units
       default_between_bolt: false         #   true: one bolt only, default from tolerances
       method: "..."
+      random_effects: [ln_w0_scale, ...]  #   optional, the factor form (q names):
+      random_effects_design: [...]        #   Z(N), (len(tension_kN), d, q): d obs / d delta
+      random_effects_cov: [...]           #   Sigma (q, q): between_bolt_cov = Z Sigma Z^T
+      mean_parameters: [c1, ...]          #   optional (k names):
+      mean_design: [...]                  #   J(N), (len(tension_kN), d, k): d obs / d ln c
+      mean_parameter_cov: [...]           #   C (k, k): mean_cov = J C J^T
     provenance: {...}                     # optional, free-form: written by calibrate-bolt
 
 Every coefficient is nondimensional as in Eq. (6) (docs/assumptions.md#eq-20: c1..c4 act on
@@ -119,7 +125,16 @@ class Discrepancy:
 
 #: Keys of the ``population`` section (interface 1 of the population issue).
 POPULATION_KEYS = ("n_bolts", "modes", "observables", "tension_kN", "between_bolt_cov",
-                   "mean_cov", "tap_std", "default_between_bolt", "method")
+                   "mean_cov", "tap_std", "default_between_bolt", "method",
+                   "random_effects", "random_effects_design", "random_effects_cov",
+                   "mean_parameters", "mean_design", "mean_parameter_cov")
+#: Optional factor form of the two covariances: (names, design, cov) keys of each.
+POPULATION_FACTORS = (("random_effects", "random_effects_design", "random_effects_cov",
+                       "between_bolt_cov"),
+                      ("mean_parameters", "mean_design", "mean_parameter_cov", "mean_cov"))
+#: The factor form must reproduce its covariance to this fraction of the largest variance
+#: at each tension (the YAML keeps 10 significant digits).
+_FACTOR_RTOL = 1e-6
 #: Fewest tension points of the population grid.
 POPULATION_MIN_GRID = 8
 _PSD_RTOL = 1e-9  # eigenvalues down to -1e-9 x the largest count as zero (rounding)
@@ -169,6 +184,20 @@ class Population:
         conservative default from tolerances, not fitted.
     method : str
         One line: how it was estimated.
+    random_effects : tuple of str
+        Names of the bolt's random effects delta_b (q of them; empty without the factor form).
+    random_effects_design : ndarray, shape (m, d, q), or None
+        Z(N): d observables / d delta at each grid tension (log units per log unit), so that
+        ``between_bolt_cov = Z Sigma Z^T``. A bolt's offset at two tensions is then correlated
+        as ``Z(N1) Sigma Z(N2)^T`` (what the tracker needs; the covariance alone cannot say).
+    random_effects_cov : ndarray, shape (q, q), or None
+        Sigma, the covariance of delta_b (log units squared).
+    mean_parameters : tuple of str
+        The type's coefficients whose uncertainty makes ``mean_cov`` (k of them).
+    mean_design : ndarray, shape (m, d, k), or None
+        J(N): d observables / d ln(coefficient), so that ``mean_cov = J C J^T``.
+    mean_parameter_cov : ndarray, shape (k, k), or None
+        C, the covariance of the ln coefficients (log units squared).
     """
 
     n_bolts: int
@@ -180,14 +209,25 @@ class Population:
     tap_std: np.ndarray
     default_between_bolt: bool = False
     method: str = ""
+    random_effects: tuple[str, ...] = ()
+    random_effects_design: np.ndarray | None = None
+    random_effects_cov: np.ndarray | None = None
+    mean_parameters: tuple[str, ...] = ()
+    mean_design: np.ndarray | None = None
+    mean_parameter_cov: np.ndarray | None = None
 
     def __post_init__(self):
-        for name in ("tension_kN", "between_bolt_cov", "mean_cov", "tap_std"):
-            arr = np.array(getattr(self, name), dtype=float)
+        for name in ("tension_kN", "between_bolt_cov", "mean_cov", "tap_std") + _FACTOR_ARRAYS:
+            value = getattr(self, name)
+            if value is None:
+                continue
+            arr = np.array(value, dtype=float)
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
         object.__setattr__(self, "modes", tuple(int(m) for m in self.modes))
         object.__setattr__(self, "observables", tuple(str(o) for o in self.observables))
+        for name in ("random_effects", "mean_parameters"):
+            object.__setattr__(self, name, tuple(str(v) for v in getattr(self, name)))
 
     def __eq__(self, other):
         if not isinstance(other, Population):
@@ -196,8 +236,11 @@ class Population:
                 and self.observables == other.observables
                 and self.default_between_bolt == other.default_between_bolt
                 and self.method == other.method
-                and all(np.array_equal(getattr(self, k), getattr(other, k))
-                        for k in ("tension_kN", "between_bolt_cov", "mean_cov", "tap_std")))
+                and self.random_effects == other.random_effects
+                and self.mean_parameters == other.mean_parameters
+                and all(_same_array(getattr(self, k), getattr(other, k))
+                        for k in ("tension_kN", "between_bolt_cov", "mean_cov", "tap_std")
+                        + _FACTOR_ARRAYS))
 
     __hash__ = None
 
@@ -215,6 +258,52 @@ class Population:
     def has_damping(self) -> bool:
         """Whether ln zeta of mode 1 is an axis (the damping was calibrated)."""
         return "ln_zeta1" in self.observables
+
+    @property
+    def has_factors(self) -> bool:
+        """Whether both covariances are stored in factor form (design and parameter cov)."""
+        return self.random_effects_design is not None and self.mean_design is not None
+
+    def persistent_factors(self, tension_N):
+        """The persistent offset of a bolt in factor form: ``A(N) x`` with ``x ~ N(0, B)``.
+
+        ``A = [Z(N) | J(N)]`` (the random effects, then the mean curves' coefficients),
+        interpolated linearly in tension elementwise and clamped at the ends of the grid (as
+        :meth:`covariance_at`); ``B = blockdiag(Sigma, C)``. ``A B A^T`` is
+        ``between_bolt_cov + mean_cov`` at the grid tensions, and ``A(N1) B A(N2)^T`` is the
+        covariance of the bolt's offsets at two tensions.
+
+        Parameters
+        ----------
+        tension_N : array_like
+            Tensions (N).
+
+        Returns
+        -------
+        design : ndarray, shape (n, d, q + k)
+            Log units per log unit.
+        cov : ndarray, shape (q + k, q + k)
+            Log units squared.
+
+        Raises
+        ------
+        ConfigError
+            The section has no factor form (:attr:`has_factors` is False).
+        """
+        if not self.has_factors:
+            raise ConfigError("population: no factor form (random_effects_design, "
+                              "mean_design); recalibrate the bolt type with calibrate-bolt")
+        t = np.atleast_1d(np.asarray(tension_N, dtype=float)).ravel()
+        full = np.concatenate([self.random_effects_design, self.mean_design], axis=2)
+        m, d, p = full.shape
+        flat = full.reshape(m, d * p)
+        vals = np.stack([np.interp(t, self.tension_N, flat[:, j]) for j in range(d * p)],
+                        axis=-1).reshape(t.size, d, p)
+        q = self.random_effects_cov.shape[0]
+        cov = np.zeros((p, p))
+        cov[:q, :q] = self.random_effects_cov
+        cov[q:, q:] = self.mean_parameter_cov
+        return vals, cov
 
     @property
     def tap_cov(self) -> np.ndarray:
@@ -258,7 +347,25 @@ class Population:
                 "mean_cov": self.mean_cov.tolist(),
                 "tap_std": [float(v) for v in self.tap_std],
                 "default_between_bolt": bool(self.default_between_bolt),
-                "method": str(self.method)}
+                "method": str(self.method),
+                **({"random_effects": list(self.random_effects),
+                    "random_effects_design": self.random_effects_design.tolist(),
+                    "random_effects_cov": self.random_effects_cov.tolist()}
+                   if self.random_effects_design is not None else {}),
+                **({"mean_parameters": list(self.mean_parameters),
+                    "mean_design": self.mean_design.tolist(),
+                    "mean_parameter_cov": self.mean_parameter_cov.tolist()}
+                   if self.mean_design is not None else {})}
+
+
+_FACTOR_ARRAYS = ("random_effects_design", "random_effects_cov", "mean_design",
+                  "mean_parameter_cov")
+
+
+def _same_array(a, b) -> bool:
+    if a is None or b is None:
+        return a is None and b is None
+    return np.array_equal(a, b)
 
 
 def _population_error(source, key, problem):
@@ -356,10 +463,55 @@ def parse_population(raw, source=None, n_modes: int = 10) -> Population | None:
     method = raw.get("method", "")
     if not isinstance(method, str):
         raise _population_error(source, "method", "must be a string")
+    factors = {}
+    for names_key, design_key, cov_key, target in POPULATION_FACTORS:
+        factors.update(_parse_factor(raw, names_key, design_key, cov_key, covs[target],
+                                     target, source))
     return Population(n_bolts=n_bolts, modes=tuple(modes), observables=tuple(obs),
                       tension_kN=grid, between_bolt_cov=covs["between_bolt_cov"],
                       mean_cov=covs["mean_cov"], tap_std=tap, default_between_bolt=default,
-                      method=method)
+                      method=method, **factors)
+
+
+def _parse_factor(raw, names_key, design_key, cov_key, target, target_key, source) -> dict:
+    """Validate one optional factor form (names, design, cov) against its covariance."""
+    present = [k for k in (names_key, design_key, cov_key) if k in raw]
+    if not present:
+        return {}
+    missing = [k for k in (names_key, design_key, cov_key) if k not in raw]
+    if missing:
+        raise _population_error(source, missing[0], f"is missing (needed with "
+                                f"'population.{present[0]}')")
+    names = raw[names_key]
+    if (not isinstance(names, list) or not names
+            or not all(isinstance(n, str) for n in names) or len(set(names)) != len(names)):
+        raise _population_error(source, names_key, "must be a list of distinct names")
+    m, d, _ = target.shape
+    q = len(names)
+    design = _float_array(raw[design_key], design_key, source, 3)
+    if design.shape != (m, d, q):
+        raise _population_error(source, design_key, f"must have shape ({m}, {d}, {q}) "
+                                f"(tension_kN x observables x {names_key}), got "
+                                f"{design.shape}")
+    cov = _float_array(raw[cov_key], cov_key, source, 2)
+    if cov.shape != (q, q):
+        raise _population_error(source, cov_key, f"must have shape ({q}, {q}), got "
+                                f"{cov.shape}")
+    if not np.allclose(cov, cov.T, rtol=1e-8, atol=0.0):
+        raise _population_error(source, cov_key, "must be symmetric")
+    eig = np.linalg.eigvalsh(0.5 * (cov + cov.T))
+    if eig[0] < -_PSD_RTOL * max(eig[-1], 1e-300):
+        raise _population_error(source, cov_key, f"is not positive semi-definite "
+                                f"(eigenvalue {eig[0]:.3g})")
+    implied = np.einsum("nia,ab,njb->nij", design, cov, design)
+    scale = np.max(np.abs(np.einsum("nii->ni", target)), axis=1)[:, None, None]
+    err = np.abs(implied - target) / np.maximum(scale, 1e-300)
+    if np.any(err > _FACTOR_RTOL):
+        i = int(np.argmax(np.max(err, axis=(1, 2))))
+        raise _population_error(source, design_key, f"and '{cov_key}' do not reproduce "
+                                f"'{target_key}' at {raw['tension_kN'][i]} kN (relative "
+                                f"error {float(np.max(err[i])):.2g})")
+    return {names_key: tuple(names), design_key: design, cov_key: cov}
 
 
 _SECTIONS: dict[str, tuple[type, tuple[str, ...], dict[str, str]]] = {

@@ -1,0 +1,176 @@
+"""SYNTHETIC tightening sequences of single bolts of a population, and their tracking scores.
+
+A bolt's deviation from its type is its own for the whole sequence. Two worlds draw it:
+
+- :func:`population_sequence`, the calibration's own hierarchical model in factor form
+  (``Population.persistent_factors``): ``z_k = mu(N_k) + A(N_k) x + tap_k + id_k`` with one
+  ``x ~ N(0, B)`` per bolt (its random effects and the type's mean-curve error), so its
+  offsets at two tensions are correlated as ``A(N1) B A(N2)^T`` (the self-consistent case);
+- any other generator with the same signature, e.g. bolts drawn with their own E, rho, l, d,
+  boundary and damping coefficients and solved with the beam model (tests/test_tracking.py:
+  a world the likelihood does not assume).
+
+:func:`simulate_sequences` tracks such sequences and scores per-step, filtered and smoothed
+estimates against the truth (:class:`estimator.sim.coverage.TrackingCheck`).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+
+from estimator.validation import as_positive_int
+
+__all__ = ["population_sequence", "simulate_sequences", "measurements_from_modes"]
+
+logger = logging.getLogger(__name__)
+
+
+def measurements_from_modes(frequency_hz, damping_ratio, rng, *, frequency_std_hz=0.05,
+                            damping_rel_std=0.05):
+    """Identified modes of taps from true modal values (one step per column).
+
+    Parameters
+    ----------
+    frequency_hz : array_like, shape (n_modes, n_steps)
+        True frequencies of each mode at each step, Hz (after the bolt's own offset and the
+        tap-to-tap scatter).
+    damping_ratio : array_like, shape (n_steps,)
+        True mode-1 damping ratio at each step, dimensionless.
+    rng : numpy.random.Generator
+        Source of the identification errors.
+    frequency_std_hz : float
+        Identification std of every frequency, Hz.
+    damping_rel_std : float
+        Identification std of the damping ratio, relative.
+
+    Returns
+    -------
+    list of list of ModalMeasurement
+        One list (modes 1..n_modes) per step.
+    """
+    from estimator.inference.likelihood import ModalMeasurement
+
+    f = np.atleast_2d(np.asarray(frequency_hz, dtype=float))
+    zeta = np.ravel(np.asarray(damping_ratio, dtype=float))
+    out = []
+    for k in range(f.shape[1]):
+        z_meas = float(zeta[k] * np.exp(damping_rel_std * rng.standard_normal()))
+        step = [ModalMeasurement(
+            mode=j + 1, frequency_hz=float(f[j, k] + frequency_std_hz * rng.standard_normal()),
+            frequency_std_hz=frequency_std_hz,
+            damping_ratio=z_meas if j == 0 else None,
+            damping_ratio_std=damping_rel_std * z_meas if j == 0 else None)
+            for j in range(f.shape[0])]
+        out.append(step)
+    return out
+
+
+def population_sequence(bolt, truth_N, rng, *, n_modes: int = 1, frequency_std_hz=0.05,
+                        damping_rel_std=0.05):
+    """SYNTHETIC measurements of ONE new bolt of the type along a tightening path, drawn from
+    the population's factor form.
+
+    Parameters
+    ----------
+    bolt : BoltModel
+        The bolt type; its population must have the factor form (``has_factors``).
+    truth_N : array_like
+        True tension at each step, N.
+    rng : numpy.random.Generator
+        Random source (the bolt's offset, the tap scatter, the identification).
+    n_modes : int
+        Modes measured at each step (1..the population's modes).
+    frequency_std_hz, damping_rel_std : float
+        Identification stds (Hz, relative).
+
+    Returns
+    -------
+    list of list of ModalMeasurement
+        Modes 1..n_modes at each step.
+
+    Raises
+    ------
+    ValueError
+        The bolt has no population in factor form, or ``n_modes`` exceeds its modes.
+    """
+    from estimator.inference.likelihood import population_of
+
+    pop = population_of(bolt)
+    if pop is None or not pop.has_factors:
+        raise ValueError(f"bolt {getattr(bolt, 'name', '?')}: the population has no factor "
+                         "form (random_effects_design, mean_design)")
+    n_modes = as_positive_int(n_modes, "n_modes")
+    if n_modes > len(pop.observable_modes):
+        raise ValueError(f"n_modes must be <= {len(pop.observable_modes)}, got {n_modes}")
+    truth = np.asarray(truth_N, dtype=float).ravel()
+    design, cov = pop.persistent_factors(truth)
+    lam, vec = np.linalg.eigh(0.5 * (cov + cov.T))
+    x = (vec * np.sqrt(np.clip(lam, 0.0, None))) @ rng.standard_normal(lam.size)
+    dev = design @ x + pop.tap_std[None] * rng.standard_normal((truth.size, pop.tap_std.size))
+    f = np.stack([np.atleast_1d(bolt.frequency_hz(truth, k)) for k in range(1, n_modes + 1)])
+    f = f * np.exp(dev[:, :n_modes].T)
+    zeta = np.atleast_1d(bolt.damping_ratio(truth)) * np.exp(dev[:, -1])
+    return measurements_from_modes(f, zeta, rng, frequency_std_hz=frequency_std_hz,
+                                   damping_rel_std=damping_rel_std)
+
+
+def simulate_sequences(bolt, n_sequences: int, *, rng, sequence=population_sequence,
+                       n_steps: int = 10, progress=None, **kwargs):
+    """Track SYNTHETIC one-bolt tightening sequences and score them against the truth.
+
+    Each sequence follows :func:`estimator.sim.coverage.tightening_path`; its measurements
+    come from ``sequence(bolt, truth_N, rng, **kwargs)``. The per-step estimate is the
+    grid-posterior median; the tracker's increment scale comes from those estimates.
+
+    Parameters
+    ----------
+    bolt : BoltModel
+        The bolt type.
+    n_sequences : int
+        Number of sequences.
+    rng : numpy.random.Generator
+        Random source.
+    sequence : callable
+        ``sequence(bolt, truth_N, rng, **kwargs)`` -> one list of measurements per step.
+    n_steps : int
+        Steps per sequence.
+    progress : callable, optional
+        ``progress(done, total)`` after each sequence.
+
+    Returns
+    -------
+    (TrackingCheck, list of TrackResult)
+        The scores (arrays (n_sequences, n_steps)) and every track (for its NIS check).
+    """
+    from estimator.inference.inversion import grid_posterior
+    from estimator.inference.tracking import increment_scale_from_estimates, track_tension
+    from estimator.sim.coverage import TrackingCheck, tightening_path
+
+    n_sequences = as_positive_int(n_sequences, "n_sequences")
+    shape = (n_sequences, n_steps)
+    truth, step, filt, smooth = (np.zeros(shape) for _ in range(4))
+    nees_f, nees_s = np.zeros(shape), np.zeros(shape)
+    seconds = np.zeros(n_sequences)
+    tracks = []
+    for i in range(n_sequences):
+        truth[i] = tightening_path(rng, n_steps)
+        meas = sequence(bolt, truth[i], rng, **kwargs)
+        posts = [grid_posterior(bolt, m) for m in meas]
+        med = np.array([p.median_N for p in posts])
+        scale = increment_scale_from_estimates(med, [p.std_N for p in posts],
+                                               bolt.tension_range_N)
+        t0 = time.process_time()
+        tr = track_tension(bolt, meas, increment_scale_N=scale)
+        seconds[i] = time.process_time() - t0
+        tracks.append(tr)
+        step[i], filt[i], smooth[i] = (med - truth[i], tr.filtered_mean_N - truth[i],
+                                       tr.smoothed_mean_N - truth[i])
+        log_truth = np.log(truth[i])
+        nees_f[i] = ((log_truth - tr.filtered_state_mean) / tr.filtered_state_std) ** 2
+        nees_s[i] = ((log_truth - tr.smoothed_state_mean) / tr.smoothed_state_std) ** 2
+        if progress is not None:
+            progress(i + 1, n_sequences)
+    return TrackingCheck(truth, step, filt, smooth, nees_f, nees_s, seconds), tracks
