@@ -175,6 +175,16 @@ def _gains(band: Band, mus: np.ndarray):
     return e @ band.h, e @ (band.h * tj)
 
 
+def _exponentials(band: Band, mus: np.ndarray) -> np.ndarray:
+    """``exp(mu t_m)`` at the outputs, shape (M, len(mus)), by recurrence (3x faster than
+    ``exp``; the rounding grows like m eps, ~1e-12 relative at 1000 outputs)."""
+    w = np.exp(mus * (band.decimation / band.fs))
+    e = np.empty((band.y.size, mus.size), complex)
+    e[0] = 1.0
+    e[1:] = w
+    return np.cumprod(e, axis=0, out=e)
+
+
 def band_model(band: Band, theta, jacobian: bool = False):
     """Exact band outputs of the components ``theta`` (A, phi, f_hz, zeta per component).
 
@@ -191,7 +201,7 @@ def band_model(band: Band, theta, jacobian: bool = False):
     mus = np.concatenate([lam - wc, np.conj(lam) - wc])
     g, gp = _gains(band, mus)
     t = band.t
-    e = np.exp(np.outer(t, mus))                                   # (M, 2K)
+    e = _exponentials(band, mus)                                   # (M, 2K)
     half = 0.5 * np.exp(1j * np.concatenate([p, -p]))              # e^{+-i phi} / 2
     amp = np.concatenate([a, a])
     terms = e * (amp * half * g)
@@ -238,7 +248,7 @@ def _nuisance(band: Band, lines_hz) -> np.ndarray:
     wl = 2j * np.pi * lines
     mus = np.concatenate([wl, -wl]) - 2j * np.pi * band.fc
     g, _ = _gains(band, mus)
-    e = np.exp(np.outer(band.t, mus)) * g
+    e = _exponentials(band, mus) * g
     nl = lines.size
     plus, minus = e[:, :nl], e[:, nl:]
     cols = np.concatenate([0.5 * (plus + minus), -0.5j * (plus - minus)], axis=1)

@@ -85,10 +85,8 @@ class MainsHum:
     def waveform(self, n: int, fs_hz: float) -> np.ndarray:
         """The hum over ``n`` samples at ``fs_hz`` Hz, signal units."""
         t = np.arange(int(n)) / fs_hz
-        out = np.zeros(t.size)
-        for f, a, p in zip(self.frequencies_hz, self.amplitudes, self.phases_rad, strict=True):
-            out += a * np.cos(2 * math.pi * f * t + p)
-        return out
+        cs = self.amplitudes * np.exp(1j * self.phases_rad)
+        return _lines(t, self.fundamental_hz, self.harmonics, cs)
 
     def describe(self) -> str:
         """One line for the warnings."""
@@ -147,13 +145,13 @@ def _refine_fundamental(x, w, fs, f0, ks, cs):
     """
     t = np.arange(x.size) / fs
     wsum = float(np.sum(w))
+    e = _harmonic_rows(t, f0, ks)
     for _ in range(4):
-        e = np.exp(2j * math.pi * f0 * np.outer(t, ks))
-        r = x - np.real(e @ cs)
+        r = x - np.real(cs @ e)
         # Per harmonic: its Gauss-Newton step; a line a bolt mode leaks into disagrees with
         # the others and is left out (median and MAD), the rest are pooled.
-        jk = np.real(e * (2j * math.pi * t[:, None] * ks[None, :]) * cs[None, :])
-        num, den = (w * r) @ jk, w @ (jk * jk)
+        jk = np.real(e * ((2j * math.pi) * ks * cs)[:, None]) * t
+        num, den = jk @ (w * r), (jk * jk) @ w
         ok = den > 0
         if not np.any(ok):
             break
@@ -163,9 +161,12 @@ def _refine_fundamental(x, w, fs, f0, ks, cs):
         keep = np.abs(steps - med) <= 3 * mad
         step = float(np.sum(num[ok][keep]) / np.sum(den[ok][keep]))
         f0 += float(np.clip(step, -0.05, 0.05))
+        e = _harmonic_rows(t, f0, ks)
+        ec = e.conj()
         for _ in range(2):
-            resid = w * (x - _lines(t, f0, ks, cs))
-            cs = cs + _harmonic_coefficients(resid, wsum, fs, f0, int(ks.max()))[ks - 1, 0]
+            # Gauss-Seidel sweep: each line's amplitude from the residual of all of them.
+            resid = w * (x - np.real(cs @ e))
+            cs = cs + 2.0 * (ec @ resid) / wsum
         if abs(step) < 1e-7:
             break
     return f0, cs
@@ -180,12 +181,35 @@ def _significant(x, w, fs, f0, k_max):
     return np.arange(1, k_max + 1)[sig], c[sig, 0], floor[sig]
 
 
+def _harmonic_powers(t, f0, ks) -> np.ndarray:
+    """``exp(2 pi i k f0 t)`` for each order in ``ks``, shape ``(t.size, len(ks))``.
+
+    Powers of one complex exponential by recurrence (one ``exp`` instead of one per line; the
+    rounding grows like k eps, 1e-14 at the 40th harmonic).
+    """
+    ks = np.asarray(ks, int)
+    if ks.size == 0:
+        return np.zeros((t.size, 0), complex)
+    return _harmonic_rows(t, f0, ks).T
+
+
+def _harmonic_rows(t, f0, ks) -> np.ndarray:
+    """:func:`_harmonic_powers` transposed, ``(len(ks), t.size)`` (rows are contiguous)."""
+    ks = np.asarray(ks, int)
+    z1 = np.exp(2j * math.pi * f0 * t)
+    k_max = int(ks.max())
+    e = np.empty((k_max, t.size), complex)
+    e[0] = z1
+    for k in range(1, k_max):
+        np.multiply(e[k - 1], z1, out=e[k])
+    return e[ks - 1]
+
+
 def _lines(t, f0, ks, cs):
     """Real waveform of lines ``k f0`` with complex amplitudes ``cs`` at times ``t``."""
-    out = np.zeros(t.size)
-    for k, ck in zip(ks, cs, strict=True):
-        out += np.real(ck * np.exp(2j * math.pi * k * f0 * t))
-    return out
+    if len(ks) == 0:
+        return np.zeros(t.size)
+    return np.real(np.asarray(cs, complex) @ _harmonic_rows(t, f0, ks))
 
 
 def find_mains_hum(samples, fs_hz: float, *, mains_hz=MAINS_HZ,
