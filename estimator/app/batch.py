@@ -99,7 +99,8 @@ class FileTask:
     plot_path: str | None = None
 
 
-def run_file_task(task: FileTask, bolt, options: EstimateOptions, seed: int) -> SignalEstimate:
+def run_file_task(task: FileTask, bolt, options: EstimateOptions, seed: int, *,
+                  keep_recording: bool = False) -> SignalEstimate:
     """Estimate one file (and write its spectrum plot): the work of every backend.
 
     Parameters
@@ -112,12 +113,14 @@ def run_file_task(task: FileTask, bolt, options: EstimateOptions, seed: int) -> 
         Pipeline options.
     seed : int
         Base seed (see :func:`file_rng`).
+    keep_recording : bool
+        Keep the samples in the estimate (a caller in the same process that draws them);
+        by default they are dropped, so that results travel between processes small.
 
     Returns
     -------
     SignalEstimate
-        Without its recording (results travel between processes); a failure of the file
-        itself is a ``status="error"`` estimate, never an exception.
+        A failure of the file itself is a ``status="error"`` estimate, never an exception.
     """
     try:
         est = estimate_file(task.path, bolt, rng=file_rng(seed, task.display),
@@ -134,7 +137,8 @@ def run_file_task(task: FileTask, bolt, options: EstimateOptions, seed: int) -> 
             plot_spectrum(est, task.plot_path)
         except (OSError, ValueError) as exc:  # a plot never costs the result
             est.warnings.append(f"spectrum plot not written: {exc}")
-    est.recording = None  # keep results small across processes
+    if not keep_recording:
+        est.recording = None  # keep results small across processes
     return est
 
 
@@ -155,18 +159,29 @@ def _pool_work(task: FileTask):
     return task.key, run_file_task(task, _WORKER["bolt"], _WORKER["options"], _WORKER["seed"])
 
 
-def _run_local(tasks, bolt_source, options, seed, jobs) -> Iterator[tuple]:
-    """Yield ``(key, estimate)`` in this process or a process pool, as files finish."""
-    if jobs > 1 and len(tasks) > 1:
-        from concurrent.futures import ProcessPoolExecutor
+def _pool_track(res, increment_scale_N, monotone):
+    """Pool task: track one finished sequence in a worker process (tracking is
+    deterministic, so where it runs does not change the result)."""
+    track_sequence(res, _WORKER["bolt"], options=_WORKER["options"],
+                   increment_scale_N=increment_scale_N, monotone=monotone)
+    return res
 
-        with ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker,
-                                 initargs=(bolt_source, options, seed)) as pool:
-            yield from pool.map(_pool_work, tasks, chunksize=1)
+
+def _local_pool(bolt_source, options, seed, jobs):
+    """A pool of ``jobs`` worker processes, each with the bolt loaded once."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker,
+                               initargs=(bolt_source, options, seed))
+
+
+def _run_local(tasks, bolt, options, seed, pool=None) -> Iterator[tuple]:
+    """Yield ``(key, estimate)`` from a process pool, or this process, as files finish.
+
+    The pool gets paths (:class:`FileTask`) and returns estimates without their samples."""
+    if pool is not None:
+        yield from pool.map(_pool_work, tasks, chunksize=1)
     else:
-        from estimator.model.bolt import load_bolt
-
-        bolt = load_bolt(bolt_source)
         for task in tasks:
             yield task.key, run_file_task(task, bolt, options, seed)
 
@@ -401,22 +416,28 @@ def track_plot_path(seq: SignalSequence, plot_dir) -> Path:
     return Path(plot_dir) / seq.folder / f"track_{label}.png"
 
 
+def _assemble_one(seq, si: int, done: dict, bolt_name: str) -> SequenceResult:
+    """Result of sequence ``si`` from the files finished so far, steps set, not tracked."""
+    ests = []
+    for fi, step in enumerate(seq.steps):
+        est = done.get((si, fi))
+        if est is not None:
+            est.step = step
+            ests.append(est)
+    for path in seq.missing:
+        name = _display_name(Path(path))
+        ests.append(SignalEstimate(file=name, bolt=bolt_name, status="error",
+                                   message=f"{name}: listed in the manifest but missing"))
+    return SequenceResult(seq, ests)
+
+
 def _assemble(sequences, done: dict, bolt_name: str) -> list[SequenceResult]:
     """Results of the files finished so far, in batch order, steps set, not tracked."""
-    out = []
-    for si, seq in enumerate(sequences):
-        ests = []
-        for fi, step in enumerate(seq.steps):
-            est = done.get((si, fi))
-            if est is not None:
-                est.step = step
-                ests.append(est)
-        for path in seq.missing:
-            name = _display_name(Path(path))
-            ests.append(SignalEstimate(file=name, bolt=bolt_name, status="error",
-                                       message=f"{name}: listed in the manifest but missing"))
-        out.append(SequenceResult(seq, ests))
-    return out
+    return [_assemble_one(seq, si, done, bolt_name) for si, seq in enumerate(sequences)]
+
+
+def _needs_tracking(seq: SignalSequence) -> bool:
+    return bool(seq.tracked) and len(seq.files) > 1
 
 
 def run_sequences(sequences: list[SignalSequence], bolt_source, *, options: EstimateOptions,
@@ -476,33 +497,51 @@ def run_sequences(sequences: list[SignalSequence], bolt_source, *, options: Esti
     tasks = [FileTask((si, fi), str(Path(path).resolve()), _display_name(Path(path)),
                       plots.get((si, fi)))
              for si, seq in enumerate(sequences) for fi, path in enumerate(seq.files)]
+    pool = None
     if scheduler is not None:
         from estimator.app.cluster import run_on_cluster
 
         stream = run_on_cluster(tasks, bolt_source, options, seed, scheduler=scheduler,
                                 n_workers=jobs, bolt_name=bolt.name)
     else:
-        stream = _run_local(tasks, bolt_source, options, seed, jobs)
+        if jobs > 1 and len(tasks) > 1:
+            pool = _local_pool(bolt_source, options, seed, jobs)
+        stream = _run_local(tasks, bolt, options, seed, pool)
     wrap = progress or (lambda it, total: it)
     interval = PARTIAL_WRITE_INTERVAL_S if partial_interval_s is None else partial_interval_s
     done: dict = {}
+    left = [len(seq.files) for seq in sequences]
+    tracking: dict = {}  # sequence index -> future of its track, in the pool
     last = time.monotonic()
-    for key, est in wrap(stream, len(tasks)):
-        done[key] = est
-        if on_partial is not None and time.monotonic() - last >= interval \
-                and len(done) < len(tasks):
-            on_partial(_assemble(sequences, done, bolt.name))
-            last = time.monotonic()
+    try:
+        for key, est in wrap(stream, len(tasks)):
+            done[key] = est
+            si = key[0]
+            left[si] -= 1
+            if pool is not None and left[si] == 0 and _needs_tracking(sequences[si]):
+                # The sequence is complete: track it in a worker while files still run,
+                # rather than all sequences one after another here at the end.
+                res = _assemble_one(sequences[si], si, done, bolt.name)
+                tracking[si] = pool.submit(_pool_track, res, increment_scale_N, monotone)
+            if on_partial is not None and time.monotonic() - last >= interval \
+                    and len(done) < len(tasks):
+                on_partial(_assemble(sequences, done, bolt.name))
+                last = time.monotonic()
 
-    out = _assemble(sequences, done, bolt.name)
-    for res in out:
-        if res.sequence.tracked and len(res.sequence.files) > 1:
-            track_sequence(res, bolt, options=options, increment_scale_N=increment_scale_N,
-                           monotone=monotone)
-        if plot_dir is not None and res.track is not None:
-            from estimator.app.plots import plot_track
+        out = _assemble(sequences, done, bolt.name)
+        for si, res in enumerate(out):
+            if si in tracking:
+                out[si] = res = tracking[si].result()
+            elif _needs_tracking(res.sequence):
+                track_sequence(res, bolt, options=options, increment_scale_N=increment_scale_N,
+                               monotone=monotone)
+            if plot_dir is not None and res.track is not None:
+                from estimator.app.plots import plot_track
 
-            plot_track(res, track_plot_path(res.sequence, plot_dir))
+                plot_track(res, track_plot_path(res.sequence, plot_dir))
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
     return out
 
 

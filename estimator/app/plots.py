@@ -88,16 +88,17 @@ def spectrum_view(samples, fs_hz: float, band_hz, mode_frequencies_hz=(), *,
     x = x - np.mean(x[: max(16, x.size // _PRE_TRIGGER_FRACTION)])
     n = int(2 ** np.ceil(np.log2(padding * x.size)))
     spec = np.abs(np.fft.rfft(x * np.hanning(x.size), n))
-    freq = np.fft.rfftfreq(n, 1.0 / fs_hz)
-    db = 20 * np.log10(spec / max(spec.max(), 1e-300) + 1e-12)  # an all-zero record: flat
+    peak = max(spec.max(), 1e-300)
     top = max([hi, *(float(f) for f in mode_frequencies_hz)]) * _TOP_MARGIN
     top = min(top, fs_hz / 2)
-    keep = freq <= top
-    freq, db = freq[keep], db[keep]
-    step = max(1, freq.size // max_points)
-    m = freq.size // step * step
-    freq = freq[:m].reshape(-1, step)[:, 0]
-    db = np.maximum(db[:m].reshape(-1, step).max(axis=1), floor_db)
+    df = fs_hz / n
+    size = min(int(np.floor(top / df * (1 + 1e-12))) + 1, spec.size)  # bins with f <= top
+    step = max(1, size // max_points)
+    m = size // step * step
+    freq = np.arange(0, m, step) * df
+    # Group maxima of the magnitude, then dB of those only (the log is monotone).
+    mag = spec[:m].reshape(-1, step).max(axis=1)
+    db = np.maximum(20 * np.log10(mag / peak + 1e-12), floor_db)  # an all-zero record: flat
     return SpectrumView(freq, db, float(top))
 
 

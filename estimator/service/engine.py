@@ -156,12 +156,15 @@ def _run_sequences(sequences, names, params: RunParams, progress=None, scheduler
         stream = run_on_cluster(tasks, params.bolt_source, options, params.seed,
                                 scheduler=scheduler, bolt_name=bolt.name)
     else:
-        stream = ((t.key, batch.run_file_task(t, bolt, options, params.seed)) for t in tasks)
+        # In this process: keep each recording for the page's spectrum (no second read).
+        stream = ((t.key, batch.run_file_task(t, bolt, options, params.seed,
+                                              keep_recording=True)) for t in tasks)
     for i, (key, est) in enumerate(stream):
         task = by_key[key]
         _hide_path(est, task.path, task.display)
         if scheduler is None:
             plots[task.display] = plot_data(est, task.path, options)
+        est.recording = None
         done[key] = est
         if progress is not None:
             progress(i + 1, len(tasks))
@@ -201,7 +204,7 @@ def plot_data(est, path: str, options) -> dict | None:
     est : SignalEstimate
         The estimate of one recording (:mod:`estimator.app.pipeline`).
     path : str
-        The stored recording, read again for the spectrum.
+        The stored recording, read again for the spectrum when ``est.recording`` is None.
     options : EstimateOptions
         Channel options and sampling rate (``fs_hz``, Hz) used to read the recording.
 
@@ -220,9 +223,11 @@ def plot_data(est, path: str, options) -> dict | None:
     from estimator.signal.recording import read_recording
 
     lo, hi = est.band_hz
-    try:  # the batch drops the recording from its results: read it again (a few ms)
-        rec = read_recording(Path(path), channel=options.channel,
-                             force_channel=options.force_channel, fs_hz=options.fs_hz)
+    try:  # a batch result has dropped its recording: read it again (a few ms)
+        rec = est.recording
+        if rec is None:
+            rec = read_recording(Path(path), channel=options.channel,
+                                 force_channel=options.force_channel, fs_hz=options.fs_hz)
         view = spectrum_view(rec.samples, rec.fs_hz, est.band_hz,
                              [m.frequency_hz for m in est.identification],
                              max_points=SPECTRUM_POINTS, padding=2)
