@@ -39,7 +39,10 @@ __all__ = ["ModalTable", "DirectEvaluator", "modal_quantities", "damping_ratio",
 
 _S_MIN = math.log(1e-8)  # below this the lowest mode is rigid-like to double precision
 _S_MAX = math.log(1e12)  # above this the ends are clamped to ~1e-12 relative
-_STEP = 0.1  # grid step in s = ln k_n; gives ~1e-8 relative error in f (see tests)
+# Grid step in s = ln k_n: max relative error 1.5e-7 in f and 8e-7 in b_u over k_n 1e-2..1e8
+# (0.1 gives 3e-8, 0.2 gives 5e-7; error ~ step^4): well under the 1e-6 the tests allow and
+# the 1e-4 tap scatter of a frequency, at 2/3 of the solves of 0.1.
+_STEP = 0.15
 _TABLE_CACHE: dict = {}  # modal_table(): recent tables by their exact inputs
 _TABLE_CACHE_SIZE = 8
 

@@ -7,6 +7,8 @@ the shipped bolt; the slow ones score the estimator against the world-optimal es
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -30,11 +32,11 @@ def base():
     return load_config("M12x260")
 
 
+@pytest.fixture(scope="module")
 def pinned_bolt():
     """The shipped type without its population, with a fixed discrepancy (0.1 % in f, 0.1
-    in ln zeta): these tests must not move when the shipped calibration does."""
-    import dataclasses
-
+    in ln zeta): these tests must not move when the shipped calibration does. Module scope:
+    its surrogate is built once."""
     from estimator.model.bolt import BoltModel
     from estimator.model.config import Discrepancy
 
@@ -79,8 +81,8 @@ class TestWorlds:
         assert standin.method.startswith("STAND-IN")
         assert np.sqrt(standin.between_bolt_cov[3, 3, 3]) < 1.0
 
-    def test_damping_five_times_the_model_is_inconsistent(self):
-        bolt = pinned_bolt()
+    def test_damping_five_times_the_model_is_inconsistent(self, pinned_bolt):
+        bolt = pinned_bolt
         rng = np.random.default_rng(4)
         for n in (3e3, 15e3, 30e3, 42e3):
             m = synthetic_measurement(bolt, n, rng)
@@ -91,8 +93,8 @@ class TestWorlds:
             assert check["status"] == "inconsistent", (n, check)
             assert "damping_ratio" in check["message"]
 
-    def test_false_alarms_on_valid_taps(self):
-        bolt = pinned_bolt()
+    def test_false_alarms_on_valid_taps(self, pinned_bolt):
+        bolt = pinned_bolt
         rng = np.random.default_rng(5)
         flags = [grid_posterior(bolt, synthetic_measurement(bolt, n, rng),
                                 n_samples=200).model_check["status"] != "ok"
@@ -111,27 +113,51 @@ class TestWorlds:
         assert var.shape == (4,)
 
 
+@pytest.fixture(scope="module")
+def common_optimum(base):
+    """World-optimal Gaussian of the common-mode world (100 Monte Carlo bolts), shared."""
+    return world_gaussian(WORLDS["common_mode"], base, rng=np.random.default_rng(70),
+                          n_bolts=100)
+
+
 @pytest.mark.slow
 class TestEstimatorInWorlds:
-    """Scores against the world optima (small samples: loose but failing bounds)."""
+    """Scores against the world optima (32 taps: loose but failing bounds; the benchmark
+    benchmarks/bench_worlds.py runs 144 taps per world and every world)."""
 
-    @pytest.mark.parametrize("name", ["common_mode", "parameters_small"])
-    def test_oracle_population_reaches_the_optimum(self, base, name):
-        res = evaluate_world(WORLDS[name], base, rng=np.random.default_rng(7), n_mc=120,
-                             n_test=8, taps_per_bolt=4, oracle=True).summary()
+    def test_oracle_population_reaches_the_optimum(self, base, common_optimum):
+        res = evaluate_world(WORLDS["common_mode"], base, rng=np.random.default_rng(7),
+                             n_test=8, taps_per_bolt=4, oracle=True,
+                             optimum=common_optimum).summary()
+        assert res["method"] == "oracle"
         assert res["ratio_opt_all"] <= 1.3, res
         assert res["ratio_own_mode1"] <= 1.0, res
         assert 0.75 <= res["coverage90"] <= 1.0, res
         assert res["false_alarms"] <= 0.05, res
         assert res["damping5_flagged"] >= 0.95, res
 
-    def test_five_training_bolts_common_mode(self, base):
-        res = evaluate_world(WORLDS["common_mode"], base, rng=np.random.default_rng(8),
-                             n_mc=120, n_test=8, taps_per_bolt=4,
-                             use_calibration=False).summary()
-        assert res["method"] == "stand-in"
-        assert res["ratio_opt_mode1"] <= 0.6, res
-        assert res["ratio_own_mode1"] <= 1.0, res
-        assert 0.8 <= res["coverage90"] <= 1.0, res
-        assert res["false_alarms"] <= 0.05, res
-        assert res["damping5_flagged"] >= 0.95, res
+    def test_five_training_bolts_calibrated_by_the_population_fit(self, base,
+                                                                   common_optimum):
+        # calibrate_population itself (as the shipped configs), on 5 SYNTHETIC bolts x 10
+        # levels x 3 modes; a one-start least-squares start keeps the test short.
+        cfg = dataclasses.replace(base, calibration={**base.calibration, "multistart": 1})
+        res = evaluate_world(WORLDS["common_mode"], cfg, rng=np.random.default_rng(8),
+                             n_test=8, taps_per_bolt=4, optimum=common_optimum,
+                             levels_kN=np.geomspace(0.5, 40.0, 10))
+        s = res.summary()
+        assert s["method"] == "calibrate_population"
+        assert res.calibration.n_bolts == 5 and res.calibration.modes == [1, 2, 3]
+        # The common scale is what the fit finds: the rms of the 5 training bolts' own
+        # ln f offsets (-ln(rho) / 2; the same training stream evaluate_world draws).
+        _, train_rng, _ = np.random.default_rng(8).spawn(3)
+        bolts = draw_bolts(WORLDS["common_mode"], base, 5, train_rng)
+        rho0 = base.material.density_kg_m3
+        offsets = [-0.5 * np.log(c.material.density_kg_m3 / rho0) for c in bolts.configs]
+        found = res.calibration.random_effects["ln_w0_scale"]
+        assert found == pytest.approx(np.sqrt(np.mean(np.square(offsets))), rel=0.3)
+        assert s["ratio_opt_all"] <= 1.3, s
+        assert s["ratio_opt_mode1"] <= 0.6, s
+        assert s["ratio_own_mode1"] <= 1.0, s
+        assert 0.8 <= s["coverage90"] <= 1.0, s
+        assert s["false_alarms"] <= 0.05, s
+        assert s["damping5_flagged"] >= 0.95, s

@@ -16,10 +16,10 @@ the bolts, plus the tap jitter and the identification noise, give a Gaussian; th
 posterior under it, with all observables or with mode 1's (ln f_1, ln zeta_1) only, is the
 all-mode or mode-1 optimum (:class:`WorldGaussian`).
 
-The estimator under test is calibrated on a few (5) training bolts of the world
-(:func:`calibrate_on`: ``calibration.calibrate_population`` when it is available, else the
-labelled stand-in :func:`standin_population`), then estimates new bolts
-(:func:`evaluate_world`).
+The estimator under test is calibrated on a few (5) training bolts of the world, 16 levels
+and 3 modes each (:func:`calibrate_on`: ``calibration.calibrate_population``, the
+hierarchical fit the shipped configs use; the labelled stand-in :func:`standin_population`
+on request), then estimates new bolts (:func:`evaluate_world`).
 """
 
 from __future__ import annotations
@@ -48,6 +48,7 @@ __all__ = [
     "evaluate_world",
     "OBSERVABLES",
     "TENSION_GRID_KN",
+    "TRAINING_LEVELS_KN",
 ]
 
 logger = logging.getLogger(__name__)
@@ -57,6 +58,8 @@ OBSERVABLES = ("ln_f1", "ln_f2", "ln_f3", "ln_zeta1")
 #: Tension grid of the Monte Carlo and of the populations, kN (denser where f1 is steep).
 TENSION_GRID_KN = (0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 6.5, 8.0, 10.0, 12.5, 15.0, 18.0,
                    21.0, 24.0, 27.0, 30.0, 33.0, 36.0, 39.0, 42.0, 45.0)
+#: Training levels, kN: those of the shipped training sets (16 levels, 0.5-40 kN, geometric).
+TRAINING_LEVELS_KN = tuple(float(v) for v in np.geomspace(0.5, 40.0, 16).round(4))
 _GEOMETRY = ("length_m", "diameter_m")
 _MATERIAL = ("youngs_modulus_pa", "density_kg_m3")
 _BASE_SD = {"youngs_modulus_pa": 0.01, "density_kg_m3": 0.01, "length_m": 0.005,
@@ -438,7 +441,7 @@ def oracle_population(optimum: WorldGaussian, world: World):
                       method=f"ORACLE: Monte Carlo of {optimum.n_bolts} SYNTHETIC world bolts")
 
 
-def calibrate_on(world: World, base, bolts: WorldBolts, rng, *, levels_kN=TENSION_GRID_KN,
+def calibrate_on(world: World, base, bolts: WorldBolts, rng, *, levels_kN=TRAINING_LEVELS_KN,
                  use_calibration: bool = True):
     """Calibrate the estimator on the world's training bolts.
 
@@ -451,35 +454,34 @@ def calibrate_on(world: World, base, bolts: WorldBolts, rng, *, levels_kN=TENSIO
         The training bolts (5 in the validation).
     rng : numpy.random.Generator
     levels_kN : sequence of float
-        Training tension levels, kN.
+        Training tension levels, kN (default: the shipped training sets' 16 levels).
     use_calibration : bool
-        Try ``calibration.calibrate_population``; fall back to :func:`standin_population`.
+        ``calibration.calibrate_population`` (the hierarchical fit the shipped configs use)
+        on modes 1-3 and mode-1 damping; False: the labelled :func:`standin_population`.
 
     Returns
     -------
-    (BoltModel, str)
-        The calibrated bolt (carrying its population) and the method used.
+    (BoltModel, str, object)
+        The calibrated bolt (carrying its population), the method used
+        (``"calibrate_population"`` or ``"stand-in"``) and the
+        :class:`~calibration.population.PopulationCalibration` (None for the stand-in).
     """
     from estimator.model.bolt import BoltModel
 
     t, taps = _training_taps(world, bolts, rng, levels_kN)
     if use_calibration:
-        try:
-            from calibration.data import TrainingData
-            from calibration.population import calibrate_population
+        from calibration.data import TrainingData
+        from calibration.population import calibrate_population
 
-            n_b, n_l, _ = taps.shape
-            data = TrainingData.from_arrays(
-                np.tile(t, n_b), np.exp(taps[:, :, :3].reshape(-1, 3)),
-                np.column_stack([np.exp(taps[:, :, 3].ravel()),
-                                 np.full((n_b * n_l, 2), np.nan)]),
-                test=np.repeat([f"bolt{i}" for i in range(n_b)], n_l))
-            cal = calibrate_population(base, data, rng=rng)
-            return BoltModel(cal.config), "calibrate_population"
-        except ImportError:
-            logger.info("calibration.calibrate_population not available: stand-in population")
+        n_b, n_l, _ = taps.shape
+        data = TrainingData.from_arrays(
+            np.tile(t, n_b), np.exp(taps[:, :, :3].reshape(-1, 3)),
+            np.column_stack([np.exp(taps[:, :, 3].ravel()), np.full((n_b * n_l, 2), np.nan)]),
+            test=np.repeat([f"bolt{i}" for i in range(n_b)], n_l))
+        cal = calibrate_population(base, data, rng=rng)
+        return BoltModel(cal.config), "calibrate_population", cal
     pop = standin_population(base, t, taps)
-    return BoltModel(base, population=pop), "stand-in"
+    return BoltModel(base, population=pop), "stand-in", None
 
 
 @dataclass
@@ -498,6 +500,13 @@ class WorldResult:
         Model check of the same taps with the damping ratio x 5.
     method : str
         How the estimator was calibrated.
+    bolt : numpy.ndarray of int
+        Test bolt of each tap (taps of one bolt share its offset: the coverage's standard
+        error is clustered by bolt).
+    calibration : object
+        The :class:`~calibration.population.PopulationCalibration`, when one was made.
+    world_optimum : WorldGaussian
+        The world-optimal Gaussian used (reusable through ``evaluate_world(optimum=...)``).
     """
 
     world: str
@@ -510,10 +519,26 @@ class WorldResult:
     flagged_damping5: np.ndarray
     method: str
     common_mode: bool = False
+    bolt: np.ndarray = None
+    calibration: object = field(default=None, repr=False)
+    world_optimum: object = field(default=None, repr=False)
 
     @staticmethod
     def _rmse(est, truth):
         return float(np.sqrt(np.mean((est[:, 0] - truth) ** 2)))
+
+    def _cluster_se(self, hit) -> float:
+        """Standard error of a mean over taps, clustered by test bolt (taps of one bolt are
+        not independent: they share its offset); the binomial SE without bolt labels."""
+        hit = np.asarray(hit, dtype=float)
+        if self.bolt is None:
+            return float(np.sqrt(hit.mean() * (1 - hit.mean()) / hit.size))
+        ids = np.unique(self.bolt)
+        if ids.size < 2:
+            return math.nan
+        dev = np.array([np.sum(hit[self.bolt == b] - hit.mean()) for b in ids])
+        # Cluster-robust (sandwich) variance of the mean, small-sample factor G / (G - 1).
+        return float(np.sqrt(ids.size / (ids.size - 1) * np.sum(dev ** 2)) / hit.size)
 
     def summary(self) -> dict:
         """Coverage, RMSE (kN) and ratios; see the module doc."""
@@ -524,8 +549,12 @@ class WorldResult:
         ro, ro1 = self._rmse(self.optimum, t), self._rmse(self.optimum_mode1, t)
         width = float(np.mean(self.ours[:, 2] - self.ours[:, 1]))
         width_opt = float(np.mean(self.optimum[:, 2] - self.optimum[:, 1]))
+        inside = (self.ours[:, 1] <= t) & (t <= self.ours[:, 2])
+        inside_opt = (self.optimum[:, 1] <= t) & (t <= self.optimum[:, 2])
         return {"world": self.world, "taps": int(t.size), "method": self.method,
-                "coverage90": cover, "coverage90_mode1": cover1,
+                "coverage90": cover, "coverage90_se": self._cluster_se(inside),
+                "coverage90_opt": float(np.mean(inside_opt)),
+                "coverage90_mode1": cover1,
                 "rmse_kN": r / N_PER_KN, "rmse_mode1_kN": r1 / N_PER_KN,
                 "rmse_opt_all_kN": ro / N_PER_KN, "rmse_opt_mode1_kN": ro1 / N_PER_KN,
                 "ratio_opt_all": r / ro, "ratio_opt_mode1": r / ro1,
@@ -537,9 +566,12 @@ class WorldResult:
 
 def evaluate_world(world: World, base, *, rng, n_mc: int = 400, n_train: int = 5,
                    n_test: int = 12, taps_per_bolt: int = 6, tension_kN=(2.0, 43.0),
-                   use_calibration: bool = True, oracle: bool = False,
-                   progress=None) -> WorldResult:
+                   use_calibration: bool = True, oracle: bool = False, optimum=None,
+                   levels_kN=TRAINING_LEVELS_KN, progress=None) -> WorldResult:
     """Calibrate on ``n_train`` bolts of the world and score estimates on new bolts.
+
+    ``rng`` is split into three streams (Monte Carlo, training, test): for one ``rng`` seed
+    the calibrated and the oracle estimator see the same test bolts and taps (paired).
 
     Parameters
     ----------
@@ -560,6 +592,11 @@ def evaluate_world(world: World, base, *, rng, n_mc: int = 400, n_train: int = 5
     oracle : bool
         Give the estimator the world's own Monte Carlo population instead
         (:func:`oracle_population`): the likelihood's efficiency alone.
+    optimum : WorldGaussian, optional
+        The world-optimal Gaussian of an earlier call with the same ``rng`` seed and
+        ``n_mc`` (``WorldResult.world_optimum``): skips the Monte Carlo.
+    levels_kN : sequence of float
+        Training levels, kN (see :func:`calibrate_on`).
     progress : callable, optional
         ``progress(iterable, total)`` wrapper over the test bolts.
 
@@ -569,16 +606,22 @@ def evaluate_world(world: World, base, *, rng, n_mc: int = 400, n_train: int = 5
     """
     from estimator.inference.inversion import grid_posterior
 
-    optimum = world_gaussian(world, base, rng=rng, n_bolts=n_mc)
+    mc_rng, train_rng, test_rng = rng.spawn(3)
+    if optimum is None:
+        optimum = world_gaussian(world, base, rng=mc_rng, n_bolts=n_mc)
+    cal = None
     if oracle:
         from estimator.model.bolt import BoltModel
 
         bolt, method = BoltModel(base, population=oracle_population(optimum, world)), "oracle"
     else:
-        bolt, method = calibrate_on(world, base, draw_bolts(world, base, n_train, rng), rng,
-                                    use_calibration=use_calibration)
+        bolt, method, cal = calibrate_on(world, base, draw_bolts(world, base, n_train,
+                                                                 train_rng),
+                                         train_rng, levels_kN=levels_kN,
+                                         use_calibration=use_calibration)
+    rng = test_rng
     test = draw_bolts(world, base, n_test, rng)
-    rows = {k: [] for k in ("truth", "ours", "one", "opt", "opt1", "bad", "d5")}
+    rows = {k: [] for k in ("truth", "ours", "one", "opt", "opt1", "bad", "d5", "bolt")}
     items = range(n_test) if progress is None else progress(range(n_test), n_test)
 
     def summary(p):
@@ -591,6 +634,7 @@ def evaluate_world(world: World, base, *, rng, n_mc: int = 400, n_train: int = 5
             meas, z, var = measurements_of(world, z_true[j], rng)
             post = grid_posterior(bolt, meas, n_samples=200)
             rows["truth"].append(truth[j])
+            rows["bolt"].append(i)
             rows["ours"].append(summary(post))
             rows["one"].append(summary(grid_posterior(bolt, meas[:1], n_samples=200)))
             rows["opt"].append(optimum.posterior(z, var))
@@ -600,5 +644,8 @@ def evaluate_world(world: World, base, *, rng, n_mc: int = 400, n_train: int = 5
             check5 = grid_posterior(bolt, meas5, n_samples=200).model_check
             rows["d5"].append(check5["status"] != "ok")
     arr = {k: np.asarray(v) for k, v in rows.items()}
-    return WorldResult(world.name, arr["truth"], arr["ours"], arr["one"], arr["opt"],
-                       arr["opt1"], arr["bad"], arr["d5"], method, world.common_mode)
+    out = WorldResult(world.name, arr["truth"], arr["ours"], arr["one"], arr["opt"],
+                      arr["opt1"], arr["bad"], arr["d5"], method, world.common_mode,
+                      bolt=arr["bolt"], calibration=cal)
+    out.world_optimum = optimum
+    return out
