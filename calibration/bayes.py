@@ -16,6 +16,23 @@ longer than ``TAU_FACTOR`` (50) integrated autocorrelation times tau of every pa
 the tau estimate changed by less than 5 % since the previous check, or until ``max_steps``.
 The mean acceptance fraction should be 0.2-0.5. The result says plainly when either check
 failed; the samples are still returned (and saved) so that a user can judge.
+
+Which model this samples, and why (``calibrate-bolt --bayes``)
+-------------------------------------------------------------
+This is the **pooled mode-1 least-squares model** above (one curve for the type, independent
+scatter, mode-1 frequency and damping only), NOT the population model of
+:mod:`calibration.population` (mean coefficients theta, bolt-to-bolt stds Sigma over the
+random effects, tap stds s, modes 1-3). The population section written by ``calibrate-bolt``
+always comes from the hierarchical marginal-likelihood fit, whose own parameter uncertainty
+(``mean_cov``) is its Laplace approximation (inverse Fisher information plus the weak prior).
+Sampling the hierarchy with emcee is possible in principle, but each evaluation of its
+marginal likelihood costs about 20 ms (every bolt's Z Sigma Z^T + diag(s^2) factorised over
+its cells) against about 0.1 ms here, and its ~20 dimensions need several thousand steps of
+50+ walkers: hours, not minutes, for a posterior whose mode the random effects being
+percent-level make close to Gaussian. ``--bayes`` is therefore the legacy single-curve
+posterior (its ``<stem>.predictive.npz`` is read by ``BoltModel.model_uncertainty`` for
+consumers without a population section); ``calibrate-bolt`` says so in its output and in the
+config's provenance.
 """
 
 from __future__ import annotations

@@ -61,7 +61,8 @@ def _parser() -> ArgumentParser:
                    "beside the input)")
     p.add_argument("--in-place", action="store_true", help="overwrite the input config")
     p.add_argument("--bayes", action="store_true", help="also sample the pooled mode-1 "
-                   "posterior with emcee (legacy single-curve model)")
+                   "posterior with emcee (legacy single-curve model, NOT the population "
+                   "model; the population section is unchanged)")
     p.add_argument("--keep-outliers", action="store_true", help="flag training cells beyond "
                    "5 robust sigma but keep them in the fit")
     p.add_argument("--plot", metavar="DIR", help="write frequency, damping and residual PNGs")
@@ -211,7 +212,9 @@ def _body(argv: list[str] | None) -> int:
     }
     if args.bayes:
         b = result.least_squares.bayes
-        provenance["bayes"] = {"walkers": int(b.n_walkers), "steps": int(b.n_steps),
+        provenance["bayes"] = {"model": "pooled mode-1 least squares (not the population "
+                                        "model; see calibration.bayes)",
+                               "walkers": int(b.n_walkers), "steps": int(b.n_steps),
                                "tau_max_steps": float(np.max(b.tau)),
                                "acceptance": round(float(b.acceptance), 3),
                                "converged": bool(b.converged), "messages": list(b.messages)}
@@ -234,6 +237,12 @@ def _body(argv: list[str] | None) -> int:
         if not args.quiet:
             print(f"{PROG}: wrote {', '.join(str(p) for p in paths)}", file=sys.stderr)
     print(result.summary())
+    if args.bayes:
+        print(f"\n--bayes: emcee sampled the POOLED MODE-1 least-squares model (one curve, "
+              f"independent scatter; {b.n_samples} draws, "
+              f"{'converged' if b.converged else 'NOT converged'}), not the population model: "
+              "the population section is the hierarchical fit's, with its Laplace "
+              "uncertainty (see calibration.bayes).")
     print(f"\nwrote {out} (+ {samples_file}"
           + (f", {posterior['predictive_file']}" if args.bayes else "") + ")")
     return 0
