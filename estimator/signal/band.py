@@ -44,7 +44,8 @@ from scipy import signal as sps
 
 from estimator.signal import crb
 
-__all__ = ["Band", "fir_taps", "fit_band", "noncircularity", "decimate_band", "band_model",
+__all__ = ["Band", "fir_taps", "fit_band", "noncircularity", "passband_gain", "decimate_band",
+           "band_model",
            "band_nuisance", "refine_band", "band_bound"]
 
 # Smallest decimation for which the band noise is circular and white at the mode (below it
@@ -62,6 +63,7 @@ FIT_TAPS_PER_DECIMATION = 3
 FIT_KAISER_BETA = 3.0
 FIT_OUTPUTS = 1000
 _MAX_NONCIRCULARITY = 1e-2
+_MIN_PASSBAND_POWER = 0.98
 
 
 @lru_cache(maxsize=256)
@@ -81,21 +83,40 @@ def noncircularity(h, fc_over_fs: float) -> float:
     return float(abs(np.sum(h * h * np.exp(-4j * np.pi * fc_over_fs * j))) / np.sum(h * h))
 
 
-def fit_band(x, fs, fc, max_decimation):
+def passband_gain(h, offset_over_fs: float) -> float:
+    """|H| of the taps at ``offset_over_fs`` (frequency over the full rate) from the centre."""
+    j = np.arange(h.size)
+    return float(abs(np.sum(h * np.exp(-2j * np.pi * offset_over_fs * j))))
+
+
+def fit_band(x, fs, fc, half_band_hz):
     """The band the least-squares fit runs on, or None where its noise model fails.
 
-    The decimation gives about :data:`FIT_OUTPUTS` outputs, at most ``max_decimation`` (the
-    passband must hold the band) and at least :data:`MIN_DECIMATION`; the band noise must be
-    circular (the image of the mode at ``-fc`` outside the filter).
+    The decimation gives about :data:`FIT_OUTPUTS` outputs (at least
+    :data:`MIN_DECIMATION`), fewer where the passband must be wider: the filter's gain must be
+    flat (within 1 % in power) out to ``half_band_hz`` from ``fc``, where the modes and their
+    Lorentzians lie, because the in-band noise is white only where the gain is 1. The band
+    noise must also be circular (the image of the mode at ``-fc`` outside the filter).
     """
-    d = max(MIN_DECIMATION, x.size // FIT_OUTPUTS)
     x = detrend_quadratic(np.asarray(x, float))
-    while d <= max_decimation:
+    off = float(half_band_hz) / fs
+
+    def taps(d):
         n_taps = FIT_TAPS_PER_DECIMATION * d + 1
-        if x.size - n_taps >= 16 * d:
-            h = fir_taps(n_taps, d, FIT_KAISER_BETA)
-            if noncircularity(h, fc / fs) < _MAX_NONCIRCULARITY:
-                return decimate_band(x, fs, fc, d, n_taps, beta=FIT_KAISER_BETA)
+        return n_taps, fir_taps(n_taps, d, FIT_KAISER_BETA)
+
+    def flat(d):
+        return passband_gain(taps(d)[1], off) ** 2 >= _MIN_PASSBAND_POWER
+
+    d = max(MIN_DECIMATION, x.size // FIT_OUTPUTS)
+    while d > MIN_DECIMATION and not flat(d):
+        d = max(MIN_DECIMATION, min(d - 1, int(d * 0.8)))
+    while flat(d):
+        n_taps, h = taps(d)
+        if x.size - n_taps < 16 * d:
+            return None
+        if noncircularity(h, fc / fs) < _MAX_NONCIRCULARITY:
+            return decimate_band(x, fs, fc, d, n_taps, beta=FIT_KAISER_BETA)
         d = max(d + 1, int(d * 1.25))
     return None
 

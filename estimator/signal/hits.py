@@ -32,7 +32,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from estimator.constants import BAND_FLOOR_HZ, BAND_TOP_FRACTION_OF_FS, CLIP_COUNT
+from estimator.constants import BAND_FLOOR_HZ, BAND_TOP_FRACTION_OF_FS, CLIP_COUNT, MAD_TO_STD
 from estimator.exceptions import SignalError
 from estimator.signal.noise import MainsHum, find_mains_hum, in_band_noise_std, whitening_filter
 from estimator.validation import as_finite_array, as_float, as_nonnegative, as_positive
@@ -224,6 +224,48 @@ def _envelopes(x: np.ndarray, block: int, window: int) -> tuple[np.ndarray, np.n
     return rms, runmax
 
 
+#: A slow baseline whose peak-to-peak exceeds this many noise stds is a drift and is removed
+#: before the hits are found.
+DRIFT_NOISE_RATIO = 10.0
+#: ... and this fraction of the record's peak.
+DRIFT_PEAK_FRACTION = 0.03
+
+
+@lru_cache(maxsize=8)
+def _drift_sos(fs: float) -> np.ndarray:
+    """Second-order Butterworth high-pass at half the band floor (read-only)."""
+    from scipy import signal as sps
+
+    sos = sps.butter(2, 0.5 * BAND_FLOOR_HZ, btype="highpass", fs=fs, output="sos")
+    sos.setflags(write=False)
+    return sos
+
+
+def _drift(x: np.ndarray, fs: float) -> np.ndarray | None:
+    """The slow drift of ``x`` (its part below ``BAND_FLOOR_HZ / 2``, DC excluded), or None.
+
+    None unless its peak-to-peak exceeds :data:`DRIFT_NOISE_RATIO` times the noise std
+    (robust estimate from first differences) and :data:`DRIFT_PEAK_FRACTION` of the record's
+    peak, so that ordinary records are left as they are.
+    """
+    from scipy import signal as sps
+
+    if x.size < 64:
+        return None
+    y = x - np.median(x)
+    sos = np.array(_drift_sos(float(fs)))
+    # Started in the steady state of the first sample: no start-up step to pose as a hit.
+    hp, _ = sps.sosfilt(sos, y, zi=sps.sosfilt_zi(sos) * y[0])
+    slow = y - hp
+    d = np.diff(x)
+    sigma = float(np.median(np.abs(d - np.median(d)))) * MAD_TO_STD / math.sqrt(2.0)
+    # A tap's own start leaks ~1 % of its peak below the cut: that is no drift.
+    if sigma <= 0 or np.ptp(slow) <= max(DRIFT_NOISE_RATIO * sigma,
+                                         DRIFT_PEAK_FRACTION * float(np.max(np.abs(y)))):
+        return None
+    return slow
+
+
 def _aic_pick(x: np.ndarray) -> int:
     """Onset by the AIC picker: the split that best separates two variances."""
     n = x.size
@@ -350,6 +392,14 @@ def segment_hits(signal, fs_hz, *, force=None, threshold_db: float = 6.0,
         p = replace(p, x=p.x - hum.waveform(p.x.size, p.fs), raw=p.x)
         notes.append(f"{hum.describe()}: subtracted before the hits are found; the lines "
                      "inside a mode's band are fitted with it")
+    drift = _drift(p.x, p.fs)
+    if drift is not None:
+        # A DC drift grows the envelope as a new impact would (one tap was cut into three
+        # hits, each with a short segment's std) and poses as coloured noise: it is removed
+        # (causal high-pass, so nothing moves before the impact; the DC offset is kept).
+        p = replace(p, x=p.x - drift, raw=p.raw if p.raw is not None else None)
+        notes.append(f"a DC drift of {np.ptp(drift):.3g} over the record: removed (high-pass "
+                     f"at {0.5 * BAND_FLOOR_HZ:g} Hz) before the hits are found")
     x, trig = p.x, (p.x if p.force is None else p.force)
     first_notes: list[str] = []
     level = _noise_level(x, trig, p, first_notes)

@@ -92,6 +92,7 @@ METHODS = ("auto", "esprit", "pencil", "prony", "halfpower")
 
 # Tuning constants (named so that the tests and the docs can refer to them).
 _DECIMATED_SAMPLES = 240     # target length of the decimated band segment
+_MAX_SUBSPACE_SAMPLES = 720  # longest band segment of the subspace start (doublets: ~660)
 _TAPS_PER_DECIMATION = 12    # FIR length in units of the decimation factor
 _MAX_ORDER = 4               # largest number of poles per band
 _ORDER_THRESHOLD = 1.6       # singular value over the noise edge that counts as a pole
@@ -565,7 +566,11 @@ def _fit_band(x, fs, fc, tau0, f_keep, noise_std, method, refine, spread_hz=0.0,
         n_taps = _TAPS_PER_DECIMATION * dec + 1 if dec > 1 else 1
         if n_win - n_taps < 16:
             dec, n_taps = 1, 1
-    sub = bandfit.decimate_band(xw, fs, fc, dec, n_taps)
+    # The subspace start needs no more than _MAX_SUBSPACE_SAMPLES band samples (a wide group
+    # forces a small decimation: 1600 samples cost an eigenproblem of 534, 0.3 s); the
+    # maximum-likelihood polish below uses the whole window.
+    n_sub = min(n_win, _MAX_SUBSPACE_SAMPLES * dec + n_taps)
+    sub = bandfit.decimate_band(xw[:n_sub], fs, fc, dec, n_taps)
     y, h = sub.y, sub.h
     noise_var = noise_std**2 * float(np.sum(h**2))
     poles = _subspace_poles(y, noise_var, method)
@@ -600,7 +605,7 @@ def _fit_band(x, fs, fc, tau0, f_keep, noise_std, method, refine, spread_hz=0.0,
     # The maximum-likelihood polish runs on a finer decimated band of the same window (exact
     # model, white in-band noise: estimator.signal.band), or at the full rate where that
     # band's noise model fails (short windows, bands near 0 Hz).
-    fb = bandfit.fit_band(xw, fs, fc, max(1, int(0.4 * fs / max(half_band, 1e-9))))
+    fb = bandfit.fit_band(xw, fs, fc, half_band)
     if refine:
         try:
             comps = _polish(xw, fs, fb, comps, nuisance_hz)
