@@ -55,15 +55,24 @@ def make_campaign(root: Path, n_files: int) -> Path:
     return campaign
 
 
-def run_config(name: str, campaign: Path, out_csv: Path) -> float:
-    """Wall time (s) of one configuration on the campaign."""
+def _children_cpu_s() -> float:
+    """CPU time (user + system, s) of the finished child processes and their descendants."""
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def run_config(name: str, campaign: Path, out_csv: Path) -> tuple[float, float]:
+    """Wall time and CPU time (s; the command, its pool or cluster workers) of one
+    configuration on the campaign."""
     exe = BIN / "estimate-tension"
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
-    t0 = time.perf_counter()
+    c0, t0 = _children_cpu_s(), time.perf_counter()
     subprocess.run([str(exe), str(campaign), "--bolt", "M12x260", "--inversion", "grid",
                     "--quiet", "--out", str(out_csv)] + CONFIGS[name], check=True,
                    capture_output=True, env=env, cwd=campaign.parent, timeout=7200)
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, _children_cpu_s() - c0
 
 
 def workers_for(rate_per_worker: float, files: int = FILES_PER_HOUR,
@@ -83,11 +92,17 @@ def main() -> dict:
         csvs = {}
         for name in names:
             csv = Path(tmp) / f"{name}.csv"
-            wall = run_config(name, campaign, csv)
+            wall, cpu = run_config(name, campaign, csv)
             csvs[name] = csv.read_text()
             out[f"{name}_wall_s"] = wall
             out[f"{name}_signals_per_s"] = n_files / wall
-            print(f"  {name:6s} {wall:8.1f} s  {n_files / wall:6.1f} signals/s", flush=True)
+            out[f"{name}_cpu_s"] = cpu
+            out[f"{name}_cpu_ms_per_signal"] = 1e3 * cpu / n_files
+            # On a shared machine the wall rate says more about the others than the code:
+            # the rate 2 idle cores would give at the measured CPU per signal.
+            out[f"{name}_cpu_bound_signals_per_s_2_cores"] = 2 * n_files / cpu
+            print(f"  {name:6s} {wall:8.1f} s  {n_files / wall:6.1f} signals/s  "
+                  f"CPU {1e3 * cpu / n_files:6.1f} ms/signal", flush=True)
         out["identical_csv"] = len(set(csvs.values())) == 1
     base = out.get("jobs1_signals_per_s")
     for name in names:

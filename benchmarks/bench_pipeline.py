@@ -30,31 +30,53 @@ BIN = Path(sys.executable).parent
 
 
 def _in_process(out):
+    """One signal end to end in this process, CPU time (BLAS single-threaded), and the part
+    outside identification (the identification's own CPU time, measured around each call,
+    subtracted)."""
+    import estimator.signal.modal as modal
     from estimator import load_bolt
     from estimator.app.pipeline import EstimateOptions, estimate_file
 
     bolt = load_bolt("M12x260")
     bolt.surrogate()
     files = sorted((SAMPLES / "M12x260").glob("step_*.wav"))
-    for inversion in ("emcee", "grid"):
-        opts = EstimateOptions(inversion=inversion)
-        times = []
-        for i, f in enumerate(files):
-            t0 = time.perf_counter()
-            est = estimate_file(f, bolt, rng=np.random.default_rng(i), options=opts)
-            times.append(time.perf_counter() - t0)
-            assert est.ok, est.message
-        out[f"one_signal_s_{inversion}_median"] = float(np.median(times))
-        out[f"one_signal_s_{inversion}_max"] = float(np.max(times))
-    from estimator.signal.modal import identify
+    spent = []
+    identify = modal.identify
+
+    def timed_identify(*args, **kwargs):
+        c0 = time.process_time()
+        try:
+            return identify(*args, **kwargs)
+        finally:
+            spent.append(time.process_time() - c0)
+
+    modal.identify = timed_identify
+    try:
+        for inversion in ("emcee", "grid"):
+            opts = EstimateOptions(inversion=inversion)
+            estimate_file(files[0], bolt, rng=np.random.default_rng(0), options=opts)  # warm
+            times, rest = [], []
+            for i, f in enumerate(files):
+                spent.clear()
+                c0 = time.process_time()
+                est = estimate_file(f, bolt, rng=np.random.default_rng(i), options=opts)
+                times.append(time.process_time() - c0)
+                rest.append(times[-1] - sum(spent))
+                assert est.ok, est.message
+            out[f"one_signal_cpu_s_{inversion}_median"] = float(np.median(times))
+            out[f"one_signal_cpu_s_{inversion}_max"] = float(np.max(times))
+            out[f"one_signal_cpu_s_{inversion}_outside_identify_median"] = float(
+                np.median(rest))
+    finally:
+        modal.identify = identify
     from estimator.signal.recording import read_recording
 
     rec = read_recording(files[4])
     band = bolt.frequency_band_hz(1)
-    t0 = time.perf_counter()
+    c0 = time.process_time()
     for _ in range(10):
         identify(rec.samples, rec.fs_hz, f_range_hz=band)
-    out["identify_1s_48kHz_mode1_band_ms"] = 100 * (time.perf_counter() - t0)
+    out["identify_1s_48kHz_mode1_band_cpu_ms"] = 100 * (time.process_time() - c0)
 
 
 _COLD_REPEATS = 7

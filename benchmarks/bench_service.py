@@ -75,6 +75,29 @@ class _Server:
                 self.proc.wait(timeout=30)
 
 
+def _cpu_s(pid: int) -> float:
+    """CPU time (user + system, s) of process ``pid`` so far (Linux /proc; NaN elsewhere)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return float("nan")
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        text = Path(f"/proc/{pid}/task/{pid}/children").read_text()
+    except OSError:
+        return []
+    return [int(x) for x in text.split()]
+
+
+def _server_cpu(pid: int) -> tuple[float, float]:
+    """CPU time (s) of the server's own process (event loop, uploads, SQLite, JSON) and of
+    its worker processes (the numerical work)."""
+    return _cpu_s(pid), sum(_cpu_s(c) for c in _children(pid))
+
+
 def _post(client, url, name, inversion):
     data = (SAMPLES / name).read_bytes()
     t0 = time.perf_counter()
@@ -119,11 +142,17 @@ def _single(out: dict, n_grid: int, n_emcee: int) -> None:
                     _post(c, srv.url, FILES[4], inv)  # warm the worker
                 for inv, n in (("grid", n_grid), ("emcee", n_emcee)):
                     times, codes, computes = [], [], []
+                    cpu0 = _server_cpu(srv.proc.pid)
                     for i in range(n):
                         t, code, comp = _post(c, srv.url, FILES[i % len(FILES)], inv)
                         times.append(t)
                         codes.append(code)
                         computes.append(comp)
+                    cpu1 = _server_cpu(srv.proc.pid)
+                    # CPU per request (load distorts it far less than wall time): the
+                    # server's own process is what the service adds; the worker's, the work.
+                    out[f"single_{inv}_server_cpu_ms"] = 1e3 * (cpu1[0] - cpu0[0]) / n
+                    out[f"single_{inv}_worker_cpu_ms"] = 1e3 * (cpu1[1] - cpu0[1]) / n
                     out[f"single_{inv}_median_ms"] = 1e3 * float(np.median(times))
                     out[f"single_{inv}_p90_ms"] = 1e3 * float(np.percentile(times, 90))
                     # the worker's own time (pipeline + plot data), and what the service adds
@@ -173,6 +202,7 @@ def _load(out: dict, requests: int, clients: int, workers: int) -> None:
                     _post(c, srv.url, FILES[i % len(FILES)], "grid")
                 before = len(c.get(srv.url + "/v1/results?limit=1000").json())
             threads = [threading.Thread(target=client_loop) for _ in range(clients)]
+            cpu0 = _server_cpu(srv.proc.pid)
             t0 = time.perf_counter()
             for t in threads:
                 t.start()
@@ -185,6 +215,7 @@ def _load(out: dict, requests: int, clients: int, workers: int) -> None:
             for t in threads:
                 t.join()
             wall = time.perf_counter() - t0
+            cpu1 = _server_cpu(srv.proc.pid)
             with httpx.Client() as c:
                 after = len(c.get(srv.url + "/v1/results?limit=1000").json())
         finally:
@@ -193,6 +224,12 @@ def _load(out: dict, requests: int, clients: int, workers: int) -> None:
     out[f"load_workers{workers}_requests"] = requests
     out[f"load_workers{workers}_clients"] = clients
     out[f"load_workers{workers}_throughput_per_s"] = requests / wall
+    server_cpu, worker_cpu = (b - a for a, b in zip(cpu0, cpu1, strict=True))
+    out[f"load_workers{workers}_server_cpu_ms_per_request"] = 1e3 * server_cpu / requests
+    out[f"load_workers{workers}_worker_cpu_ms_per_request"] = 1e3 * worker_cpu / requests
+    # What 2 cores could serve from the measured CPU per request, if nothing else ran.
+    out[f"load_workers{workers}_cpu_bound_per_s"] = (
+        min(os.cpu_count() or 1, workers + 1) * requests / (server_cpu + worker_cpu))
     out[f"load_workers{workers}_p50_ms"] = 1e3 * float(np.median(ok)) if ok.size else None
     out[f"load_workers{workers}_p99_ms"] = (1e3 * float(np.percentile(ok, 99))
                                             if ok.size else None)

@@ -1,6 +1,7 @@
-"""The Dask backend (estimator.app.cluster): identical results to ``--jobs 1``, faults, the
-real ``dask scheduler`` / ``dask worker`` commands. Everything binds to 127.0.0.1 and every
-wait is bounded."""
+"""The Dask backend (estimator.app.cluster): identical results to ``--jobs 1`` on the real
+``dask scheduler`` / ``dask worker`` commands and on a LocalCluster with 2 worker processes,
+faults (a worker killed mid-batch, an unreachable scheduler). Everything binds to 127.0.0.1
+and every wait is bounded."""
 
 from __future__ import annotations
 
@@ -62,24 +63,52 @@ def reference(campaign) -> str:
     return results_table(estimate_paths([campaign], BOLT, options=GRID)).to_csv(index=False)
 
 
+def _stop(procs, logs):
+    for proc in reversed(procs):
+        proc.terminate()
+    for proc in reversed(procs):
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=30)
+    for f in logs:
+        f.close()
+
+
 @pytest.fixture(scope="module")
-def local_cluster():
-    """A LocalCluster with 2 single-threaded worker processes."""
-    lc = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None, host="127.0.0.1")
-    client = distributed.Client(lc, timeout=START_TIMEOUT_S)
-    client.wait_for_workers(2, timeout=START_TIMEOUT_S)
-    yield lc, client
-    client.close()
-    lc.close()
+def dask_cluster(tmp_path_factory):
+    """The real ``dask scheduler`` and ``dask worker --nworkers 2`` commands on loopback,
+    shared by the module (starting a cluster is most of these tests' time): two
+    single-threaded worker processes under nannies, in another working folder than the
+    tests (paths travel, not samples)."""
+    tmp = tmp_path_factory.mktemp("dask")
+    port = free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    logs = [open(tmp / f"{n}.log", "w") for n in ("scheduler", "worker")]
+    procs = [subprocess.Popen([str(DASK), "scheduler", "--host", "127.0.0.1", "--port",
+                               str(port), "--no-dashboard"], stdout=logs[0],
+                              stderr=subprocess.STDOUT, env=env, cwd=tmp)]
+    try:
+        procs.append(subprocess.Popen(
+            [str(DASK), "worker", address, "--host", "127.0.0.1", "--nworkers", "2",
+             "--nthreads", "1", "--no-dashboard"], stdout=logs[1],
+            stderr=subprocess.STDOUT, env=env, cwd=tmp))
+        client = distributed.Client(address, timeout=START_TIMEOUT_S)
+        client.wait_for_workers(2, timeout=START_TIMEOUT_S)
+        yield address, client
+        client.close()
+    finally:
+        _stop(procs, logs)
 
 
 @pytest.mark.slow
-class TestLocalCluster:
-    def test_identical_to_jobs_1(self, campaign, reference, local_cluster):
-        lc, _ = local_cluster
-        results = estimate_paths([campaign], BOLT, options=GRID,
-                                 scheduler=lc.scheduler_address)
+class TestRealCluster:
+    def test_real_dask_scheduler_and_worker_commands(self, campaign, reference,
+                                                     dask_cluster):
+        address, _ = dask_cluster
+        results = estimate_paths([campaign], BOLT, options=GRID, scheduler=address)
         table = results_table(results)
         assert table.to_csv(index=False) == reference
         # The broken file is its error row; the sequence is tracked, the inspection is not.
@@ -88,8 +117,8 @@ class TestLocalCluster:
         assert table.loc[table["sequence"] == "boltA", "tracked_tension_kN"].notna().sum() == 4
         assert table.loc[table["sequence"] == "", "tracked_tension_kN"].isna().all()
 
-    def test_progress_fed_by_completed_futures(self, campaign, local_cluster):
-        lc, _ = local_cluster
+    def test_progress_fed_by_completed_futures(self, campaign, dask_cluster):
+        address, _ = dask_cluster
         seen = []
 
         def bar(it, total):
@@ -97,22 +126,20 @@ class TestLocalCluster:
                 seen.append(total)
                 yield item
 
-        estimate_paths([campaign], BOLT, options=GRID, scheduler=lc.scheduler_address,
-                       progress=bar)
+        estimate_paths([campaign], BOLT, options=GRID, scheduler=address, progress=bar)
         assert seen == [6] * 6
 
-    def test_cli_scheduler_option(self, campaign, reference, local_cluster, tmp_path, capsys):
-        lc, _ = local_cluster
+    def test_cli_scheduler_option(self, campaign, reference, dask_cluster, tmp_path, capsys):
+        address, _ = dask_cluster
         out = tmp_path / "r.csv"
         code = estimate_tension.main([str(campaign), "--bolt", BOLT, "--inversion", "grid",
-                                      "--lowest-mode-only", "--scheduler",
-                                      lc.scheduler_address, "--out", str(out), "--quiet"])
+                                      "--lowest-mode-only", "--scheduler", address,
+                                      "--out", str(out), "--quiet"])
         capsys.readouterr()
         assert code == 0 and out.read_text() == reference
 
-    def test_a_worker_killed_mid_batch_loses_nothing(self, campaign, reference,
-                                                     local_cluster):
-        lc, client = local_cluster
+    def test_a_worker_killed_mid_batch_loses_nothing(self, campaign, reference, dask_cluster):
+        address, client = dask_cluster
         pids = client.run(os.getpid)  # worker address -> pid of a process this test started
         killed = []
 
@@ -125,13 +152,11 @@ class TestLocalCluster:
                     killed.append(victim)
                 yield item
 
-        results = estimate_paths([campaign], BOLT, options=GRID,
-                                 scheduler=lc.scheduler_address,
+        results = estimate_paths([campaign], BOLT, options=GRID, scheduler=address,
                                  progress=kill_a_busy_worker)
         assert killed
         assert results_table(results).to_csv(index=False) == reference
         # (The nanny restarts the killed worker; this is the last test of the cluster.)
-
 
 
 class TestScheduler:
@@ -161,39 +186,10 @@ class TestScheduler:
         with pytest.raises(BoltTensionError, match=address.replace(".", r"\.")):
             cluster.connect(address, timeout_s=1.0)
 
-    @pytest.mark.slow
-    def test_real_dask_scheduler_and_worker_commands(self, campaign, reference, tmp_path):
-        port = free_port()
-        address = f"tcp://127.0.0.1:{port}"
-        env = dict(os.environ, OMP_NUM_THREADS="1")
-        logs = [open(tmp_path / f"{n}.log", "w") for n in ("scheduler", "worker")]
-        procs = [subprocess.Popen([str(DASK), "scheduler", "--host", "127.0.0.1", "--port",
-                                   str(port), "--no-dashboard"], stdout=logs[0],
-                                  stderr=subprocess.STDOUT, env=env, cwd=tmp_path)]
-        try:
-            procs.append(subprocess.Popen(
-                [str(DASK), "worker", address, "--host", "127.0.0.1", "--nworkers", "1",
-                 "--nthreads", "1", "--no-dashboard"], stdout=logs[1],
-                stderr=subprocess.STDOUT, env=env, cwd=tmp_path))  # another cwd: paths travel
-            with distributed.Client(address, timeout=START_TIMEOUT_S) as client:
-                client.wait_for_workers(1, timeout=START_TIMEOUT_S)
-            results = estimate_paths([campaign], BOLT, options=GRID, scheduler=address)
-            assert results_table(results).to_csv(index=False) == reference
-        finally:
-            for proc in reversed(procs):
-                proc.terminate()
-            for proc in reversed(procs):
-                try:
-                    proc.wait(timeout=30)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait(timeout=30)
-            for f in logs:
-                f.close()
-
 
 @pytest.mark.slow
 class TestLocalOption:
     def test_scheduler_local_starts_and_stops_a_cluster(self, campaign, reference):
-        results = estimate_paths([campaign], BOLT, options=GRID, scheduler="local", jobs=1)
+        # --scheduler local --jobs 2: a LocalCluster with 2 worker processes.
+        results = estimate_paths([campaign], BOLT, options=GRID, scheduler="local", jobs=2)
         assert results_table(results).to_csv(index=False) == reference
