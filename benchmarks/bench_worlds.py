@@ -42,7 +42,7 @@ def _row(s: dict) -> str:
 
 
 def run(n_mc=400, n_test=12, taps=12, seed=20261216, calibration=True, worlds=None,
-        oracle=True) -> list[dict]:
+        oracle=True, calibrated=True) -> list[dict]:
     """Evaluate every world; return one summary dict per (world, population) row."""
     from estimator.model.config import load_config
     from estimator.sim.worlds import WORLDS, evaluate_world
@@ -52,7 +52,7 @@ def run(n_mc=400, n_test=12, taps=12, seed=20261216, calibration=True, worlds=No
     names = list(worlds or WORLDS)
     for k, name in enumerate(names, 1):
         optimum = None
-        for use_oracle in [False] + ([True] if oracle else []):
+        for use_oracle in ([False] if calibrated else []) + ([True] if oracle else []):
             t0 = time.process_time()
             res = evaluate_world(WORLDS[name], base, rng=np.random.default_rng(seed),
                                  n_mc=n_mc, n_test=n_test, taps_per_bolt=taps,
@@ -118,6 +118,7 @@ def _parser():
                    help="the labelled stand-in population instead of calibrate_population")
     p.add_argument("--world", action="append", help="only these worlds")
     p.add_argument("--no-oracle", action="store_true")
+    p.add_argument("--oracle-only", action="store_true", help="only the oracle rows")
     p.add_argument("--write", type=Path, help="write the markdown table to this file")
     p.add_argument("--json", action="store_true")
     return p
@@ -129,7 +130,8 @@ def main(argv=None) -> dict:
     args = _parser().parse_args([] if argv is None else argv)
     logging.basicConfig(level=logging.ERROR)
     rows = run(args.n_mc, args.n_test, args.taps, seed=args.seed,
-               calibration=not args.standin, worlds=args.world, oracle=not args.no_oracle)
+               calibration=not args.standin, worlds=args.world, oracle=not args.no_oracle,
+               calibrated=not args.oracle_only)
     text = markdown(rows, args)
     print(json.dumps(rows, indent=1) if args.json else text)
     if args.write:
