@@ -252,6 +252,26 @@ class TestStructuredNoise:
         assert seg.noise_is_white
         assert any("mains hum at" in w for w in seg.warnings)
 
+    @pytest.mark.parametrize("seed", [3, 8])
+    def test_dc_drift_is_one_hit_at_the_impact(self, seed):
+        # Issue 12: a 0.2 FS drift cut one tap into three hits (each with a short segment's
+        # std, 2.3x the bound); seeds 3 and 8 also met a start-up step of the drift filter.
+        from estimator.sim.hostile import hostile_case
+
+        c = hostile_case("DC drift (0.2 FS)", np.random.default_rng(seed))
+        seg = segment_hits(c.samples, c.fs_hz)
+        assert len(seg) == 1 and seg.double_hits == 0
+        assert abs(seg[0].start_index - int(0.05 * FS)) <= 2 * ONSET_TOL_SAMPLES  # pulse
+        sigma = 0.5 / 10 ** (50.0 / 20)
+        assert seg.noise_std == pytest.approx(sigma, rel=HUM_NOISE_RTOL)
+        assert seg.noise_is_white and "pre-trigger" in seg.noise_source
+        assert any("DC drift" in w for w in seg.warnings)
+
+    def test_a_clean_tap_is_not_a_drift(self):
+        # The start of a tap leaks ~0.1 % of its peak below the drift cut: no drift warning.
+        seg = segment_hits(_record([0.1]), FS)
+        assert not any("DC drift" in w for w in seg.warnings)
+
     @pytest.mark.parametrize("seed", range(3))
     def test_pink_noise_one_hit_and_in_band_level(self, seed):
         from estimator.sim.hostile import pink_in_band_std, pink_noise

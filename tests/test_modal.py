@@ -270,6 +270,25 @@ class TestFieldRecordings:
         assert rf < 3.0 and rz < 4.0
 
     @pytest.mark.slow
+    def test_dc_drift_std_is_honest(self):
+        # Issue 12 gap: the drift cut the tap into three hits and the std was 2.3x the bound
+        # (std/actual 2.06 f, 2.37 zeta). The drift is now removed before the hits are found.
+        # Measured (seeds 0-11): f RMSE/CRB 0.86, zeta 1.36, std/CRB 1.01.
+        rf, rz, std_over_crb = _field_errors("DC drift (0.2 FS)", 12)
+        assert rf < 1.5 and rz < 1.5
+        assert 0.9 < std_over_crb < 1.15
+
+    @pytest.mark.slow
+    def test_fixture_mode_std_is_the_bound(self):
+        # Issue 12 gap (a): std/actual 3.0 in the 8-seed benchmark was its sampling: over 40
+        # seeds f RMSE/CRB is 0.98 (std/actual 1.03). The fixture and the bolt mode share one
+        # band fit, which must keep both in the flat passband (a band at the 6 dB point made
+        # the std 1.6x the bound). Measured (seeds 0-11): f 0.78, zeta 0.84, std/CRB 1.005.
+        rf, rz, std_over_crb = _field_errors("fixture mode 12 % above the band", 12)
+        assert rf < 1.5 and rz < 1.5
+        assert 0.9 < std_over_crb < 1.15
+
+    @pytest.mark.slow
     @pytest.mark.parametrize("name", sorted(FIELD_RMSE_OVER_CRB))
     def test_near_the_bound(self, name):
         rf, rz, std_over_crb = _field_errors(name, FIELD_SEEDS)

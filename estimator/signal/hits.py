@@ -229,37 +229,63 @@ def _envelopes(x: np.ndarray, block: int, window: int) -> tuple[np.ndarray, np.n
 DRIFT_NOISE_RATIO = 10.0
 #: ... and this fraction of the record's peak.
 DRIFT_PEAK_FRACTION = 0.03
+#: Cut of the drift (a slow baseline: AC-coupling recovery, temperature), Hz. A tap's own
+#: start leaks ~ (cut / f) of its peak below it: 0.1 % for a 1 Hz cut and an 800 Hz mode,
+#: 5 % with 10 Hz, which posed as a drift.
+DRIFT_CUTOFF_HZ = 1.0
 
 
 @lru_cache(maxsize=8)
 def _drift_sos(fs: float) -> np.ndarray:
-    """Second-order Butterworth high-pass at half the band floor (read-only)."""
+    """Second-order Butterworth low-pass at DRIFT_CUTOFF_HZ (read-only)."""
     from scipy import signal as sps
 
-    sos = sps.butter(2, 0.5 * BAND_FLOOR_HZ, btype="highpass", fs=fs, output="sos")
+    sos = sps.butter(2, DRIFT_CUTOFF_HZ, btype="lowpass", fs=fs, output="sos")
     sos.setflags(write=False)
     return sos
 
 
+def _zero_phase_lowpass(sos: np.ndarray, y: np.ndarray, fs: float) -> np.ndarray:
+    """Forward-backward ``sos`` low-pass of ``y``, each end extended by odd reflection.
+
+    The reflection is about the end's least-squares line over 10 ms, not about the end
+    sample (scipy's odd padding): a noisy first sample otherwise offsets the first tenth of
+    a second by its noise, which rose like a hit at sample 0.
+    """
+    from scipy import signal as sps
+
+    pad = min(y.size - 1, int(2 * fs / DRIFT_CUTOFF_HZ))   # two time constants and more
+    w = int(min(y.size, max(8, 0.01 * fs)))
+    u = np.arange(w, dtype=float)
+    a0 = float(np.polyfit(u, y[:w], 1)[1])                  # line at the first sample
+    a1 = float(np.polyval(np.polyfit(u, y[-w:], 1), w - 1))  # line at the last sample
+    ext = np.concatenate([2 * a0 - y[pad:0:-1], y, 2 * a1 - y[-2:-pad - 2:-1]])
+    return sps.sosfiltfilt(sos, ext, padtype=None)[pad:pad + y.size]
+
+
 def _drift(x: np.ndarray, fs: float) -> np.ndarray | None:
-    """The slow drift of ``x`` (its part below ``BAND_FLOOR_HZ / 2``, DC excluded), or None.
+    """The slow drift of ``x`` (its part below ``DRIFT_CUTOFF_HZ``, DC excluded), or None.
 
     None unless its peak-to-peak exceeds :data:`DRIFT_NOISE_RATIO` times the noise std
     (robust estimate from first differences) and :data:`DRIFT_PEAK_FRACTION` of the record's
     peak, so that ordinary records are left as they are.
     """
-    from scipy import signal as sps
 
     if x.size < 64:
         return None
     y = x - np.median(x)
+    # Zero phase, with odd extension at the ends: a causal filter's start-up on a drifting
+    # record (its slope) rose like an impact. Run back and forth, an impact's own leak below
+    # the cut spreads ahead of it at ~0.1 % of its peak (under the noise at 50 dB).
     sos = np.array(_drift_sos(float(fs)))
-    # Started in the steady state of the first sample: no start-up step to pose as a hit.
-    hp, _ = sps.sosfilt(sos, y, zi=sps.sosfilt_zi(sos) * y[0])
-    slow = y - hp
+    slow = _zero_phase_lowpass(sos, y, fs)
+    # Twicing (Tukey): the low-pass of the residual too, so that the drift's curvature, which
+    # the 1 Hz low-pass leaves at ~2 % (a ramp of 10 noise stds over the 1 s drift case), is
+    # removed to ~0.04 %.
+    slow += _zero_phase_lowpass(sos, y - slow, fs)
     d = np.diff(x)
     sigma = float(np.median(np.abs(d - np.median(d)))) * MAD_TO_STD / math.sqrt(2.0)
-    # A tap's own start leaks ~1 % of its peak below the cut: that is no drift.
+    # A tap's own start leaks a little of its peak below the cut: that is no drift.
     if sigma <= 0 or np.ptp(slow) <= max(DRIFT_NOISE_RATIO * sigma,
                                          DRIFT_PEAK_FRACTION * float(np.max(np.abs(y)))):
         return None
@@ -396,10 +422,10 @@ def segment_hits(signal, fs_hz, *, force=None, threshold_db: float = 6.0,
     if drift is not None:
         # A DC drift grows the envelope as a new impact would (one tap was cut into three
         # hits, each with a short segment's std) and poses as coloured noise: it is removed
-        # (causal high-pass, so nothing moves before the impact; the DC offset is kept).
+        # (its zero-phase low-pass, the DC offset kept).
         p = replace(p, x=p.x - drift, raw=p.raw if p.raw is not None else None)
-        notes.append(f"a DC drift of {np.ptp(drift):.3g} over the record: removed (high-pass "
-                     f"at {0.5 * BAND_FLOOR_HZ:g} Hz) before the hits are found")
+        notes.append(f"a DC drift of {np.ptp(drift):.3g} over the record: removed (its part "
+                     f"below {DRIFT_CUTOFF_HZ:g} Hz) before the hits are found")
     x, trig = p.x, (p.x if p.force is None else p.force)
     first_notes: list[str] = []
     level = _noise_level(x, trig, p, first_notes)
