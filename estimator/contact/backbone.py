@@ -30,7 +30,8 @@ term drives, fed back through the same term). For one degree of freedom this is 
 Validity: no 2:1 internal resonance (ω_p ≠ 2 ω1; :attr:`SmallAmplitudeLimit.detuning_2to1`
 reports min |ω_p/(2 ω1) - 1|, and k3 is NaN below :data:`MIN_DETUNING_2TO1`) and light
 damping (c enters only at higher order). :func:`backbone_k3` checks the formula against the
-undamped Eq. (24) started on mode 1, with no perturbation theory. What the limit shows for
+undamped Eq. (24) started on mode 1, with no perturbation theory (:func:`backbone_k3_many`
+for several cases at once). What the limit shows for
 the captions' preloads is in ``docs/section5.md``.
 """
 
@@ -43,6 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from estimator.contact.integrator import PolynomialOscillator, integrate_oscillators
 from estimator.contact.model import (
     ChainParameters,
     as_mass_index,
@@ -63,6 +65,7 @@ __all__ = [
     "small_amplitude_limit",
     "small_amplitude_table",
     "backbone_k3",
+    "backbone_k3_many",
 ]
 
 
@@ -239,7 +242,7 @@ def backbone_k3(n_chains: int, parameters: ChainParameters | None = None, *,
     Eq. (24) about the static equilibrium (exact polynomial form, DOP853, rtol 1e-11) with
     c = 0 from ``u(0) = a Φ_1``, ``u̇(0) = 0``; take the frequency ω of the modal coordinate
     from the slope of its upward zero-crossing times over ``periods`` periods, and return
-    ``m (4/3) (ω² - ω1²) / (a Φ_o1)²``.
+    ``m (4/3) (ω² - ω1²) / (a Φ_o1)²``. Several cases at once: :func:`backbone_k3_many`.
 
     Parameters
     ----------
@@ -264,40 +267,78 @@ def backbone_k3(n_chains: int, parameters: ChainParameters | None = None, *,
     ModelError
         Invalid argument, or too few periods to time.
     """
-    from scipy.integrate import solve_ivp
+    return backbone_k3_many([(n_chains, parameters)], modal_amplitude=modal_amplitude,
+                            periods=periods, samples_per_period=samples_per_period)[0]
 
-    p = parameters if parameters is not None else ChainParameters()
+
+def backbone_k3_many(cases: Iterable[tuple[int, ChainParameters | None]], *,
+                     modal_amplitude: float = 0.004, periods: int = 80,
+                     samples_per_period: int = 400) -> tuple[float, ...]:
+    """:func:`backbone_k3` for several (chain count, parameters) cases, integrated together.
+
+    Each case is integrated in its own time unit, τ = ω1 t (``m ω1² u'' + ... = 0``), so
+    that all share one grid of ``periods`` linear periods and one batch of steps
+    (:func:`estimator.contact.integrator.integrate_oscillators`), each within rtol 1e-11.
+
+    Parameters
+    ----------
+    cases : iterable of (int, ChainParameters or None)
+        Chain count and physical parameters (SI; the damping is ignored) of each case.
+    modal_amplitude : float
+        a (m kg^1/2), the mass-normalised modal amplitude at t = 0.
+    periods : int
+        Linear periods simulated.
+    samples_per_period : int
+        Output samples per linear period.
+
+    Returns
+    -------
+    tuple of float
+        k3 (N/m³) per case, in order.
+
+    Raises
+    ------
+    ModelError
+        No case, an invalid argument, or too few periods to time.
+    """
     a = as_positive(modal_amplitude, "modal_amplitude", error=ModelError)
     n_periods = as_positive_int(periods, "periods", error=ModelError)
     per = as_positive_int(samples_per_period, "samples_per_period", error=ModelError)
-    system = chain_system(n_chains, p)
-    x_static = static_equilibrium(system)
-    omega, modes = linear_modes(system, x_static)
-    tangent = system.tangent_stiffness(x_static)
-    quadratic = 3.0 * system.cubic * x_static
-    cubic = system.cubic
-    m = p.mass_kg
-    n = system.n_dof
-
-    def rhs(_t, y):
-        """Time derivative of the state [u (m), u̇ (m/s)] about the equilibrium."""
-        u = y[:n]
-        # Eq. (24) about x_s: M ü + (Kc + K + 3 K̄ x_s²) u + 3 K̄ x_s u² + K̄ u³ = 0 (c = 0)
-        return np.concatenate((y[n:], -(tangent @ u + quadratic * u**2 + cubic * u**3) / m))
-
-    time = np.linspace(0.0, n_periods * 2.0 * math.pi / omega[0], n_periods * per + 1)
-    y0 = np.concatenate((a * modes[:, 0], np.zeros(n)))
-    sol = solve_ivp(rhs, (0.0, time[-1]), y0, method="DOP853", t_eval=time, rtol=1e-11,
-                    atol=1e-14 * max(a, 1.0))
-    q = m * modes[:, 0] @ sol.y[:n]                   # modal coordinate, Φᵀ M u
-    z = q - q.mean()
-    up = np.flatnonzero((z[:-1] < 0) & (z[1:] >= 0))
-    if up.size < 3:
-        raise ModelError("backbone_k3: too few periods; raise periods")
-    crossings = time[up] - z[up] * (time[up + 1] - time[up]) / (z[up + 1] - z[up])
-    # Period = slope of crossing time against crossing number: the start u = a Φ_1 is not on
-    # the nonlinear mode, so the other modes ring at O(a²) and jitter single crossings.
-    period = np.polyfit(np.arange(crossings.size), crossings, 1)[0]
-    w_nl = 2.0 * math.pi / period
-    observed = first_mode_mass(system, x_static)
-    return float(m * 4.0 / 3.0 * (w_nl**2 - omega[0] ** 2) / (a * modes[observed, 0]) ** 2)
+    setups, oscillators, starts = [], [], []
+    for n_chains, parameters in cases:
+        p = parameters if parameters is not None else ChainParameters()
+        system = chain_system(n_chains, p)
+        x_static = static_equilibrium(system)
+        omega, modes = linear_modes(system, x_static)
+        w1 = float(omega[0])
+        m = p.mass_kg
+        # Eq. (24) about x_s, c = 0, in τ = ω1 t:
+        # m ω1² u'' + (Kc + K + 3 K̄ x_s²) u + 3 K̄ x_s u² + K̄ u³ = 0
+        oscillators.append(PolynomialOscillator(
+            mass_kg=m * w1**2, stiffness_N_per_m=system.tangent_stiffness(x_static),
+            damping_N_s_per_m=np.zeros(system.n_dof),
+            quadratic_N_per_m2=3.0 * system.cubic * x_static, cubic_N_per_m3=system.cubic,
+            load_N=np.zeros(system.n_dof)))
+        starts.append(np.concatenate((a * modes[:, 0], np.zeros(system.n_dof))))
+        setups.append((system, x_static, modes, w1, m))
+    if not setups:
+        raise ModelError("backbone_k3_many needs at least one case")
+    tau = np.linspace(0.0, n_periods * 2.0 * math.pi, n_periods * per + 1)
+    states, _ = integrate_oscillators(oscillators, starts, tau, rtol=1e-11,
+                                      atol=1e-14 * max(a, 1.0))
+    out = []
+    for (system, x_static, modes, w1, m), y in zip(setups, states, strict=True):
+        q = m * modes[:, 0] @ y[:system.n_dof]           # modal coordinate, Φᵀ M u
+        z = q - q.mean()
+        up = np.flatnonzero((z[:-1] < 0) & (z[1:] >= 0))
+        if up.size < 3:
+            raise ModelError("backbone_k3: too few periods; raise periods")
+        crossings = tau[up] - z[up] * (tau[up + 1] - tau[up]) / (z[up + 1] - z[up])
+        # Period = slope of crossing time against crossing number: the start u = a Φ_1 is
+        # not on the nonlinear mode, so the other modes ring at O(a²) and jitter single
+        # crossings.
+        period = np.polyfit(np.arange(crossings.size), crossings, 1)[0]
+        w_nl = 2.0 * math.pi * w1 / period                # τ = ω1 t
+        observed = first_mode_mass(system, x_static)
+        out.append(float(m * 4.0 / 3.0 * (w_nl**2 - w1**2) / (a * modes[observed, 0]) ** 2))
+    return tuple(out)

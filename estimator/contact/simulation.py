@@ -15,10 +15,12 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from estimator.contact.integrator import PolynomialOscillator, integrate_oscillators
 from estimator.contact.model import (
     ChainParameters,
     ChainSystem,
@@ -39,7 +41,9 @@ __all__ = [
     "DEFAULT_SAMPLE_INTERVAL_S",
     "DEFAULT_IMPACT_MASS",
     "ChainResponse",
+    "ChainRun",
     "simulate_chain",
+    "simulate_chains",
     "simulate_oscillator",
     "mechanical_energy",
     "response_spectrum",
@@ -62,7 +66,9 @@ class ChainResponse:
     ``displacement_m`` (m) and ``velocity_m_s`` (m/s) have shape ``(n_dof, n_samples)`` and
     are absolute (the static equilibrium ``equilibrium_m`` included); ``time_s`` (s) is
     uniform; ``impact_mass`` is 0-based, ``impulse_N_s`` is f0 (N s); ``linearised`` marks
-    the linearised control system.
+    the linearised control system; ``n_rhs_evaluations`` counts the evaluations of the
+    right-hand side of the batch the run was integrated in (:func:`simulate_chains`; 0 for
+    a linearised run).
     """
 
     system: ChainSystem
@@ -124,30 +130,126 @@ def _step_linearised(system: ChainSystem, x_static: np.ndarray, y0: np.ndarray,
     return y
 
 
-def _integrate(system: ChainSystem, y0: np.ndarray, time: np.ndarray, rtol: float,
-               atol: float) -> tuple[np.ndarray, int]:
-    """States ``[x, ẋ]`` (m, m/s) of Eq. (24) by DOP853, and the number of RHS evaluations."""
-    from scipy.integrate import solve_ivp
+def _oscillator(system: ChainSystem) -> PolynomialOscillator:
+    """Eq. (24) as the integrator's ``m ẍ + c ẋ + K x + g x³ = F`` (no quadratic term)."""
+    return PolynomialOscillator(mass_kg=float(system.mass[0, 0]),
+                                stiffness_N_per_m=system.linear_stiffness,
+                                damping_N_s_per_m=np.diag(system.damping).copy(),
+                                quadratic_N_per_m2=np.zeros(system.n_dof),
+                                cubic_N_per_m3=system.cubic, load_N=system.load)
 
+
+@dataclass(frozen=True)
+class ChainRun:
+    """One simulation of Eq. (24) in a batch (:func:`simulate_chains`).
+
+    The arguments of :func:`simulate_chain` that may differ between the runs of a batch:
+    ``n_chains``, ``parameters`` (SI; None: the Fig. 7 caption), the 0-based
+    ``impact_mass``, the impulse ``impulse_N_s`` f0 (N s; None: the parameters'),
+    ``first_mode_velocity`` (m kg^1/2 / s; None: the impulse) and ``linearised``.
+    """
+
+    n_chains: int
+    parameters: ChainParameters | None = None
+    impact_mass: int = DEFAULT_IMPACT_MASS
+    impulse_N_s: float | None = None
+    first_mode_velocity: float | None = None
+    linearised: bool = False
+
+
+def _prepare(run: ChainRun, dt: float):
+    """Matrices, equilibrium, initial state and impulse of one run (validated)."""
+    p = run.parameters if run.parameters is not None else ChainParameters()
+    system = chain_system(run.n_chains, p)
+    impact_mass = as_mass_index(run.impact_mass, system.n_dof, "impact_mass")
+    f0 = p.impulse_for(system.n_chains) if run.impulse_N_s is None else \
+        as_nonnegative(run.impulse_N_s, "impulse_N_s", error=ModelError)
+    x_static = static_equilibrium(system)
+    omega, modes = linear_modes(system, x_static)
+    if omega[-1] * dt > math.pi:
+        raise ModelError(f"sample_interval_s={dt} does not resolve the highest mode "
+                         f"({omega[-1]:.3g} rad/s); use < {math.pi / omega[-1]:.3g} s")
     n = system.n_dof
-    m = system.mass[0, 0]
-    stiffness = system.linear_stiffness
-    cubic = system.cubic
-    damping = np.diag(system.damping)
-    load = system.load
+    y0 = np.concatenate((x_static, np.zeros(n)))
+    if run.first_mode_velocity is None:
+        y0[n + impact_mass] = f0 / p.mass_kg
+    else:
+        b = as_float(run.first_mode_velocity, "first_mode_velocity", error=ModelError)
+        if b == 0.0 or not math.isfinite(b):
+            raise ModelError(f"first_mode_velocity must be finite and nonzero, got {b!r}")
+        y0[n:] = b * modes[:, 0]
+        f0 = 0.0
+    return system, x_static, y0, impact_mass, f0
 
-    def rhs(_t, y):
-        """Time derivative of the state [x (m), ẋ (m/s)]."""
-        x = y[:n]
-        v = y[n:]
-        # Eq. (24) solved for the acceleration; the impulse is in the initial state.
-        return np.concatenate((v, (load - stiffness @ x - cubic * x**3 - damping * v) / m))
 
-    sol = solve_ivp(rhs, (0.0, time[-1]), y0, method="DOP853", t_eval=time, rtol=rtol,
-                    atol=atol)
-    if not sol.success:  # runaway amplitudes only (impulses far beyond the captions')
-        raise ModelError(f"integration failed: {sol.message}")
-    return sol.y, int(sol.nfev)
+def simulate_chains(runs: Sequence[ChainRun], *, duration_s: float = DEFAULT_DURATION_S,
+                    sample_interval_s: float = DEFAULT_SAMPLE_INTERVAL_S,
+                    rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL
+                    ) -> list[ChainResponse]:
+    """:func:`simulate_chain` for several runs on one time grid, integrated together.
+
+    The nonlinear runs are integrated as one batch
+    (:func:`estimator.contact.integrator.integrate_oscillators`): they share the steps, and
+    each meets ``rtol``/``atol`` as it would alone, so a batch is at least as accurate as
+    its runs one by one and costs about what its most demanding run costs alone. The
+    linearised runs are stepped exactly.
+
+    Parameters
+    ----------
+    runs : sequence of ChainRun
+        What to simulate (at least one).
+    duration_s, sample_interval_s : float
+        Simulated time and output sampling interval (s), shared by the runs.
+    rtol, atol : float
+        Integrator tolerances (relative; absolute in m and m/s).
+
+    Returns
+    -------
+    list of ChainResponse
+        One per run, in order.
+
+    Raises
+    ------
+    ModelError
+        No run, an invalid argument, a sampling interval that does not resolve a run's
+        highest mode, or a failed integration.
+    """
+    runs = list(runs)
+    if not runs:
+        raise ModelError("simulate_chains needs at least one run")
+    duration = as_positive(duration_s, "duration_s", error=ModelError)
+    dt = as_positive(sample_interval_s, "sample_interval_s", error=ModelError)
+    if dt * 8 > duration:
+        raise ModelError("sample_interval_s must be much smaller than duration_s")
+    rtol = as_positive(rtol, "rtol", error=ModelError)
+    atol = as_positive(atol, "atol", error=ModelError)
+    prepared = [_prepare(run, dt) for run in runs]
+    time = _sample_times(duration, dt)
+    states: list = [None] * len(runs)
+    nonlinear = [i for i, run in enumerate(runs) if not run.linearised]
+    nfev = 0
+    if nonlinear:
+        ys, nfev = integrate_oscillators([_oscillator(prepared[i][0]) for i in nonlinear],
+                                         [prepared[i][2] for i in nonlinear], time,
+                                         rtol=rtol, atol=atol)
+        for i, y in zip(nonlinear, ys, strict=True):
+            states[i] = y
+    for i, run in enumerate(runs):
+        if run.linearised:
+            system, x_static, y0 = prepared[i][:3]
+            states[i] = _step_linearised(system, x_static, y0, time.size, dt)
+    logger.debug("%d chain run(s) on %d samples: %d RHS evaluations", len(runs), time.size,
+                 nfev)
+    responses = []
+    for run, (system, x_static, _, impact_mass, f0), y in zip(runs, prepared, states,
+                                                              strict=True):
+        n = system.n_dof
+        responses.append(ChainResponse(
+            system=system, time_s=time, displacement_m=y[:n], velocity_m_s=y[n:],
+            equilibrium_m=x_static, impact_mass=int(impact_mass), impulse_N_s=float(f0),
+            n_rhs_evaluations=0 if run.linearised else nfev,
+            linearised=bool(run.linearised)))
+    return responses
 
 
 def simulate_chain(n_chains: int, parameters: ChainParameters | None = None, *,
@@ -159,8 +261,9 @@ def simulate_chain(n_chains: int, parameters: ChainParameters | None = None, *,
     """Integrate Eq. (24) from the preloaded equilibrium after the impulse f0 δ(t).
 
     The Dirac impulse on a mass at rest is the initial velocity ``f0/m`` of that mass.
-    Integration: scipy ``solve_ivp`` (DOP853) on the first-order state ``[x, ẋ]``, output on
-    a uniform grid.
+    Integration: the DOP853 method of scipy's ``solve_ivp`` (its tableau, step control and
+    dense output, :mod:`estimator.contact.integrator`) on the first-order state
+    ``[x, ẋ]``, output on a uniform grid. Several runs at once: :func:`simulate_chains`.
 
     Parameters
     ----------
@@ -188,7 +291,7 @@ def simulate_chain(n_chains: int, parameters: ChainParameters | None = None, *,
         what the identification pipeline itself contributes. It is stepped exactly with the
         state-transition matrix ``expm(A dt)`` (``rtol``/``atol`` unused).
     rtol, atol : float
-        ``solve_ivp`` tolerances (relative, dimensionless; absolute in m and m/s).
+        Integrator tolerances (relative, dimensionless; absolute in m and m/s).
 
     Returns
     -------
@@ -200,44 +303,11 @@ def simulate_chain(n_chains: int, parameters: ChainParameters | None = None, *,
         Invalid argument, a sampling interval that does not resolve the highest mode, or a
         failed integration.
     """
-    p = parameters if parameters is not None else ChainParameters()
-    system = chain_system(n_chains, p)
-    duration = as_positive(duration_s, "duration_s", error=ModelError)
-    dt = as_positive(sample_interval_s, "sample_interval_s", error=ModelError)
-    if dt * 8 > duration:
-        raise ModelError("sample_interval_s must be much smaller than duration_s")
-    impact_mass = as_mass_index(impact_mass, system.n_dof, "impact_mass")
-    f0 = p.impulse_for(system.n_chains) if impulse_N_s is None else \
-        as_nonnegative(impulse_N_s, "impulse_N_s", error=ModelError)
-    rtol = as_positive(rtol, "rtol", error=ModelError)
-    atol = as_positive(atol, "atol", error=ModelError)
-
-    x_static = static_equilibrium(system)
-    omega, modes = linear_modes(system, x_static)
-    if omega[-1] * dt > math.pi:
-        raise ModelError(f"sample_interval_s={dt} does not resolve the highest mode "
-                         f"({omega[-1]:.3g} rad/s); use < {math.pi / omega[-1]:.3g} s")
-
-    n = system.n_dof
-    y0 = np.concatenate((x_static, np.zeros(n)))
-    if first_mode_velocity is None:
-        y0[n + impact_mass] = f0 / p.mass_kg
-    else:
-        b = as_float(first_mode_velocity, "first_mode_velocity", error=ModelError)
-        if b == 0.0 or not math.isfinite(b):
-            raise ModelError(f"first_mode_velocity must be finite and nonzero, got {b!r}")
-        y0[n:] = b * modes[:, 0]
-        f0 = 0.0
-    time = _sample_times(duration, dt)
-    if linearised:
-        y, nfev = _step_linearised(system, x_static, y0, time.size, dt), 0
-    else:
-        y, nfev = _integrate(system, y0, time, rtol, atol)
-    logger.debug("chains=%d: %d RHS evaluations", n_chains, nfev)
-    return ChainResponse(system=system, time_s=time, displacement_m=y[:n],
-                         velocity_m_s=y[n:], equilibrium_m=x_static,
-                         impact_mass=int(impact_mass), impulse_N_s=float(f0),
-                         n_rhs_evaluations=nfev, linearised=bool(linearised))
+    run = ChainRun(n_chains=n_chains, parameters=parameters, impact_mass=impact_mass,
+                   impulse_N_s=impulse_N_s, first_mode_velocity=first_mode_velocity,
+                   linearised=linearised)
+    return simulate_chains([run], duration_s=duration_s, sample_interval_s=sample_interval_s,
+                           rtol=rtol, atol=atol)[0]
 
 
 def simulate_oscillator(velocity_m_s: float, parameters: ChainParameters | None = None, *,
@@ -249,8 +319,9 @@ def simulate_oscillator(velocity_m_s: float, parameters: ChainParameters | None 
 
     ``m ẍ + c ẋ + k_c x + F_cor(x) = 0`` with ``F_cor = k1 x + k2 x² + k3 x³`` (Eq. (30)),
     started at x = 0 with velocity ``velocity_m_s``. Integrated tightly (DOP853, rtol 1e-11,
-    atol 1e-13) and returned as a one-mass :class:`ChainResponse` whose coupling holds k1,
-    so that :func:`estimator.contact.reduction.correction_force` applies unchanged.
+    atol 1e-13, :mod:`estimator.contact.integrator`) and returned as a one-mass
+    :class:`ChainResponse` whose coupling holds k1, so that
+    :func:`estimator.contact.reduction.correction_force` applies unchanged.
 
     Parameters
     ----------
@@ -275,28 +346,26 @@ def simulate_oscillator(velocity_m_s: float, parameters: ChainParameters | None 
         One degree of freedom, equilibrium at 0 (the quadratic term's static shift is part
         of the response).
     """
-    from scipy.integrate import solve_ivp
-
     p = parameters if parameters is not None else ChainParameters()
     m, c, kc = p.mass_kg, p.damping_N_s_per_m, p.contact_stiffness_N_per_m
     k1, k2, k3 = linear_N_per_m, quadratic_N_per_m2, cubic_N_per_m3
 
-    def rhs(_t, y):
-        """Time derivative of the state [x (m), ẋ (m/s)]."""
-        x, v = y
-        return [v, -(c * v + (kc + k1) * x + k2 * x**2 + k3 * x**3) / m]   # Eq. (27)
-
     time = _sample_times(as_positive(duration_s, "duration_s", error=ModelError),
                          as_positive(sample_interval_s, "sample_interval_s", error=ModelError))
-    sol = solve_ivp(rhs, (0.0, time[-1]), [0.0, velocity_m_s], method="DOP853", t_eval=time,
-                    rtol=1e-11, atol=1e-13)
     one = np.ones((1, 1))
+    # m ẍ + c ẋ + (k_c + k1) x + k2 x² + k3 x³ = 0   Eq. (27) with Eq. (30)
+    oscillator = PolynomialOscillator(mass_kg=m, stiffness_N_per_m=(kc + k1) * one,
+                                      damping_N_s_per_m=np.array([c]),
+                                      quadratic_N_per_m2=np.array([float(k2)]),
+                                      cubic_N_per_m3=np.array([float(k3)]), load_N=np.zeros(1))
+    (y,), nfev = integrate_oscillators([oscillator], [np.array([0.0, float(velocity_m_s)])],
+                                       time, rtol=1e-11, atol=1e-13)
     system = ChainSystem(n_chains=1, mass=m * one, damping=c * one, contact=kc * one,
                          coupling=k1 * one, cubic=np.zeros(1), load=np.zeros(1),
                          base_index=np.array([0]), preload_index=np.array([0]))
-    return ChainResponse(system=system, time_s=time, displacement_m=sol.y[:1],
-                         velocity_m_s=sol.y[1:], equilibrium_m=np.zeros(1), impact_mass=0,
-                         impulse_N_s=m * velocity_m_s, n_rhs_evaluations=int(sol.nfev))
+    return ChainResponse(system=system, time_s=time, displacement_m=y[:1],
+                         velocity_m_s=y[1:], equilibrium_m=np.zeros(1), impact_mass=0,
+                         impulse_N_s=m * velocity_m_s, n_rhs_evaluations=nfev)
 
 
 def mechanical_energy(response: ChainResponse) -> np.ndarray:

@@ -19,7 +19,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -41,8 +41,9 @@ from estimator.contact.simulation import (
     DEFAULT_RTOL,
     DEFAULT_SAMPLE_INTERVAL_S,
     ChainResponse,
+    ChainRun,
     response_spectrum,
-    simulate_chain,
+    simulate_chains,
 )
 from estimator.exceptions import ModelError
 from estimator.validation import as_nonnegative, as_positive_int
@@ -59,7 +60,9 @@ __all__ = [
     "CouplingSweep",
     "analyse_response",
     "analyse_chain",
+    "analyse_chains",
     "chain_table",
+    "chain_tables",
     "coupling_sweep",
 ]
 
@@ -328,6 +331,46 @@ def analyse_response(response: ChainResponse, parameters: ChainParameters | None
                     first_mode_share=_band_share(omega, amplitude, cf.band_rad_s))
 
 
+def analyse_chains(runs: Sequence[ChainRun], *, duration_s: float = DEFAULT_DURATION_S,
+                   sample_interval_s: float = DEFAULT_SAMPLE_INTERVAL_S,
+                   rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL,
+                   **reduction) -> list[ChainFit]:
+    """:func:`analyse_chain` for several runs, simulated together.
+
+    The runs are integrated as one batch (:func:`~estimator.contact.simulation.
+    simulate_chains`: shared steps, each run within its own tolerance), then each is reduced
+    and fitted on its own. Each run's reduced model (m, c, k_c) is its own parameters'.
+
+    Parameters
+    ----------
+    runs : sequence of ChainRun
+        What to simulate: chain count, parameters (SI), struck mass, impulse, first-mode
+        start, linearised control.
+    duration_s, sample_interval_s : float
+        Record length and output sampling interval (s).
+    rtol, atol : float
+        Integrator tolerances (relative; absolute in m and m/s).
+    **reduction
+        Passed to :func:`analyse_response`: ``observed_mass``, ``band_rad_s``,
+        ``taper_fraction``, ``edge_fraction``, ``skip_periods``, ``fit_method``.
+
+    Returns
+    -------
+    list of ChainFit
+        One per run, in order.
+
+    Raises
+    ------
+    ModelError
+        Invalid argument or a failed simulation or fit.
+    """
+    as_fit_method(reduction.get("fit_method", DEFAULT_FIT_METHOD))   # before the simulation
+    responses = simulate_chains(runs, duration_s=duration_s,
+                                sample_interval_s=sample_interval_s, rtol=rtol, atol=atol)
+    return [analyse_response(response, run.parameters, **reduction)
+            for run, response in zip(runs, responses, strict=True)]
+
+
 def analyse_chain(n_chains: int, parameters: ChainParameters | None = None, *,
                   duration_s: float = DEFAULT_DURATION_S,
                   sample_interval_s: float = DEFAULT_SAMPLE_INTERVAL_S,
@@ -367,52 +410,19 @@ def analyse_chain(n_chains: int, parameters: ChainParameters | None = None, *,
     ModelError
         Invalid argument or a failed simulation or fit.
     """
-    as_fit_method(reduction.get("fit_method", DEFAULT_FIT_METHOD))   # before the simulation
-    response = simulate_chain(n_chains, parameters, duration_s=duration_s,
-                              sample_interval_s=sample_interval_s, impact_mass=impact_mass,
-                              first_mode_velocity=first_mode_velocity,
-                              linearised=linearised, rtol=rtol, atol=atol)
-    return analyse_response(response, parameters, **reduction)
+    run = ChainRun(n_chains=n_chains, parameters=parameters, impact_mass=impact_mass,
+                   first_mode_velocity=first_mode_velocity, linearised=linearised)
+    return analyse_chains([run], duration_s=duration_s, sample_interval_s=sample_interval_s,
+                          rtol=rtol, atol=atol, **reduction)[0]
 
 
-def chain_table(chains: Iterable[int] = (1, 2, 3, 4), k: float | None = None,
-                preset: str = "fig7", parameters: ChainParameters | None = None,
-                control: bool = False, impulse_scale: float = 1.0,
-                **options) -> ChainTable:
-    """Table 1 of the paper (Eq. (29)) with the Eq. (30) coefficients, per chain count.
+#: Options of :func:`chain_table` that differ per run of a batch (:class:`ChainRun`).
+_RUN_OPTIONS = ("impact_mass", "first_mode_velocity", "linearised")
 
-    Parameters
-    ----------
-    chains : iterable of int
-        Chain counts (each >= 1 and <= the number of preloads, 4 for the presets).
-    k : float, optional
-        Coupling stiffness (N/m); default that of ``parameters`` (or
-        :data:`~estimator.contact.model.DEFAULT_COUPLING_N_PER_M`).
-    preset : {"fig7", "fig8"}
-        Caption whose P (N) and f0 (N s) are used (ignored when ``parameters`` is given).
-    parameters : ChainParameters, optional
-        Full parameter set (SI); ``k`` still overrides its coupling if given.
-    control : bool
-        Also run the linearised control system (``linearised=True`` of
-        :func:`~estimator.contact.simulation.simulate_chain`) through the identical pipeline
-        and store its k3 in ``k3_eq29_control`` / ``k3_eq30_control``. Doubles the run time.
-    impulse_scale : float
-        Factor on every impulse f0 (dimensionless, > 0;
-        :meth:`~estimator.contact.model.ChainParameters.with_impulse_scale`); 1 = the
-        captions.
-    **options
-        Passed to :func:`analyse_chain` (``duration_s``, ``rtol``, ``impact_mass``, ...).
 
-    Returns
-    -------
-    ChainTable
-
-    Raises
-    ------
-    ModelError
-        No chain count, a count outside what the parameters define, or a negative k.
-    """
-    counts = tuple(chains)
+def _table_parameters(counts, k, preset, parameters, impulse_scale):
+    """Chain counts, parameters (SI) and preset name of one table (validated)."""
+    counts = tuple(counts)
     if not counts:
         raise ModelError("chains must list at least one chain count")
     counts = tuple(as_positive_int(n, "chains", error=ModelError) for n in counts)
@@ -429,17 +439,113 @@ def chain_table(chains: Iterable[int] = (1, 2, 3, 4), k: float | None = None,
     for n in counts:
         if n > limit:
             raise ModelError(f"chains: {n} exceeds the {limit} chains the parameters define")
-    fits = []
-    for n in counts:
-        logger.info("contact chains: simulating %d chain(s), k = %g N/m", n,
-                    parameters.coupling_stiffness_N_per_m)
-        fit = analyse_chain(n, parameters, **options)
-        if control:
-            base = analyse_chain(n, parameters, linearised=True, **options)
-            fit = dataclasses.replace(fit, k3_eq29_control=base.k3_eq29,
-                                      k3_eq30_control=base.k3_eq30)
-        fits.append(fit)
-    return ChainTable(fits=tuple(fits), parameters=parameters, preset=used_preset)
+    return counts, parameters, used_preset
+
+
+def chain_tables(tables: Sequence[Mapping], **options) -> list[ChainTable]:
+    """Several :func:`chain_table` s, simulated as one batch.
+
+    Every run of every table (and its control run) is integrated together
+    (:func:`analyse_chains`): a Fig. 7 and a Fig. 8 table with their controls cost about one
+    simulation of their most demanding chain count.
+
+    Parameters
+    ----------
+    tables : sequence of mapping
+        Per table, the keyword arguments of :func:`chain_table` that define it:
+        ``chains``, ``k``, ``preset``, ``parameters``, ``control``, ``impulse_scale``.
+    **options
+        Shared by all tables, as the ``**options`` of :func:`chain_table`.
+
+    Returns
+    -------
+    list of ChainTable
+        In the order of ``tables``.
+
+    Raises
+    ------
+    ModelError
+        As :func:`chain_table`, or an unknown key in a table.
+    """
+    allowed = {"chains", "k", "preset", "parameters", "control", "impulse_scale"}
+    run_options = {key: options.pop(key) for key in _RUN_OPTIONS if key in options}
+    specs, runs = [], []
+    for spec in tables:
+        unknown = set(spec) - allowed
+        if unknown:
+            raise ModelError(f"chain_tables: unknown table key(s) {sorted(unknown)}")
+        counts, parameters, used_preset = _table_parameters(
+            spec.get("chains", (1, 2, 3, 4)), spec.get("k"), spec.get("preset", "fig7"),
+            spec.get("parameters"), spec.get("impulse_scale", 1.0))
+        control = bool(spec.get("control", False))
+        specs.append((counts, parameters, used_preset, control))
+        for n in counts:
+            logger.info("contact chains: simulating %d chain(s), k = %g N/m", n,
+                        parameters.coupling_stiffness_N_per_m)
+            runs.append(ChainRun(n_chains=n, parameters=parameters, **run_options))
+            if control:
+                runs.append(ChainRun(n_chains=n, parameters=parameters,
+                                     **{**run_options, "linearised": True}))
+    fits = iter(analyse_chains(runs, **options))
+    out = []
+    for counts, parameters, used_preset, control in specs:
+        table_fits = []
+        for _ in counts:
+            fit = next(fits)
+            if control:
+                base = next(fits)
+                fit = dataclasses.replace(fit, k3_eq29_control=base.k3_eq29,
+                                          k3_eq30_control=base.k3_eq30)
+            table_fits.append(fit)
+        out.append(ChainTable(fits=tuple(table_fits), parameters=parameters,
+                              preset=used_preset))
+    return out
+
+
+def chain_table(chains: Iterable[int] = (1, 2, 3, 4), k: float | None = None,
+                preset: str = "fig7", parameters: ChainParameters | None = None,
+                control: bool = False, impulse_scale: float = 1.0,
+                **options) -> ChainTable:
+    """Table 1 of the paper (Eq. (29)) with the Eq. (30) coefficients, per chain count.
+
+    The chain counts (and their control runs) are simulated as one batch
+    (:func:`analyse_chains`).
+
+    Parameters
+    ----------
+    chains : iterable of int
+        Chain counts (each >= 1 and <= the number of preloads, 4 for the presets).
+    k : float, optional
+        Coupling stiffness (N/m); default that of ``parameters`` (or
+        :data:`~estimator.contact.model.DEFAULT_COUPLING_N_PER_M`).
+    preset : {"fig7", "fig8"}
+        Caption whose P (N) and f0 (N s) are used (ignored when ``parameters`` is given).
+    parameters : ChainParameters, optional
+        Full parameter set (SI); ``k`` still overrides its coupling if given.
+    control : bool
+        Also run the linearised control system (``linearised=True`` of
+        :func:`~estimator.contact.simulation.simulate_chain`) through the identical pipeline
+        and store its k3 in ``k3_eq29_control`` / ``k3_eq30_control``. It is stepped
+        exactly: milliseconds.
+    impulse_scale : float
+        Factor on every impulse f0 (dimensionless, > 0;
+        :meth:`~estimator.contact.model.ChainParameters.with_impulse_scale`); 1 = the
+        captions.
+    **options
+        Passed to :func:`analyse_chain` (``duration_s``, ``rtol``, ``impact_mass``, ...).
+
+    Returns
+    -------
+    ChainTable
+
+    Raises
+    ------
+    ModelError
+        No chain count, a count outside what the parameters define, or a negative k.
+    """
+    return chain_tables([{"chains": chains, "k": k, "preset": preset,
+                          "parameters": parameters, "control": control,
+                          "impulse_scale": impulse_scale}], **options)[0]
 
 
 def coupling_sweep(k_values: Sequence[float] = SWEEP_COUPLINGS_N_PER_M,
