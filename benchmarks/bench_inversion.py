@@ -1,6 +1,6 @@
 """Benchmark of the tension inversion and tracking on the real M12x260 bolt model.
 
-Measures the time of one inversion (emcee and grid, warm: imports and the surrogate's
+Measures the CPU time of one inversion (emcee and grid, warm: imports and the surrogate's
 tabulation excluded), the emcee convergence statistics, the simulation-based coverage of
 the 68 % / 90 % intervals with the RMSE, and the tracking Monte Carlo on the real bolts
 (RMSE per-step vs filtered vs smoothed, NEES), see :func:`tracking`.
@@ -34,11 +34,13 @@ def _synthetic(bolt, tension_N, rng):
 
 
 def _timeit(fn, repeat):
+    """Mean CPU time of ``fn()`` (s; load distorts it far less than wall time) and its
+    last result."""
     fn()  # warm-up
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for _ in range(repeat):
         out = fn()
-    return (time.perf_counter() - t0) / repeat, out
+    return (time.process_time() - t0) / repeat, out
 
 
 def tracking(bolt_name, n_sequences=100, seed=20240501, n_steps=10) -> dict:
