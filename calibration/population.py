@@ -80,6 +80,7 @@ from estimator.constants import LOSS_NAMES, MAD_TO_STD, N_PER_KN
 from estimator.exceptions import CalibrationError
 from estimator.model.bolt import BoltModel, normal_stiffness
 from estimator.model.config import (
+    MISFIT_CORRELATION_LENGTH,
     BoltConfig,
     Discrepancy,
     Population,
@@ -788,7 +789,8 @@ def calibrate_population(config: BoltConfig, data: TrainingData, *, rng, loss="s
         # its offset at another (Z(N1) Sigma Z(N2)^T), which the covariances alone lose.
         random_effects=tuple(effects), random_effects_design=_sig(zg),
         random_effects_cov=_sig(np.diag(fit.sigma**2)), mean_parameters=tuple(all_names),
-        mean_design=_sig(jg), mean_parameter_cov=_sig(c_all))
+        mean_design=_sig(jg), mean_parameter_cov=_sig(c_all),
+        tap_persistent_share=_sig(_persistent_share(resid, data.tension_N, problem.groups)))
     disc = Discrepancy(
         frequency_rel_std=float(math.sqrt(fit.tap[0] ** 2 + np.median(between[:, 0, 0]))),
         damping_log_std=float(math.sqrt(fit.tap[-1] ** 2 + np.median(between[:, -1, -1]))))
@@ -806,6 +808,36 @@ def calibrate_population(config: BoltConfig, data: TrainingData, *, rng, loss="s
                 "all_names": all_names, "observations": y, "columns": columns})
     _progress(progress, total, total, f"done in {result.elapsed_s:.1f} s")
     return result
+
+
+def _persistent_share(resid, tension_N, groups) -> np.ndarray:
+    """Share of each observable's residual variance that persists between neighbouring
+    tension levels of one bolt: ``rho_1 / exp(-dlnN / l)`` (clipped to [0, 1]), with rho_1
+    the pooled lag-1 correlation of the within-bolt residuals (BLUP removed) in tension order
+    and dlnN the mean ln-tension step between those levels (l =
+    ``MISFIT_CORRELATION_LENGTH``). Tap-to-tap scatter is independent between levels; the
+    bolt's misfit beyond the random effects is smooth in N (the tracker must not average it
+    away over a sequence)."""
+    d = resid.shape[1]
+    share = np.ones(d)  # no pairs: count all of it as persistent (the tracker's safe side)
+    for j in range(d):
+        num = den_a = den_b = 0.0
+        steps = []
+        for rows in groups:
+            order = rows[np.argsort(tension_N[rows], kind="stable")]
+            r = resid[order, j]
+            ok = np.isfinite(r[:-1]) & np.isfinite(r[1:]) & (tension_N[order][:-1] > 0)
+            if not np.any(ok):
+                continue
+            a, b = r[:-1][ok], r[1:][ok]
+            num += float(a @ b)
+            den_a += float(a @ a)
+            den_b += float(b @ b)
+            steps.extend(np.log(tension_N[order][1:][ok] / tension_N[order][:-1][ok]))
+        if den_a > 0 and den_b > 0 and steps:
+            rho = num / math.sqrt(den_a * den_b)
+            share[j] = rho / math.exp(-float(np.mean(steps)) / MISFIT_CORRELATION_LENGTH)
+    return np.clip(share, 0.0, 1.0)
 
 
 def _sig(a, digits: int = 10):

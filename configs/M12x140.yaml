@@ -1,4 +1,4 @@
-# Bolt type M12x140: calibrated by calibrate-bolt on 2026-12-16T20:17:44+00:00
+# Bolt type M12x140: calibrated by calibrate-bolt on 2026-12-16T20:47:16+00:00
 # from training/M12x140.csv (sha256 5dc64371568ff5e3...), 5 bolt(s), modes [1, 2, 3].
 # Calibrated on SYNTHETIC training data (not measurements); see provenance.
 name: M12x140
@@ -498,9 +498,10 @@ population:
     0.3402527512, -3.159433311e-06]
   - [1.20382783e-05, -3.607476101e-07, 1.200390088e-05, -3.255762639e-07, 9.033653614e-07,
     -3.159433311e-06, 3.999999999]
+  tap_persistent_share: [1.0, 1.0, 1.0, 0.9806579585]
 provenance:
   tool: calibrate-bolt (bolt-tension 0.1.0)
-  date: '2026-12-16T20:17:44+00:00'
+  date: '2026-12-16T20:47:16+00:00'
   data_file: training/M12x140.csv
   data_sha256: 5dc64371568ff5e3306e563f49d47388b39c1aa504d1574be86ad98fbe4edaf4
   data_kind: csv

@@ -1,4 +1,4 @@
-# Bolt type M12x260: calibrated by calibrate-bolt on 2026-12-16T20:17:27+00:00
+# Bolt type M12x260: calibrated by calibrate-bolt on 2026-12-16T20:46:47+00:00
 # from training/M12x260.csv (sha256 50a45bf1e80755e2...), 5 bolt(s), modes [1, 2, 3].
 # Calibrated on SYNTHETIC training data (not measurements); see provenance.
 name: M12x260
@@ -520,9 +520,10 @@ population:
     3.86576073, 0.003102943528]
   - [0.002587258216, -3.440396916e-05, 0.002720705043, -8.994856177e-05, 0.007208222014,
     0.003102943528, 0.008177113339]
+  tap_persistent_share: [0.2572910031, 0.632768352, 0.8016006738, 0.0]
 provenance:
   tool: calibrate-bolt (bolt-tension 0.1.0)
-  date: '2026-12-16T20:17:27+00:00'
+  date: '2026-12-16T20:46:47+00:00'
   data_file: training/M12x260.csv
   data_sha256: 50a45bf1e80755e2127fec8e253b344d5b4a4420ee4c40956cfca12a1a13766e
   data_kind: csv

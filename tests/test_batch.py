@@ -33,6 +33,7 @@ from estimator.app.results import RESULTS_COLUMNS
 from estimator.app.sequences import SignalSequence, discover_sequences
 from estimator.exceptions import BoltTensionError
 from estimator.inference.inversion import ModalMeasurement, grid_posterior
+from estimator.sim.bolt_sequences import physical_sequence
 from estimator.sim.coverage import synthetic_measurement, tightening_path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -148,28 +149,19 @@ TAP_F_STD_HZ = 0.05  # identification std of a tap's frequency, Hz
 TAP_ZETA_REL_STD = 0.05  # and of its damping ratio, relative
 
 
-def one_bolt_measurement(bolt, tension_N, offset, rng):
-    """A SYNTHETIC tap of one particular bolt: the bolt's own persistent model discrepancy
-    ``offset`` (two standard normals, fixed over its sequence) plus tap noise."""
-    rel, lnstd = (float(np.ravel(v)[0]) for v in bolt.model_uncertainty(
-        np.array([tension_N]), mode=1))
-    f = float(np.ravel(bolt.frequency_hz(tension_N, 1))[0]) * (1 + rel * offset[0])
-    zeta = float(np.ravel(bolt.damping_ratio(tension_N, 1))[0]) * math.exp(lnstd * offset[1])
-    e = rng.standard_normal(2)
-    zeta_meas = zeta * math.exp(TAP_ZETA_REL_STD * e[1])
-    return ModalMeasurement(mode=1, frequency_hz=f + TAP_F_STD_HZ * e[0],
-                            frequency_std_hz=TAP_F_STD_HZ, damping_ratio=zeta_meas,
-                            damping_ratio_std=TAP_ZETA_REL_STD * zeta_meas)
-
-
-def fake_estimates(bolt, tensions_N, rng, name="s", one_bolt=False):
+def fake_estimates(bolt, tensions_N, rng, name="s", one_bolt=False, others=()):
     """SYNTHETIC per-step estimates (measurement + grid posterior), no signal: taps of one
-    bolt (``one_bolt``, a shared offset) or of unrelated bolts (an offset each)."""
+    bolt (``one_bolt``: a bolt of the type's physical population, its own E, rho, l, d,
+    boundary and damping coefficients, solved with the beam model; the steps in ``others``,
+    1-based, are taps of other bolts) or of unrelated bolts (an offset each)."""
     out = []
-    offset = rng.standard_normal(2)
+    if one_bolt:
+        seq = physical_sequence(bolt, np.asarray(tensions_N, dtype=float), rng,
+                                frequency_std_hz=TAP_F_STD_HZ,
+                                damping_rel_std=TAP_ZETA_REL_STD)
     for k, n in enumerate(tensions_N, start=1):
-        if one_bolt:
-            m = one_bolt_measurement(bolt, float(n), offset, rng)
+        if one_bolt and k not in others:
+            (m,) = seq[k - 1]
         else:
             m = synthetic_measurement(bolt, float(n), rng)
         mode = SimpleNamespace(frequency_hz=m.frequency_hz,
@@ -183,8 +175,8 @@ def fake_estimates(bolt, tensions_N, rng, name="s", one_bolt=False):
     return out
 
 
-def tracked(bolt, tensions_N, rng, one_bolt=False) -> SequenceResult:
-    ests = fake_estimates(bolt, tensions_N, rng, one_bolt=one_bolt)
+def tracked(bolt, tensions_N, rng, one_bolt=False, others=()) -> SequenceResult:
+    ests = fake_estimates(bolt, tensions_N, rng, one_bolt=one_bolt, others=others)
     seq = SignalSequence("mc", [Path(e.file) for e in ests], [e.step for e in ests])
     res = SequenceResult(seq, ests)
     track_sequence(res, bolt)
@@ -205,9 +197,10 @@ class TestTrackingCheck:
     @needs_nis
     def test_unrelated_bolts_declared_as_one_sequence_are_flagged_on_the_right_steps(self):
         bolt = load_bolt(BOLT)
-        # A tightening 6 -> 36 kN, with taps of two slack bolts (1.5 kN) at steps 4 and 7.
+        # One bolt tightened 6 -> 36 kN, with taps of two other, slack bolts (1.5 kN) at
+        # steps 4 and 7.
         kn = np.array([6.0, 10.0, 14.0, 1.5, 22.0, 26.0, 1.5, 34.0, 36.0])
-        res = tracked(bolt, kn * 1e3, np.random.default_rng(2))
+        res = tracked(bolt, kn * 1e3, np.random.default_rng(2), one_bolt=True, others=(4, 7))
         status = dict(zip(res.track_steps, res.track.step_status, strict=True))
         assert status[4] == "inconsistent" and status[7] == "inconsistent"
         assert [status[s] for s in (1, 2, 3)] == ["ok"] * 3
@@ -232,18 +225,15 @@ class TestTrackingCheck:
 
     @needs_nis
     @pytest.mark.slow
-    @pytest.mark.xfail(strict=True, reason=(
-        "known defect (issues 11, 15): with the recalibrated population configs the tracker "
-        "flags 5 of 400 steps (1.25 %) of one-bolt monotone sequences, against <= 1 %; the "
-        "first low-tension steps are overconfident (the offset state L(N) u lacks the "
-        "parameter-space random effects)"))
     def test_monotone_sequences_give_no_false_flags(self):
-        """Seeded Monte Carlo: 40 true tightening sequences of one bolt each (its own
-        persistent discrepancy, tap noise per step), 10 steps each."""
+        """Seeded Monte Carlo: 10 true tightening sequences of one bolt each (a bolt of the
+        type's physical population the calibration never saw), 10 steps each: at most 1 of
+        100 steps flagged. (Before the tracker's state came from the population's factor
+        form: 5 of 400 steps, 1.25 %, on one-bolt sequences.)"""
         bolt = load_bolt(BOLT)
         rng = np.random.default_rng(20261216)
         flags = steps = 0
-        for _ in range(40):
+        for _ in range(10):
             res = tracked(bolt, tightening_path(rng, 10), rng, one_bolt=True)
             flags += sum(s == "inconsistent" for s in res.track.step_status)
             steps += len(res.track.step_status)

@@ -178,6 +178,20 @@ def population_section(d=3, m=8):
             "method": "test"}
 
 
+def with_factors(sec):
+    """The section plus a factor form that reproduces its covariances (q = d)."""
+    import numpy as np
+
+    between, mean = np.array(sec["between_bolt_cov"]), np.array(sec["mean_cov"])
+    eye = np.eye(between.shape[1])
+    return dict(sec, random_effects=[f"e{i}" for i in range(between.shape[1])],
+                random_effects_design=np.linalg.cholesky(between).tolist(),
+                random_effects_cov=eye.tolist(),
+                mean_parameters=[f"c{i}" for i in range(between.shape[1])],
+                mean_design=np.linalg.cholesky(mean).tolist(), mean_parameter_cov=eye.tolist(),
+                tap_persistent_share=[0.5] * between.shape[1])
+
+
 class TestPopulation:
     def test_round_trip_and_accessors(self, tmp_path):
         import numpy as np
@@ -242,3 +256,44 @@ class TestPopulation:
         sec["mean_cov"][0][0][1] = 3e-6
         with pytest.raises(ConfigError, match=r"population\.mean_cov' must be symmetric"):
             load_config(write(tmp_path, dict(VALID, population=sec)))
+
+    def test_factor_form_round_trip(self, tmp_path):
+        import numpy as np
+
+        sec = with_factors(population_section())
+        cfg = load_config(write(tmp_path, dict(VALID, population=sec)))
+        pop = cfg.population
+        assert pop.has_factors and pop.random_effects == ("e0", "e1", "e2")
+        again = load_config(dump_config(cfg, tmp_path / "copy.yaml"))
+        assert again.population == pop
+        design, cov = pop.persistent_factors(pop.tension_N[[2, 5]])
+        np.testing.assert_allclose(design @ cov @ np.swapaxes(design, 1, 2),
+                                   (pop.between_bolt_cov + pop.mean_cov)[[2, 5]], rtol=1e-12)
+        np.testing.assert_array_equal(pop.tap_persistent_share, 0.5)
+        # An old section without the factors still loads, and says so.
+        old = load_config(write(tmp_path, dict(VALID, population=population_section())))
+        assert not old.population.has_factors
+        with pytest.raises(ConfigError, match="no factor form"):
+            old.population.persistent_factors([1e3])
+
+    @pytest.mark.parametrize("change, match", [
+        ({"random_effects_cov": [[2.0, 0, 0], [0, 1, 0], [0, 0, 1]]},
+         r"random_effects_design' and 'random_effects_cov' do not reproduce"),
+        ({"random_effects_cov": [[1.0, 0], [0, 1]]}, r"random_effects_cov' must have shape"),
+        ({"mean_design": [[[1.0]]]}, r"mean_design' must have shape"),
+        ({"mean_parameter_cov": [[1.0, 2, 0], [2, 1, 0], [0, 0, 1]]},
+         r"mean_parameter_cov' is not positive semi-definite"),
+        ({"random_effects": ["a", "a", "b"]}, r"random_effects' must be a list of distinct"),
+        ({"tap_persistent_share": [0.5, 1.5, 0.0]}, r"tap_persistent_share' must hold 3"),
+    ])
+    def test_bad_factor_form(self, tmp_path, change, match):
+        sec = dict(with_factors(population_section()), **change)
+        with pytest.raises(ConfigError, match=match):
+            load_config(write(tmp_path, dict(VALID, population=sec)))
+
+    def test_factor_form_needs_all_three_keys(self, tmp_path):
+        sec = with_factors(population_section())
+        del sec["mean_parameter_cov"]
+        with pytest.raises(ConfigError, match=r"mean_parameter_cov' is missing"):
+            load_config(write(tmp_path, dict(VALID, population=sec)))
+

@@ -123,6 +123,31 @@ class TestRecovery:
 
 
 @pytest.mark.slow
+class TestFactorForm:
+    """The section stores Z(N), Sigma, J(N), C (the tracker's persistent state)."""
+
+    def test_factors_reproduce_the_covariances(self, population):
+        res = population[2]
+        pop = res.population
+        assert pop.has_factors and pop.random_effects == tuple(res.random_effects)
+        z, sig = pop.random_effects_design, pop.random_effects_cov
+        np.testing.assert_allclose(np.einsum("nia,ab,njb->nij", z, sig, z),
+                                   pop.between_bolt_cov, rtol=1e-6, atol=1e-14)
+        j, c = pop.mean_design, pop.mean_parameter_cov
+        np.testing.assert_allclose(np.einsum("nia,ab,njb->nij", j, c, j), pop.mean_cov,
+                                   rtol=1e-6, atol=1e-14)
+        # The common frequency scale is a column of ones on every ln f, zeros on ln zeta.
+        w0 = pop.random_effects.index("ln_w0_scale")
+        np.testing.assert_array_equal(z[:, :-1, w0], 1.0)
+        np.testing.assert_array_equal(z[:, -1, w0], 0.0)
+
+    def test_tap_scatter_is_not_persistent_when_it_is_tap_scatter(self, population):
+        # The world's tap scatter is independent between levels and its bolts differ only by
+        # the common scale the random effects hold: no share of it persists along a bolt.
+        share = population[2].population.tap_persistent_share
+        assert share.shape == (4,) and np.all(share[:3] < 0.3), share
+
+
 class TestOutliers:
     def test_flagged_by_file_row_and_column(self, outlier_case):
         path, res, _ = outlier_case

@@ -3,18 +3,32 @@
 This goes beyond the paper (which inverts each tap on its own); nothing here is from it.
 
 State
-    ``x = (s, u_1, ..., u_d)``. ``s`` is the tension: ``"log_tension"`` (default): s = ln(N /
+    ``x = (s, w_1, ..., w_r)``. ``s`` is the tension: ``"log_tension"`` (default): s = ln(N /
     1 N), where the lowest mode's f(N) is close to linear, so the unscented transform
     linearises it well and no sigma point falls at a negative tension; ``"tension"``: s = N.
-    ``u`` is the bolt's own offset from its type, standardized: a bolt's deviation from the
-    type's mean curves persists through its whole sequence (population-notes.md), so it is a
-    state constant over the steps with prior ``u ~ N(0, I)``; it reaches the observables as
-    ``L(N) u`` with ``L(N)`` the Cholesky factor of the persistent covariance (between-bolt
-    + mean curve, :meth:`~estimator.inference.likelihood.TensionLikelihood.persistent_covariance`)
-    over the sequence's observables. Repeated steps therefore do not average a persistent
-    bias away: they learn it, once. Between steps u is AR(1) in ln N, correlation
-    ``exp(-|d ln N| / 1.5)`` (:data:`OFFSET_CORRELATION_LENGTH`): taps at one tension share
-    it fully, while the offset at 1 kN (boundary-dominated) is not the one at 40 kN.
+    ``w`` is the bolt's own offset from its type, standardized (prior ``N(0, I)``): a bolt's
+    deviation from the type's mean curves persists through its whole sequence
+    (population-notes.md). It reaches the observables as ``F(N) w``:
+
+    - with the population's factor form (config ``population.random_effects_design`` ...,
+      :meth:`~estimator.model.config.Population.persistent_factors`): the calibration's
+      random effects and mean-curve coefficients, ``A(N) x`` with ``x ~ N(0, B)``,
+      ``A = [Z | J]``, ``B = blockdiag(Sigma (n + 1)/n, C)`` (a new bolt's predictive, as in
+      the likelihood). So the offsets at two tensions are correlated as
+      ``A(N1) B A(N2)^T``: the boundary random effects that dominate at 1 kN are the same
+      bolt's at 40 kN, and nothing decorrelates. ``F = A B^1/2 V`` on the principal
+      components V of ``A B^1/2`` (over the population's tension grid, in tap-std units) that
+      the sequence's observables see; components under :data:`PCA_DROP_RMS` tap std are left
+      out and their variance added to R. These components are constant over the steps. The
+      share ``tap_persistent_share`` of the calibration's tap variance that is the bolt's own
+      smooth misfit (not tap scatter) is one more component per observable, AR(1) in ln N
+      (correlation ``exp(-|d ln N| / 1.5)``), taken out of R;
+    - without it (older configs), and on axes the population does not cover: ``F = L(N)``,
+      the Cholesky factor of the persistent covariance (between-bolt + mean curve,
+      :meth:`~estimator.inference.likelihood.TensionLikelihood.persistent_covariance`), AR(1)
+      in ln N with correlation ``exp(-|d ln N| / 1.5)`` (:data:`OFFSET_CORRELATION_LENGTH`).
+
+    Repeated steps therefore do not average a persistent bias away: they learn it, once.
 
 Process model (monotone tightening prior)
     ``N_k = N_{k-1} + D_k`` with the increment ``D_k >= 0`` half-normal of scale s
@@ -22,10 +36,12 @@ Process model (monotone tightening prior)
     variance ``q = s**2 * (1 - 2/pi)`` (:func:`process_model`). With ``monotone=False``:
     d = 0, q = s**2 (random walk). Tension state: ``x' = x + d``, ``Q = q``; log state:
     ``x' = ln(exp(x) + d)`` with ``Q_k = q / (N_k + d)**2`` (delta method) at the filtered
-    median. The offset: ``u' = rho u + w``, ``cov(w) = (1 - rho**2) I``.
+    median. The offset: constant (the population's factor components), or AR(1)
+    ``u' = rho u + e``, ``cov(e) = (1 - rho**2) I`` (the misfit share, and the Cholesky-factor
+    offset of configs without the factor form).
 
 Measurement (the shared likelihood, :mod:`estimator.inference.likelihood`)
-    ``z = (ln f_k of the step's modes, ln zeta_1)``, mean ``mu(N) + L(N) u``; the noise R holds
+    ``z = (ln f_k of the step's modes, ln zeta_1)``, mean ``mu(N) + F(N) w``; the noise R holds
     only the tap-to-tap part and the step's identification variances. The observables and
     their gating (higher modes only where the calibration covers them) are the inversion's.
     Sigma points beyond the calibrated range use the model extended linearly in N.
@@ -38,16 +54,24 @@ Update (iterated posterior linearisation)
 
 Start
     With ``initial_mean_N`` / ``initial_std_N`` the prior applies at step 0. Without them the
-    first measured step takes the moments of its grid posterior
-    (:func:`estimator.inference.inversion.grid_posterior`) for s, and for u the Gaussian
-    conditional ``u | N, z`` moment-matched over that posterior.
+    first measured step's posterior (its likelihood under the range prior) starts a Gaussian
+    sum: bins of :data:`START_COMPONENT_WIDTH` in ln N, each weighted by its posterior mass,
+    s from the bin's moments and w from the Gaussian conditional ``w | N, z``. Each component
+    is a UKF; the components are weighted by their innovation likelihoods as the steps come
+    in (one whose weight falls under :data:`PRUNE_WEIGHT` of the likeliest is dropped), and
+    the reported filtered and smoothed states are the mixture's moments. A low-tension first
+    tap that looks like a high tension (a bolt whose boundary is its own) is thus recovered
+    by the later steps instead of being tracked many std away.
 
 Innovation check (NIS, interface 3)
     At every measured step, ``NIS = y^T S^-1 y`` of the innovation y against the one-step
-    prediction (first measured step without a prior: against the type's prediction at its
-    posterior median, offset at its prior). A step whose NIS exceeds the chi-square 99.9 %
-    point for its number of observables is ``inconsistent``; when more than half of the
-    measured steps are, the files do not look like one bolt being tightened.
+    prediction; with several components, the NIS whose chi-square tail is the mixture's
+    (the weighted sum of the components' tails). The first measured step without a prior has
+    no prediction: its statistic is the profile ``min_N e^T S^-1 e`` (offset at its prior),
+    with one degree of freedom fewer, not the type's prediction at a tension taken from the
+    same data. A step whose NIS exceeds the chi-square 99.9 % point for its degrees of
+    freedom is ``inconsistent``; when more than half of the measured steps are, the files
+    do not look like one bolt being tightened.
 
 Smoothing
     :meth:`filterpy.kalman.UnscentedKalmanFilter.rts_smoother`, one call per backward step
@@ -60,6 +84,7 @@ Reported tension
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import logging
 import math
@@ -152,8 +177,8 @@ class TrackResult:
     observables : tuple of str
         The sequence's observables (axes of the offset state).
     offset_mean, offset_std : numpy.ndarray or None
-        Smoothed persistent offset of the bolt, ``L(N) u`` at the last step, per observable
-        (log units).
+        Smoothed persistent offset of the bolt, ``F(N) w`` at the last step (the mixture of
+        the start components), per observable (log units).
     """
 
     step: np.ndarray
@@ -416,6 +441,7 @@ class _Tables:
         self.d = d
         pop = union.population
         ip = [i for i, j in enumerate(union.pop_index) if j >= 0]
+        self.tap_var = np.array(union.tap_var, dtype=float)
         if pop is not None and ip and getattr(pop, "has_factors", False):
             factor, ar, dropped = self._structured(union, pop, ip)
         else:
@@ -434,6 +460,10 @@ class _Tables:
         jp = [union.pop_index[i] for i in ip]
         nodes = self.nodes_N
         design, cov = pop.persistent_factors(nodes)  # (n, d_pop, p), (p, p)
+        # A NEW bolt's random effects: the likelihood's predictive scale (n + 1) / n of a
+        # between-bolt covariance estimated from n bolts (population_predictive).
+        q = pop.random_effects_cov.shape[0]
+        cov[:q, :q] *= getattr(getattr(union, "predictive", None), "between_scale", 1.0)
         lam, vec = np.linalg.eigh(0.5 * (cov + cov.T))
         half = vec * np.sqrt(np.clip(lam, 0.0, None))  # B^1/2
         rows = design[:, jp, :] @ half  # (n, m, p)
@@ -447,15 +477,24 @@ class _Tables:
         keep = rms > PCA_DROP_RMS
         v_keep, v_drop = vt[keep].T, vt[~keep].T
         other = [i for i in range(d) if i not in ip]
-        r = int(keep.sum()) + len(other)
+        # The share of the calibration's "tap" variance that is the bolt's own smooth misfit
+        # beyond the random effects (unknown: all of it, the safe side): AR(1) in ln N.
+        share = (np.ones(len(ip)) if pop.tap_persistent_share is None
+                 else np.asarray(pop.tap_persistent_share, dtype=float)[jp])
+        misfit = [(i, sh) for i, sh in zip(ip, share, strict=True) if sh > 0]
+        n_pc = int(keep.sum())
+        r = n_pc + len(misfit) + len(other)
         factor = np.zeros((nodes.size, d, r))
-        factor[:, ip, :v_keep.shape[1]] = rows @ v_keep
+        factor[:, ip, :n_pc] = rows @ v_keep
         dropped = np.zeros(d)
         dropped[ip] = np.max(np.sum((rows @ v_drop) ** 2, axis=2), axis=0)
-        for c, i in enumerate(other, start=v_keep.shape[1]):
+        for c, (i, sh) in enumerate(misfit, start=n_pc):
+            factor[:, i, c] = math.sqrt(sh * union.tap_var[i])
+            self.tap_var[i] = (1.0 - sh) * union.tap_var[i]
+        for c, i in enumerate(other, start=n_pc + len(misfit)):
             factor[:, i, c] = np.sqrt(np.clip(union.persistent_table[:, i, i], 0.0, None))
         ar = np.zeros(r, bool)
-        ar[v_keep.shape[1]:] = True
+        ar[n_pc:] = True
         return factor, ar, dropped
 
     def mean_and_factor(self, tension_N):
@@ -487,7 +526,7 @@ class _StepModel:
         self.sel = np.array([names.index(n) for n in lik.names])
         self.names = lik.names
         self.z = lik.z.copy()
-        self.r = np.diag(lik.meas_var + seq.union.tap_var[self.sel]
+        self.r = np.diag(lik.meas_var + seq.tables.tap_var[self.sel]
                          + seq.tables.dropped_var[self.sel])
         self.seq = seq
 
@@ -603,8 +642,18 @@ def _iterated_update(ukf, points, z, r, step, n_iterations):
     Returns (converged, innovation y and its covariance S against the one-step
     prediction)."""
     x_prior, p_prior = ukf.x.copy(), ukf.P.copy()
-    ukf.update(z, R=r, hx=step.hx)  # iteration 1: statistical linearisation about the prior
-    nis = (ukf.y.copy(), ukf.S.copy())
+    # Iteration 1: the unscented update of filterpy's UnscentedKalmanFilter.update
+    # (statistical linearisation about the prior), with h of all sigma points at once.
+    h = step.hx_many(ukf.sigmas_f)
+    z_pred = ukf.Wm @ h
+    dz, dx0 = h - z_pred, ukf.sigmas_f - x_prior
+    s_mat = (ukf.Wc[:, None] * dz).T @ dz + r
+    gain = np.linalg.solve(s_mat, ((ukf.Wc[:, None] * dx0).T @ dz).T).T
+    y = z - z_pred
+    ukf.x = x_prior + gain @ y
+    ukf.P = p_prior - gain @ s_mat @ gain.T
+    ukf.y, ukf.S = y, s_mat
+    nis = (y.copy(), s_mat.copy())
     if n_iterations == 1:
         return True, nis
     p_prior_inv = np.linalg.inv(p_prior)
@@ -725,7 +774,7 @@ class _Run:
     ps_s: np.ndarray | None = None
 
 
-def _run_filter(seq, bolt, ukf, points, start, n_iterations, run, start_state=None):
+def _run_filter(seq, step_models, ukf, points, start, n_iterations, run, start_state=None):
     """Forward pass of one component (a generator: it yields after each step, so that the
     components advance together and an unlikely one can be dropped): filtered states,
     transition Qs and the innovations, into ``run``."""
@@ -745,7 +794,7 @@ def _run_filter(seq, bolt, ukf, points, start, n_iterations, run, start_state=No
             if k == start:
                 ukf.x, ukf.P = start_state[0].copy(), start_state[1].copy()
             else:
-                step = _StepModel(seq, bolt, item)
+                step = copy.copy(step_models[k])  # drop_damping rebinds, never mutates
                 if seq.use_damping and not step.damping_valid(
                         seq.space.to_N(ukf.sigmas_f[:, 0])):
                     step.drop_damping()
@@ -777,6 +826,8 @@ def _run_components(seq, bolt, components, start, make_filter, x0, p0, n_iterati
     :data:`PRUNE_WEIGHT` of the likeliest; smooth the survivors."""
     n, dim_x = len(seq.items), x0.size
     runs, gens, filters = [], [], []
+    step_models = {k: _StepModel(seq, bolt, item) for k, item in enumerate(seq.items)
+                   if item is not None and k != start}
     for x_start, p_start, _ in components:
         ukf, points = make_filter()
         ukf.x, ukf.P = x0.copy(), p0.copy()
@@ -785,7 +836,7 @@ def _run_components(seq, bolt, components, start, make_filter, x0, p0, n_iterati
                    [], np.zeros((n, dim_x)), np.zeros((n, dim_x, dim_x)))
         runs.append(run)
         filters.append(ukf)
-        gens.append(_run_filter(seq, bolt, ukf, points, start, n_iterations, run,
+        gens.append(_run_filter(seq, step_models, ukf, points, start, n_iterations, run,
                                 (x_start, p_start)))
     log_w0 = np.log([c[2] for c in components])
     alive = list(range(len(runs)))

@@ -32,6 +32,8 @@ Schema (all SI unless the key says otherwise)::
       mean_parameters: [c1, ...]          #   optional (k names):
       mean_design: [...]                  #   J(N), (len(tension_kN), d, k): d obs / d ln c
       mean_parameter_cov: [...]           #   C (k, k): mean_cov = J C J^T
+      tap_persistent_share: [...]         #   optional, d values in [0, 1]: the share of
+                                          #   tap_std^2 that is the bolt's smooth misfit
     provenance: {...}                     # optional, free-form: written by calibrate-bolt
 
 Every coefficient is nondimensional as in Eq. (6) (docs/assumptions.md#eq-20: c1..c4 act on
@@ -72,6 +74,7 @@ __all__ = [
     "shipped_config_path",
     "PARAMETER_NAMES",
     "POPULATION_KEYS",
+    "MISFIT_CORRELATION_LENGTH",
     "parse_population",
     "population_observables",
 ]
@@ -127,7 +130,11 @@ class Discrepancy:
 POPULATION_KEYS = ("n_bolts", "modes", "observables", "tension_kN", "between_bolt_cov",
                    "mean_cov", "tap_std", "default_between_bolt", "method",
                    "random_effects", "random_effects_design", "random_effects_cov",
-                   "mean_parameters", "mean_design", "mean_parameter_cov")
+                   "mean_parameters", "mean_design", "mean_parameter_cov",
+                   "tap_persistent_share")
+#: Correlation length (in ln N) of the part of a bolt's misfit that the random effects do not
+#: explain: smooth in tension, so it persists over neighbouring steps of the bolt's sequence.
+MISFIT_CORRELATION_LENGTH = 1.5
 #: Optional factor form of the two covariances: (names, design, cov) keys of each.
 POPULATION_FACTORS = (("random_effects", "random_effects_design", "random_effects_cov",
                        "between_bolt_cov"),
@@ -198,6 +205,11 @@ class Population:
         J(N): d observables / d ln(coefficient), so that ``mean_cov = J C J^T``.
     mean_parameter_cov : ndarray, shape (k, k), or None
         C, the covariance of the ln coefficients (log units squared).
+    tap_persistent_share : ndarray, shape (d,), or None
+        Share (0..1) of each ``tap_std**2`` that is not tap-to-tap scatter but the bolt's own
+        misfit beyond the random effects, smooth in tension (correlation
+        ``exp(-|d ln N| / MISFIT_CORRELATION_LENGTH)``), from the lag-1 autocorrelation of the
+        calibration's within-bolt residuals. None: unknown.
     """
 
     n_bolts: int
@@ -215,6 +227,7 @@ class Population:
     mean_parameters: tuple[str, ...] = ()
     mean_design: np.ndarray | None = None
     mean_parameter_cov: np.ndarray | None = None
+    tap_persistent_share: np.ndarray | None = None
 
     def __post_init__(self):
         for name in ("tension_kN", "between_bolt_cov", "mean_cov", "tap_std") + _FACTOR_ARRAYS:
@@ -355,11 +368,13 @@ class Population:
                 **({"mean_parameters": list(self.mean_parameters),
                     "mean_design": self.mean_design.tolist(),
                     "mean_parameter_cov": self.mean_parameter_cov.tolist()}
-                   if self.mean_design is not None else {})}
+                   if self.mean_design is not None else {}),
+                **({"tap_persistent_share": [float(v) for v in self.tap_persistent_share]}
+                   if self.tap_persistent_share is not None else {})}
 
 
 _FACTOR_ARRAYS = ("random_effects_design", "random_effects_cov", "mean_design",
-                  "mean_parameter_cov")
+                  "mean_parameter_cov", "tap_persistent_share")
 
 
 def _same_array(a, b) -> bool:
@@ -467,6 +482,12 @@ def parse_population(raw, source=None, n_modes: int = 10) -> Population | None:
     for names_key, design_key, cov_key, target in POPULATION_FACTORS:
         factors.update(_parse_factor(raw, names_key, design_key, cov_key, covs[target],
                                      target, source))
+    if "tap_persistent_share" in raw:
+        share = _float_array(raw["tap_persistent_share"], "tap_persistent_share", source, 1)
+        if share.size != d or np.any((share < 0) | (share > 1)):
+            raise _population_error(source, "tap_persistent_share", f"must hold {d} values "
+                                    f"in [0, 1], got {share.tolist()}")
+        factors["tap_persistent_share"] = share
     return Population(n_bolts=n_bolts, modes=tuple(modes), observables=tuple(obs),
                       tension_kN=grid, between_bolt_cov=covs["between_bolt_cov"],
                       mean_cov=covs["mean_cov"], tap_std=tap, default_between_bolt=default,

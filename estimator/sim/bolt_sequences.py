@@ -6,9 +6,10 @@ A bolt's deviation from its type is its own for the whole sequence. Two worlds d
   (``Population.persistent_factors``): ``z_k = mu(N_k) + A(N_k) x + tap_k + id_k`` with one
   ``x ~ N(0, B)`` per bolt (its random effects and the type's mean-curve error), so its
   offsets at two tensions are correlated as ``A(N1) B A(N2)^T`` (the self-consistent case);
-- any other generator with the same signature, e.g. bolts drawn with their own E, rho, l, d,
-  boundary and damping coefficients and solved with the beam model (tests/test_tracking.py:
-  a world the likelihood does not assume).
+- :func:`physical_sequence`, a world the likelihood does not assume: a bolt drawn with its
+  own E, rho, l, d, boundary and damping coefficients (:func:`calibration.synthetic.draw_bolt`,
+  the population that made the shipped training sets) and solved with the beam model, so its
+  deviation from the type is as nonlinear as the physics makes it.
 
 :func:`simulate_sequences` tracks such sequences and scores per-step, filtered and smoothed
 estimates against the truth (:class:`estimator.sim.coverage.TrackingCheck`).
@@ -23,7 +24,8 @@ import numpy as np
 
 from estimator.validation import as_positive_int
 
-__all__ = ["population_sequence", "simulate_sequences", "measurements_from_modes"]
+__all__ = ["population_sequence", "physical_sequence", "simulate_sequences",
+           "measurements_from_modes"]
 
 logger = logging.getLogger(__name__)
 
@@ -113,6 +115,45 @@ def population_sequence(bolt, truth_N, rng, *, n_modes: int = 1, frequency_std_h
     f = np.stack([np.atleast_1d(bolt.frequency_hz(truth, k)) for k in range(1, n_modes + 1)])
     f = f * np.exp(dev[:, :n_modes].T)
     zeta = np.atleast_1d(bolt.damping_ratio(truth)) * np.exp(dev[:, -1])
+    return measurements_from_modes(f, zeta, rng, frequency_std_hz=frequency_std_hz,
+                                   damping_rel_std=damping_rel_std)
+
+
+def physical_sequence(bolt, truth_N, rng, *, n_modes: int = 1, frequency_std_hz=0.05,
+                      damping_rel_std=0.05, world=None):
+    """SYNTHETIC measurements of ONE bolt drawn from the type's physical population (its own
+    E, rho, l, d, c1..c4 and damping coefficients about the caption coefficients) and solved
+    with the beam model, with the world's tap scatter and identification errors.
+
+    Parameters
+    ----------
+    bolt : BoltModel
+        The bolt type (a shipped type: its caption coefficients are the world's centre).
+    truth_N : array_like
+        True tension at each step, N.
+    rng : numpy.random.Generator
+        Random source.
+    n_modes : int
+        Modes measured at each step.
+    frequency_std_hz, damping_rel_std : float
+        Identification stds (Hz, relative).
+    world : calibration.synthetic.PopulationWorld, optional
+        The spreads (default: the one of the shipped training sets).
+
+    Returns
+    -------
+    list of list of ModalMeasurement
+    """
+    from calibration.synthetic import PopulationWorld, draw_bolt, nominal_config
+    from estimator.model.bolt import BoltModel
+
+    world = PopulationWorld() if world is None else world
+    truth = np.asarray(truth_N, dtype=float).ravel()
+    one = draw_bolt(nominal_config(bolt.config), world, rng)
+    modes = BoltModel(one).modes(truth, n_modes=n_modes)
+    f = modes.frequency_hz[:n_modes] * np.exp(
+        rng.normal(0.0, world.frequency_tap_std, (n_modes, truth.size)))
+    zeta = modes.damping_ratio[0] * np.exp(rng.normal(0.0, world.damping_tap_std, truth.size))
     return measurements_from_modes(f, zeta, rng, frequency_std_hz=frequency_std_hz,
                                    damping_rel_std=damping_rel_std)
 
