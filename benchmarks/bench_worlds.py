@@ -63,7 +63,7 @@ def run(n_mc=400, n_test=12, taps=12, seed=20261216, calibration=True, worlds=No
             s["cpu_s"] = round(time.process_time() - t0, 1)
             if res.calibration is not None:
                 cal = res.calibration
-                s["calibration_cpu_s"] = round(cal.elapsed_s, 1)
+                s["calibration_wall_s"] = round(cal.elapsed_s, 1)
                 s["random_effects"] = {k2: round(v, 6) for k2, v in cal.random_effects.items()}
                 s["outliers"] = len(cal.outliers)
             out.append(s)
