@@ -37,7 +37,7 @@ from estimator.signal.modal import identify  # noqa: E402
 from estimator.sim.hostile import HOSTILE_CASES, hostile_case, two_mode_doublet, write_long_wav  # noqa: E402,E501
 
 SEED = 20261216
-N_SEEDS = 8
+N_SEEDS = 16  # the honesty ratios carry ~18 % sampling error (8 seeds: 25 %)
 N_DOUBLET_SEEDS = 5
 TARGET_RSS_MB = 200.0
 TARGET_TIME_1H_S = 10.0

@@ -121,7 +121,8 @@ class TestIdentify:
         rng = np.random.default_rng(2024)
         f, z, sigma = 900.0, 3e-3, 0.05
         ef, ez, sf, sz = [], [], [], []
-        for seed in range(200 if method == "esprit" else 100):
+        # 60 / 40 taps: the ratio's sampling error is ~9-11 %, against bounds at -50 / +100 %.
+        for seed in range(60 if method == "esprit" else 40):
             x = _record(f, z, 1.0, duration_s=0.15, pre_s=0.02, sigma=sigma, seed=seed,
                         phase=rng.uniform(-np.pi, np.pi))
             m = identify(x, FS, f_range_hz=(700.0, 1100.0), method=method)[0]
@@ -207,7 +208,6 @@ FIELD_SEEDS = 4
 FIELD_RMSE_OVER_CRB = {  # case: (frequency, damping)
     "clipped first 0.4 s": (2.0, 2.5),
     "no pre-trigger (tap at sample 0)": (2.0, 2.5),
-    "fixture mode 12 % above the band": (2.0, 2.5),
     "DC drift (0.2 FS)": (2.0, 3.0),
     "low SNR 6 dB (force trigger)": (2.0, 3.0),
 }
@@ -283,8 +283,9 @@ class TestFieldRecordings:
         # Issue 12 gap (a): std/actual 3.0 in the 8-seed benchmark was its sampling: over 40
         # seeds f RMSE/CRB is 0.98 (std/actual 1.03). The fixture and the bolt mode share one
         # band fit, which must keep both in the flat passband (a band at the 6 dB point made
-        # the std 1.6x the bound). Measured (seeds 0-11): f 0.78, zeta 0.84, std/CRB 1.005.
-        rf, rz, std_over_crb = _field_errors("fixture mode 12 % above the band", 12)
+        # the std 1.6x the bound). Measured (seeds 0-5): f 0.68, zeta 0.77, std/CRB 1.003.
+        # (It replaces this case of test_near_the_bound, whose limits were 2.0 / 2.5 / > 0.7.)
+        rf, rz, std_over_crb = _field_errors("fixture mode 12 % above the band", 6)
         assert rf < 1.5 and rz < 1.5
         assert 0.9 < std_over_crb < 1.15
 

@@ -523,13 +523,15 @@ def _pieces_flatness(level, p) -> float:
     """Spectral flatness of the noise (pre-trigger, or averaged over the tail's blocks)."""
     if level.piece is None:
         return noise_flatness(level.pre, p.fs)
-    from scipy import signal as sps
-
     pieces = _noise_pieces(level)
     if len(pieces) < 4:
         return math.nan
-    psd = np.mean([sps.periodogram(q, p.fs, window="hann", detrend="linear")[1]
-                   for q in pieces], axis=0)
+    # Periodograms (Hann, linear detrend) of the equal pieces in one vectorised pass; the
+    # flatness is a ratio, so their scale does not matter.
+    segs = np.stack(pieces)
+    q, w = _detrend_window(segs.shape[1])
+    spec = np.fft.rfft((segs - (segs @ q) @ q.T) * w, axis=1)
+    psd = np.mean(spec.real**2 + spec.imag**2, axis=0)
     freqs = np.fft.rfftfreq(level.piece, 1 / p.fs)
     sel = (freqs >= BAND_FLOOR_HZ) & (freqs <= BAND_TOP_FRACTION_OF_FS * p.fs)
     psd = psd[sel]

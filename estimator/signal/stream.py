@@ -242,6 +242,15 @@ def read_condensed(path, *, channel=None, force_channel=None, fs_hz=None, progre
                 force.append(data[:, fch])
     kept = scan.kept_frames
     flags = list(quality_flags_of(info))
+    if len(resp) > 1:
+        # The windows come from different times: a mains hum's phase jumps at each join, so
+        # one harmonic series cannot describe the condensed record (an off-nominal 50.17 Hz
+        # hum was found at 50.00 Hz with a tenth of its amplitude, and posed as a drift and as
+        # coloured noise). Each window's hum is found and removed on its own.
+        resp, removed = _without_hum_per_window(resp, info.fs_hz)
+        if removed:
+            flags.append(f"mains hum removed in {removed} of the {len(resp)} hit windows "
+                         "(each on its own: the hum's phase jumps between them)")
     for flag in flags:
         logger.warning("%s: %s", path, flag)
     # Informational, not a quality flag (the pipeline turns every flag into a warning).
@@ -253,6 +262,23 @@ def read_condensed(path, *, channel=None, force_channel=None, fs_hz=None, progre
                          kept_ranges=tuple((w.start, w.stop) for w in scan.windows),
                          source_n_samples=info.n_frames)
     return rec
+
+
+def _without_hum_per_window(pieces, fs_hz: float):
+    """Each piece less its own mains hum (:func:`estimator.signal.noise.find_mains_hum`).
+
+    Returns the pieces and how many had a hum.
+    """
+    from estimator.signal.noise import find_mains_hum
+
+    out, removed = [], 0
+    for x in pieces:
+        hum = find_mains_hum(x, fs_hz)
+        if hum is not None:
+            x = x - hum.waveform(x.size, fs_hz)
+            removed += 1
+        out.append(x)
+    return out, removed
 
 
 def identify_file(path, f_range_hz=None, method: str = "auto", *, channel=None,

@@ -249,7 +249,8 @@ def two_mode_doublet(fs_hz: float, duration_s: float, frequency_hz: float, split
 def write_long_wav(path, duration_s: float, *, fs_hz: float = 48000.0,
                    hit_times_s=(30.0,), frequency_hz: float = 3000.0,
                    damping_ratio: float = 1.27e-4, snr_db: float = 50.0, rng,
-                   block_s: float = 10.0) -> Path:
+                   block_s: float = 10.0, hum_amplitude: float = 0.0,
+                   mains_hz: float = 50.0, hum_harmonics: int = 20) -> Path:
     """Write a long SYNTHETIC 16-bit WAV (noise with a few taps) block by block.
 
     Parameters
@@ -270,12 +271,21 @@ def write_long_wav(path, duration_s: float, *, fs_hz: float = 48000.0,
         Source of the noise.
     block_s : float
         Samples generated and written per step, s (memory scales with it).
+    hum_amplitude : float
+        Fundamental of a mains hum (:func:`mains_hum`, harmonics falling as 1/k), continuous
+        over the whole file, fraction of full scale; 0: none.
+    mains_hz : float
+        Mains frequency, Hz.
+    hum_harmonics : int
+        Harmonics of the hum.
 
     Returns
     -------
     pathlib.Path
     """
     import soundfile as sf
+
+    hum_phases = rng.uniform(0, 2 * math.pi, int(hum_harmonics)) if hum_amplitude else ()
 
     fs = as_positive(fs_hz, "fs_hz")
     n = int(round(as_positive(duration_s, "duration_s") * fs))
@@ -292,6 +302,9 @@ def write_long_wav(path, duration_s: float, *, fs_hz: float = 48000.0,
             m = min(step, n - b0)
             x = rng.normal(0.0, sigma, m)
             idx = np.arange(b0, b0 + m)
+            for k, ph in enumerate(hum_phases, start=1):
+                if k * mains_hz < fs / 2:
+                    x += hum_amplitude / k * np.cos(2 * math.pi * k * mains_hz * idx / fs + ph)
             for h in hits:
                 on = idx >= h
                 # Past 50 decay time constants the ring is far below one code: skip it.
