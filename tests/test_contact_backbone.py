@@ -7,6 +7,7 @@ import pytest
 
 from estimator.contact.backbone import (
     backbone_k3,
+    backbone_k3_many,
     effective_cubic,
     small_amplitude_limit,
     small_amplitude_table,
@@ -18,7 +19,8 @@ from estimator.contact.model import (
     linear_modes,
     static_equilibrium,
 )
-from estimator.contact.table import analyse_chain
+from estimator.contact.simulation import ChainRun
+from estimator.contact.table import analyse_chains
 from estimator.exceptions import ModelError
 
 BACKBONE_RTOL = 0.002       # normal form against the simulated backbone (measured <= 0.07 %)
@@ -27,10 +29,31 @@ BACKBONE_RTOL = 0.002       # normal form against the simulated backbone (measur
 PIPELINE_LIMIT_RTOL = {6.0: 0.08, 4.0: 0.15}
 PIPELINE_K1_RTOL = 0.005       # its k1 against m ω1² - k_c
 SWEEP_K_N_PER_M = np.geomspace(400.0, 20000.0, 25)
+BACKBONE_CASES = ((1, 2500.0), (2, 2500.0), (3, 2500.0), (4, 2500.0), (4, 1000.0),
+                  (3, 5000.0))   # (chains, k N/m)
+BATCH_RTOL = 1e-6   # one case alone against the same case in a batch (both within rtol 1e-11)
 
 
 def _params(preset="fig7", k=DEFAULT_COUPLING_N_PER_M, **kw):
     return ChainParameters.preset(preset, coupling_stiffness_N_per_m=float(k), **kw)
+
+
+@pytest.fixture(scope="module")
+def simulated_backbones() -> dict:
+    """The undamped Eq. (24) started on mode 1, every case of BACKBONE_CASES in one batch."""
+    k3 = backbone_k3_many([(n, _params(k=k)) for n, k in BACKBONE_CASES])
+    return dict(zip(BACKBONE_CASES, k3, strict=True))
+
+
+@pytest.fixture(scope="module")
+def first_mode_fits() -> dict:
+    """The Eq. (28)-(29) pipeline on 1-4 chains started on the first mode alone, per modal
+    velocity of PIPELINE_LIMIT_RTOL: all eight runs in one batch."""
+    velocities = sorted(PIPELINE_LIMIT_RTOL)
+    runs = [ChainRun(n, _params(), first_mode_velocity=v) for v in velocities
+            for n in (1, 2, 3, 4)]
+    fits = iter(analyse_chains(runs))
+    return {v: [next(fits) for _ in range(4)] for v in velocities}
 
 
 class TestEffectiveCubic:
@@ -61,13 +84,18 @@ class TestEffectiveCubic:
 
 class TestSmallAmplitudeLimit:
     @pytest.mark.slow
-    @pytest.mark.parametrize("n, k", [(1, 2500.0), (2, 2500.0), (3, 2500.0), (4, 2500.0),
-                                      (4, 1000.0), (3, 5000.0)])
-    def test_matches_simulated_backbone(self, n, k):
+    @pytest.mark.parametrize("n, k", BACKBONE_CASES)
+    def test_matches_simulated_backbone(self, n, k, simulated_backbones):
         # Undamped Eq. (24) started on mode 1, frequency from zero crossings: no perturbation
         # theory in the reference.
         limit = small_amplitude_limit(n, _params(k=k))
-        assert backbone_k3(n, _params(k=k)) == pytest.approx(limit.k3, rel=BACKBONE_RTOL)
+        assert simulated_backbones[(n, k)] == pytest.approx(limit.k3, rel=BACKBONE_RTOL)
+
+    @pytest.mark.slow
+    def test_one_case_alone_is_the_batched_case(self, simulated_backbones):
+        # backbone_k3 integrates its case alone: the batch shares steps, not results.
+        one = backbone_k3(1, _params())
+        assert one == pytest.approx(simulated_backbones[(1, 2500.0)], rel=BATCH_RTOL)
 
     def test_observed_mass_scales_k3(self):
         # k3 = m Γ / Φ_o1²: the same Γ seen from another mass.
@@ -100,13 +128,15 @@ class TestSmallAmplitudeLimit:
 
     @pytest.mark.slow
     @pytest.mark.parametrize("velocity", sorted(PIPELINE_LIMIT_RTOL))
-    def test_eq29_pipeline_started_on_first_mode_reaches_limit(self, velocity):
+    def test_eq29_pipeline_started_on_first_mode_reaches_limit(self, velocity,
+                                                              first_mode_fits):
         # The paper's FFT route (consistent fit), started on the first mode alone (mass-3
         # amplitudes 0.07-0.23 m): measured 84.3, 33.3, -19.5, -38.3 N/m³ at modal velocity
         # 6 against the limit 85.3, 31.8, -18.6, -39.2.
         p = _params()
-        for lim in small_amplitude_table(parameters=p):
-            fit = analyse_chain(lim.n_chains, p, first_mode_velocity=velocity)
+        for lim, fit in zip(small_amplitude_table(parameters=p), first_mode_fits[velocity],
+                            strict=True):
+            assert fit.n_chains == lim.n_chains
             assert fit.k3_eq29 == pytest.approx(lim.k3, rel=PIPELINE_LIMIT_RTOL[velocity])
             assert fit.k1_eq29 == pytest.approx(lim.k1, rel=PIPELINE_K1_RTOL)
 

@@ -20,7 +20,7 @@ DPI = 120                  # estimator.plotting.save_png's default
 # the nominal figure size.
 SIZE_RTOL = 0.25
 MIN_INKED_FRACTION = 0.02  # share of pixels that are not background
-SHORT_S = 20.0             # short records: the figures, not the numbers, are under test
+SHORT_S = 10.0             # short records: the figures, not the numbers, are under test
 
 
 def _assert_png(path, size_in):
@@ -35,7 +35,10 @@ def _assert_png(path, size_in):
     rgb = pixels[..., :3]
     inked = np.any(np.abs(rgb - rgb[0, 0]) > 0.05, axis=-1)
     assert inked.mean() > MIN_INKED_FRACTION
-    assert len(np.unique(rgb.reshape(-1, 3), axis=0)) > 10   # lines and text, not a fill
+    # Distinct colours (8 bits per channel, packed into one integer): lines and text, not
+    # a fill.
+    levels = np.rint(rgb.reshape(-1, 3) * 255).astype(np.int64)
+    assert np.unique(levels @ np.array([1 << 16, 1 << 8, 1])).size > 10
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,7 @@ from estimator.contact.reduction import (
     fit_correction_force,
     quadratic_in_band_fraction,
 )
-from estimator.contact.simulation import simulate_chain, simulate_oscillator
+from estimator.contact.simulation import simulate_chain, simulate_oscillator, simulate_oscillators
 from estimator.contact.table import analyse_chain
 from estimator.exceptions import ModelError
 
@@ -33,12 +33,19 @@ DUFFING_EFFECTIVE_RTOL = 0.1
 DUFFING_K2_RTOL = 0.05            # Eq. (30) k2 with a band widened past 2 ω1 (measured 1.6 %)
 
 
-def _duffing_response(k3_N_per_m3, velocity_m_s, k2_N_per_m2=0.0, duration_s=60.0):
-    """A one-mass Duffing oscillator m ẍ + c ẋ + (k_c + k_lin) x + k2 x² + k3 x³ = 0 with the
-    captions' m, c, k_c and k_lin = DUFFING_K_LIN (so k1 = k_lin), as a ChainResponse."""
-    return simulate_oscillator(velocity_m_s, linear_N_per_m=DUFFING_K_LIN,
-                               quadratic_N_per_m2=k2_N_per_m2, cubic_N_per_m3=k3_N_per_m3,
-                               duration_s=duration_s)
+#: The Duffing ground truths of these tests, (k3 N/m³, initial velocity m/s, k2 N/m²).
+DUFFING_CASES = ((100.0, 20.0, 0.0), (100.0, 5.0, 0.0), (-50.0, 5.0, 0.0), (100.0, 5.0, 300.0))
+
+
+@pytest.fixture(scope="module")
+def duffing():
+    """One-mass Duffing oscillators m ẍ + c ẋ + (k_c + k_lin) x + k2 x² + k3 x³ = 0 with the
+    captions' m, c, k_c and k_lin = DUFFING_K_LIN (so k1 = k_lin), as ChainResponses keyed by
+    DUFFING_CASES: one batched integration (60 s, rtol 1e-11)."""
+    k3, v0, k2 = (np.array(column) for column in zip(*DUFFING_CASES, strict=True))
+    responses = simulate_oscillators(v0, linear_N_per_m=DUFFING_K_LIN, quadratic_N_per_m2=k2,
+                                     cubic_N_per_m3=k3)
+    return dict(zip(DUFFING_CASES, responses, strict=True))
 
 
 class TestFitCorrection:
@@ -89,43 +96,45 @@ class TestDuffingGroundTruth:
     @pytest.mark.parametrize("k3, v0", [pytest.param(100.0, 20.0, marks=pytest.mark.slow),
                                         (100.0, 5.0),
                                         pytest.param(-50.0, 5.0, marks=pytest.mark.slow)])
-    def test_consistent_fit_recovers_k3(self, k3, v0):
-        cf = correction_force(_duffing_response(k3, v0), mass_index=0)
+    def test_consistent_fit_recovers_k3(self, k3, v0, duffing):
+        cf = correction_force(duffing[(k3, v0, 0.0)], mass_index=0)
         (k1, k3_fit), damping, _ = fit_correction_force(cf, 29, "consistent")
         assert k3_fit == pytest.approx(k3, rel=DUFFING_K3_RTOL)
         assert k1 == pytest.approx(DUFFING_K_LIN, rel=DUFFING_K1_RTOL)
         assert abs(damping) < 0.05  # the oscillator's damping is the reduced model's c
 
     @pytest.mark.slow
-    def test_plain_fit_is_attenuated(self):
+    def test_plain_fit_is_attenuated(self, duffing):
         # Why "consistent" is the default: the plain regression on x³ loses ~30 % of k3.
-        cf = correction_force(_duffing_response(100.0, 20.0), mass_index=0)
+        cf = correction_force(duffing[(100.0, 20.0, 0.0)], mass_index=0)
         (_, k3_plain), damping, _ = fit_correction_force(cf, 29, "plain")
         assert 0.65 < k3_plain / 100.0 < 0.75 and np.isnan(damping)
 
     @pytest.mark.slow
-    def test_quadratic_term_gives_effective_cubic(self):
+    def test_quadratic_term_gives_effective_cubic(self, duffing):
         # Eq. (29) of a k2 + k3 oscillator measures k3 - 10 k2²/(9 k_lin') (Nayfeh & Mook),
         # k_lin' = k_c + k_lin the linear stiffness: the small-amplitude limit.
         k2, k3, v0 = 300.0, 100.0, 5.0
-        cf = correction_force(_duffing_response(k3, v0, k2_N_per_m2=k2), mass_index=0)
+        cf = correction_force(duffing[(k3, v0, k2)], mass_index=0)
         (_, k3_fit), _, _ = fit_correction_force(cf, 29, "consistent")
         expected = k3 - 10.0 * k2**2 / (9.0 * (1000.0 + DUFFING_K_LIN))
         assert k3_fit == pytest.approx(expected, rel=DUFFING_EFFECTIVE_RTOL)
 
     @pytest.mark.slow
-    def test_widened_band_identifies_k2(self):
+    def test_widened_band_identifies_k2(self, duffing):
         # With 2 ω1 inside a widened band, Eq. (30) recovers k2 (measured 305 vs 300 N/m²);
         # its k3 is then not the bare cubic (the band still excludes the static shift that
         # x² also drives), which is why the default band stops below 2 ω1.
         w1 = np.sqrt(1000.0 + DUFFING_K_LIN)
-        cf = correction_force(_duffing_response(100.0, 5.0, k2_N_per_m2=300.0), mass_index=0,
+        cf = correction_force(duffing[(100.0, 5.0, 300.0)], mass_index=0,
                               band_rad_s=(0.5 * w1, 2.6 * w1))
         (_, k2, _), _, _ = fit_correction_force(cf, 30, "consistent")
         assert k2 == pytest.approx(300.0, rel=DUFFING_K2_RTOL)
 
     def test_bad_method(self):
-        cf = correction_force(_duffing_response(100.0, 5.0, duration_s=10.0), mass_index=0)
+        cf = correction_force(simulate_oscillator(5.0, linear_N_per_m=DUFFING_K_LIN,
+                                                  cubic_N_per_m3=100.0, duration_s=10.0),
+                              mass_index=0)
         with pytest.raises(ModelError, match="fit_method"):
             fit_correction_force(cf, 29, "robust")
         with pytest.raises(ModelError, match="fit_method"):
@@ -160,8 +169,10 @@ class TestCorrectionForce:
     @pytest.mark.slow
     def test_linear_single_mode_gives_linear_force(self):
         # Linear system: the band-limited first-mode response obeys F_cor = (m ω1² - k_c) x.
+        # Stepped exactly (linearised=True, identical to the integrated k̄ = 0 system:
+        # test_contact_simulation).
         p = ChainParameters(cubic_stiffness_N_per_m3=0.0)
-        r = simulate_chain(1, p, duration_s=SHORT_S)
+        r = simulate_chain(1, p, duration_s=SHORT_S, linearised=True)
         cf = correction_force(r, p)
         assert cf.mass_index == 2
         ratio = np.dot(cf.force_N, cf.x_m) / np.dot(cf.x_m, cf.x_m)
@@ -178,8 +189,11 @@ class TestCorrectionForce:
 
     @pytest.mark.slow
     def test_quadratic_in_band_fraction(self):
+        # x² of a first-mode response lives at 0 and 2 ω1 whatever the springs: the
+        # linearised system, stepped exactly, shows it (measured 5e-5 and 0.73; the
+        # integrated cubic system 3e-4 and 0.59).
         r = simulate_chain(1, ChainParameters(coupling_stiffness_N_per_m=5000.0),
-                           duration_s=30.0)
+                           duration_s=30.0, linearised=True)
         default = correction_force(r)
         w1 = default.first_mode_rad_s
         widened = correction_force(r, band_rad_s=(0.5 * w1, 2.6 * w1))

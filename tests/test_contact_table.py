@@ -10,14 +10,23 @@ import numpy as np
 import pytest
 
 from estimator.contact.model import ChainParameters
-from estimator.contact.simulation import simulate_chain
+from estimator.contact.simulation import (
+    DEFAULT_ATOL,
+    DEFAULT_DURATION_S,
+    DEFAULT_RTOL,
+    DEFAULT_SAMPLE_INTERVAL_S,
+    ChainRun,
+    simulate_chain,
+)
 from estimator.contact.table import (
     REPORTED_DIGITS,
     REPORTED_K2_DIGITS,
     ChainTable,
     analyse_chain,
+    analyse_chains,
     analyse_response,
     chain_table,
+    chain_tables,
     coupling_sweep,
 )
 from estimator.exceptions import ModelError
@@ -26,6 +35,7 @@ LINEAR_K3_FRACTION = 1e-3         # |k3| of a linear system (k̄ = 0) / |k3| wit
 CONTROL_K3_FRACTION = 1e-3        # |k3| of the linearised control run / |k3| of the system
 LINEAR_K1_RTOL = 1e-3             # k1 = m ω1² - k_c for a linear single-mode response
 SHORT_S = 20.0                    # short records for tests that do not need Table 1
+TINY_S = 10.0                     # records for tests of options and bookkeeping only
 
 
 def _digits(fit):
@@ -47,19 +57,22 @@ def table_fig8() -> ChainTable:
 
 
 class TestAnalyseChain:
-    @pytest.mark.slow
+    @pytest.mark.slow   # needs Table 1 (the shared fixture)
     def test_linear_system_has_no_cubic_term(self, table_fig7):
         # A linear system gives |k3| < 0.1 % of the cubic system's at the default k.
-        # Reference: the Fig. 7 one-chain fit (k̄ = 1000).
+        # Reference: the Fig. 7 one-chain fit (k̄ = 1000). The linear system is stepped
+        # exactly (linearised=True, identical to the integrated k̄ = 0 system:
+        # test_contact_simulation).
         reference = table_fig7.fits[0]
-        linear = analyse_chain(1, ChainParameters(cubic_stiffness_N_per_m3=0.0))
+        linear = analyse_chain(1, ChainParameters(cubic_stiffness_N_per_m3=0.0),
+                               linearised=True)
         assert abs(linear.k3_eq29) < LINEAR_K3_FRACTION * abs(reference.k3_eq29)
         assert abs(linear.k3_eq30) < LINEAR_K3_FRACTION * abs(reference.k3_eq30)
         # ... and k1 is m ω1² - k_c of the linear first mode.
         np.testing.assert_allclose(linear.k1_eq29, linear.first_mode_rad_s**2 - 1000.0,
                                    rtol=LINEAR_K1_RTOL)
 
-    @pytest.mark.slow
+    @pytest.mark.slow   # needs Table 1 (the shared fixture)
     def test_linear_system_soft_coupling(self, table_fig7):
         # k = 100 N/m, where mass 1 barely moves in the first mode. The linear system is
         # stepped exactly (linearised=True, identical to k̄ = 0, test_contact_simulation).
@@ -70,10 +83,18 @@ class TestAnalyseChain:
 
     @pytest.mark.slow
     def test_halving_step_and_tolerances_changes_no_reported_digit(self):
-        # One simulation per setting, both fits from it (analyse_chain = simulate_chain +
-        # analyse_response): default, halved tolerances, halved sampling interval.
-        responses = [simulate_chain(1, **kw) for kw in
-                     ({}, {"rtol": 0.5e-8, "atol": 0.5e-10}, {"sample_interval_s": 0.005})]
+        # Default, halved tolerances, halved sampling interval; both fits from each. The
+        # integrator's steps do not depend on the output grid (dense output), so the
+        # default record is every other sample of the halved-interval run: two
+        # integrations give the three records.
+        fine = simulate_chain(1, sample_interval_s=0.5 * DEFAULT_SAMPLE_INTERVAL_S)
+        default = dataclasses.replace(fine, time_s=fine.time_s[::2],
+                                      displacement_m=fine.displacement_m[:, ::2],
+                                      velocity_m_s=fine.velocity_m_s[:, ::2])
+        assert default.time_s.size == round(DEFAULT_DURATION_S / DEFAULT_SAMPLE_INTERVAL_S)
+        np.testing.assert_allclose(default.sample_interval_s, DEFAULT_SAMPLE_INTERVAL_S)
+        tight = simulate_chain(1, rtol=0.5 * DEFAULT_RTOL, atol=0.5 * DEFAULT_ATOL)
+        responses = [default, tight, fine]
         a, b, c = (analyse_response(r) for r in responses)
         assert _digits(a) == _digits(b) == _digits(c)
         # The plain fit reports a (near-zero) k2: its REPORTED_K2_DIGITS hold too.
@@ -88,8 +109,11 @@ class TestAnalyseChain:
         assert a.to_dict() == b.to_dict() and a.linearised
 
     def test_bad_observed_mass(self):
+        # Refused before the simulation.
         with pytest.raises(ModelError, match="observed_mass"):
             analyse_chain(1, duration_s=5.0, observed_mass=7)
+        with pytest.raises(ModelError, match="observed_mass"):
+            analyse_chains([ChainRun(2), ChainRun(1)], duration_s=5.0, observed_mass=5)
 
 
 @pytest.mark.slow
@@ -135,12 +159,24 @@ class TestChainTable:
 
 
 class TestChainTableOptions:
-    @pytest.mark.slow
     def test_plain_method_selectable(self):
-        t = chain_table((1,), fit_method="plain", duration_s=SHORT_S)
+        t = chain_table((1,), fit_method="plain", duration_s=TINY_S)
         f = t.fits[0]
         assert f.fit_method == "plain" and np.isnan(f.damping_correction_N_s_per_m)
         assert np.isfinite(f.k2_eq30)
+
+    def test_tables_in_one_batch_are_the_tables_alone(self):
+        # chain_tables simulates every run of every table together; each table is what
+        # chain_table gives for it alone (linearised runs: exact, so equal to the last bit;
+        # the batched integration itself: test_contact_integrator).
+        specs = [{"chains": (1,), "preset": "fig7", "control": True},
+                 {"chains": (2, 1), "preset": "fig8"}]
+        both = chain_tables(specs, duration_s=TINY_S, linearised=True)
+        alone = [chain_table(**spec, duration_s=TINY_S, linearised=True) for spec in specs]
+        assert [t.to_dict() for t in both] == [t.to_dict() for t in alone]
+        assert [f.n_chains for f in both[1]] == [2, 1] and both[1].preset == "fig8"
+        with pytest.raises(ModelError, match="unknown table key"):
+            chain_tables([{"chain": (1,)}])
 
     def test_bad_arguments(self):
         with pytest.raises(ModelError, match="chains"):
@@ -154,7 +190,7 @@ class TestChainTableOptions:
 
     def test_parameters_override(self):
         p = ChainParameters.preset("fig8")
-        t = chain_table((1,), k=50.0, parameters=p, duration_s=SHORT_S)
+        t = chain_table((1,), k=50.0, parameters=p, duration_s=SHORT_S, linearised=True)
         assert t.parameters.coupling_stiffness_N_per_m == 50.0
         assert t.parameters.preloads_N == p.preloads_N
         assert dataclasses.replace(p, coupling_stiffness_N_per_m=50.0) == t.parameters

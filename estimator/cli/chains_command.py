@@ -12,12 +12,13 @@ from estimator.contact.backbone import small_amplitude_table
 from estimator.contact.figures import write_chain_figures, write_coupling_figure
 from estimator.contact.model import DEFAULT_COUPLING_N_PER_M
 from estimator.contact.reduction import DEFAULT_FIT_METHOD, FIT_METHODS
+from estimator.contact.simulation import DEFAULT_DURATION_S
 from estimator.contact.table import (
     PAPER_TABLE_1,
     REPORTED_DIGITS,
     REPORTED_K2_DIGITS,
     SWEEP_COUPLINGS_N_PER_M,
-    chain_table,
+    chain_tables,
     coupling_sweep,
 )
 
@@ -27,6 +28,8 @@ IMPULSE_SCALE_RANGE = (1e-3, 10.0)
 #: Smallest coupling the CLI accepts (N/m): below it the first mode is too slow for the
 #: 60 s record to hold enough periods.
 MIN_COUPLING_N_PER_M = 10.0
+#: Shortest record the CLI accepts (s): about a dozen first-mode periods at the default k.
+MIN_DURATION_S = 5.0
 
 logger = logging.getLogger(__name__)
 
@@ -79,6 +82,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                              "and x^3 through the band filter of the force and adds a "
                              "damping term; 'plain' regresses on the powers of the "
                              "band-limited x (attenuates k3; docs/section5.md)")
+    parser.add_argument("--duration-s", type=float, default=DEFAULT_DURATION_S, metavar="T",
+                        help=f"simulated record length in s (default {DEFAULT_DURATION_S:g}, "
+                             "the length the documented tables use; at least "
+                             f"{MIN_DURATION_S:g}; shorter is faster, with a coarser "
+                             "frequency grid)")
     parser.add_argument("--json", action="store_true", help="print the table as JSON")
     parser.add_argument("--no-control", dest="control", action="store_false",
                         help="skip the linearised control run (its k3 is then '-', or null "
@@ -105,6 +113,10 @@ def _validate(args) -> None:
     if args.k is not None and not (MIN_COUPLING_N_PER_M <= args.k < float("inf")):
         raise ValueError(f"--k must be a finite coupling stiffness >= "
                          f"{MIN_COUPLING_N_PER_M:g} N/m, got {args.k}")
+    duration = getattr(args, "duration_s", DEFAULT_DURATION_S)
+    if not (MIN_DURATION_S <= duration < float("inf")):
+        raise ValueError(f"--duration-s must be a finite record length >= {MIN_DURATION_S:g} "
+                         f"s, got {duration}")
     low, high = IMPULSE_SCALE_RANGE
     scale = getattr(args, "impulse_scale", 1.0)
     if not (low <= scale <= high):
@@ -224,6 +236,7 @@ def run(args) -> int:
     scale = getattr(args, "impulse_scale", 1.0)
     sweep_values = getattr(args, "sweep", None)
     fit = getattr(args, "fit", DEFAULT_FIT_METHOD)
+    duration = getattr(args, "duration_s", DEFAULT_DURATION_S)
     if sweep_values is not None:
         ks = tuple(sweep_values) or SWEEP_COUPLINGS_N_PER_M
         def bar(items):
@@ -232,7 +245,8 @@ def run(args) -> int:
                             enabled=not getattr(args, "quiet", False))
 
         sweep = coupling_sweep(ks, tuple(args.chains), preset=args.preset,
-                               impulse_scale=scale, fit_method=fit, iterate=bar)
+                               impulse_scale=scale, fit_method=fit, duration_s=duration,
+                               iterate=bar)
         print(json.dumps(_sweep_dict(sweep), indent=2) if args.json else format_sweep(sweep))
         if args.plot:
             path = write_coupling_figure(args.plot, args.preset, chains=tuple(args.chains),
@@ -241,8 +255,15 @@ def run(args) -> int:
                 print(f"wrote {path}")
         return 0
     k = DEFAULT_COUPLING_N_PER_M if args.k is None else args.k
-    table = chain_table(tuple(args.chains), k=k, preset=args.preset, control=control,
-                        impulse_scale=scale, fit_method=fit)
+    other = "fig8" if args.preset == "fig7" else "fig7"
+    specs = [{"chains": tuple(args.chains), "k": k, "preset": args.preset,
+              "control": control, "impulse_scale": scale}]
+    if args.plot:   # the figures need the other caption's table too: one batch for both
+        logger.info("contact chains: computing the %s table too, for the figures", other)
+        specs.append({"chains": tuple(args.chains), "k": k, "preset": other,
+                      "impulse_scale": scale})
+    computed = chain_tables(specs, fit_method=fit, duration_s=duration)
+    table = computed[0]
     limits = small_amplitude_table(tuple(args.chains), table.parameters)
     if args.json:
         rows = table.to_dict()
@@ -252,11 +273,7 @@ def run(args) -> int:
     else:
         print(format_table(table, limits))
     if args.plot:
-        other = "fig8" if args.preset == "fig7" else "fig7"
-        logger.info("contact chains: computing the %s table for the figures", other)
-        other_table = chain_table(tuple(args.chains), k=k, preset=other,
-                                  impulse_scale=scale, fit_method=fit)
-        tables = {args.preset: table, other: other_table}
+        tables = {args.preset: table, other: computed[1]}
         paths = write_chain_figures(args.plot, tuple(args.chains), k=k,
                                     table_fig7=tables["fig7"], table_fig8=tables["fig8"])
         paths.append(write_coupling_figure(args.plot, args.preset, chains=tuple(args.chains)))

@@ -19,7 +19,7 @@ import numpy as np
 
 from estimator.contact.backbone import small_amplitude_table
 from estimator.contact.model import ChainParameters
-from estimator.contact.table import ChainFit, ChainTable, CouplingSweep, chain_table
+from estimator.contact.table import ChainFit, ChainTable, CouplingSweep, chain_tables
 from estimator.exceptions import ModelError
 from estimator.plotting import pyplot, save_png
 from estimator.validation import as_positive_int, as_range
@@ -133,10 +133,13 @@ def write_chain_figures(out_dir, chains: Iterable[int] = (1, 2, 3, 4), k: float 
     """
     out = Path(out_dir)
     counts = tuple(chains)
-    t7 = table_fig7 if table_fig7 is not None else chain_table(counts, k=k, preset="fig7",
-                                                                **options)
-    t8 = table_fig8 if table_fig8 is not None else chain_table(counts, k=k, preset="fig8",
-                                                                **options)
+    given = {"fig7": table_fig7, "fig8": table_fig8}
+    missing = [preset for preset, table in given.items() if table is None]
+    # The missing tables are simulated as one batch.
+    computed = chain_tables([{"chains": counts, "k": k, "preset": preset}
+                             for preset in missing], **options) if missing else []
+    given.update(zip(missing, computed, strict=True))
+    t7, t8 = given["fig7"], given["fig8"]
     spectra, eq29, eq30 = (out / name for name in CHAIN_FIGURE_NAMES)
     return [_plot_spectra(t7, spectra), _plot_fits(t7, 29, eq29), _plot_fits(t8, 30, eq30)]
 

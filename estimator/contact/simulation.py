@@ -45,6 +45,7 @@ __all__ = [
     "simulate_chain",
     "simulate_chains",
     "simulate_oscillator",
+    "simulate_oscillators",
     "mechanical_energy",
     "response_spectrum",
 ]
@@ -321,7 +322,8 @@ def simulate_oscillator(velocity_m_s: float, parameters: ChainParameters | None 
     started at x = 0 with velocity ``velocity_m_s``. Integrated tightly (DOP853, rtol 1e-11,
     atol 1e-13, :mod:`estimator.contact.integrator`) and returned as a one-mass
     :class:`ChainResponse` whose coupling holds k1, so that
-    :func:`estimator.contact.reduction.correction_force` applies unchanged.
+    :func:`estimator.contact.reduction.correction_force` applies unchanged. Several at
+    once: :func:`simulate_oscillators`.
 
     Parameters
     ----------
@@ -346,26 +348,68 @@ def simulate_oscillator(velocity_m_s: float, parameters: ChainParameters | None 
         One degree of freedom, equilibrium at 0 (the quadratic term's static shift is part
         of the response).
     """
+    return simulate_oscillators([velocity_m_s], parameters, linear_N_per_m=linear_N_per_m,
+                                quadratic_N_per_m2=quadratic_N_per_m2,
+                                cubic_N_per_m3=cubic_N_per_m3, duration_s=duration_s,
+                                sample_interval_s=sample_interval_s)[0]
+
+
+def simulate_oscillators(velocities_m_s, parameters: ChainParameters | None = None, *,
+                         linear_N_per_m, quadratic_N_per_m2=0.0, cubic_N_per_m3=0.0,
+                         duration_s: float = DEFAULT_DURATION_S,
+                         sample_interval_s: float = DEFAULT_SAMPLE_INTERVAL_S
+                         ) -> list[ChainResponse]:
+    """:func:`simulate_oscillator` for several cases, integrated as one batch.
+
+    Parameters
+    ----------
+    velocities_m_s : array_like
+        Initial velocity of each case (m/s).
+    parameters : ChainParameters, optional
+        m (kg), c (N s/m) and k_c (N/m), shared; default: the captions'.
+    linear_N_per_m, quadratic_N_per_m2, cubic_N_per_m3 : float or array_like
+        k1 (N/m), k2 (N/m²) and k3 (N/m³), broadcast against ``velocities_m_s``.
+    duration_s, sample_interval_s : float
+        Record length and output sampling interval (s).
+
+    Returns
+    -------
+    list of ChainResponse
+        One per case, in order (see :func:`simulate_oscillator`).
+
+    Raises
+    ------
+    ModelError
+        Non-positive duration or sampling interval, or arguments that do not broadcast.
+    """
     p = parameters if parameters is not None else ChainParameters()
     m, c, kc = p.mass_kg, p.damping_N_s_per_m, p.contact_stiffness_N_per_m
-    k1, k2, k3 = linear_N_per_m, quadratic_N_per_m2, cubic_N_per_m3
-
+    try:
+        v0, k1, k2, k3 = (np.ravel(a).astype(float) for a in np.broadcast_arrays(
+            velocities_m_s, linear_N_per_m, quadratic_N_per_m2, cubic_N_per_m3))
+    except ValueError as exc:
+        raise ModelError(f"simulate_oscillators: the cases do not broadcast ({exc})") from None
     time = _sample_times(as_positive(duration_s, "duration_s", error=ModelError),
                          as_positive(sample_interval_s, "sample_interval_s", error=ModelError))
     one = np.ones((1, 1))
     # m ẍ + c ẋ + (k_c + k1) x + k2 x² + k3 x³ = 0   Eq. (27) with Eq. (30)
-    oscillator = PolynomialOscillator(mass_kg=m, stiffness_N_per_m=(kc + k1) * one,
-                                      damping_N_s_per_m=np.array([c]),
-                                      quadratic_N_per_m2=np.array([float(k2)]),
-                                      cubic_N_per_m3=np.array([float(k3)]), load_N=np.zeros(1))
-    (y,), nfev = integrate_oscillators([oscillator], [np.array([0.0, float(velocity_m_s)])],
-                                       time, rtol=1e-11, atol=1e-13)
-    system = ChainSystem(n_chains=1, mass=m * one, damping=c * one, contact=kc * one,
-                         coupling=k1 * one, cubic=np.zeros(1), load=np.zeros(1),
-                         base_index=np.array([0]), preload_index=np.array([0]))
-    return ChainResponse(system=system, time_s=time, displacement_m=y[:1],
-                         velocity_m_s=y[1:], equilibrium_m=np.zeros(1), impact_mass=0,
-                         impulse_N_s=m * velocity_m_s, n_rhs_evaluations=nfev)
+    oscillators = [PolynomialOscillator(mass_kg=m, stiffness_N_per_m=(kc + k1[i]) * one,
+                                        damping_N_s_per_m=np.array([c]),
+                                        quadratic_N_per_m2=k2[i:i + 1],
+                                        cubic_N_per_m3=k3[i:i + 1], load_N=np.zeros(1))
+                   for i in range(v0.size)]
+    states, nfev = integrate_oscillators(oscillators, [np.array([0.0, v]) for v in v0], time,
+                                         rtol=1e-11, atol=1e-13)
+    responses = []
+    for i, y in enumerate(states):
+        system = ChainSystem(n_chains=1, mass=m * one, damping=c * one, contact=kc * one,
+                             coupling=k1[i] * one, cubic=np.zeros(1), load=np.zeros(1),
+                             base_index=np.array([0]), preload_index=np.array([0]))
+        responses.append(ChainResponse(
+            system=system, time_s=time, displacement_m=y[:1], velocity_m_s=y[1:],
+            equilibrium_m=np.zeros(1), impact_mass=0, impulse_N_s=m * float(v0[i]),
+            n_rhs_evaluations=nfev))
+    return responses
 
 
 def mechanical_energy(response: ChainResponse) -> np.ndarray:

@@ -24,7 +24,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from estimator.contact.model import ChainParameters, as_mass_index, linear_modes
+from estimator.contact.model import (
+    MASSES_PER_CHAIN,
+    ChainParameters,
+    as_mass_index,
+    linear_modes,
+)
 from estimator.contact.reduction import (
     DEFAULT_EDGE_FRACTION,
     DEFAULT_FIT_METHOD,
@@ -364,7 +369,13 @@ def analyse_chains(runs: Sequence[ChainRun], *, duration_s: float = DEFAULT_DURA
     ModelError
         Invalid argument or a failed simulation or fit.
     """
-    as_fit_method(reduction.get("fit_method", DEFAULT_FIT_METHOD))   # before the simulation
+    runs = list(runs)
+    # The reduction's arguments are checked before the (seconds-long) simulation.
+    as_fit_method(reduction.get("fit_method", DEFAULT_FIT_METHOD))
+    if reduction.get("observed_mass") is not None:
+        for run in runs:
+            as_mass_index(reduction["observed_mass"], MASSES_PER_CHAIN * run.n_chains,
+                          "observed_mass")
     responses = simulate_chains(runs, duration_s=duration_s,
                                 sample_interval_s=sample_interval_s, rtol=rtol, atol=atol)
     return [analyse_response(response, run.parameters, **reduction)
