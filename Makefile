@@ -18,10 +18,11 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/estimate-tension sample_signals/M12x260/step_05.wav --bolt M12x260
 
-# Two pytest-xdist workers, one per core: the suite is CPU-bound and its tests are independent.
+# Two pytest-xdist workers, one per core (the suite is CPU-bound); whole files per worker, so
+# module-scoped fixtures (a Dask cluster, a server) are built once.
 test: $(STAMP)
 	$(BIN)/ruff check estimator calibration tests benchmarks scripts
-	$(BIN)/python -m pytest -q -n 2 --dist worksteal
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 # Everything but the tests marked slow (Monte Carlo coverage, Table 1, packaging): under 60 s.
 test-fast: $(STAMP)
