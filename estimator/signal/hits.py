@@ -233,6 +233,7 @@ DRIFT_PEAK_FRACTION = 0.03
 #: start leaks ~ (cut / f) of its peak below it: 0.1 % for a 1 Hz cut and an 800 Hz mode,
 #: 5 % with 10 Hz, which posed as a drift.
 DRIFT_CUTOFF_HZ = 1.0
+_DRIFT_BLOCK_S = 0.005
 
 
 @lru_cache(maxsize=8)
@@ -268,28 +269,34 @@ def _drift(x: np.ndarray, fs: float) -> np.ndarray | None:
 
     None unless its peak-to-peak exceeds :data:`DRIFT_NOISE_RATIO` times the noise std
     (robust estimate from first differences) and :data:`DRIFT_PEAK_FRACTION` of the record's
-    peak, so that ordinary records are left as they are.
+    peak, so that ordinary records are left as they are. Worked out on 5 ms block means
+    (a 1 Hz low-pass needs no more) and interpolated back: memory and time stay small for
+    records read whole.
     """
-
     if x.size < 64:
         return None
-    y = x - np.median(x)
-    # Zero phase, with odd extension at the ends: a causal filter's start-up on a drifting
-    # record (its slope) rose like an impact. Run back and forth, an impact's own leak below
-    # the cut spreads ahead of it at ~0.1 % of its peak (under the noise at 50 dB).
-    sos = np.array(_drift_sos(float(fs)))
-    slow = _zero_phase_lowpass(sos, y, fs)
+    med = float(np.median(x))
+    blk = max(1, int(round(_DRIFT_BLOCK_S * fs)))
+    nb = x.size // blk
+    if nb < 16:
+        return None
+    means = x[:nb * blk].reshape(nb, blk).mean(axis=1) - med
+    fs_b = fs / blk
+    sos = np.array(_drift_sos(float(fs_b)))
+    slow_b = _zero_phase_lowpass(sos, means, fs_b)
     # Twicing (Tukey): the low-pass of the residual too, so that the drift's curvature, which
     # the 1 Hz low-pass leaves at ~2 % (a ramp of 10 noise stds over the 1 s drift case), is
     # removed to ~0.04 %.
-    slow += _zero_phase_lowpass(sos, y - slow, fs)
-    d = np.diff(x)
+    slow_b += _zero_phase_lowpass(sos, means - slow_b, fs_b)
+    head = x[:min(x.size, 1 << 22)]
+    d = np.diff(head)
     sigma = float(np.median(np.abs(d - np.median(d)))) * MAD_TO_STD / math.sqrt(2.0)
+    peak = max(float(np.max(x)) - med, med - float(np.min(x)))
     # A tap's own start leaks a little of its peak below the cut: that is no drift.
-    if sigma <= 0 or np.ptp(slow) <= max(DRIFT_NOISE_RATIO * sigma,
-                                         DRIFT_PEAK_FRACTION * float(np.max(np.abs(y)))):
+    if sigma <= 0 or np.ptp(slow_b) <= max(DRIFT_NOISE_RATIO * sigma, DRIFT_PEAK_FRACTION * peak):
         return None
-    return slow
+    centres = (np.arange(nb) + 0.5) * blk - 0.5
+    return np.interp(np.arange(x.size, dtype=float), centres, slow_b)
 
 
 def _aic_pick(x: np.ndarray) -> int:
