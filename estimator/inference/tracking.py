@@ -497,16 +497,25 @@ class _Tables:
         ar[n_pc:] = True
         return factor, ar, dropped
 
-    def mean_and_factor(self, tension_N):
-        """(mu (d, n), L (n, d, d)) at tensions in N (any real value)."""
+    def mean(self, tension_N):
+        """mu (d, n) at tensions in N (any real value; linear in N beyond the range)."""
         t = np.atleast_1d(np.asarray(tension_N, dtype=float))
-        inside = np.clip(t, self.low, self.high)
+        return self._mean(t, np.clip(t, self.low, self.high))
+
+    def _mean(self, t, inside):
         mu = self.union.mean(inside)
         below, above = t < self.low, t > self.high
         if np.any(below):
             mu[:, below] = self.edge[:, [0]] + self.slope[:, [0]] * (t[below] - self.low)
         if np.any(above):
             mu[:, above] = self.edge[:, [1]] + self.slope[:, [1]] * (t[above] - self.high)
+        return mu
+
+    def mean_and_factor(self, tension_N):
+        """(mu (d, n), L (n, d, d)) at tensions in N (any real value)."""
+        t = np.atleast_1d(np.asarray(tension_N, dtype=float))
+        inside = np.clip(t, self.low, self.high)
+        mu = self._mean(t, inside)
         # Linear interpolation of every column at once (np.interp per column is the cost).
         nodes = self.nodes_N
         idx = np.clip(np.searchsorted(nodes, inside, side="right") - 1, 0, nodes.size - 2)
@@ -515,12 +524,30 @@ class _Tables:
         return mu, factor.reshape(-1, self.d, self.r)
 
 
+def _step_axes(seq: _Sequence, item) -> TensionLikelihood:
+    """The observables of one step (``names``, ``z``, ``meas_var``) without the likelihood's
+    tables: :meth:`TensionLikelihood._choose_axes` on the bolt-level set-up of the sequence's
+    union likelihood (same bolt, population and options). Building each step's mean and
+    covariance tables was a fifth of a track's CPU time, and the filter never reads them
+    (h(x) comes from the union's :class:`_Tables`)."""
+    union = seq.union
+    lik = object.__new__(TensionLikelihood)
+    for name in ("bolt", "surrogate", "tension_range_N", "population", "predictive", "dof",
+                 "c2"):
+        setattr(lik, name, getattr(union, name))
+    lik.measurements_all = as_measurements(item)
+    lik.flags = []
+    lik._choose_axes(seq.use_damping, seq.force_higher_modes)
+    return lik
+
+
 class _StepModel:
     """Measurement model of one step: z, R and h(x) = mu(N)[sel] + (L(N) u)[sel]."""
 
-    def __init__(self, seq: _Sequence, bolt, item):
-        lik = TensionLikelihood(bolt, item, use_damping=seq.use_damping,
-                                force_higher_modes=seq.force_higher_modes)
+    def __init__(self, seq: _Sequence, bolt, item, full=True):
+        lik = (TensionLikelihood(bolt, item, use_damping=seq.use_damping,
+                                 force_higher_modes=seq.force_higher_modes) if full
+               else _step_axes(seq, item))
         self.likelihood = lik
         names = list(seq.union.names)
         self.sel = np.array([names.index(n) for n in lik.names])
@@ -555,8 +582,7 @@ class _StepModel:
         """Whether the model's ln zeta is finite at all these tensions."""
         if "damping_ratio" not in self.names:
             return True
-        mu, _ = self.mean_and_factor(tensions_N)
-        return bool(np.all(np.isfinite(mu[-1])))
+        return bool(np.all(np.isfinite(self.seq.tables.mean(tensions_N)[-1])))
 
 
 def _start_from_posterior(seq: _Sequence, bolt, step_model: _StepModel, item):
@@ -703,7 +729,17 @@ def _make_filter(seq: _Sequence, dim_x: int, alpha, beta, kappa):
             return out
     if kappa is None:
         kappa = max(3.0 - dim_x, 0.0)
-    points = MerweScaledSigmaPoints(dim_x, alpha=alpha, beta=beta, kappa=kappa)
+    class _Points(MerweScaledSigmaPoints):
+        # filterpy's sigma points, without its per-row loop and scipy's checks (the same
+        # Cholesky factor): the predict, update and smoother all call it.
+        def sigma_points(self, x, P):
+            n = self.n
+            x = np.asarray(x, dtype=float).reshape(n)
+            lambda_ = self.alpha ** 2 * (n + self.kappa) - n
+            u = np.linalg.cholesky((lambda_ + n) * np.asarray(P, dtype=float)).T
+            return np.concatenate([x[None], x + u, x - u])
+
+    points = _Points(dim_x, alpha=alpha, beta=beta, kappa=kappa)
     ukf = UnscentedKalmanFilter(dim_x=dim_x, dim_z=1, dt=1.0, hx=lambda x: x[:1], fx=fx,
                                 points=points)
     return ukf, points
@@ -826,7 +862,8 @@ def _run_components(seq, bolt, components, start, make_filter, x0, p0, n_iterati
     :data:`PRUNE_WEIGHT` of the likeliest; smooth the survivors."""
     n, dim_x = len(seq.items), x0.size
     runs, gens, filters = [], [], []
-    step_models = {k: _StepModel(seq, bolt, item) for k, item in enumerate(seq.items)
+    step_models = {k: _StepModel(seq, bolt, item, full=False)
+                   for k, item in enumerate(seq.items)
                    if item is not None and k != start}
     for x_start, p_start, _ in components:
         ukf, points = make_filter()
@@ -896,8 +933,10 @@ def _combine(seq, runs, weights0, start, nis0):
         # The predictive is a Gaussian sum: its tail probability is the weighted sum of the
         # components' chi-square tails; NIS is the single-Gaussian value of that tail.
         dof[k] = max(y.size for _, (y, _) in pairs)
-        tail = sum(w * stats.chi2.sf(float(y @ np.linalg.solve(sm, y)), y.size)
-                   for w, (y, sm) in pairs) / sum(w for w, _ in pairs)
+        w_k = np.array([w for w, _ in pairs])
+        q_k = np.array([float(y @ np.linalg.solve(sm, y)) for _, (y, sm) in pairs])
+        tails = stats.chi2.sf(q_k, np.array([y.size for _, (y, _) in pairs]))
+        tail = sum(float(t) * w for w, t in zip(w_k, tails, strict=True)) / sum(w_k)
         nis[k] = float(stats.chi2.isf(max(tail, 1e-300), dof[k]))
     best = runs[int(np.argmax(final))]
     seq.flags.extend(best.flags)
