@@ -452,6 +452,38 @@ class _Tables:
         self.factor = factor.reshape(self.nodes_N.size, d * self.r)
         self.ar = ar
         self.dropped_var = dropped
+        # The union's mean table (TensionLikelihood.mean: np.interp of each row in
+        # u = sqrt(N / N_high)), interpolated for all rows at once; np.interp per row was a
+        # quarter of a track's CPU time. Same values; the union's own mean() if its table is
+        # not there.
+        table = getattr(union, "_mean_table", None)
+        self._u = None
+        if table is not None and hasattr(union, "_u_nodes") and hasattr(union, "_u_scale"):
+            self._u = np.asarray(union._u_nodes, dtype=float)
+            self._u_scale = float(union._u_scale)
+            self._mu_table = np.asarray(table, dtype=float).T.copy()  # (n_u, d)
+            with np.errstate(invalid="ignore"):
+                self._mu_slope = (np.diff(self._mu_table, axis=0)
+                                  / np.diff(self._u)[:, None])
+
+    def _union_mean(self, inside):
+        """``union.mean(inside)`` (d, n): np.interp's formula and its NaN and end rules."""
+        if self._u is None:
+            return self.union.mean(inside)
+        u_nodes = self._u
+        u = np.sqrt(np.maximum(inside, 0.0) / self._u_scale)
+        j = np.clip(np.searchsorted(u_nodes, u, side="right") - 1, 0, u_nodes.size - 2)
+        with np.errstate(invalid="ignore"):
+            out = self._mu_slope[j] * (u - u_nodes[j])[:, None] + self._mu_table[j]
+        exact = u == u_nodes[j]  # np.interp returns the node's value there (NaN rules)
+        if np.any(exact):
+            out[exact] = self._mu_table[j[exact]]
+        low, high = u <= u_nodes[0], u >= u_nodes[-1]
+        if np.any(low):
+            out[low] = self._mu_table[0]
+        if np.any(high):
+            out[high] = self._mu_table[-1]
+        return out.T
 
     def _structured(self, union, pop, ip):
         """(F at the nodes (n, d, r), AR flags (r,), dropped variance (d,)) from the
@@ -503,11 +535,12 @@ class _Tables:
         return self._mean(t, np.clip(t, self.low, self.high))
 
     def _mean(self, t, inside):
-        mu = self.union.mean(inside)
-        below, above = t < self.low, t > self.high
-        if np.any(below):
+        mu = self._union_mean(inside)
+        if t.min() < self.low:
+            below = t < self.low
             mu[:, below] = self.edge[:, [0]] + self.slope[:, [0]] * (t[below] - self.low)
-        if np.any(above):
+        if t.max() > self.high:
+            above = t > self.high
             mu[:, above] = self.edge[:, [1]] + self.slope[:, [1]] * (t[above] - self.high)
         return mu
 
@@ -740,8 +773,13 @@ def _make_filter(seq: _Sequence, dim_x: int, alpha, beta, kappa):
             return np.concatenate([x[None], x + u, x - u])
 
     points = _Points(dim_x, alpha=alpha, beta=beta, kappa=kappa)
-    ukf = UnscentedKalmanFilter(dim_x=dim_x, dim_z=1, dt=1.0, hx=lambda x: x[:1], fx=fx,
-                                points=points)
+    class _Filter(UnscentedKalmanFilter):
+        # fx of all sigma points at once (filterpy calls it once per point)
+        def compute_process_sigmas(self, dt, fx=None, **fx_args):
+            self.sigmas_f = (self.fx if fx is None else fx)(
+                self.points_fn.sigma_points(self.x, self.P), dt, **fx_args)
+
+    ukf = _Filter(dim_x=dim_x, dim_z=1, dt=1.0, hx=lambda x: x[:1], fx=fx, points=points)
     return ukf, points
 
 
@@ -950,10 +988,22 @@ def _smooth(seq, ukf, xs, ps, qs, rhos):
     for k in range(len(xs) - 2, -1, -1):
         ukf.Q = qs[k]
         seq.rho[0] = rhos[k]
-        pair_x, pair_p, _ = ukf.rts_smoother(np.stack([xs[k], xs_s[k + 1]]),
-                                             np.stack([ps[k], ps_s[k + 1]]))
-        xs_s[k], ps_s[k] = pair_x[0], pair_p[0]
+        xs_s[k], ps_s[k] = _rts_step(ukf, xs[k], ps[k], xs_s[k + 1], ps_s[k + 1])
     return xs_s, ps_s
+
+
+def _rts_step(ukf, x, p, x_next, p_next):
+    """One backward step of :meth:`filterpy.kalman.UnscentedKalmanFilter.rts_smoother`
+    (its formulas, with fx of all sigma points at once): the smoothed (x, P) at step k from
+    the filtered (x, p) there and the smoothed state of step k + 1."""
+    sigmas = ukf.points_fn.sigma_points(x, p)
+    sigmas_f = ukf.fx(sigmas, ukf._dt)
+    xb = ukf.Wm @ sigmas_f
+    dev_f = sigmas_f - xb
+    pb = dev_f.T @ (ukf.Wc[:, None] * dev_f) + ukf.Q
+    pxb = (sigmas - x).T @ (ukf.Wc[:, None] * dev_f)
+    gain = pxb @ np.linalg.inv(pb)
+    return x + gain @ (x_next - xb), p + gain @ (p_next - pb) @ gain.T
 
 
 def _nis_check(seq, nis, dof):
