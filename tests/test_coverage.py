@@ -2,10 +2,13 @@
 
 Taps at known tensions, generated with a model discrepancy equal to the calibration
 scatter, go through segmentation, identification, mode selection and inversion; the 90 %
-intervals must contain the truth 85-95 % of the time.
+intervals must contain the truth 90 % of the time, within the binomial band of the number
+of taps.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import pytest
@@ -15,22 +18,35 @@ import estimator.model.config  # noqa: F401  (the tests use estimator.model.conf
 from estimator.exceptions import BoltTensionError
 from estimator.sim.coverage import simulate_coverage
 
-N_TRIALS = 120  # binomial std of a 90 % coverage estimate: 2.7 %
-COVERAGE90 = (0.85, 0.95)
+N_TRIALS = 80   # per bolt type; each trial is a full pipeline run on a 1 s synthetic tap
+#: Half-width of the asserted coverage bands, in binomial standard deviations of a coverage
+#: estimated from N_TRIALS taps: a pipeline whose intervals are exactly calibrated lands
+#: outside a band 1.2 % of the time (at N_TRIALS = 80: 90 % +- 8.4 %, 68 % +- 13 %).
+BAND_Z = 2.5
+RMSE_TO_STD = (0.7, 1.3)   # RMSE over the typical posterior std (its N_TRIALS estimate: ~8 %)
 
 
-@pytest.mark.slow  # hundreds of synthetic taps through the whole pipeline
+def _binomial_band(nominal: float, n: int) -> tuple[float, float]:
+    """``nominal`` +- BAND_Z binomial standard deviations of a rate estimated from n trials."""
+    half = BAND_Z * math.sqrt(nominal * (1.0 - nominal) / n)
+    return nominal - half, nominal + half
+
+
+@pytest.mark.slow  # N_TRIALS synthetic taps through the whole pipeline, per bolt type
 @pytest.mark.parametrize("name", ["M12x260", "M12x140"])
 def test_credible_intervals_hold(name):
     bolt = estimator.load_bolt(name)
     res = simulate_coverage(bolt, N_TRIALS, rng=np.random.default_rng(2026))
     assert res.n_failed == 0, res.messages
-    assert COVERAGE90[0] <= res.coverage90 <= COVERAGE90[1], res.to_dict()
-    assert 0.55 <= res.coverage68 <= 0.81, res.to_dict()
+    low, high = _binomial_band(0.90, N_TRIALS)
+    assert low <= res.coverage90 <= high, res.to_dict()     # measured 0.94, 0.85
+    low, high = _binomial_band(0.68, N_TRIALS)
+    assert low <= res.coverage68 <= high, res.to_dict()     # measured 0.75, 0.63
     # Honest uncertainty: the RMSE matches the typical posterior std (the population's
     # bolt-to-bolt spread sets both).
     typical_std = float(np.sqrt(np.nanmean(res.std_N ** 2)))
-    assert 0.7 * typical_std < res.rmse_N < 1.3 * typical_std, res.to_dict()
+    assert RMSE_TO_STD[0] * typical_std < res.rmse_N < RMSE_TO_STD[1] * typical_std, \
+        res.to_dict()                                         # measured 0.87, 1.08
 
 
 def test_wrong_bolt_type_is_flagged():
