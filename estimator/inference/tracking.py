@@ -465,6 +465,7 @@ class _Tables:
             with np.errstate(invalid="ignore"):
                 self._mu_slope = (np.diff(self._mu_table, axis=0)
                                   / np.diff(self._u)[:, None])
+            self._mu_nan = bool(np.isnan(self._mu_table).any())
 
     def _union_mean(self, inside):
         """``union.mean(inside)`` (d, n): np.interp's formula and its NaN and end rules."""
@@ -472,16 +473,19 @@ class _Tables:
             return self.union.mean(inside)
         u_nodes = self._u
         u = np.sqrt(np.maximum(inside, 0.0) / self._u_scale)
-        j = np.clip(np.searchsorted(u_nodes, u, side="right") - 1, 0, u_nodes.size - 2)
+        j = np.minimum(np.maximum(np.searchsorted(u_nodes, u, side="right") - 1, 0),
+                       u_nodes.size - 2)
         with np.errstate(invalid="ignore"):
             out = self._mu_slope[j] * (u - u_nodes[j])[:, None] + self._mu_table[j]
-        exact = u == u_nodes[j]  # np.interp returns the node's value there (NaN rules)
-        if np.any(exact):
-            out[exact] = self._mu_table[j[exact]]
-        low, high = u <= u_nodes[0], u >= u_nodes[-1]
-        if np.any(low):
+        if self._mu_nan:
+            exact = u == u_nodes[j]  # np.interp returns the node's value there (NaN rules)
+            if exact.any():
+                out[exact] = self._mu_table[j[exact]]
+        if u.min() <= u_nodes[0]:
+            low = u <= u_nodes[0]
             out[low] = self._mu_table[0]
-        if np.any(high):
+        if u.max() >= u_nodes[-1]:
+            high = u >= u_nodes[-1]
             out[high] = self._mu_table[-1]
         return out.T
 
@@ -532,7 +536,7 @@ class _Tables:
     def mean(self, tension_N):
         """mu (d, n) at tensions in N (any real value; linear in N beyond the range)."""
         t = np.atleast_1d(np.asarray(tension_N, dtype=float))
-        return self._mean(t, np.clip(t, self.low, self.high))
+        return self._mean(t, np.minimum(np.maximum(t, self.low), self.high))
 
     def _mean(self, t, inside):
         mu = self._union_mean(inside)
@@ -547,11 +551,12 @@ class _Tables:
     def mean_and_factor(self, tension_N):
         """(mu (d, n), L (n, d, d)) at tensions in N (any real value)."""
         t = np.atleast_1d(np.asarray(tension_N, dtype=float))
-        inside = np.clip(t, self.low, self.high)
+        inside = np.minimum(np.maximum(t, self.low), self.high)
         mu = self._mean(t, inside)
         # Linear interpolation of every column at once (np.interp per column is the cost).
         nodes = self.nodes_N
-        idx = np.clip(np.searchsorted(nodes, inside, side="right") - 1, 0, nodes.size - 2)
+        idx = np.minimum(np.maximum(np.searchsorted(nodes, inside, side="right") - 1, 0),
+                         nodes.size - 2)
         frac = ((inside - nodes[idx]) / (nodes[idx + 1] - nodes[idx]))[:, None]
         factor = self.factor[idx] * (1.0 - frac) + self.factor[idx + 1] * frac
         return mu, factor.reshape(-1, self.d, self.r)
@@ -716,16 +721,18 @@ def _iterated_update(ukf, points, z, r, step, n_iterations):
     if n_iterations == 1:
         return True, nis
     p_prior_inv = np.linalg.inv(p_prior)
+    info_x_prior = p_prior_inv @ x_prior
+    wc = ukf.Wc[:, None]
     x, p = ukf.x.copy(), ukf.P.copy()
     for _ in range(n_iterations - 1):
         sigmas = points.sigma_points(x, p)
         h = step.hx_many(sigmas)
-        if not np.all(np.isfinite(h)):
+        if not np.isfinite(h).all():
             break
         z_mean = ukf.Wm @ h
         dh, dx = h - z_mean, sigmas - x
-        p_zz = (ukf.Wc[:, None] * dh).T @ dh
-        p_xz = (ukf.Wc[:, None] * dx).T @ dh  # (n, m)
+        p_zz = (wc * dh).T @ dh
+        p_xz = (wc * dx).T @ dh  # (n, m)
         a = np.linalg.solve(p, p_xz).T  # (m, n) regression slope of h on x
         b = z_mean - a @ x
         omega = p_zz - a @ p @ a.T  # spread of h about the line over the posterior
@@ -733,7 +740,7 @@ def _iterated_update(ukf, points, z, r, step, n_iterations):
         w = np.linalg.solve(r + omega, np.column_stack([a, z - b]))
         info = p_prior_inv + a.T @ w[:, :-1]
         p_new = np.linalg.inv(0.5 * (info + info.T))
-        x_new = p_new @ (p_prior_inv @ x_prior + a.T @ w[:, -1])
+        x_new = p_new @ (info_x_prior + a.T @ w[:, -1])
         moved = np.max(np.abs(x_new - x) / np.sqrt(np.diag(p_new)))
         x, p = x_new, p_new
         if moved < _ITER_TOL:
