@@ -8,8 +8,9 @@ measures what it states, so that the two cannot drift apart. Rerun it after any 
     python scripts/make_section5_docs.py                 # writes docs/section5.md
     python scripts/make_section5_docs.py --out FILE      # somewhere else
 
-It takes several minutes (about 150 simulations, most of them the coupling sweeps, run in
-``--jobs`` worker processes) and shows its progress on stderr. The output is written
+It takes a few minutes (about 150 simulations, most of them the coupling sweeps, run in
+``--jobs`` worker processes; each table's chain counts are one batched integration) and
+shows its progress on stderr. The output is written
 atomically and is deterministic: running it twice gives the same file.
 ``tests/test_make_section5_docs.py`` checks that the committed file still holds the tables
 the current code computes.
@@ -29,7 +30,11 @@ import numpy as np
 from estimator.atomic import write_text_atomic
 from estimator.cli.chains_command import format_sweep, format_table
 from estimator.cli.common import progress
-from estimator.contact.backbone import MIN_DETUNING_2TO1, backbone_k3, small_amplitude_table
+from estimator.contact.backbone import (
+    MIN_DETUNING_2TO1,
+    backbone_k3_many,
+    small_amplitude_table,
+)
 from estimator.contact.model import (
     DEFAULT_COUPLING_N_PER_M,
     ChainParameters,
@@ -38,7 +43,7 @@ from estimator.contact.model import (
     static_equilibrium,
 )
 from estimator.contact.reduction import BAND_HIGH_CAP, correction_force, fit_correction_force
-from estimator.contact.simulation import DEFAULT_DURATION_S, simulate_oscillator
+from estimator.contact.simulation import DEFAULT_DURATION_S, ChainRun, simulate_oscillators
 from estimator.contact.table import (
     PAPER_TABLE_1,
     REPORTED_DIGITS,
@@ -46,6 +51,7 @@ from estimator.contact.table import (
     ChainTable,
     CouplingSweep,
     analyse_chain,
+    analyse_chains,
     chain_table,
 )
 
@@ -64,6 +70,8 @@ BAND_CHECK_VELOCITIES = (6.0, 1.0)
 #: Duffing ground truth: (k2 N/m², k3 N/m³, initial velocity m/s); k1 = DUFFING_K1_N_PER_M.
 DUFFING_CASES = ((0.0, 100.0, 20.0), (0.0, 100.0, 5.0), (0.0, -50.0, 5.0), (300.0, 100.0, 5.0))
 DUFFING_K1_N_PER_M = -700.0
+#: The Duffing case whose k2 is identified with a band widened past 2 ω1.
+WIDENED_BAND_CASE = (300.0, 100.0, 5.0)
 RECORD_LENGTHS_S = (40.0, DEFAULT_DURATION_S, 80.0)
 
 
@@ -220,12 +228,13 @@ def small_amplitude_section(res: SmallAmplitudeResults) -> str:
 # ---------------------------------------------------------------------------------------
 
 def _duffing_rows() -> tuple[list[list[str]], dict]:
-    """Consistent and plain fits on oscillators of known F_cor (simulation.simulate_oscillator)."""
+    """Consistent and plain fits on oscillators of known F_cor (simulation.simulate_oscillators)."""
     rows, summary = [], {}
     kt = ChainParameters().contact_stiffness_N_per_m + DUFFING_K1_N_PER_M
-    for k2, k3, v0 in DUFFING_CASES:
-        response = simulate_oscillator(v0, linear_N_per_m=DUFFING_K1_N_PER_M,
-                                       quadratic_N_per_m2=k2, cubic_N_per_m3=k3)
+    k2s, k3s, v0s = (np.array(column) for column in zip(*DUFFING_CASES, strict=True))
+    responses = simulate_oscillators(v0s, linear_N_per_m=DUFFING_K1_N_PER_M,
+                                     quadratic_N_per_m2=k2s, cubic_N_per_m3=k3s)  # one batch
+    for (k2, k3, v0), response in zip(DUFFING_CASES, responses, strict=True):
         cf = correction_force(response, mass_index=0)
         (_, consistent), _, _ = fit_correction_force(cf, 29, "consistent")
         (_, plain), _, _ = fit_correction_force(cf, 29, "plain")
@@ -236,8 +245,7 @@ def _duffing_rows() -> tuple[list[list[str]], dict]:
                      f"{_g(plain)} ({_pct(plain, expected)})"])
         summary[(k2, k3, v0)] = (consistent, plain, expected)
     w1 = math.sqrt(kt)
-    response = simulate_oscillator(5.0, linear_N_per_m=DUFFING_K1_N_PER_M,
-                                   quadratic_N_per_m2=300.0, cubic_N_per_m3=100.0)
+    response = responses[DUFFING_CASES.index(WIDENED_BAND_CASE)]
     cf = correction_force(response, mass_index=0, band_rad_s=(0.5 * w1, 2.6 * w1))
     (_, k2_fit, _), _, _ = fit_correction_force(cf, 30, "consistent")
     summary["k2_widened"] = k2_fit
@@ -317,9 +325,12 @@ def measure(show_progress: bool = True, jobs: int = 1) -> Results:
         duffing_rows, duffing = _duffing_rows()
         linear = analyse_chain(1, ChainParameters(cubic_stiffness_N_per_m3=0.0))
         band_rows = _band_cap_rows()
-        backbone = [backbone_k3(n) for n in bar(CHAINS, "simulated backbones")]
-        first_mode = {v: [analyse_chain(n, first_mode_velocity=v) for n in CHAINS]
-                      for v in bar(FIRST_MODE_VELOCITIES, "first-mode runs")}
+        logger.info("simulated backbones and first-mode runs (two batches)")
+        backbone = list(backbone_k3_many([(n, None) for n in CHAINS]))
+        runs = [ChainRun(n, first_mode_velocity=v) for v in FIRST_MODE_VELOCITIES
+                for n in CHAINS]
+        fits = iter(analyse_chains(runs))
+        first_mode = {v: [next(fits) for _ in CHAINS] for v in FIRST_MODE_VELOCITIES}
         record = {t: analyse_chain(1, duration_s=t).k3_eq29
                   for t in RECORD_LENGTHS_S if t != DEFAULT_DURATION_S}
         small = measure_small_amplitude()
