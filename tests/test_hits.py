@@ -267,6 +267,18 @@ class TestStructuredNoise:
         assert seg.noise_is_white and "pre-trigger" in seg.noise_source
         assert any("DC drift" in w for w in seg.warnings)
 
+    @pytest.mark.parametrize("seed", [5, 14])
+    def test_pink_wander_is_no_hit_at_the_start(self, seed):
+        # These seeds' 1/f wander made the record's start look louder than its quietest
+        # windows: a hit at 0.5-7 ms, the noise from the tail, f off by 400-5000 bounds.
+        from estimator.sim.hostile import hostile_case
+
+        c = hostile_case("pink noise (40 dB)", np.random.default_rng(seed))
+        seg = segment_hits(c.samples, c.fs_hz)
+        assert len(seg) == 1
+        assert abs(seg[0].start_index - int(0.05 * FS)) <= 2 * ONSET_TOL_SAMPLES
+        assert "pre-trigger" in seg.noise_source and not seg.noise_is_white
+
     def test_a_clean_tap_is_not_a_drift(self):
         # The start of a tap leaks ~0.1 % of its peak below the drift cut: no drift warning.
         seg = segment_hits(_record([0.1]), FS)

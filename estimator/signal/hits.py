@@ -299,6 +299,17 @@ def _drift(x: np.ndarray, fs: float) -> np.ndarray | None:
     return np.interp(np.arange(x.size, dtype=float), centres, slow_b)
 
 
+def _moving_std(x: np.ndarray, block: int, window: int) -> np.ndarray:
+    """Causal moving std (each window's mean removed) over ``window``, one per block."""
+    c2 = np.concatenate([[0.0], np.cumsum(x * x)])
+    c1 = np.concatenate([[0.0], np.cumsum(x)])
+    ends = np.arange(block, x.size + 1, block)
+    begins = np.maximum(0, ends - window)
+    n = ends - begins
+    mean = (c1[ends] - c1[begins]) / n
+    return np.sqrt(np.maximum((c2[ends] - c2[begins]) / n - mean * mean, 0.0))
+
+
 def _aic_pick(x: np.ndarray) -> int:
     """Onset by the AIC picker: the split that best separates two variances."""
     n = x.size
@@ -755,7 +766,9 @@ def _noise_level(x, trig, p: _Settings, notes: list[str]) -> _NoiseLevel:
     """DC and noise std from the pre-trigger, or from the record's quiet tail without one."""
     block, window = p.block, p.window
     # First pass: the noise of the quietest blocks locates the first trigger.
-    rms0, _ = _envelopes(trig - np.median(trig), block, window)
+    # Each window's own mean removed: the slow wander of 1/f noise (and a drift) made the
+    # record's start look louder than its quietest windows, and a hit was found there.
+    rms0 = _moving_std(trig - np.median(trig), block, window)
     quiet_n = max(3, rms0.size // 20)
     # After a hum subtraction, what the fit left under a mode sitting on a harmonic beats with
     # its tail: a few blocks there are quieter than the noise. A wider quiet share ignores them.
