@@ -533,3 +533,23 @@ def test_factor_world_smoothed_and_nees():
     lo, hi = nees_band(MC_SEQUENCES)
     anees = res.nees_smoothed.mean(axis=0)
     assert np.all((anees > lo) & (anees < hi)), (anees.round(2), lo, hi)
+
+
+def test_random_walk_update_survives_a_lost_covariance():
+    # A SYNTHETIC M12x140 bolt (physical world, seed 123) tracked as a random walk: the
+    # iterated update once raised LinAlgError when an iterate's covariance lost positive
+    # definiteness; it now keeps the last good iterate and flags the step.
+    import estimator
+
+    bolt = estimator.load_bolt("M12x140")
+    rows = [(2234.5864932429986, 0.0031068814794489442), (2986.4815913218818, 0.001906937862968899),
+            (3264.89758014489, 0.0008332529267331295), (3404.8401822709307, 0.000299945585977232),
+            (3453.35246813859, 0.000227449798242259), (3494.5962949019104, 0.0001118969571350931),
+            (3496.859500132501, 0.00010361793888455866), (3515.428405506052, 7.141602479130384e-05),
+            (3547.3972931876187, 4.358483471977685e-05), (3554.035595734588, 3.449420133914948e-05)]
+    meas = [ModalMeasurement(frequency_hz=f, frequency_std_hz=0.05, damping_ratio=z,
+                             damping_ratio_std=ZETA_REL_STD * z) for f, z in rows]
+    tr = track_tension(bolt, meas, increment_scale_N=6577.746640389465, monotone=False)
+    assert np.all(np.isfinite(tr.smoothed_mean_N)) and np.all(tr.smoothed_std_N > 0)
+    # The track still rises with the frequencies, to the top of the range (45 kN).
+    assert tr.smoothed_mean_N[-1] > 25e3 and np.all(np.diff(tr.filtered_mean_N[-4:]) > -5e3)

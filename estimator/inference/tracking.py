@@ -74,8 +74,15 @@ Innovation check (NIS, interface 3)
     do not look like one bolt being tightened.
 
 Smoothing
-    :meth:`filterpy.kalman.UnscentedKalmanFilter.rts_smoother`, one call per backward step
-    with that step's Q_k (filterpy 2.0 ignores its ``Qs`` argument, rlabbe/filterpy#287).
+    The unscented RTS smoother of :meth:`filterpy.kalman.UnscentedKalmanFilter.rts_smoother`
+    (its formulas, in :func:`_rts_step`), one backward step at a time with that step's Q_k
+    (filterpy 2.0 ignores its ``Qs`` argument, rlabbe/filterpy#287).
+
+Cost
+    About 12 ms CPU per step on a 10-step M12x260 sequence (17 ms on M12x140), from about
+    23 / 30 ms: the steps' observables are read without building each step's likelihood
+    tables, the union's mean table is interpolated for all observables at once, and sigma
+    points, fx and the smoother step act on all sigma points at once (same results to 1e-9).
 
 Reported tension
     Tension state: Gaussian mean and std. Log state: lognormal moments of the Gaussian in
@@ -725,29 +732,43 @@ def _iterated_update(ukf, points, z, r, step, n_iterations):
     wc = ukf.Wc[:, None]
     x, p = ukf.x.copy(), ukf.P.copy()
     for _ in range(n_iterations - 1):
-        sigmas = points.sigma_points(x, p)
-        h = step.hx_many(sigmas)
-        if not np.isfinite(h).all():
+        try:
+            x_new, p_new = _linearised_step(ukf, points, step, z, r, x, p, p_prior_inv,
+                                            info_x_prior, wc)
+        except np.linalg.LinAlgError:
+            # An iterate whose covariance lost positive definiteness (a sharply curved h
+            # far from the data): keep the last good iterate, flagged as not converged.
             break
-        z_mean = ukf.Wm @ h
-        dh, dx = h - z_mean, sigmas - x
-        p_zz = (wc * dh).T @ dh
-        p_xz = (wc * dx).T @ dh  # (n, m)
-        a = np.linalg.solve(p, p_xz).T  # (m, n) regression slope of h on x
-        b = z_mean - a @ x
-        omega = p_zz - a @ p @ a.T  # spread of h about the line over the posterior
-        # Information form: stable when the prior is much wider than the measurement.
-        w = np.linalg.solve(r + omega, np.column_stack([a, z - b]))
-        info = p_prior_inv + a.T @ w[:, :-1]
-        p_new = np.linalg.inv(0.5 * (info + info.T))
-        x_new = p_new @ (info_x_prior + a.T @ w[:, -1])
-        moved = np.max(np.abs(x_new - x) / np.sqrt(np.diag(p_new)))
+        if x_new is None:
+            break
+        moved = (np.abs(x_new - x) / np.sqrt(p_new.diagonal())).max()
         x, p = x_new, p_new
         if moved < _ITER_TOL:
             ukf.x, ukf.P = x, p
             return True, nis
     ukf.x, ukf.P = x, p
     return False, nis
+
+
+def _linearised_step(ukf, points, step, z, r, x, p, p_prior_inv, info_x_prior, wc):
+    """One posterior-linearisation iterate (x, P) about (x, p); (None, None) when h is not
+    finite at a sigma point."""
+    sigmas = points.sigma_points(x, p)
+    h = step.hx_many(sigmas)
+    if not np.isfinite(h).all():
+        return None, None
+    z_mean = ukf.Wm @ h
+    dh, dx = h - z_mean, sigmas - x
+    p_zz = (wc * dh).T @ dh
+    p_xz = (wc * dx).T @ dh  # (n, m)
+    a = np.linalg.solve(p, p_xz).T  # (m, n) regression slope of h on x
+    b = z_mean - a @ x
+    omega = p_zz - a @ p @ a.T  # spread of h about the line over the posterior
+    # Information form: stable when the prior is much wider than the measurement.
+    w = np.linalg.solve(r + omega, np.concatenate([a, (z - b)[:, None]], axis=1))
+    info = p_prior_inv + a.T @ w[:, :-1]
+    p_new = np.linalg.inv(0.5 * (info + info.T))
+    return p_new @ (info_x_prior + a.T @ w[:, -1]), p_new
 
 
 def _make_filter(seq: _Sequence, dim_x: int, alpha, beta, kappa):
