@@ -147,6 +147,32 @@ PRUNE_WEIGHT = 1e-6
 _START_POINTS = 1200  # grid points of the first step's posterior (twice: range, bulk)
 
 
+def _solve(a, b):
+    """``numpy.linalg.solve(a, b)`` for one small system (b 2-D): LAPACK gesv, the routine
+    numpy calls, without numpy's per-call overhead (4 of these per update iteration)."""
+    from scipy.linalg.lapack import dgesv
+
+    _, _, x, info = dgesv(a, b)
+    if info != 0:
+        raise np.linalg.LinAlgError("Singular matrix")
+    return x
+
+
+def _inv(a):
+    """``numpy.linalg.inv(a)`` of one small matrix (gesv against the identity, as numpy)."""
+    return _solve(a, np.eye(a.shape[0]))
+
+
+def _cholesky(a):
+    """``numpy.linalg.cholesky(a)`` (lower factor) of one small matrix: LAPACK potrf."""
+    from scipy.linalg.lapack import dpotrf
+
+    c, info = dpotrf(a, lower=1, clean=1)
+    if info != 0:
+        raise np.linalg.LinAlgError("Matrix is not positive definite")
+    return c
+
+
 @dataclass(frozen=True)
 class TrackResult:
     """Filtered and smoothed tension at every step of one tightening sequence.
@@ -482,12 +508,15 @@ class _Tables:
         u = np.sqrt(np.maximum(inside, 0.0) / self._u_scale)
         j = np.minimum(np.maximum(np.searchsorted(u_nodes, u, side="right") - 1, 0),
                        u_nodes.size - 2)
-        with np.errstate(invalid="ignore"):
-            out = self._mu_slope[j] * (u - u_nodes[j])[:, None] + self._mu_table[j]
         if self._mu_nan:
-            exact = u == u_nodes[j]  # np.interp returns the node's value there (NaN rules)
+            with np.errstate(invalid="ignore"):
+                out = self._mu_slope[j] * (u - u_nodes[j])[:, None] + self._mu_table[j]
+            # np.interp returns the node's value at a node (its NaN rules)
+            exact = u == u_nodes[j]
             if exact.any():
                 out[exact] = self._mu_table[j[exact]]
+        else:
+            out = self._mu_slope[j] * (u - u_nodes[j])[:, None] + self._mu_table[j]
         if u.min() <= u_nodes[0]:
             low = u <= u_nodes[0]
             out[low] = self._mu_table[0]
@@ -719,7 +748,7 @@ def _iterated_update(ukf, points, z, r, step, n_iterations):
     z_pred = ukf.Wm @ h
     dz, dx0 = h - z_pred, ukf.sigmas_f - x_prior
     s_mat = (ukf.Wc[:, None] * dz).T @ dz + r
-    gain = np.linalg.solve(s_mat, ((ukf.Wc[:, None] * dx0).T @ dz).T).T
+    gain = _solve(s_mat, ((ukf.Wc[:, None] * dx0).T @ dz).T).T
     y = z - z_pred
     ukf.x = x_prior + gain @ y
     ukf.P = p_prior - gain @ s_mat @ gain.T
@@ -727,7 +756,7 @@ def _iterated_update(ukf, points, z, r, step, n_iterations):
     nis = (y.copy(), s_mat.copy())
     if n_iterations == 1:
         return True, nis
-    p_prior_inv = np.linalg.inv(p_prior)
+    p_prior_inv = _inv(p_prior)
     info_x_prior = p_prior_inv @ x_prior
     wc = ukf.Wc[:, None]
     x, p = ukf.x.copy(), ukf.P.copy()
@@ -761,13 +790,13 @@ def _linearised_step(ukf, points, step, z, r, x, p, p_prior_inv, info_x_prior, w
     dh, dx = h - z_mean, sigmas - x
     p_zz = (wc * dh).T @ dh
     p_xz = (wc * dx).T @ dh  # (n, m)
-    a = np.linalg.solve(p, p_xz).T  # (m, n) regression slope of h on x
+    a = _solve(p, p_xz).T  # (m, n) regression slope of h on x
     b = z_mean - a @ x
     omega = p_zz - a @ p @ a.T  # spread of h about the line over the posterior
     # Information form: stable when the prior is much wider than the measurement.
-    w = np.linalg.solve(r + omega, np.concatenate([a, (z - b)[:, None]], axis=1))
+    w = _solve(r + omega, np.concatenate([a, (z - b)[:, None]], axis=1))
     info = p_prior_inv + a.T @ w[:, :-1]
-    p_new = np.linalg.inv(0.5 * (info + info.T))
+    p_new = _inv(0.5 * (info + info.T))
     return p_new @ (info_x_prior + a.T @ w[:, -1]), p_new
 
 
@@ -797,7 +826,7 @@ def _make_filter(seq: _Sequence, dim_x: int, alpha, beta, kappa):
             n = self.n
             x = np.asarray(x, dtype=float).reshape(n)
             lambda_ = self.alpha ** 2 * (n + self.kappa) - n
-            u = np.linalg.cholesky((lambda_ + n) * np.asarray(P, dtype=float)).T
+            u = _cholesky((lambda_ + n) * np.asarray(P, dtype=float)).T
             return np.concatenate([x[None], x + u, x - u])
 
     points = _Points(dim_x, alpha=alpha, beta=beta, kappa=kappa)
@@ -1030,7 +1059,7 @@ def _rts_step(ukf, x, p, x_next, p_next):
     dev_f = sigmas_f - xb
     pb = dev_f.T @ (ukf.Wc[:, None] * dev_f) + ukf.Q
     pxb = (sigmas - x).T @ (ukf.Wc[:, None] * dev_f)
-    gain = pxb @ np.linalg.inv(pb)
+    gain = pxb @ _inv(pb)
     return x + gain @ (x_next - xb), p + gain @ (p_next - pb) @ gain.T
 
 
