@@ -79,14 +79,12 @@ Smoothing
     (filterpy 2.0 ignores its ``Qs`` argument, rlabbe/filterpy#287).
 
 Cost
-    About 12 ms CPU per step on a 10-step M12x260 sequence (17 ms on M12x140), from about
-    23 / 30 ms: the steps' observables are read without building each step's likelihood
-    tables, the union's mean table is interpolated for all observables at once, and sigma
-    points, fx and the smoother step act on all sigma points at once (same results to 1e-9).
-
-Reported tension
-    Tension state: Gaussian mean and std. Log state: lognormal moments of the Gaussian in
-    ln N; the state itself is in ``*_state_mean`` / ``*_state_std``.
+    11-14 ms CPU per step on a 10-step M12x260 sequence (16-18 ms on M12x140), from 24 /
+    31-35 ms (``benchmarks/bench_tracking.py``; CPU time, load adds to it): the steps'
+    observables are read without building each step's likelihood tables, the union's mean
+    table is interpolated for all observables at once, sigma points, fx and the smoother step
+    act on all sigma points at once, and the small solves go to LAPACK directly (same results
+    to 1e-9).
 """
 
 from __future__ import annotations
