@@ -133,3 +133,64 @@ class TestPhoneRates:
         with pytest.raises(IdentificationError, match=r"record at 8222 Hz or more"):
             check_band_below_nyquist((3700.0, 3900.0), 8000.0)
         check_band_below_nyquist((3700.0, 3900.0), 16000.0)  # no error
+
+
+# A lossy file's mode, found by half-power (the pipeline's rule), lies within this many of its
+# reported stds of the truth: 6 seeds gave |error| / std <= 2.6 (OGG) and 3.8 (MP3), against
+# 24-2500 (OGG) and 3-12 (MP3) for the parametric fit, whose stds ignore the codec's error.
+K_STD_LOSSY = 4.0
+
+
+@pytest.fixture(scope="module")
+def m12_bolt():
+    import dataclasses
+
+    from estimator.model.bolt import BoltModel, load_bolt
+    from estimator.model.config import Discrepancy
+
+    return BoltModel(dataclasses.replace(load_bolt("M12x260").config, population=None,
+                                         discrepancy=Discrepancy(1e-3, 0.1)))
+
+
+class TestLossyPipeline:
+    """A seeded SYNTHETIC bolt tap written as OGG Vorbis and MP3, through the pipeline."""
+
+    @pytest.mark.parametrize(("ext", "fmt", "subtype", "codec"), [
+        ("ogg", "OGG", "VORBIS", "OGG Vorbis"), ("mp3", "MP3", "MPEG_LAYER_III", "MP3"),
+    ])
+    def test_frequency_within_std_and_no_damping(self, tmp_path, m12_bolt, ext, fmt,
+                                                 subtype, codec):
+        from estimator.app.pipeline import EstimateOptions, estimate_signal, lossy_codec_of
+        from estimator.sim.taps import bolt_tap
+
+        tap = bolt_tap(m12_bolt, 20e3, rng=np.random.default_rng(4), snr_db=50.0)
+        f_true = tap.truth["frequency_hz"][0]
+        x = tap.samples / (2.0 * np.max(np.abs(tap.samples)))
+        path = _write(tmp_path / f"tap.{ext}", x, int(tap.fs_hz), fmt, subtype)
+        rec = read_recording(path)
+        assert lossy_codec_of(rec.quality_flags) == codec
+        est = estimate_signal(rec, m12_bolt, rng=np.random.default_rng(0),
+                              options=EstimateOptions(inversion="grid"))
+        m = est.mode
+        assert abs(m.frequency_hz - f_true) < K_STD_LOSSY * m.frequency_std_hz
+        assert "damping_ratio" not in est.posterior.observables
+        assert f"{path}: lossy format ({codec}): damping not used for the tension" \
+            in est.warnings
+        asked = estimate_signal(rec, m12_bolt, rng=np.random.default_rng(0),
+                                options=EstimateOptions(inversion="grid",
+                                                        lossy_damping=True))
+        assert "damping_ratio" in asked.posterior.observables
+        assert not any("damping not used" in w for w in asked.warnings)
+
+    def test_lossless_keeps_damping(self, tmp_path, m12_bolt):
+        from estimator.app.pipeline import EstimateOptions, estimate_signal, lossy_codec_of
+        from estimator.sim.taps import bolt_tap
+
+        tap = bolt_tap(m12_bolt, 20e3, rng=np.random.default_rng(4), snr_db=50.0)
+        x = tap.samples / (2.0 * np.max(np.abs(tap.samples)))
+        rec = read_recording(_write(tmp_path / "tap.flac", x, int(tap.fs_hz), "FLAC",
+                                    "PCM_24"))
+        assert lossy_codec_of(rec.quality_flags) is None
+        est = estimate_signal(rec, m12_bolt, rng=np.random.default_rng(0),
+                              options=EstimateOptions(inversion="grid"))
+        assert "damping_ratio" in est.posterior.observables

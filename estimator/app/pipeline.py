@@ -17,7 +17,15 @@ How the bolt's modes are chosen
    again. This goes beyond the paper, which uses the lowest mode only.
 3. Never less honest than mode 1 alone: when the joint posterior's 90 % interval does not
    overlap mode 1's, the modes disagree; the result falls back to mode 1 with a warning.
-4. Every signal gets a model check (``model_check``: standardized residual of each
+4. A lossy recording (OGG Vorbis/Opus, MP3: the recording's "lossy ..." quality flag) is
+   identified by the half-power method when ``method="auto"``: the codec's error is neither
+   white nor small in the band, so a parametric fit takes its artefacts for poles (Vorbis:
+   modes 4 % off, or heavily damped poles beside the mode) and its stds are 10-2500x too
+   small; the FFT peak carries the mode's energy and half-power's std stayed honest (|error| <
+   4 std over 6 seeds, OGG and MP3). Its damping is kept out of the tension likelihood
+   (Vorbis moved it by +344 % on average) unless ``lossy_damping`` asks for it, with a warning
+   naming the file.
+5. Every signal gets a model check (``model_check``: standardized residual of each
    observable, posterior-predictive p-value, ``ok``/``inconsistent``); an identified mode
    below 10 dB SNR gets a warning.
 """
@@ -26,6 +34,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -72,6 +81,9 @@ class EstimateOptions:
         Sampling rate (Hz) for CSV files that do not state it.
     band_margin : float
         Fractional widening of the predicted mode-1 band.
+    lossy_damping : bool
+        Use the damping of a lossy recording (OGG, MP3) in the likelihood too (default False:
+        a codec shifts the damping, see the module's note 4).
     """
 
     method: str = "auto"
@@ -84,6 +96,7 @@ class EstimateOptions:
     force_channel: int | str | None = None
     fs_hz: float | None = None
     band_margin: float = 0.1
+    lossy_damping: bool = False
 
 
 @dataclass
@@ -210,13 +223,23 @@ def estimate_signal(recording, bolt, *, rng, options: EstimateOptions | None = N
     if top_mode > 1:
         top = bolt.frequency_band_hz(top_mode, margin=options.band_margin)[1]
     f_range = (band1[0], min(top, nyquist_band))
+    codec = lossy_codec_of(recording.quality_flags)
+    method = options.method
+    use_damping = options.use_damping
+    if codec is not None:
+        if method == "auto":
+            method = "halfpower"  # note 4: the FFT peak carries the mode's energy
+        if use_damping and not options.lossy_damping:
+            use_damping = False
+            warnings.append(f"{name}: lossy format ({codec}): damping not used for the "
+                            "tension")
     ident = identify(recording.samples, recording.fs_hz, f_range_hz=f_range,
-                     method=options.method, force=recording.force, rng=rng)
+                     method=method, force=recording.force, rng=rng)
     warnings.extend(ident.warnings)
     mode1 = select_bolt_mode(ident, band1)
     meas = [_measurement(mode1, 1)]
     prior = _prior(options)
-    kwargs = dict(prior=prior, use_damping=options.use_damping,
+    kwargs = dict(prior=prior, use_damping=use_damping,
                   force_higher_modes=options.force_higher_modes)
     first = None
     if top_mode > 1:
@@ -253,6 +276,32 @@ def estimate_signal(recording, bolt, *, rng, options: EstimateOptions | None = N
                           message="; ".join(warnings), mode=mode1, identification=ident,
                           posterior=posterior, recording=recording, measurements=tuple(meas),
                           warnings=warnings, band_hz=band1, model_check=check)
+
+
+_CODEC_NAMES = {"VORBIS": "Vorbis", "OPUS": "Opus", "MPEG_LAYER_III": "MP3",
+                "MPEG_LAYER_II": "MP2", "MPEG_LAYER_I": "MP1"}
+
+
+def lossy_codec_of(quality_flags) -> str | None:
+    """Name of the lossy codec a recording's quality flags report (``"OGG Vorbis"``), or None.
+
+    Parameters
+    ----------
+    quality_flags : sequence of str
+        :attr:`Recording.quality_flags`; the flag of a lossy file reads
+        ``"lossy <FORMAT> (<SUBTYPE>) encoding: ..."`` (:func:`formats.quality_flags_of`).
+
+    Returns
+    -------
+    str or None
+        ``"<FORMAT> <codec>"`` (``"OGG Vorbis"``, ``"MP3"``), None for a lossless recording.
+    """
+    for flag in quality_flags:
+        m = re.match(r"lossy (\S+) \((\S+)\) encoding", str(flag))
+        if m:
+            fmt, codec = m.group(1), _CODEC_NAMES.get(m.group(2), m.group(2).title())
+            return codec if codec.upper().startswith(fmt.upper()) else f"{fmt} {codec}"
+    return None
 
 
 def _measurement(mode, number):
