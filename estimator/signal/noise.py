@@ -49,6 +49,10 @@ HUM_LINE_SNR = 4.5
 _MAX_HARMONICS = 40
 _ENVELOPE_S = 0.1           # weights window, s: 5 and 6 mains periods (no ripple from the hum)
 _OFF_HARMONIC = (-0.5, -0.375, -0.25, 0.25, 0.375, 0.5)
+#: Mains frequency tolerance searched around the nominal, Hz (grids hold +-0.2 Hz, +-0.5 Hz
+#: in island and emergency operation; EN 50160 allows 50 Hz +-1 % for 99.5 % of a year).
+MAINS_TOLERANCE_HZ = 0.5
+_COARSE_STEP_BINS = 0.25    # coarse grid step: the top harmonic moves this many FFT bins
 
 
 @dataclass(frozen=True)
@@ -134,6 +138,46 @@ def _harmonic_coefficients(xw: np.ndarray, wsum: float, fs: float, f0: float, k_
         for j, s in enumerate(shifts):
             out[k, j] = np.dot(s, z)
     return 2.0 * out / wsum
+
+
+def _coarse_fundamental(spec, df, nominal, k_max, tol_hz=MAINS_TOLERANCE_HZ) -> float:
+    """Mains frequency within ``nominal +- tol_hz`` by a normalised harmonic-sum periodogram.
+
+    The local refinement (:func:`_refine_fundamental`) only converges from within a fraction
+    of the record's resolution of the k-th line, ``1 / (k T)``: a 50.17 Hz hum over 12 s was
+    found at 50.00 Hz with a tenth of its amplitude. Here every fundamental on a grid fine
+    enough that the top harmonic moves a quarter bin per step is scored by
+    ``sum_k |S(k f0)|^2 / max_k``, each harmonic's power over its largest in its search window
+    ``k (nominal +- tol_hz)``: each line counts at most 1, so a strong mode sitting in one
+    window cannot outvote the aligned series. Nearest bins of one zero-padded FFT ``spec``
+    (bin width ``df``, Hz): no new transform.
+    """
+    mag = np.abs(spec)
+    k = np.arange(1, k_max + 1)
+    lo = np.floor(k * (nominal - tol_hz) / df).astype(int)
+    hi = np.minimum(np.ceil(k * (nominal + tol_hz) / df).astype(int) + 1, mag.size)
+    top = np.array([float(np.max(mag[a:b])) for a, b in zip(lo, hi)]) ** 2
+    med = np.array([float(np.median(mag[a:b])) for a, b in zip(lo, hi)]) ** 2
+    # Only windows that hold a line vote: noise-only harmonics would add a random score.
+    line = top > HUM_LINE_SNR**2 * med
+    if not np.any(line):
+        return float(nominal)
+    k, top = k[line], top[line]
+    step = _COARSE_STEP_BINS * df / k_max
+    grid = np.arange(nominal - tol_hz, nominal + tol_hz + step / 2, step)
+    # |S| between bins by linear interpolation (the zero-padded main lobe spans 4 bins), so
+    # that the score is continuous in f0 and its peak is found to a fraction of a step.
+    pos = np.minimum(np.outer(grid, k) / df, mag.size - 2.0)
+    i0 = pos.astype(int)
+    frac = pos - i0
+    score = (((1.0 - frac) * mag[i0] + frac * mag[i0 + 1]) ** 2 / top).sum(axis=1)
+    j = int(np.argmax(score))
+    if 0 < j < grid.size - 1:  # vertex of the parabola through the peak and its neighbours
+        a, b, c = score[j - 1], score[j], score[j + 1]
+        den = a - 2.0 * b + c
+        if den < 0:
+            return float(grid[j] + 0.5 * step * (a - c) / den)
+    return float(grid[j])
 
 
 def _refine_fundamental(x, w, fs, f0, ks, cs):
@@ -254,19 +298,21 @@ def find_mains_hum(samples, fs_hz: float, *, mains_hz=MAINS_HZ,
         k_max = int(min(max_harmonics, BAND_TOP_FRACTION_OF_FS * fs // nominal))
         if k_max < min_harmonics:
             continue
-        # Quick screen on one FFT (nearest bins): most records have no hum.
+        # The mains frequency within its tolerance, then a quick screen on the same FFT
+        # (nearest bins): most records have no hum.
+        f_c = _coarse_fundamental(spec, df, nominal, k_max)
         k = np.arange(1, k_max + 1)
-        on = np.abs(spec[np.rint(k * nominal / df).astype(int)])
-        off = np.abs(spec[np.rint((k[:, None] + np.array(_OFF_HARMONIC)) * nominal
+        on = np.abs(spec[np.rint(k * f_c / df).astype(int)])
+        off = np.abs(spec[np.rint((k[:, None] + np.array(_OFF_HARMONIC)) * f_c
                                   / df).astype(int)])
         n_sig = int(np.count_nonzero(on > HUM_LINE_SNR * np.sqrt(np.mean(off**2, axis=1))))
         if n_sig >= min_harmonics:
-            screened.append((n_sig, nominal, k_max))
+            screened.append((n_sig, f_c, k_max))
     if not screened:
         return None
     # 50 and 60 Hz share every 300 Hz: the one with more lines is the mains.
-    _, nominal, k_max = max(screened)
-    f0, w = nominal, w0
+    _, f0, k_max = max(screened)
+    w = w0
     ks, cs, floor = _significant(x, w, fs, f0, k_max)
     if ks.size < min_harmonics:
         return None
