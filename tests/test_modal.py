@@ -314,6 +314,56 @@ class TestFieldRecordings:
         assert 1.1 < std_over_crb < 1.4
 
 
+def _off_nominal_hum_errors(mains, n_harmonics, seeds):
+    """(f, zeta) errors over the hum-free bound of an 800 Hz tap under an off-nominal hum,
+    2 s at 48 kHz, hum 30x the noise; and the hum frequencies found."""
+    from estimator.sim.hostile import mains_hum
+    from estimator.sim.taps import tap_response
+
+    fs, f, z = 48_000.0, 800.0, 1.8e-3
+    ef, ez, found = [], [], []
+    for seed in seeds:
+        rng = np.random.default_rng(seed)
+        tap = tap_response([f], [z], [1.0], fs_hz=fs, duration_s=2.0, rng=rng, snr_db=50.0,
+                           pre_trigger_s=0.05, peak_amplitude=0.5)
+        x = tap.samples + mains_hum(tap.samples.size, fs, amplitude=30 * tap.noise_std,
+                                    mains_hz=mains, n_harmonics=n_harmonics, rng=rng)
+        tr = tap.truth
+        start = int(round(tr["hit_times_s"][0] * fs))
+        b = crb.cramer_rao_bound(x.size - start, fs, f, z, tr["amplitude"], tap.noise_std,
+                                 tr["phase_rad"])
+        ident = identify(x, fs, (700.0, 900.0))
+        m = min(ident, key=lambda q: abs(q.frequency_hz - f))
+        ef.append((m.frequency_hz - f) / b.frequency_std_hz[0])
+        ez.append((m.damping_ratio - z) / b.damping_ratio_std[0])
+        found.append([float(w.split("mains hum at ")[1].split(" Hz")[0])
+                      for w in ident.warnings if "mains hum at" in w])
+    return np.array(ef), np.array(ez), found
+
+
+class TestOffNominalHum:
+    """Issue 12 (f): mains 50.17 and 59.8 Hz, inside the grid's +-0.5 Hz tolerance."""
+
+    @pytest.mark.parametrize(("mains", "n"), [(50.17, 20), (59.8, 16)])
+    def test_found_removed_and_mode_at_the_bound(self, mains, n):
+        # Before the coarse search the hum was found at 50.14 Hz (2 s) or 50.00 Hz (12 s).
+        ef, ez, found = _off_nominal_hum_errors(mains, n, [0])
+        # The warning rounds to 0.01 Hz (tests/test_noise.py: found within 0.005 Hz).
+        assert found == [[pytest.approx(mains, abs=0.01)]]
+        # One seed: the frequency (zeta, one seed 3.3 bounds at 50.17 Hz: over seeds below).
+        assert abs(ef[0]) < STRUCTURED_RMSE_OVER_CRB["mains hum 50 Hz + 19 harmonics"][0]
+
+    @pytest.mark.slow
+    def test_rmse_over_seeds(self):
+        # 4 seeds: 50.17 Hz f RMSE/CRB 2.17, zeta 2.14 (the 16th line sits 2.7 Hz from the
+        # mode, inside its half-power width; the mode pulls the fundamental by ~1e-3 Hz);
+        # 59.8 Hz f 0.53, zeta 1.95.
+        for mains, n in [(50.17, 20), (59.8, 16)]:
+            ef, ez, _ = _off_nominal_hum_errors(mains, n, range(FIELD_SEEDS))
+            f_max, z_max = STRUCTURED_RMSE_OVER_CRB["mains hum 50 Hz + 19 harmonics"]
+            assert np.sqrt(np.mean(ef**2)) < f_max and np.sqrt(np.mean(ez**2)) < z_max
+
+
 class TestLowSnr:
     def _weak(self, snr_db, seed=0):
         from estimator.sim.taps import tap_response

@@ -16,6 +16,7 @@ from estimator.sim.hostile import mains_hum, pink_in_band_std, pink_noise
 FS = 48_000.0
 MAINS_TOL_HZ = 0.01       # mains frequency found, Hz
 AMPLITUDE_RTOL = 0.05     # line amplitudes found
+OFF_NOMINAL_TOL_HZ = 0.005  # an off-nominal mains frequency found by the coarse search
 WHITE_STD_RTOL = 0.1      # in-band std of white noise vs its std
 PINK_STD_RTOL = 0.1       # in-band std of 1 s of pink noise vs the generator's expected level
 
@@ -43,6 +44,23 @@ class TestFindMainsHum:
         for k in range(1, 8):
             x += 0.02 / k * np.cos(2 * np.pi * k * 50.07 * t + k)
         assert find_mains_hum(x, FS).fundamental_hz == pytest.approx(50.07, abs=MAINS_TOL_HZ)
+
+    @pytest.mark.parametrize(("mains", "n", "duration_s"), [
+        (50.17, 20, 2.0), (59.8, 16, 2.0),
+        # The record of the report (a 12 s record's lines are 0.08 Hz wide: 50.17 Hz was
+        # found at 50.00 Hz with a tenth of its amplitude). 12 s of refinement: slow.
+        pytest.param(50.17, 20, 12.0, marks=pytest.mark.slow)])
+    def test_off_nominal_within_tolerance_is_found_and_removed(self, mains, n, duration_s):
+        # Before the coarse search over +-0.5 Hz: 50.139 Hz (2 s) and 49.985 Hz (12 s).
+        rng = np.random.default_rng(3)
+        m = int(duration_s * FS)
+        x = rng.normal(0.0, 1e-3, m) + mains_hum(m, FS, amplitude=0.03, mains_hz=mains,
+                                                   n_harmonics=n, rng=rng)
+        hum = find_mains_hum(x, FS)
+        assert hum.fundamental_hz == pytest.approx(mains, abs=OFF_NOMINAL_TOL_HZ)
+        assert list(hum.harmonics) == list(range(1, n + 1))
+        np.testing.assert_allclose(hum.amplitudes, 0.03 / hum.harmonics, rtol=AMPLITUDE_RTOL)
+        assert np.std(x - hum.waveform(x.size, FS)) == pytest.approx(1e-3, rel=0.05)
 
     def test_white_noise_and_a_mode_on_a_harmonic_are_no_hum(self):
         rng = np.random.default_rng(2)

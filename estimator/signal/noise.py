@@ -156,8 +156,9 @@ def _coarse_fundamental(spec, df, nominal, k_max, tol_hz=MAINS_TOLERANCE_HZ) -> 
     k = np.arange(1, k_max + 1)
     lo = np.floor(k * (nominal - tol_hz) / df).astype(int)
     hi = np.minimum(np.ceil(k * (nominal + tol_hz) / df).astype(int) + 1, mag.size)
-    top = np.array([float(np.max(mag[a:b])) for a, b in zip(lo, hi)]) ** 2
-    med = np.array([float(np.median(mag[a:b])) for a, b in zip(lo, hi)]) ** 2
+    windows = [mag[a:b] for a, b in zip(lo, hi, strict=True)]
+    top = np.array([float(np.max(v)) for v in windows]) ** 2
+    med = np.array([float(np.median(v)) for v in windows]) ** 2
     # Only windows that hold a line vote: noise-only harmonics would add a random score.
     line = top > HUM_LINE_SNR**2 * med
     if not np.any(line):
