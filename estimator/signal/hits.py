@@ -323,15 +323,24 @@ def _aic_pick(x: np.ndarray) -> int:
     return int(k[np.argmin(aic)])
 
 
+#: Look-back for a doublet's previous beat peak, s: beats faster than 10 Hz (those that can
+#: grow the running max by ``regrowth_db`` within the 4 ms envelope window).
+_BEAT_LOOKBACK_S = 0.1
+
+
 def _onsets(rms: np.ndarray, runmax: np.ndarray, threshold: float, regrowth: float,
-            settle: int) -> list[tuple[int, bool]]:
+            settle: int, beat_blocks: int = 0) -> list[tuple[int, bool]]:
     """Blocks where a new impact starts: (block, is_regrowth).
 
     An impact is an upward crossing of ``threshold`` by the moving RMS, or -- while above it --
     a re-growth of the running max by the factor ``regrowth`` over its minimum of the last
-    ``settle`` blocks (counted ``settle`` blocks after the last impact).
+    ``settle`` blocks (counted ``settle`` blocks after the last impact). A re-growth whose
+    peak stays at or under the highest running max of the ``beat_blocks`` blocks before it
+    (since the last impact) is the beat of a doublet, not an impact: a beat's peaks decay,
+    while an impact adds to the ring (0: no such test).
     """
     out: list[tuple[int, bool]] = []
+    last = 0  # block of the last impact
     above = False
     armed_at = None  # first block after the impact's own rise
     flat = 0  # consecutive blocks without a rise of the running max
@@ -345,7 +354,7 @@ def _onsets(rms: np.ndarray, runmax: np.ndarray, threshold: float, regrowth: flo
         if not above:
             if rms[i] > threshold:
                 out.append((i, False))
-                above, armed_at, flat = True, None, 0
+                above, armed_at, flat, last = True, None, 0, i
             continue
         if rms[i] < threshold / 2:
             # Hysteresis: re-arm only near the noise, not while a decay wobbles at threshold.
@@ -366,9 +375,25 @@ def _onsets(rms: np.ndarray, runmax: np.ndarray, threshold: float, regrowth: flo
         # not the slow beat of a doublet.
         base = rmin[i] if lo == i - settle else min(runmax[lo:i])
         if runmax[i] > regrowth * base and rms[i] > 2 * threshold:
+            if beat_blocks and _is_beat(runmax, i, max(last, i - beat_blocks)):
+                armed_at, flat = None, 0  # re-arm after this beat's rise
+                continue
             out.append((i, True))
-            armed_at, flat = None, 0
+            armed_at, flat, last = None, 0, i
     return out
+
+
+def _is_beat(runmax: list, i: int, since: int) -> bool:
+    """True when the rise of the running max at block ``i`` peaks no higher than before it.
+
+    The peaks of two beating modes of one impact fall with their decay (a 1 % split of a
+    3 kHz, zeta 1.27e-4 mode beats every 33 ms between 1.6 and 0.4: each rise out of a trough
+    grew the running max by 4.8 dB within 4 ms and cut the decay into 26 hits of 62 ms).
+    """
+    j = i
+    while j + 1 < len(runmax) and runmax[j + 1] >= runmax[j]:
+        j += 1  # the peak of this rise
+    return runmax[j] <= max(runmax[since:i])
 
 
 def segment_hits(signal, fs_hz, *, force=None, threshold_db: float = 6.0,
@@ -492,7 +517,10 @@ def segment_hits(signal, fs_hz, *, force=None, threshold_db: float = 6.0,
         notes.extend(first_notes)
     rms, runmax = _envelopes(level.trig_d, p.block, p.window)
     onsets = _onsets(rms, runmax, p.thr * level.trig_noise, p.regrow,
-                     settle=max(1, p.window // p.block))
+                     settle=max(1, p.window // p.block),
+                     # A hammer's pulses do not beat: the test is for the response only.
+                     beat_blocks=(0 if p.force is not None
+                                  else int(round(_BEAT_LOOKBACK_S * p.fs / p.block))))
     if not onsets and level.starts_at_zero:
         onsets = [(0, False)]
     if not onsets:
