@@ -396,6 +396,9 @@ class TestDoublets:
     @pytest.mark.parametrize(("split", "snr_db", "zeta", "rmse_max"), [
         (5e-4, 20.0, 1.27e-4, 1.5), (5e-4, 50.0, 1.27e-4, 1.5), (2e-3, 35.0, 1.27e-4, 1.5),
         (2e-3, 20.0, 1e-3, 1.6), (1e-2, 20.0, 1e-3, 2.2), (1e-2, 50.0, 1e-3, 4.0),
+        # Was 4-19x: the beats of a 1 % split had cut the decay into 62 ms hits (5 seeds now
+        # 0.63-0.68).
+        (1e-2, 20.0, 1.27e-4, 1.5), (1e-2, 50.0, 1.27e-4, 1.5),
     ])
     def test_mean_of_the_pair_at_the_two_mode_bound(self, split, snr_db, zeta, rmse_max):
         from estimator.sim.hostile import two_mode_doublet
