@@ -174,6 +174,9 @@ class TestLossyPipeline:
         m = est.mode
         assert abs(m.frequency_hz - f_true) < K_STD_LOSSY * m.frequency_std_hz
         assert "damping_ratio" not in est.posterior.observables
+        # Out of the measurements too: the tracking across steps cannot use it either.
+        assert all(q.damping_ratio is None for q in est.measurements)
+        assert est.to_dict()["warnings"] == est.warnings
         assert f"{path}: lossy format ({codec}): damping not used for the tension" \
             in est.warnings
         asked = estimate_signal(rec, m12_bolt, rng=np.random.default_rng(0),

@@ -237,7 +237,9 @@ def estimate_signal(recording, bolt, *, rng, options: EstimateOptions | None = N
                      method=method, force=recording.force, rng=rng)
     warnings.extend(ident.warnings)
     mode1 = select_bolt_mode(ident, band1)
-    meas = [_measurement(mode1, 1)]
+    # A lossy file's damping stays out of the measurements themselves, so that neither the
+    # inversion nor the tracking across steps (estimator.app.batch) can use it.
+    meas = [_measurement(mode1, 1, damping=use_damping or codec is None)]
     prior = _prior(options)
     kwargs = dict(prior=prior, use_damping=use_damping,
                   force_higher_modes=options.force_higher_modes)
@@ -246,7 +248,8 @@ def estimate_signal(recording, bolt, *, rng, options: EstimateOptions | None = N
         # Locate the tension from mode 1 on the (fast, deterministic) grid, then look for
         # the higher modes where that posterior says they must be.
         first = grid_posterior(bolt, meas, **kwargs)
-        meas.extend(_higher_modes(bolt, ident, mode1, first, top_mode))
+        meas.extend(_higher_modes(bolt, ident, mode1, first, top_mode,
+                                  damping=use_damping or codec is None))
     if first is not None and len(meas) == 1 and options.inversion == "grid":
         posterior = first  # no higher mode joined: the mode-1 grid posterior is the result
     else:
@@ -304,14 +307,14 @@ def lossy_codec_of(quality_flags) -> str | None:
     return None
 
 
-def _measurement(mode, number):
-    """ModalMeasurement of an identified mode."""
+def _measurement(mode, number, damping=True):
+    """ModalMeasurement of an identified mode (without its damping when ``damping`` is False)."""
     from estimator.inference.likelihood import ModalMeasurement
 
     return ModalMeasurement(mode=number, frequency_hz=mode.frequency_hz,
                             frequency_std_hz=mode.frequency_std_hz,
-                            damping_ratio=mode.damping_ratio,
-                            damping_ratio_std=mode.damping_ratio_std,
+                            damping_ratio=mode.damping_ratio if damping else None,
+                            damping_ratio_std=mode.damping_ratio_std if damping else None,
                             snr_db=getattr(mode, "snr_db", None))
 
 
@@ -330,7 +333,7 @@ def _top_higher_mode(bolt, options, n_model) -> int:
     return min(max(covered, default=1), n_model)
 
 
-def _higher_modes(bolt, ident, mode1, posterior, n_model):
+def _higher_modes(bolt, ident, mode1, posterior, n_model, damping=True):
     """Identified modes 2..n that sit where the mode-1 posterior says they must be."""
     from estimator.inference.likelihood import population_of
 
@@ -364,7 +367,7 @@ def _higher_modes(bolt, ident, mode1, posterior, n_model):
             continue  # none, or ambiguous: leave the mode out rather than guess
         x = cands[0]
         used.add(id(x))
-        out.append(_measurement(x, m))
+        out.append(_measurement(x, m, damping))
     return out
 
 
