@@ -207,11 +207,11 @@ def _refine_fundamental(x, w, fs, f0, ks, cs):
         step = float(np.sum(num[ok][keep]) / np.sum(den[ok][keep]))
         f0 += float(np.clip(step, -0.05, 0.05))
         e = _harmonic_rows(t, f0, ks)
-        ec = e.conj()
         for _ in range(2):
-            # Gauss-Seidel sweep: each line's amplitude from the residual of all of them.
+            # Gauss-Seidel sweep: each line's amplitude from the residual of all of them
+            # (the residual is real: conj(e) @ r = conj(e @ r), without a conjugated copy).
             resid = w * (x - np.real(cs @ e))
-            cs = cs + 2.0 * (ec @ resid) / wsum
+            cs = cs + 2.0 * np.conj(e @ resid) / wsum
         if abs(step) < 1e-7:
             break
     return f0, cs
