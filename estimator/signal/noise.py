@@ -190,12 +190,17 @@ def _refine_fundamental(x, w, fs, f0, ks, cs):
     """
     t = np.arange(x.size) / fs
     wsum = float(np.sum(w))
+    # Frequency derivative about the weighted centre time: the part ``t_c`` of ``t`` is a
+    # phase change the amplitudes absorb; without it, the step was a fraction of the error
+    # (a 50.17 Hz hum with a mode near its 16th line stopped 8e-4 Hz short).
+    tc = float(np.dot(w, t)) / wsum
+    tcen = t - tc
     e = _harmonic_rows(t, f0, ks)
     for _ in range(4):
         r = x - np.real(cs @ e)
         # Per harmonic: its Gauss-Newton step; a line a bolt mode leaks into disagrees with
         # the others and is left out (median and MAD), the rest are pooled.
-        jk = np.real(e * ((2j * math.pi) * ks * cs)[:, None]) * t
+        jk = np.real(e * ((2j * math.pi) * ks * cs)[:, None]) * tcen
         num, den = jk @ (w * r), (jk * jk) @ w
         ok = den > 0
         if not np.any(ok):
@@ -205,7 +210,9 @@ def _refine_fundamental(x, w, fs, f0, ks, cs):
         mad = float(np.median(np.abs(steps - med))) * MAD_TO_STD or abs(med) or 1e-12
         keep = np.abs(steps - med) <= 3 * mad
         step = float(np.sum(num[ok][keep]) / np.sum(den[ok][keep]))
-        f0 += float(np.clip(step, -0.05, 0.05))
+        step = float(np.clip(step, -0.05, 0.05))
+        f0 += step
+        cs = cs * np.exp(-2j * math.pi * ks * step * tc)  # same phase at the centre time
         e = _harmonic_rows(t, f0, ks)
         for _ in range(2):
             # Gauss-Seidel sweep: each line's amplitude from the residual of all of them
