@@ -350,14 +350,14 @@ class TestOffNominalHum:
         ef, ez, found = _off_nominal_hum_errors(mains, n, [0])
         # The warning rounds to 0.01 Hz (tests/test_noise.py: found within 0.005 Hz).
         assert found == [[pytest.approx(mains, abs=0.01)]]
-        # One seed: the frequency (zeta, one seed 3.3 bounds at 50.17 Hz: over seeds below).
-        assert abs(ef[0]) < STRUCTURED_RMSE_OVER_CRB["mains hum 50 Hz + 19 harmonics"][0]
+        f_max, z_max = STRUCTURED_RMSE_OVER_CRB["mains hum 50 Hz + 19 harmonics"]
+        assert abs(ef[0]) < f_max and abs(ez[0]) < z_max
 
     @pytest.mark.slow
     def test_rmse_over_seeds(self):
-        # 4 seeds: 50.17 Hz f RMSE/CRB 2.17, zeta 2.14 (the 16th line sits 2.7 Hz from the
-        # mode, inside its half-power width; the mode pulls the fundamental by ~1e-3 Hz);
-        # 59.8 Hz f 0.53, zeta 1.95.
+        # 4 seeds: 50.17 Hz f RMSE/CRB 0.71, zeta 1.93 (2.17 and 2.14 while the Gauss-Newton
+        # step of the mains frequency stopped 8e-4 Hz short); 59.8 Hz f 0.53, zeta 1.95 (this
+        # tap's seeds 1-3 carry zeta errors near -2 bounds in every case).
         for mains, n in [(50.17, 20), (59.8, 16)]:
             ef, ez, _ = _off_nominal_hum_errors(mains, n, range(FIELD_SEEDS))
             f_max, z_max = STRUCTURED_RMSE_OVER_CRB["mains hum 50 Hz + 19 harmonics"]
