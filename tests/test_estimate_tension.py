@@ -215,3 +215,20 @@ class TestIssue15Cli:
         out = io.StringIO()
         estimate_tension._model_check_line(SimpleNamespace(model_check={"status": "ok"}), out)
         assert out.getvalue() == ""
+
+
+class TestLossyDampingOption:
+    """``--lossy-damping`` reaches the pipeline options; without it lossy damping stays out."""
+
+    def test_default_leaves_lossy_damping_out(self):
+        from estimator.cli.estimate_tension import _options, build_parser
+
+        args = build_parser().parse_args(["tap.ogg", "--bolt", "M12x260"])
+        assert _options(args, folders=[]).lossy_damping is False
+
+    def test_flag_asks_for_it(self):
+        from estimator.cli.estimate_tension import _options, build_parser
+
+        args = build_parser().parse_args(["tap.ogg", "--bolt", "M12x260", "--lossy-damping"])
+        opts = _options(args, folders=[])
+        assert opts.lossy_damping is True and opts.use_damping is True

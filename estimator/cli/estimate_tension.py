@@ -70,6 +70,9 @@ def build_parser() -> ArgumentParser:
                           "folders (batch throughput)")
     inv.add_argument("--no-damping", action="store_true",
                      help="use only the frequencies, not the damping ratios")
+    inv.add_argument("--lossy-damping", action="store_true",
+                     help="use the damping of lossy recordings (OGG, MP3) too; by default "
+                          "it stays out of the tension, since the codec can shift it")
     inv.add_argument("--lowest-mode-only", action="store_true",
                      help="do not add identified higher bending modes to the likelihood")
     inv.add_argument("--prior-kN", nargs=2, type=float, metavar=("MEAN", "STD"),
@@ -200,7 +203,7 @@ def _options(args, folders):
         use_higher_modes=not args.lowest_mode_only,
         prior_kN=tuple(args.prior_kN) if args.prior_kN else None,
         channel=_channel(args.channel), force_channel=_channel(args.force_channel),
-        fs_hz=args.fs_hz)
+        fs_hz=args.fs_hz, lossy_damping=args.lossy_damping)
 
 
 def _check_usage(args) -> None:
