@@ -22,19 +22,45 @@ def _session_surrogate_cache(tmp_path_factory):
     mp.undo()
 
 
-@pytest.fixture(autouse=True)
-def _restore_root_logging():
-    """Undo what a CLI's ``configure_logging`` did to the root logger (``--quiet`` sets it to
-    ERROR), so that a later test's ``caplog`` still sees warnings whatever the test order."""
+def _logger_levels() -> dict:
     import logging
 
-    root = logging.getLogger()
-    level = root.level
+    return {name: lg.level for name, lg in logging.root.manager.loggerDict.items()
+            if isinstance(lg, logging.Logger)}
+
+
+@pytest.fixture(scope="session")
+def _logging_baseline():
+    """Logger levels before any test ran (the root's included)."""
+    import logging
+
+    return logging.getLogger().level, _logger_levels()
+
+
+@pytest.fixture(autouse=True)
+def _restore_logging(_logging_baseline):
+    """After each test, put the logging levels back to where they were before any test ran.
+
+    ``configure_logging`` (``--quiet`` sets the root to ERROR), ``estimate-tension``'s
+    ``_quiet_libraries`` and the pool/service worker initializers (run in-process by some
+    tests and module fixtures) set logger levels that would otherwise persist into later
+    tests and hide their ``caplog`` warnings, depending on the order the tests run in.
+    """
+    import logging
+
     yield
-    root.setLevel(level)
+    root_level, levels = _logging_baseline
+    root = logging.getLogger()
+    root.setLevel(root_level)
     for handler in list(root.handlers):
         if type(handler) is logging.StreamHandler:  # basicConfig's, bound to a test's stderr
             root.removeHandler(handler)
+    for name, level in _logger_levels().items():
+        if name in levels:
+            if level != levels[name]:
+                logging.getLogger(name).setLevel(levels[name])
+        elif name.split(".")[0] in ("estimator", "calibration"):
+            logging.getLogger(name).setLevel(logging.NOTSET)
 
 
 def pytest_collection_modifyitems(config, items):
