@@ -357,30 +357,11 @@ def simulate_tracking(bolt, n_sequences: int, *, rng, n_steps: int = 10,
     frequency_std_hz, damping_rel_std : float
         Identification stds (Hz, relative) of the synthetic measurements.
     """
-    import time
+    # The scoring loop is estimator.sim.bolt_sequences.simulate_sequences; this world is
+    # its ``sequence``.
+    from estimator.sim.bolt_sequences import simulate_sequences
 
-    from estimator.inference.inversion import grid_posterior
-    from estimator.inference.tracking import increment_scale_from_estimates, track_tension
-
-    n_sequences = as_positive_int(n_sequences, "n_sequences")
-    shape = (n_sequences, n_steps)
-    truth, step, filt, smooth = (np.zeros(shape) for _ in range(4))
-    nees_f, nees_s = np.zeros(shape), np.zeros(shape)
-    seconds = np.zeros(n_sequences)
-    for i in range(n_sequences):
-        truth[i] = tightening_path(rng, n_steps)
-        meas = synthetic_sequence(bolt, truth[i], rng, frequency_std_hz=frequency_std_hz,
+    check, _ = simulate_sequences(bolt, n_sequences, rng=rng, sequence=synthetic_sequence,
+                                  n_steps=n_steps, frequency_std_hz=frequency_std_hz,
                                   damping_rel_std=damping_rel_std)
-        posts = [grid_posterior(bolt, m) for m in meas]
-        med = np.array([p.median_N for p in posts])
-        scale = increment_scale_from_estimates(med, [p.std_N for p in posts],
-                                               bolt.tension_range_N)
-        t0 = time.perf_counter()
-        tr = track_tension(bolt, meas, increment_scale_N=scale)
-        seconds[i] = time.perf_counter() - t0
-        step[i], filt[i], smooth[i] = (med - truth[i], tr.filtered_mean_N - truth[i],
-                                       tr.smoothed_mean_N - truth[i])
-        log_truth = np.log(truth[i])
-        nees_f[i] = ((log_truth - tr.filtered_state_mean) / tr.filtered_state_std) ** 2
-        nees_s[i] = ((log_truth - tr.smoothed_state_mean) / tr.smoothed_state_std) ** 2
-    return TrackingCheck(truth, step, filt, smooth, nees_f, nees_s, seconds)
+    return check
