@@ -140,6 +140,17 @@ def _harmonic_coefficients(xw: np.ndarray, wsum: float, fs: float, f0: float, k_
     return 2.0 * out / wsum
 
 
+def _median(v: np.ndarray) -> float:
+    """``np.median`` of a small 1-D array, bit for bit, without its per-call overhead (this
+    runs on every record, hum or not, for each harmonic window)."""
+    n = v.size
+    h = n // 2
+    if n % 2:
+        return float(np.partition(v, h)[h])
+    p = np.partition(v, (h - 1, h))
+    return float((p[h - 1] + p[h]) / 2)
+
+
 def _coarse_fundamental(spec, df, nominal, k_max, tol_hz=MAINS_TOLERANCE_HZ) -> float:
     """Mains frequency within ``nominal +- tol_hz`` by a normalised harmonic-sum periodogram.
 
@@ -158,7 +169,7 @@ def _coarse_fundamental(spec, df, nominal, k_max, tol_hz=MAINS_TOLERANCE_HZ) -> 
     hi = np.minimum(np.ceil(k * (nominal + tol_hz) / df).astype(int) + 1, mag.size)
     windows = [mag[a:b] for a, b in zip(lo, hi, strict=True)]
     top = np.array([float(np.max(v)) for v in windows]) ** 2
-    med = np.array([float(np.median(v)) for v in windows]) ** 2
+    med = np.array([_median(v) for v in windows]) ** 2
     # Only windows that hold a line vote: noise-only harmonics would add a random score.
     line = top > HUM_LINE_SNR**2 * med
     if not np.any(line):
