@@ -162,14 +162,14 @@ def read_audio(path, *, channel=None, force_channel=None, fs_hz=None):
     SignalError
         Unreadable file, bad channel, sampling-rate mismatch, or unusable samples.
     """
-    from estimator.signal.recording import check_fs_agrees, make_recording
+    from estimator.signal.recording import channel_pair, check_fs_agrees, make_recording
 
     path = Path(path)
     with open_audio(path) as f:
         info = AudioInfo(fs_hz=float(f.samplerate), n_frames=int(f.frames),
                          n_channels=int(f.channels), format=str(f.format),
                          subtype=str(f.subtype))
-        ch, fch = _channels(path, info, channel, force_channel)
+        ch, fch = channel_pair(path, channel, force_channel, info.n_channels)
         try:
             data = f.read(dtype="float64", always_2d=True)
         except RuntimeError as exc:
@@ -182,16 +182,3 @@ def read_audio(path, *, channel=None, force_channel=None, fs_hz=None):
                           channel=ch,
                           force=None if fch is None else np.ascontiguousarray(data[:, fch]),
                           full_scale=1.0, pcm_bits=pcm_bits_of(info), flags=flags)
-
-
-def _channels(path, info: AudioInfo, channel, force_channel) -> tuple[int, int | None]:
-    """Validated (response, force) channel indices of an audio file."""
-    from estimator.signal.recording import channel_index
-
-    ch = channel_index(path, 0 if channel is None else channel, info.n_channels, "channel")
-    fch = None
-    if force_channel is not None:
-        fch = channel_index(path, force_channel, info.n_channels, "force_channel")
-        if fch == ch:
-            raise SignalError(f"{path}: force_channel and channel are both {ch}")
-    return ch, fch

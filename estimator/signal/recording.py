@@ -459,6 +459,39 @@ def channel_index(path: Path, value, n: int, name: str) -> int:
     return int(value) % n
 
 
+def channel_pair(path: Path, channel, force_channel, n: int) -> tuple[int, int | None]:
+    """Validate the response and the hammer (force) channel indices of one file.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        File named in the messages.
+    channel : int or None
+        Response channel given by the caller (None: channel 0; negative counts from the end).
+    force_channel : int or None
+        Hammer channel given by the caller, or None for none.
+    n : int
+        Number of channels in the file.
+
+    Returns
+    -------
+    (int, int or None)
+        The response channel in ``0..n-1`` and the force channel in ``0..n-1`` or None.
+
+    Raises
+    ------
+    SignalError
+        An index is not an integer or out of range, or both name the same channel.
+    """
+    ch = channel_index(path, 0 if channel is None else channel, n, "channel")
+    fch = None
+    if force_channel is not None:
+        fch = channel_index(path, force_channel, n, "force_channel")
+        if fch == ch:
+            raise SignalError(f"{path}: force_channel and channel are both {ch}")
+    return ch, fch
+
+
 # --------------------------------------------------------------------------- WAV
 
 
@@ -569,13 +602,8 @@ def read_wav(path, *, channel=None, force_channel=None, fs_hz=None) -> Recording
         x = np.frombuffer(raw, f"<f{width}").astype(np.float64)
     x = x.reshape(n_frames, nch)
 
-    ch = channel_index(path, 0 if channel is None else channel, nch, "channel")
-    force = None
-    if force_channel is not None:
-        fch = channel_index(path, force_channel, nch, "force_channel")
-        if fch == ch:
-            raise SignalError(f"{path}: force_channel and channel are both {ch}")
-        force = x[:, fch].copy()
+    ch, fch = channel_pair(path, channel, force_channel, nch)
+    force = None if fch is None else x[:, fch].copy()
     check_fs_agrees(path, float(fs), fs_hz, "in the WAV header")
     return make_recording(path, x[:, ch].copy(), float(fs), unit="FS", channel=ch, force=force,
                    full_scale=1.0, pcm_bits=pcm_bits)

@@ -223,14 +223,13 @@ def read_condensed(path, *, channel=None, force_channel=None, fs_hz=None, progre
     SignalError
         As :func:`scan_hits`, and for a bad force channel or sampling-rate mismatch.
     """
-    from estimator.signal.formats import _channels
-    from estimator.signal.recording import check_fs_agrees, make_recording
+    from estimator.signal.recording import channel_pair, check_fs_agrees, make_recording
 
     path = Path(path)
     ch = 0 if channel is None else channel
     scan = scan_hits(path, channel=ch, progress=progress, **scan_kwargs)
     info = scan.info
-    ch, fch = _channels(path, info, ch, force_channel)
+    ch, fch = channel_pair(path, ch, force_channel, info.n_channels)
     check_fs_agrees(path, info.fs_hz, fs_hz, f"in the {info.format} header")
     resp, force = [], []
     with open_audio(path) as f:
