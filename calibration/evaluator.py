@@ -30,6 +30,7 @@ import math
 import numpy as np
 from scipy.interpolate import CubicSpline
 
+from estimator.exceptions import CalibrationError
 from estimator.model.beam import damping_ratio_eq19, solve_modes_many
 from estimator.model.bolt import normal_stiffness
 
@@ -104,7 +105,7 @@ class ModalTable:
                  step: float = _STEP):
         self.p = np.atleast_1d(np.asarray(p, dtype=float))
         if np.any(self.p <= 0):
-            raise ValueError("p must be > 0 (the ends are free at zero tension)")
+            raise CalibrationError("p must be > 0 (the ends are free at zero tension)")
         self.c_u, self.c_theta, self.n_modes = float(c_u), float(c_theta), int(n_modes)
         if k_range is None:
             lo = np.full(self.p.shape, _S_MIN)

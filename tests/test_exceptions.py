@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 import estimator.exceptions as exc_module
@@ -51,3 +52,34 @@ class TestUserErrorsAreProjectErrors:
 
         with pytest.raises(ArgumentError, match="fs_hz"):
             as_positive(-1, "fs_hz")
+
+    def test_synthetic_tap_arguments(self):
+        from estimator.exceptions import ArgumentError
+        from estimator.sim.taps import tap_response
+
+        with pytest.raises(ArgumentError, match="rng must be a numpy.random.Generator"):
+            tap_response([1000.0], [0.01], [1.0], fs_hz=8000.0, duration_s=0.1, rng=42)
+        with pytest.raises(ArgumentError, match="damping_ratios"):
+            tap_response([1000.0], [1.5], [1.0], fs_hz=8000.0, duration_s=0.1,
+                         rng=np.random.default_rng(0))
+
+    def test_hostile_case_name(self):
+        from estimator.exceptions import ArgumentError
+        from estimator.sim.hostile import hostile_case
+
+        with pytest.raises(ArgumentError, match="unknown hostile case 'nope'"):
+            hostile_case("nope", rng=np.random.default_rng(0))
+
+    def test_modal_table_tension(self):
+        from calibration.evaluator import ModalTable
+        from estimator.exceptions import CalibrationError
+
+        with pytest.raises(CalibrationError, match="p must be > 0"):
+            ModalTable([0.0], 1.0, 1.0)
+
+    def test_command_line_usage(self):
+        from estimator.cli.common import ArgumentParser, UsageError
+
+        assert issubclass(UsageError, BoltTensionError)
+        with pytest.raises(UsageError, match="unrecognized arguments"):
+            ArgumentParser(prog="x").parse_args(["--nope"])

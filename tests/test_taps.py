@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from scipy.signal import fftconvolve
 
+from estimator.exceptions import ArgumentError
 from estimator.signal.recording import read_recording, read_wav, write_wav
 from estimator.sim.taps import SyntheticTap, bolt_tap, quantize, tap_response
 
@@ -211,7 +212,7 @@ class TestTapResponse:
         ({"amplitudes": [1.0, 2.0]}, ValueError, "same length"),
         ({"amplitudes": [0.0]}, ValueError, "amplitudes must not all be zero"),
         ({"frequencies_hz": [np.nan]}, ValueError, "frequencies_hz"),
-        ({"rng": 42}, TypeError, "rng must be a numpy.random.Generator"),
+        ({"rng": 42}, ArgumentError, "rng must be a numpy.random.Generator"),
         ({"fs_hz": 0}, ValueError, "fs_hz"),
         ({"duration_s": -1}, ValueError, "duration_s"),
         ({"hit_times_s": [2.0]}, ValueError, "hit_times_s"),

@@ -19,6 +19,7 @@ from estimator.cli.common import (
     configure_logging,
     run_main,
 )
+from estimator.exceptions import ArgumentError
 
 PROG = "bolt-model"
 
@@ -37,7 +38,7 @@ def _predict(args) -> int:
     from estimator.validation import as_finite_array
 
     if args.modes < 1:
-        raise ValueError(f"--modes must be >= 1, got {args.modes}")
+        raise ArgumentError(f"--modes must be >= 1, got {args.modes}")
     tension_kN = as_finite_array(args.tension_kN, "--tension-kN", nonnegative=True)
     bolt = load_bolt(_bolt_source(args))
     res = bolt.modes(tension_kN * N_PER_KN, args.modes)

@@ -21,6 +21,7 @@ from estimator.contact.table import (
     chain_tables,
     coupling_sweep,
 )
+from estimator.exceptions import ArgumentError
 
 #: Bounds of the CLI's --impulse-scale: outside them the response is either far beyond the
 #: model's range (integration overflows) or below the method's resolution floor.
@@ -102,28 +103,28 @@ def _validate(args) -> None:
     """Check the options (ValueError naming the option); sort ``args.chains`` in place."""
     chains = list(args.chains)
     if not chains or any(n < 1 or n > 4 for n in chains):
-        raise ValueError(f"--chains must be integers between 1 and 4, got {chains}")
+        raise ArgumentError(f"--chains must be integers between 1 and 4, got {chains}")
     if len(set(chains)) != len(chains):
-        raise ValueError(f"--chains must not repeat a count, got {chains}")
+        raise ArgumentError(f"--chains must not repeat a count, got {chains}")
     args.chains = sorted(chains)
     sweep = getattr(args, "sweep", None)
     if sweep is not None and args.k is not None:
-        raise ValueError("--k and --sweep exclude each other: --sweep K [K ...] sets the "
+        raise ArgumentError("--k and --sweep exclude each other: --sweep K [K ...] sets the "
                          "couplings")
     if args.k is not None and not (MIN_COUPLING_N_PER_M <= args.k < float("inf")):
-        raise ValueError(f"--k must be a finite coupling stiffness >= "
+        raise ArgumentError(f"--k must be a finite coupling stiffness >= "
                          f"{MIN_COUPLING_N_PER_M:g} N/m, got {args.k}")
     duration = getattr(args, "duration_s", DEFAULT_DURATION_S)
     if not (MIN_DURATION_S <= duration < float("inf")):
-        raise ValueError(f"--duration-s must be a finite record length >= {MIN_DURATION_S:g} "
+        raise ArgumentError(f"--duration-s must be a finite record length >= {MIN_DURATION_S:g} "
                          f"s, got {duration}")
     low, high = IMPULSE_SCALE_RANGE
     scale = getattr(args, "impulse_scale", 1.0)
     if not (low <= scale <= high):
-        raise ValueError(f"--impulse-scale must be between {low:g} and {high:g}, got {scale}")
+        raise ArgumentError(f"--impulse-scale must be between {low:g} and {high:g}, got {scale}")
     for k in sweep or ():
         if not (MIN_COUPLING_N_PER_M <= k < float("inf")):
-            raise ValueError(f"--sweep values must be finite coupling stiffnesses >= "
+            raise ArgumentError(f"--sweep values must be finite coupling stiffnesses >= "
                              f"{MIN_COUPLING_N_PER_M:g} N/m, got {k}")
 
 

@@ -52,8 +52,9 @@ class ArgumentParser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
-class UsageError(Exception):
-    """Bad command-line usage (exit code 2)."""
+class UsageError(BoltTensionError):
+    """Bad command-line usage (exit code 2); a :class:`BoltTensionError` like every error a
+    user can trigger."""
 
 
 def add_common_options(parser: argparse.ArgumentParser) -> None:

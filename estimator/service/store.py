@@ -19,6 +19,8 @@ import threading
 import time
 from pathlib import Path
 
+from estimator.exceptions import ArgumentError
+
 __all__ = ["Store", "JOB_STATES"]
 
 JOB_STATES = ("queued", "running", "done", "failed")
@@ -196,7 +198,7 @@ class Store:
     def set_job_status(self, job_id: str, status: str, error: str | None = None,
                        done: int | None = None) -> None:
         if status not in JOB_STATES:
-            raise ValueError(f"job status must be one of {JOB_STATES}, got {status!r}")
+            raise ArgumentError(f"job status must be one of {JOB_STATES}, got {status!r}")
         with self._lock, self._conn:
             if done is None:
                 self._conn.execute("UPDATE jobs SET status=?, error=?, updated=? WHERE id=?",

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from estimator.exceptions import ArgumentError
 from estimator.signal import crb
 from estimator.validation import as_nonnegative, as_positive
 
@@ -473,7 +474,7 @@ def hostile_case(name: str, rng) -> HostileCase:
         Unknown case name.
     """
     if name not in _MAKERS:
-        raise ValueError(f"unknown hostile case {name!r}; known: {HOSTILE_CASES}")
+        raise ArgumentError(f"unknown hostile case {name!r}; known: {HOSTILE_CASES}")
     make, f, z = _MAKERS[name]
     _tap_obj, x, (bf, bz), force = make(rng)
     return HostileCase(name=name, samples=x, fs_hz=_FS, band_hz=(0.9 * f, 1.1 * f),

@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from estimator.constants import BAND_TOP_FRACTION_OF_FS
+from estimator.exceptions import ArgumentError
 from estimator.signal.recording import (
     FLOAT_FORMATS,
     PCM_FORMATS,
@@ -179,12 +180,12 @@ def tap_response(frequencies_hz, damping_ratios, amplitudes, *, fs_hz, duration_
     SyntheticTap
     """
     if not isinstance(rng, np.random.Generator):
-        raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+        raise ArgumentError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
     fs = as_positive(fs_hz, "fs_hz")
     duration = as_positive(duration_s, "duration_s")
     n = int(round(duration * fs))
     if n < 2:
-        raise ValueError(f"duration_s={duration_s} gives fewer than 2 samples at fs_hz={fs}")
+        raise ArgumentError(f"duration_s={duration_s} gives fewer than 2 samples at fs_hz={fs}")
     f, z, a, kinds = _mode_table(frequencies_hz, damping_ratios, amplitudes, doublet_split_hz,
                                  foreign_peaks, fs)
     f1_nominal, z1_nominal = float(np.atleast_1d(frequencies_hz)[0]), float(
@@ -195,7 +196,7 @@ def tap_response(frequencies_hz, damping_ratios, amplitudes, *, fs_hz, duration_
     dc = as_float(dc_offset, "dc_offset")
     snr = math.inf if snr_db is None else as_float(snr_db, "snr_db")
     if snr == -math.inf:
-        raise ValueError("snr_db must not be -inf")
+        raise ArgumentError("snr_db must not be -inf")
 
     # Poles s_k = w_k (-zeta_k + i sqrt(1 - zeta_k^2)) (docs/assumptions.md#frequency-scale)
     w = 2 * math.pi * f
@@ -203,7 +204,7 @@ def tap_response(frequencies_hz, damping_ratios, amplitudes, *, fs_hz, duration_
     clean, force = _hammer_response(s, a, hits, hit_amp, T, n, fs)
     peak_raw = float(np.max(np.abs(clean)))
     if peak_raw == 0.0:
-        raise ValueError("the response is identically zero (check amplitudes and hit times)")
+        raise ArgumentError("the response is identically zero (check amplitudes and hit times)")
     scale = peak_amp / peak_raw
     clean *= scale
 
@@ -242,15 +243,15 @@ def _mode_table(frequencies_hz, damping_ratios, amplitudes, doublet_split_hz, fo
     z = np.atleast_1d(as_finite_array(damping_ratios, "damping_ratios")).astype(float)
     a = np.atleast_1d(as_finite_array(amplitudes, "amplitudes")).astype(float)
     if f.ndim != 1 or f.size == 0:
-        raise ValueError("frequencies_hz must be a non-empty 1-D sequence")
+        raise ArgumentError("frequencies_hz must be a non-empty 1-D sequence")
     if z.shape != f.shape or a.shape != f.shape:
-        raise ValueError(f"frequencies_hz, damping_ratios and amplitudes must have the same "
+        raise ArgumentError(f"frequencies_hz, damping_ratios and amplitudes must have the same "
                          f"length, got {f.size}, {z.size}, {a.size}")
     kinds = [f"bending-{k + 1}" for k in range(f.size)]
     if doublet_split_hz is not None:
         split = as_positive(doublet_split_hz, "doublet_split_hz")
         if split / 2 >= f[0]:
-            raise ValueError(f"doublet_split_hz={split} must be < 2 * f1 = {2 * f[0]}")
+            raise ArgumentError(f"doublet_split_hz={split} must be < 2 * f1 = {2 * f[0]}")
         f = np.concatenate([[f[0] - split / 2, f[0] + split / 2], f[1:]])
         z = np.concatenate([[z[0], z[0]], z[1:]])
         a = np.concatenate([[a[0] / 2, a[0] / 2], a[1:]])
@@ -259,18 +260,18 @@ def _mode_table(frequencies_hz, damping_ratios, amplitudes, doublet_split_hz, fo
         try:
             pf, pz, pa = peak
         except (TypeError, ValueError):
-            raise ValueError(f"foreign_peaks[{i}] must be (f_hz, zeta, amplitude), "
+            raise ArgumentError(f"foreign_peaks[{i}] must be (f_hz, zeta, amplitude), "
                              f"got {peak!r}") from None
         f = np.append(f, as_positive(pf, f"foreign_peaks[{i}] f_hz"))
         z = np.append(z, as_positive(pz, f"foreign_peaks[{i}] zeta"))
         a = np.append(a, as_float(pa, f"foreign_peaks[{i}] amplitude"))
         kinds.append("foreign")
     if np.any(f <= 0) or np.any(f >= fs / 2):
-        raise ValueError(f"frequencies_hz must lie in (0, fs_hz/2 = {fs / 2:g}), got {f}")
+        raise ArgumentError(f"frequencies_hz must lie in (0, fs_hz/2 = {fs / 2:g}), got {f}")
     if np.any(z <= 0) or np.any(z >= 1):
-        raise ValueError(f"damping_ratios must lie in (0, 1), got {z}")
+        raise ArgumentError(f"damping_ratios must lie in (0, 1), got {z}")
     if not np.any(a != 0):
-        raise ValueError("amplitudes must not all be zero")
+        raise ArgumentError("amplitudes must not all be zero")
     return f, z, a, kinds
 
 
@@ -280,11 +281,11 @@ def _hit_table(pre_trigger_s, hit_times_s, hit_amplitudes, duration):
     hits = (np.array([pre]) if hit_times_s is None
             else np.atleast_1d(as_finite_array(hit_times_s, "hit_times_s")).astype(float))
     if hits.size == 0 or np.any(hits < 0) or np.any(hits >= duration):
-        raise ValueError(f"hit_times_s must lie in [0, duration_s={duration}), got {hits}")
+        raise ArgumentError(f"hit_times_s must lie in [0, duration_s={duration}), got {hits}")
     hit_amp = (np.ones(hits.size) if hit_amplitudes is None
                else np.atleast_1d(as_finite_array(hit_amplitudes, "hit_amplitudes")).astype(float))
     if hit_amp.shape != hits.shape:
-        raise ValueError("hit_amplitudes must have one entry per hit time")
+        raise ArgumentError("hit_amplitudes must have one entry per hit time")
     order = np.argsort(hits, kind="stable")
     return hits[order], hit_amp[order]
 
@@ -324,7 +325,7 @@ def quantize(samples, sample_format: str) -> np.ndarray:
         float64 samples on the format's grid.
     """
     if sample_format not in SAMPLE_FORMATS:
-        raise ValueError(f"sample_format must be one of {SAMPLE_FORMATS}, got {sample_format!r}")
+        raise ArgumentError(f"sample_format must be one of {SAMPLE_FORMATS}, got {sample_format!r}")
     x = np.asarray(samples, dtype=np.float64)
     if sample_format in PCM_FORMATS:
         return to_pcm_codes(x, sample_format) / 2.0 ** (PCM_FORMATS[sample_format] - 1)
@@ -376,7 +377,7 @@ def bolt_tap(bolt, tension_N, *, rng, n_modes=3, relative_amplitudes=(1.0, 0.5, 
     tension = as_nonnegative(tension_N, "tension_N")
     rel = np.asarray(relative_amplitudes, dtype=float)
     if rel.ndim != 1 or rel.size < n_modes:
-        raise ValueError(f"relative_amplitudes needs at least n_modes={n_modes} entries, "
+        raise ArgumentError(f"relative_amplitudes needs at least n_modes={n_modes} entries, "
                          f"got {relative_amplitudes!r}")
     fs = as_positive(fs_hz, "fs_hz")
     modes = bolt.modes(tension, n_modes)
@@ -384,7 +385,7 @@ def bolt_tap(bolt, tension_N, *, rng, n_modes=3, relative_amplitudes=(1.0, 0.5, 
     z = np.asarray(modes.damping_ratio, dtype=float).reshape(n_modes, -1)[:, 0]
     keep = f < max_frequency_fraction * fs
     if not keep[0]:
-        raise ValueError(f"mode 1 at {f[0]:.1f} Hz is above {max_frequency_fraction} * "
+        raise ArgumentError(f"mode 1 at {f[0]:.1f} Hz is above {max_frequency_fraction} * "
                          f"fs_hz = {max_frequency_fraction * fs:g} Hz")
     if not np.all(keep):
         logger.info("bolt_tap: modes above %.0f Hz left out: %s", max_frequency_fraction * fs,
