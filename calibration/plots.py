@@ -20,6 +20,7 @@ import numpy as np
 
 from estimator.constants import N_PER_KN
 from estimator.model.bolt import BoltModel
+from estimator.plotting import pyplot, save_png
 
 __all__ = ["write_plots", "plot_frequency", "plot_damping", "plot_residuals",
            "plot_correlation", "Z90"]
@@ -31,6 +32,7 @@ _MARKERS = "os^vDPX*<>"
 
 
 def _title(result, what):
+    """Figure title: the bolt type, what is drawn, and SYNTHETIC when the data are."""
     return (f"{result.config.name}: {what}"
             + (" (SYNTHETIC data)" if result.config.synthetic else ""))
 
@@ -47,31 +49,40 @@ def _band(result):
     return grid / N_PER_KN, mean, np.sqrt(np.einsum("nii->ni", total))
 
 
+def _draw_band_and_bolts(ax, grid_kN, mean, std, data, values):
+    """One observable: the new-bolt 90 % band of exp(mean +- Z90 std), the type mean, and the
+    measured ``values`` of every training bolt (its own marker) against tension in kN."""
+    ax.fill_between(grid_kN, np.exp(mean - Z90 * std), np.exp(mean + Z90 * std),
+                    color="tab:blue", alpha=0.2, label="90 % band, new bolt")
+    ax.plot(grid_kN, np.exp(mean), color="tab:blue", label="type mean")
+    for i, t in enumerate(data.tests):
+        sel = data.test == t
+        ax.plot(data.tension_N[sel] / N_PER_KN, values[sel], _MARKERS[i % len(_MARKERS)],
+                mfc="none", ms=4, label=f"bolt {t}")
+
+
 def plot_frequency(result, path) -> Path:
     """Measured frequencies of every mode with the new-bolt 90 % band; returns the path.
 
     Parameters
     ----------
     result : calibration.population.PopulationCalibration
-    path : path
+        The calibration (its data, population section and residuals).
+    path : str or os.PathLike
         PNG to write (atomic).
-    """
-    from estimator.plotting import pyplot, save_png
 
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
     plt = pyplot()
     d = result.data
     grid, mean, std = _band(result)
     modes = list(result.population.observable_modes)
     fig, axes = plt.subplots(1, len(modes), figsize=(4.2 * len(modes), 4.0), squeeze=False)
     for j, (k, ax) in enumerate(zip(modes, axes[0], strict=True)):
-        ax.fill_between(grid, np.exp(mean[:, j] - Z90 * std[:, j]),
-                        np.exp(mean[:, j] + Z90 * std[:, j]), color="tab:blue", alpha=0.2,
-                        label="90 % band, new bolt")
-        ax.plot(grid, np.exp(mean[:, j]), color="tab:blue", label="type mean")
-        for i, t in enumerate(d.tests):
-            sel = d.test == t
-            ax.plot(d.tension_N[sel] / N_PER_KN, d.frequency(k)[sel],
-                    _MARKERS[i % len(_MARKERS)], mfc="none", ms=4, label=f"bolt {t}")
+        _draw_band_and_bolts(ax, grid, mean[:, j], std[:, j], d, d.frequency(k))
         ax.set_xlabel("tension N (kN)")
         ax.set_ylabel(f"mode-{k} frequency (Hz)")
     axes[0][0].legend(fontsize=7)
@@ -86,23 +97,20 @@ def plot_damping(result, path) -> Path:
     Parameters
     ----------
     result : calibration.population.PopulationCalibration
-    path : path
+        The calibration (its data, population section and residuals).
+    path : str or os.PathLike
         PNG to write (atomic).
-    """
-    from estimator.plotting import pyplot, save_png
 
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
     plt = pyplot()
     d = result.data
     grid, mean, std = _band(result)
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
-    ax.fill_between(grid, np.exp(mean[:, -1] - Z90 * std[:, -1]),
-                    np.exp(mean[:, -1] + Z90 * std[:, -1]), color="tab:blue", alpha=0.2,
-                    label="90 % band, new bolt")
-    ax.plot(grid, np.exp(mean[:, -1]), color="tab:blue", label="type mean")
-    for i, t in enumerate(d.tests):
-        sel = d.test == t
-        ax.plot(d.tension_N[sel] / N_PER_KN, d.damping_ratio[sel],
-                _MARKERS[i % len(_MARKERS)], mfc="none", ms=4, label=f"bolt {t}")
+    _draw_band_and_bolts(ax, grid, mean[:, -1], std[:, -1], d, d.damping_ratio)
     ax.set_yscale("log")
     ax.set_xlabel("tension N (kN)")
     ax.set_ylabel("mode-1 damping ratio")
@@ -118,11 +126,15 @@ def plot_residuals(result, path) -> Path:
     Parameters
     ----------
     result : calibration.population.PopulationCalibration
-    path : path
+        The calibration (its data, population section and residuals).
+    path : str or os.PathLike
         PNG to write (atomic).
-    """
-    from estimator.plotting import pyplot, save_png
 
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
     plt = pyplot()
     d = result.data
     resid = result.extras["conditional_residuals"]
@@ -159,11 +171,15 @@ def plot_correlation(result, path) -> Path:
     Parameters
     ----------
     result : calibration.population.PopulationCalibration
-    path : path
+        The calibration (its data, population section and residuals).
+    path : str or os.PathLike
         PNG to write (atomic).
-    """
-    from estimator.plotting import pyplot, save_png
 
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
     plt = pyplot()
     pop = result.population
     total = pop.between_bolt_cov + pop.mean_cov
@@ -190,12 +206,13 @@ def write_plots(result, folder) -> list[Path]:
     Parameters
     ----------
     result : calibration.population.PopulationCalibration
-    folder : path
+    folder : str or os.PathLike
         Output folder.
 
     Returns
     -------
-    list of Path
+    list of pathlib.Path
+        The frequency, damping, residual and correlation PNGs, in that order.
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
