@@ -70,6 +70,12 @@ def section_properties(length_m: float, diameter_m: float, youngs_modulus_pa: fl
         Young's modulus E (Pa).
     density_kg_m3 : float
         Density rho (kg/m^3).
+
+    Returns
+    -------
+    SectionProperties
+        Bending stiffness EI (N m^2), mass per length rho A (kg/m), the length (m) and the
+        frequency scale w0 = sqrt(EI / (rho A l^4)) of Eq. (6) (rad/s).
     """
     inertia = math.pi * diameter_m**4 / 64.0
     area = math.pi * diameter_m**2 / 4.0
@@ -90,6 +96,11 @@ def nondimensional_tension(tension_N, length_m: float, bending_stiffness_nm2: fl
         Effective length l (m).
     bending_stiffness_nm2 : float
         EI (N m^2).
+
+    Returns
+    -------
+    ndarray
+        p, dimensionless, of the shape of ``tension_N``.
     """
     return np.asarray(tension_N, dtype=float) * length_m**2 / bending_stiffness_nm2  # Eq. (6)
 
@@ -140,6 +151,11 @@ def boundary_coefficients(p, c1, c2, c3, c4, c_u=1.0, c_theta=1.0, cbar_u=0.0,
         Eq. (21): k_u = c_u k_n, k_theta = c_theta k_n (default 1, docs/assumptions.md#eq-21).
     cbar_u, cbar_theta : float
         Eq. (23): d_u = cbar_u k_u, d_theta = cbar_theta k_theta.
+
+    Returns
+    -------
+    BoundaryCoefficients
+        k_u, k_theta, d_u and d_theta, dimensionless, of the shape of ``p``.
     """
     kn = normal_stiffness(p, c1, c2, c3, c4)
     k_u = c_u * kn  # Eq. (21)
@@ -170,7 +186,14 @@ class BoltModes:
     beam: dict
 
     def to_pandas(self):
-        """Long table: one row per tension and mode, tension in kN."""
+        """Long table: one row per tension and mode, tension in kN.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Columns ``tension_kN`` (kN), ``mode``, ``frequency_hz`` (Hz) and
+            ``damping_ratio`` (dimensionless).
+        """
         import pandas as pd
 
         n_modes, n = self.frequency_hz.shape
@@ -212,6 +235,7 @@ class BoltModel:
 
     @property
     def name(self) -> str:
+        """The bolt type's name (``"M12x260"``)."""
         return self.config.name
 
     @property
@@ -228,18 +252,54 @@ class BoltModel:
 
     # -- nondimensional helpers -------------------------------------------------
     def p(self, tension_N):
-        """Nondimensional tension p = N l^2/EI (Eq. 6) for ``tension_N`` in N."""
+        """Nondimensional tension p = N l^2/EI (Eq. 6).
+
+        Parameters
+        ----------
+        tension_N : float or array_like
+            Axial tension, N.
+
+        Returns
+        -------
+        ndarray
+            p, dimensionless, of the shape of ``tension_N``.
+        """
         return nondimensional_tension(tension_N, self.section.length_m,
                                       self.section.bending_stiffness_nm2)
 
     def boundary(self, tension_N) -> BoundaryCoefficients:
-        """k_u, k_theta, d_u, d_theta at ``tension_N`` (N), Eqs. (20), (21), (23)."""
+        """End springs and dampers at a tension, Eqs. (20), (21), (23).
+
+        Parameters
+        ----------
+        tension_N : float or array_like
+            Axial tension, N.
+
+        Returns
+        -------
+        BoundaryCoefficients
+            k_u, k_theta, d_u, d_theta, dimensionless (Eq. 6 scaling).
+        """
         b, d = self.config.boundary, self.config.damping
         return boundary_coefficients(self.p(tension_N), b.c1, b.c2, b.c3, b.c4, b.c_u,
                                      b.c_theta, d.cbar_u, d.cbar_theta)
 
     def solve(self, tension_N: float, n_modes: int | None = None) -> BeamModes:
-        """The nondimensional beam solution at one tension (N)."""
+        """The nondimensional beam solution at one tension.
+
+        Parameters
+        ----------
+        tension_N : float
+            Axial tension, N.
+        n_modes : int, optional
+            Number of modes (default: the config's ``n_modes``).
+
+        Returns
+        -------
+        estimator.model.beam.BeamModes
+            Nondimensional frequencies w (Eq. 6 scaling), damping ratios (Eq. 19) and mode
+            shapes.
+        """
         n_modes = self.config.n_modes if n_modes is None else n_modes
         bc = self.boundary(tension_N)
         d = self.config.damping
@@ -256,6 +316,16 @@ class BoltModel:
             Tension (N), >= 0.
         n_modes : int, optional
             Number of modes (default: the config's ``n_modes``).
+
+        Returns
+        -------
+        BoltModes
+            Frequencies (Hz) and damping ratios (dimensionless), shape (n_modes, n).
+
+        Raises
+        ------
+        ArgumentError
+            For a negative or non-finite tension or a bad ``n_modes``.
         """
         t = as_finite_array(tension_N, "tension_N", nonnegative=True).ravel()
         n_modes = as_positive_int(self.config.n_modes if n_modes is None else n_modes,
@@ -268,22 +338,62 @@ class BoltModel:
         return BoltModes(t, sols["omega"].T * scale, sols["zeta"].T, sols)
 
     def _per_mode(self, tension_N, mode: int, attr: str):
+        """One mode's ``attr`` of :meth:`modes`, shaped like ``tension_N`` (N)."""
         mode = as_positive_int(mode, "mode")
         arr = np.asarray(tension_N, dtype=float)
         out = getattr(self.modes(arr.ravel(), max(mode, 1)), attr)[mode - 1]
         return out.reshape(arr.shape) if arr.ndim else float(out[0])
 
     def frequency_hz(self, tension_N, mode: int = 1):
-        """Natural frequency (Hz) of ``mode`` (1-based) at ``tension_N`` (N), direct solve."""
+        """Natural frequency of one mode, by a direct solve of the beam.
+
+        Parameters
+        ----------
+        tension_N : float or array_like
+            Axial tension, N, >= 0.
+        mode : int
+            Mode number, 1 for the lowest bending mode.
+
+        Returns
+        -------
+        float or ndarray
+            Frequency, Hz; a float for a scalar tension.
+        """
         return self._per_mode(tension_N, mode, "frequency_hz")
 
     def damping_ratio(self, tension_N, mode: int = 1):
-        """Damping ratio (Eq. 19) of ``mode`` at ``tension_N`` (N), direct solve."""
+        """Damping ratio (Eq. 19) of one mode, by a direct solve of the beam.
+
+        Parameters
+        ----------
+        tension_N : float or array_like
+            Axial tension, N, >= 0.
+        mode : int
+            Mode number, 1 for the lowest bending mode.
+
+        Returns
+        -------
+        float or ndarray
+            Damping ratio, dimensionless; a float for a scalar tension.
+        """
         return self._per_mode(tension_N, mode, "damping_ratio")
 
     # -- surrogate and uncertainty -------------------------------------------------
     def surrogate(self, n_modes: int | None = None, *, cache: bool = True):
-        """The tabulated f(N), zeta(N) for ``n_modes`` modes (cached in memory and on disk)."""
+        """The tabulated f(N), zeta(N) of the lowest modes, cached in memory and on disk.
+
+        Parameters
+        ----------
+        n_modes : int, optional
+            Number of modes tabulated (default: the config's ``n_modes``).
+        cache : bool
+            Read and write the on-disk cache of tables.
+
+        Returns
+        -------
+        estimator.model.surrogate.BoltSurrogate
+            Frequencies (Hz) and damping ratios against tension (N).
+        """
         from estimator.model.surrogate import build_surrogate
 
         n_modes = self.config.n_modes if n_modes is None else int(n_modes)
@@ -292,8 +402,22 @@ class BoltModel:
         return self._surrogates[n_modes]
 
     def frequency_band_hz(self, mode: int = 1, margin: float = 0.1) -> tuple[float, float]:
-        """Predicted frequency band (Hz) of ``mode`` over the tension range, widened by
-        ``margin`` (a fraction) on both sides. Tension 0 itself is excluded (free-free)."""
+        """Predicted frequency band of one mode over the config's tension range.
+
+        Tension 0 itself is excluded (the free-free limit).
+
+        Parameters
+        ----------
+        mode : int
+            Mode number, 1 for the lowest bending mode.
+        margin : float
+            Widening on both sides, a fraction of the band edge (0.1 = 10 %).
+
+        Returns
+        -------
+        (float, float)
+            Low and high edge, Hz.
+        """
         s = self.surrogate(max(mode, self.config.n_modes))
         lo, hi = self.tension_range_N
         grid = np.linspace(max(lo, 1e-3 * hi), hi, 512)
@@ -301,10 +425,28 @@ class BoltModel:
         return float(f.min() * (1 - margin)), float(f.max() * (1 + margin))
 
     def model_uncertainty(self, tension_N, mode: int = 1):
-        """Model-side uncertainty at ``tension_N`` (N): (sigma_f/f, sigma of ln zeta).
+        """Model-side uncertainty of one mode's frequency and damping at a tension.
 
         The config's discrepancy terms, plus, when the config has calibration posterior
         predictive spreads, the calibration-parameter uncertainty in quadrature.
+
+        Parameters
+        ----------
+        tension_N : float or array_like
+            Axial tension, N.
+        mode : int
+            Mode number, 1 for the lowest bending mode.
+
+        Returns
+        -------
+        (ndarray, ndarray)
+            sigma_f / f (relative, dimensionless) and the std of ln zeta, each of the shape
+            of ``tension_N``.
+
+        Raises
+        ------
+        ModelError
+            If the config's predictive-spread file cannot be read.
         """
         t = np.asarray(tension_N, dtype=float)
         disc = self.config.discrepancy
@@ -318,6 +460,7 @@ class BoltModel:
         return f_rel, z_log
 
     def _posterior_predictive(self):
+        """The calibration's predictive spreads (dict of arrays, tension in N), or None."""
         if self._predictive is None:
             post = self.config.posterior or {}
             name = post.get("predictive_file")
@@ -337,6 +480,7 @@ class BoltModel:
 
 @functools.lru_cache(maxsize=16)
 def _load_cached(key: str) -> BoltModel:
+    """A shipped bolt by name, cached per process."""
     return BoltModel(load_config(key))
 
 
@@ -374,5 +518,5 @@ def load_bolt(name_or_path: str | os.PathLike | BoltConfig) -> BoltModel:
 
 @functools.lru_cache(maxsize=16)
 def _load_cached_path(path: str, mtime_ns: int, size: int) -> BoltModel:
-    # mtime and size are part of the key so that an edited config is reloaded.
+    """A bolt from a config file, cached on (path, mtime, size): an edited file reloads."""
     return BoltModel(load_config(path))

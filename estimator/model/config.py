@@ -156,6 +156,11 @@ def population_observables(modes, has_damping: bool) -> tuple[str, ...]:
         Bending modes (1-based) the training data held.
     has_damping : bool
         Whether the mode-1 damping ratio is an observable.
+
+    Returns
+    -------
+    tuple of str
+        ``("ln_f1", ..., "ln_zeta1")``: logs of frequencies (Hz) and of the damping ratio.
     """
     return tuple(f"ln_f{k}" for k in modes) + (("ln_zeta1",) if has_damping else ())
 
@@ -352,7 +357,14 @@ class Population:
         return out[0], out[1]
 
     def to_dict(self) -> dict[str, Any]:
-        """YAML-ready plain data (lists and floats)."""
+        """YAML-ready plain data (lists and floats).
+
+        Returns
+        -------
+        dict
+            The ``population`` section in the YAML schema (tensions in kN, covariances of
+            the log observables, dimensionless).
+        """
         return {"n_bolts": int(self.n_bolts), "modes": list(self.modes),
                 "observables": list(self.observables),
                 "tension_kN": [float(v) for v in self.tension_kN],
@@ -378,16 +390,19 @@ _FACTOR_ARRAYS = ("random_effects_design", "random_effects_cov", "mean_design",
 
 
 def _same_array(a, b) -> bool:
+    """Two optional arrays are both None or equal element by element."""
     if a is None or b is None:
         return a is None and b is None
     return np.array_equal(a, b)
 
 
 def _population_error(source, key, problem):
+    """The ConfigError naming the file and the field ``population.<key>``."""
     return ConfigError(f"{_where(source)}: field 'population.{key}' {problem}")
 
 
 def _float_array(value, key, source, ndim):
+    """``value`` as a finite float array of ``ndim`` dimensions, or a ConfigError."""
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
@@ -400,6 +415,7 @@ def _float_array(value, key, source, ndim):
 
 
 def _positive_int(value, key, source, low=1):
+    """``value`` as an int >= ``low`` (bool refused), or a ConfigError."""
     if isinstance(value, bool) or not isinstance(value, int) or value < low:
         raise _population_error(source, key, f"must be an integer >= {low}, got {value!r}")
     return value
@@ -416,6 +432,11 @@ def parse_population(raw, source=None, n_modes: int = 10) -> Population | None:
         The config file, for error messages.
     n_modes : int
         The config's ``n_modes``: every listed mode must be <= it.
+
+    Returns
+    -------
+    Population or None
+        The validated section (tensions in kN and N, covariances of the log observables).
 
     Raises
     ------
@@ -601,11 +622,33 @@ class BoltConfig:
         return lo * N_PER_KN, hi * N_PER_KN
 
     def parameters(self) -> dict[str, float]:
-        """All model coefficients by name (see :data:`PARAMETER_NAMES`)."""
+        """All model coefficients by name (see :data:`PARAMETER_NAMES`).
+
+        Returns
+        -------
+        dict of str to float
+            c1..c4, c_u, c_theta, cbar_u, cbar_theta, d_e, d_i: nondimensional (Eq. 6).
+        """
         return {k: getattr(getattr(self, sec), k) for k, sec in PARAMETER_NAMES.items()}
 
     def replace_parameters(self, **values: float) -> BoltConfig:
-        """Return a copy with boundary/damping coefficients replaced (validated)."""
+        """Return a copy with boundary/damping coefficients replaced (validated).
+
+        Parameters
+        ----------
+        **values : float
+            New values by name (:data:`PARAMETER_NAMES`), nondimensional.
+
+        Returns
+        -------
+        BoltConfig
+            The copy.
+
+        Raises
+        ------
+        ConfigError
+            An unknown name, or a value out of its field's range.
+        """
         sections: dict[str, dict[str, float]] = {}
         for key, val in values.items():
             if key not in PARAMETER_NAMES:
@@ -619,14 +662,31 @@ class BoltConfig:
         return dataclasses.replace(self, **changes)
 
     def resolve(self, relative: str | os.PathLike) -> Path:
-        """Resolve a path written in the config relative to the config's folder."""
+        """Resolve a path written in the config relative to the config's folder.
+
+        Parameters
+        ----------
+        relative : str or os.PathLike
+            A path from the config (e.g. ``posterior.predictive_file``).
+
+        Returns
+        -------
+        pathlib.Path
+            Absolute paths and configs without a file unchanged.
+        """
         rel = Path(relative)
         if rel.is_absolute() or self.source is None:
             return rel
         return self.source.parent / rel
 
     def to_dict(self) -> dict[str, Any]:
-        """The config as plain YAML-ready data (no ``source``)."""
+        """The config as plain YAML-ready data (no ``source``).
+
+        Returns
+        -------
+        dict
+            The YAML schema's fields (lengths m, modulus Pa, density kg/m^3, tensions kN).
+        """
         out: dict[str, Any] = {"name": self.name}
         if self.description:
             out["description"] = self.description
@@ -649,10 +709,12 @@ class BoltConfig:
 
 
 def _where(source: Path | str | None) -> str:
+    """The config's file name for messages, ``<config>`` without one."""
     return str(source) if source is not None else "<config>"
 
 
 def _number(value, field_name: str, constraint: str, source) -> float:
+    """A config number (numeric text accepted) checked against ``constraint``, or a ConfigError."""
     if isinstance(value, str):
         # PyYAML (YAML 1.1) reads 207.0e9 (no exponent sign) as a string; accept numeric text.
         try:
@@ -682,6 +744,7 @@ def _reject_unknown(raw: dict, allowed, prefix: str, source) -> None:
 
 
 def _section(data: dict, name: str, source, required: bool = True):
+    """Validate one numeric section (geometry, material, ...) into its dataclass."""
     cls, req, constraints = _SECTIONS[name]
     raw = data.get(name)
     if raw is None:
@@ -699,6 +762,7 @@ def _section(data: dict, name: str, source, required: bool = True):
 
 
 def _validate_calibration(raw, source) -> dict | None:
+    """Validate the optional ``calibration`` section (free parameters, loss, multistart)."""
     if raw is None:
         return None
     if not isinstance(raw, dict):
@@ -753,6 +817,16 @@ def parse_config(data: Any, source: str | os.PathLike | None = None) -> BoltConf
         The parsed YAML document.
     source : path, optional
         Where it came from; used in error messages and to resolve relative paths.
+
+    Returns
+    -------
+    BoltConfig
+        The validated config (SI units; tensions in kN as in the YAML).
+
+    Raises
+    ------
+    ConfigError
+        Naming the first invalid field and the file.
     """
     src = Path(source) if source is not None else None
     if not isinstance(data, dict):
@@ -819,7 +893,13 @@ def _shipped_dir():
 
 
 def shipped_bolts() -> list[str]:
-    """Names of the bolt configs shipped with the package."""
+    """Names of the bolt configs shipped with the package.
+
+    Returns
+    -------
+    list of str
+        Sorted bolt names (``["M12x140", "M12x260"]``).
+    """
     return sorted(p.name[:-5] for p in _shipped_dir().iterdir()
                   if p.name.endswith(".yaml") and not p.name.startswith("."))
 
@@ -856,6 +936,16 @@ def load_config(name_or_path: str | os.PathLike | BoltConfig) -> BoltConfig:
     ----------
     name_or_path : str, path or BoltConfig
         A shipped bolt name (see :func:`shipped_bolts`), or the path of a YAML file.
+
+    Returns
+    -------
+    BoltConfig
+        The validated config; a BoltConfig passed in is returned as is.
+
+    Raises
+    ------
+    ConfigError
+        Unknown name, missing or unreadable file, invalid YAML or an invalid field.
     """
     if isinstance(name_or_path, BoltConfig):
         return name_or_path
