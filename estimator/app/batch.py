@@ -281,12 +281,29 @@ class SequenceResult:
     step_warnings: dict = field(default_factory=dict)
 
     def warnings_for(self, step) -> list[str]:
-        """Tracking warnings that concern ``step``: its own, then the sequence-wide ones."""
+        """Tracking warnings that concern one step: its own, then the sequence-wide ones.
+
+        Parameters
+        ----------
+        step : int
+            The step number (the manifest's ``step``, or the position in the sequence).
+
+        Returns
+        -------
+        list of str
+            Each prefixed ``tracking: ``.
+        """
         own = [f"tracking: {w}" for w in self.step_warnings.get(step, [])]
         return own + [f"tracking: {w}" for w in self.warnings]
 
     def all_warnings(self) -> list[str]:
-        """Every tracking warning of the sequence, step warnings first."""
+        """Every tracking warning of the sequence, step warnings first.
+
+        Returns
+        -------
+        list of str
+            The step warnings in step order, then the sequence-wide ones.
+        """
         return [w for s in self.track_steps for w in self.step_warnings.get(s, [])] + \
             list(self.warnings)
 
@@ -437,6 +454,7 @@ def _assemble(sequences, done: dict, bolt_name: str) -> list[SequenceResult]:
 
 
 def _needs_tracking(seq: SignalSequence) -> bool:
+    """A sequence is tracked when it is one (not independent files) of two or more files."""
     return bool(seq.tracked) and len(seq.files) > 1
 
 

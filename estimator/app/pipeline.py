@@ -147,9 +147,17 @@ class SignalEstimate:
         return self.status != "error"
 
     def to_dict(self) -> dict:
-        """JSON-ready dict: ``file, bolt, frequency_hz, frequency_std_hz, damping_ratio,
-        damping_ratio_std, tension_kN: {median, mean, std, ci90, ...}, warnings`` plus
-        status, higher modes used, and ``tracked_tension_kN`` in a sequence."""
+        """JSON-ready dict of the estimate, as ``estimate-tension --json`` prints it.
+
+        Returns
+        -------
+        dict
+            ``file, bolt, status, frequency_hz, frequency_std_hz`` (Hz), ``damping_ratio,
+            damping_ratio_std`` (dimensionless), ``tension_kN: {median, mean, std, ci90,
+            ...}`` (kN), ``modes_used``, ``model_check``, ``warnings``, and
+            ``tracked_tension_kN`` in a sequence; ``error`` instead of the values when the
+            estimate failed.
+        """
         out: dict = {"file": self.file, "bolt": self.bolt, "status": self.status}
         if self.step is not None:
             out["step"] = self.step
@@ -177,6 +185,7 @@ class SignalEstimate:
 
 
 def _prior(options: EstimateOptions):
+    """The Gaussian tension prior (mean, std) in N from the options' kN, or None."""
     if options.prior_kN is None:
         return None
     mean, std = options.prior_kN
@@ -199,6 +208,12 @@ def estimate_signal(recording, bolt, *, rng, options: EstimateOptions | None = N
         Pipeline options.
     file : str, optional
         Name to report (default: the recording's source).
+
+    Returns
+    -------
+    SignalEstimate
+        The identified lowest mode (Hz, dimensionless damping), the tension posterior (N;
+        kN in ``to_dict``), the modes used, the model check and the warnings.
 
     Raises
     ------
@@ -387,6 +402,13 @@ def estimate_file(path: str | os.PathLike, bolt, *, rng, options: EstimateOption
         Pipeline options.
     display_name : str, optional
         Name to report instead of ``path``.
+
+    Returns
+    -------
+    SignalEstimate
+        As :func:`estimate_signal`; an unreadable file or a failed estimate gives
+        ``status="error"`` with a one-line message naming the file (never raises for
+        bad input).
     """
     from estimator.signal.recording import read_recording
 

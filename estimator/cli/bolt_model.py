@@ -78,7 +78,13 @@ def _figures(args) -> int:
 
 
 def build_parser() -> ArgumentParser:
-    """The ``bolt-model`` parser with its ``predict``, ``figures`` and ``chains`` subcommands."""
+    """The ``bolt-model`` parser with its ``predict``, ``figures`` and ``chains`` subcommands.
+
+    Returns
+    -------
+    ArgumentParser
+        Raises :class:`~estimator.cli.common.UsageError` on bad usage instead of exiting.
+    """
     parser = ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=ArgumentParser)
 

@@ -48,7 +48,18 @@ class ArgumentParser(argparse.ArgumentParser):
     """argparse parser that raises instead of calling ``sys.exit`` on a usage error."""
 
     def error(self, message: str):  # noqa: D401 - argparse API
-        """Raise :class:`UsageError` instead of printing usage and exiting."""
+        """Raise :class:`UsageError` instead of printing usage and exiting.
+
+        Parameters
+        ----------
+        message : str
+            argparse's description of the usage error.
+
+        Raises
+        ------
+        UsageError
+            Always.
+        """
         raise UsageError(message)
 
 
@@ -234,6 +245,11 @@ def progress(items: Iterable[T], total: int | None = None, label: str = "",
         Draw the bar at all.
     stream : file, optional
         Where to draw (default stderr).
+
+    Yields
+    ------
+    object
+        Each item of ``items``, in order.
     """
     stream = sys.stderr if stream is None else stream
     if total is None:

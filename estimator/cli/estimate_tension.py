@@ -50,7 +50,13 @@ and the same bolt-tension version; the results CSV is identical to --jobs 1.
 
 
 def build_parser() -> ArgumentParser:
-    """The ``estimate-tension`` argument parser (its ``--help`` documents the sequence rules)."""
+    """The ``estimate-tension`` argument parser (its ``--help`` documents the sequence rules).
+
+    Returns
+    -------
+    ArgumentParser
+        Raises :class:`~estimator.cli.common.UsageError` on bad usage instead of exiting.
+    """
     p = ArgumentParser(prog=PROG, description="Estimate bolt tension (preload) from tap-test "
                        "recordings (WAV, CSV, UFF 58), with credible intervals.",
                        epilog=EPILOG, formatter_class=RawDescriptionHelpFormatter)

@@ -23,6 +23,13 @@ PROG = "tension-server"
 
 
 def build_parser() -> ArgumentParser:
+    """The ``tension-server`` argument parser.
+
+    Returns
+    -------
+    ArgumentParser
+        Raises :class:`~estimator.cli.common.UsageError` on bad usage instead of exiting.
+    """
     p = ArgumentParser(prog=PROG, description="Serve bolt-tension estimates over HTTP: a JSON "
                        "API (/v1/...), a web page (/) and OpenAPI docs (/docs).")
     p.add_argument("--host", default="127.0.0.1",
@@ -48,6 +55,7 @@ def build_parser() -> ArgumentParser:
 
 
 def _body(argv) -> int:
+    """Check the options and serve until stopped; returns the exit code 0."""
     args = build_parser().parse_args(argv)
     configure_logging(args.debug, args.quiet)
     if not 0 < args.port < 65536:

@@ -150,7 +150,15 @@ class TensionPosterior:
     observables: tuple[str, ...] = ()
 
     def to_dict(self) -> dict:
-        """User-facing JSON-ready dict; tensions in kN under ``"tension_kN"``."""
+        """User-facing JSON-ready dict; tensions in kN under ``"tension_kN"``.
+
+        Returns
+        -------
+        dict
+            ``tension_kN: {median, mean, std, ci90, ci68, map}`` (kN), the sampler
+            diagnostics (``method, converged, tau, acceptance, chain_length, n_walkers,
+            n_samples``), ``flags``, ``warnings``, ``observables`` and ``model_check``.
+        """
         return {
             "tension_kN": {
                 "median": self.median_N / N_PER_KN,
@@ -174,7 +182,13 @@ class TensionPosterior:
         }
 
     def to_pandas(self):
-        """One-row summary as a :class:`pandas.Series`, tensions in kN."""
+        """One-row summary as a :class:`pandas.Series`, tensions in kN.
+
+        Returns
+        -------
+        pandas.Series
+            Median, mean, std, 90 % interval and MAP (kN), method and convergence.
+        """
         import pandas as pd
 
         return pd.Series({
@@ -201,6 +215,7 @@ class TensionPosterior:
 
 
 def _as_n_grid(n_grid) -> int:
+    """``n_grid`` as an int >= 101, or an InversionError."""
     n_grid = as_positive_int(n_grid, "n_grid", error=InversionError)
     if n_grid < 101:
         raise InversionError(f"n_grid must be >= 101, got {n_grid}")
@@ -297,6 +312,7 @@ class _Grid:
     std_N: float
 
     def quantile(self, q):
+        """Tension (N) at cumulative probability ``q`` by linear interpolation of the CDF."""
         return np.interp(q, self.cdf, self.tension_N)
 
 
@@ -363,6 +379,7 @@ def _sampler_class():
 
 
 def _trapezoid_cumulative(y, x):
+    """Cumulative trapezoid integral of ``y`` over ``x``, starting at 0 (same length)."""
     out = np.zeros_like(y)
     out[1:] = np.cumsum(0.5 * (y[1:] + y[:-1]) * np.diff(x))
     return out
@@ -393,6 +410,7 @@ def _polish_map(problem: _Problem, nodes: np.ndarray, lp: np.ndarray) -> float:
 
 
 def _grid(problem: _Problem, n_grid: int) -> _Grid:
+    """The normalised posterior on a grid (N), refined over the region holding its mass."""
     low, high = problem.tension_range_N
     coarse = np.linspace(low, high, 2 * n_grid + 1)
     lp = problem.log_posterior(coarse)
@@ -451,6 +469,7 @@ def _modes_of(grid: _Grid) -> list[tuple[float, float]]:
 
 
 def _prior_std(problem: _Problem) -> float:
+    """Standard deviation (N) of the prior over the tension range (uniform or given)."""
     low, high = problem.tension_range_N
     if problem.log_prior_fn is None:
         return (high - low) / math.sqrt(12.0)

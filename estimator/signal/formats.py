@@ -126,12 +126,34 @@ def audio_info(path) -> AudioInfo:
 
 
 def pcm_bits_of(info: AudioInfo) -> int | None:
-    """Bits per sample of a PCM encoding, None for float and compressed encodings."""
+    """Bits per sample of a PCM encoding, None for float and compressed encodings.
+
+    Parameters
+    ----------
+    info : AudioInfo
+        The file's header (:func:`audio_info`).
+
+    Returns
+    -------
+    int or None
+        8, 16, 24 or 32 for PCM; None otherwise.
+    """
     return _PCM_SUBTYPE_BITS.get(info.subtype)
 
 
 def quality_flags_of(info: AudioInfo) -> tuple[str, ...]:
-    """Quality flags a file's encoding deserves (a lossy codec warns about the damping)."""
+    """Quality flags a file's encoding deserves (a lossy codec warns about the damping).
+
+    Parameters
+    ----------
+    info : AudioInfo
+        The file's header (:func:`audio_info`).
+
+    Returns
+    -------
+    tuple of str
+        One flag for a lossy encoding (OGG, MP3), none otherwise.
+    """
     if not info.lossy:
         return ()
     return (f"lossy {info.format} ({info.subtype}) encoding: compression can shift the damping "

@@ -150,7 +150,13 @@ class Recording:
         return np.arange(self.samples.size) / self.fs_hz
 
     def to_pandas(self):
-        """Return a DataFrame with columns ``time_s``, ``samples`` (and ``force`` if present)."""
+        """The samples as a table.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Columns ``time_s`` (s), ``samples`` (in ``unit``) and ``force`` if present.
+        """
         import pandas as pd
 
         data = {"time_s": self.time_s, "samples": self.samples}
@@ -159,7 +165,15 @@ class Recording:
         return pd.DataFrame(data)
 
     def to_dict(self) -> dict:
-        """Return the metadata (not the samples) as a JSON-friendly dict."""
+        """The metadata (not the samples) as a JSON-friendly dict.
+
+        Returns
+        -------
+        dict
+            ``source, channel, fs_hz`` (Hz), ``unit, n_samples, duration_s`` (s),
+            ``full_scale`` (in ``unit``), ``has_force``, ``clipped``, ``quality_flags`` and
+            ``kept_ranges`` (file frames, or None for a whole record).
+        """
         return {
             "source": None if self.source is None else str(self.source),
             "channel": self.channel,

@@ -327,5 +327,18 @@ def identify_file(path, f_range_hz=None, method: str = "auto", *, channel=None,
 
 
 def is_long(info: AudioInfo, min_duration_s: float = STREAM_MIN_DURATION_S) -> bool:
-    """True when a file is long enough to be read block by block."""
+    """True when a file is long enough to be read block by block.
+
+    Parameters
+    ----------
+    info : AudioInfo
+        The file's header.
+    min_duration_s : float
+        Shortest record (s) read block by block.
+
+    Returns
+    -------
+    bool
+        Whether the file's duration (s) reaches ``min_duration_s``.
+    """
     return math.isfinite(info.duration_s) and info.duration_s >= min_duration_s
