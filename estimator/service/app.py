@@ -109,6 +109,7 @@ class ApiError(Exception):
 
 
 def _error(status: int, message: str, headers: dict | None = None) -> JSONResponse:
+    """The JSON error response ``{"error": message}`` (message on one line)."""
     return JSONResponse({"error": " ".join(str(message).split())}, status_code=status,
                         headers=headers)
 
@@ -173,8 +174,15 @@ class Service:
     # --- bolts ---------------------------------------------------------------------------
     def bolts(self) -> dict[str, dict]:
         """Known bolt types: shipped, then ``DIR/configs/*.yaml`` (a clash keeps the
-        shipped one); name -> description with the ``source`` the workers load. Re-read
-        only when the configs folder changes (names and modification times)."""
+        shipped one). Re-read only when the configs folder changes (names and modification
+        times); an invalid extra config is skipped with a warning.
+
+        Returns
+        -------
+        dict of str to dict
+            Name -> description (``tension_range_kN`` in kN, ``n_modes``, ``synthetic``,
+            ``origin``) with the ``_source`` the workers load.
+        """
         extra = sorted(self.store.configs_dir.glob("*.y*ml"))
         key = tuple((p.name, p.stat().st_mtime_ns) for p in extra if p.is_file())
         if self._bolts is not None and self._bolts[0] == key:
@@ -199,6 +207,23 @@ class Service:
         return out
 
     def bolt_source(self, name: str) -> str:
+        """The config source (shipped name or path) the workers load for a bolt name.
+
+        Parameters
+        ----------
+        name : str
+            A name from :meth:`bolts`.
+
+        Returns
+        -------
+        str
+            The shipped name or the absolute config path.
+
+        Raises
+        ------
+        ApiError
+            404 for an unknown bolt.
+        """
         known = self.bolts()
         if name not in known:
             raise ApiError(404, f"field 'bolt': unknown bolt {name!r}; known bolts are "
@@ -207,6 +232,7 @@ class Service:
 
     # --- workers -------------------------------------------------------------------------
     def start(self) -> None:
+        """Start the worker pool (each worker loads every bolt) and resume unfinished jobs."""
         sources = [b["_source"] for b in self.bolts().values()]
         if self.settings.workers <= 0:
             self.executor = concurrent.futures.ThreadPoolExecutor(1)
@@ -223,11 +249,19 @@ class Service:
             self._resume(job_id)
 
     def stop(self) -> None:
+        """Stop the worker pool without waiting and close the store."""
         if self.executor is not None:
             self.executor.shutdown(wait=False, cancel_futures=True)
         self.store.close()
 
     def admit(self) -> None:
+        """Take a place in the bounded queue.
+
+        Raises
+        ------
+        ApiError
+            503 with ``Retry-After`` when the queue is full.
+        """
         if self.pending >= self.settings.queue_size:
             raise ApiError(503, f"the queue is full ({self.pending} estimates and jobs "
                            f"waiting or running); retry later",
@@ -235,7 +269,25 @@ class Service:
         self.pending += 1
 
     async def run(self, fn, *args):
-        """Run ``fn(*args)`` in the pool; the caller was admitted and releases its place."""
+        """Run ``fn(*args)`` in the pool; the caller was admitted and releases its place.
+
+        Parameters
+        ----------
+        fn : callable
+            A picklable function of :mod:`estimator.service.engine`.
+        *args
+            Its arguments.
+
+        Returns
+        -------
+        object
+            What ``fn`` returns.
+
+        Raises
+        ------
+        ApiError
+            500 when a worker process died (the pool is restarted).
+        """
         loop = asyncio.get_running_loop()
         try:
             return await loop.run_in_executor(self.executor, fn, *args)
@@ -246,6 +298,7 @@ class Service:
             raise ApiError(500, "a worker process died during the estimate; retry") from None
 
     def start_pool_only(self) -> None:
+        """Start a fresh worker pool (after a worker died), without resuming jobs."""
         sources = [b["_source"] for b in self.bolts().values()]
         self.executor = concurrent.futures.ProcessPoolExecutor(
             max(1, self.settings.workers), mp_context=multiprocessing.get_context("spawn"),
@@ -253,15 +306,34 @@ class Service:
 
     # --- jobs ----------------------------------------------------------------------------
     def job_root(self, job_id: str) -> Path:
+        """The folder of a job's stored inputs.
+
+        Parameters
+        ----------
+        job_id : str
+            The job's id.
+
+        Returns
+        -------
+        pathlib.Path
+            ``jobs/<job_id>`` under the data folder.
+        """
         return self.store.jobs_dir / job_id
 
     def launch(self, job_id: str) -> None:
-        """Run a stored job in the background (the caller has been admitted)."""
+        """Run a stored job in the background (the caller has been admitted).
+
+        Parameters
+        ----------
+        job_id : str
+            The stored job's id.
+        """
         task = asyncio.get_running_loop().create_task(self._run_job(job_id))
         self.tasks.add(task)
         task.add_done_callback(self.tasks.discard)
 
     def _resume(self, job_id: str) -> None:
+        """Queue again a job left unfinished by a restart, or fail it if its inputs are lost."""
         job = self.store.job(job_id)
         ok = (self.job_root(job_id) / "unzipped").is_dir() if job["kind"] == "zip" else all(
             Path(p).is_file() for p, _, _ in job["inputs"])
@@ -275,12 +347,14 @@ class Service:
         self.launch(job_id)
 
     async def _run_job(self, job_id: str) -> None:
+        """Run a job and release its queue place, whatever happens."""
         try:
             await self._run_job_admitted(job_id)
         finally:
             self.pending -= 1
 
     async def _run_job_admitted(self, job_id: str) -> None:
+        """Run a job in the pool and store its results, or fail it with the reason."""
         job = self.store.job(job_id)  # "running" once a worker takes it (engine.run_job)
         try:
             params = engine.RunParams(**_params_from_json(job["options"]))
@@ -299,6 +373,7 @@ class Service:
 
 
 def _describe(cfg, source: str, origin: str) -> dict:
+    """The ``GET /v1/bolts`` description of a config, with the source workers load."""
     return {"name": cfg.name, "tension_range_kN": [float(v) for v in cfg.tension_range_kN],
             "n_modes": int(cfg.n_modes), "synthetic": bool(cfg.synthetic),
             "description": cfg.description,
@@ -318,6 +393,7 @@ def _finite(obj):
 
 
 def _one_line(exc: BaseException) -> str:
+    """The error message on one line (the class name when it has none)."""
     return " ".join(str(exc).split()) or exc.__class__.__name__
 
 
@@ -327,12 +403,14 @@ _INVERSIONS = ("auto", "emcee", "grid")
 
 
 def _channel(value: str | None):
+    """A form's channel field: None when empty, an int index, or the text as given."""
     if value is None or value == "":
         return None
     return int(value) if value.lstrip("-").isdigit() else value
 
 
 def _prior(text: str | None):
+    """A form's ``prior_kN`` field ``"MEAN STD"`` (kN) as a pair, None when empty (422 if bad)."""
     if text is None or text.strip() == "":
         return None
     parts = text.replace(",", " ").split()
@@ -350,6 +428,7 @@ def _prior(text: str | None):
 def _params(bolt_source: str, *, method, inversion, no_damping, lowest_mode_only, prior_kN,
             increment_kN, not_monotone, seed, channel, force_channel, fs_hz, sequence,
             folder: bool) -> engine.RunParams:
+    """The run's parameters from the form fields, checked as the CLI checks them (422)."""
     if method not in _METHODS:
         raise ApiError(422, f"field 'method': must be one of {', '.join(_METHODS)}, got "
                        f"{method!r}")
@@ -371,12 +450,14 @@ def _params(bolt_source: str, *, method, inversion, no_damping, lowest_mode_only
 
 
 def _params_json(p: engine.RunParams) -> dict:
+    """Run parameters as JSON-ready data (the prior as a list)."""
     d = asdict(p)
     d["prior_kN"] = list(p.prior_kN) if p.prior_kN else None
     return d
 
 
 def _params_from_json(d: dict) -> dict:
+    """Keyword arguments of :class:`engine.RunParams` from :func:`_params_json` data."""
     d = dict(d)
     if d.get("prior_kN"):
         d["prior_kN"] = tuple(d["prior_kN"])
@@ -384,12 +465,14 @@ def _params_from_json(d: dict) -> dict:
 
 
 def _public_options(p: engine.RunParams) -> dict:
+    """The options a result shows (without the server-side config source)."""
     d = _params_json(p)
     d.pop("bolt_source")
     return d
 
 
 def _since(text: str | None) -> float | None:
+    """A ``since`` query (ISO 8601, UTC by default, or Unix seconds) as Unix time, s (422)."""
     if text is None or text == "":
         return None
     try:

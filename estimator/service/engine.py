@@ -87,6 +87,13 @@ class RunParams:
     monotone: bool = True
 
     def options(self):
+        """The pipeline options of these parameters.
+
+        Returns
+        -------
+        estimator.app.pipeline.EstimateOptions
+            Method, inversion, damping and higher-mode use, prior (kN), channels, fs (Hz).
+        """
         from estimator.app.pipeline import EstimateOptions
 
         return EstimateOptions(method=self.method, inversion=self.inversion,
@@ -116,6 +123,7 @@ def init_worker(bolt_sources=()) -> None:
 
 
 def _bolt(source: str):
+    """The bolt of a config source, loaded once per worker with its surrogate built."""
     bolt = _BOLTS.get(source)
     if bolt is None:
         from estimator.model.bolt import load_bolt
@@ -127,7 +135,7 @@ def _bolt(source: str):
 
 
 def _json_text(payload) -> str:
-    # results_json holds only JSON types (NaN already None), as the CLI prints it.
+    """Strict JSON text of ``results_json`` data (NaN already None), as the CLI prints it."""
     return json.dumps(payload, allow_nan=False)
 
 
@@ -252,6 +260,7 @@ def plot_data(est, path: str, options) -> dict | None:
 
 
 def _rows(payload, plots, shas) -> list[dict]:
+    """Store rows (name, sha256, result, plot) of each file's JSON object."""
     items = payload if isinstance(payload, list) else [payload]
     return [{"name": it.get("file"), "sha256": shas.get(it.get("file")), "result": it,
              "plot": plots.get(it.get("file"))} for it in items]
@@ -308,6 +317,7 @@ def estimate_uploads(uploads: list[Upload], params: RunParams) -> dict:
 
 
 def _sha256(path) -> str:
+    """Hex SHA-256 of a file's bytes, read in 1 MiB blocks."""
     import hashlib
 
     h = hashlib.sha256()
@@ -323,12 +333,28 @@ def run_job(job_id: str, db_path: str, kind: str, inputs: list, root: str,
 
     Parameters
     ----------
+    job_id : str
+        The job's id; its progress is written to the store as files finish.
+    db_path : str
+        The store's SQLite file.
     kind : str
         ``"zip"``: ``root`` is the checked extraction of a campaign folder, estimated as
         ``estimate-tension FOLDER`` does (folders follow the batch rules); ``"files"``:
         ``inputs`` are ``[path, name, sha256]`` triples.
+    inputs : list
+        The stored uploads (``"files"`` jobs).
+    root : str
+        The extraction folder (``"zip"`` jobs); ``results.csv`` goes beside it.
+    params : RunParams
+        The run's parameters.
     scheduler : str, optional
         Dask scheduler address: the files run there (``--scheduler`` of the server).
+
+    Returns
+    -------
+    dict
+        ``rows`` (store rows: each file's JSON object, tensions in kN) and ``total`` (the
+        number of files).
     """
     from estimator.app.batch import (
         discover_sequences,

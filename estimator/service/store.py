@@ -103,15 +103,40 @@ class Store:
             self._conn.executescript(_SCHEMA)
 
     def close(self) -> None:
+        """Close the database connection."""
         with self._lock:
             self._conn.close()
 
     # --- inputs --------------------------------------------------------------------------
     def input_path(self, sha256: str, ext: str) -> Path:
-        """Where an input with this content hash and (validated) extension is kept."""
+        """Where an input with this content hash and (validated) extension is kept.
+
+        Parameters
+        ----------
+        sha256 : str
+            Hex SHA-256 of the file's bytes.
+        ext : str
+            Its extension, dot included (``".wav"``), already checked against the readers.
+
+        Returns
+        -------
+        pathlib.Path
+            ``inputs/<sha256><ext>`` under the data folder.
+        """
         return self.inputs_dir / f"{sha256}{ext}"
 
     def add_input(self, sha256: str, size_bytes: int, ext: str) -> None:
+        """Record a stored input file (once per content hash).
+
+        Parameters
+        ----------
+        sha256 : str
+            Hex SHA-256 of the file's bytes.
+        size_bytes : int
+            Its size, bytes.
+        ext : str
+            Its extension, dot included.
+        """
         with self._lock, self._conn:
             self._conn.execute("INSERT OR IGNORE INTO inputs VALUES (?, ?, ?, ?)",
                                (sha256, int(size_bytes), ext, time.time()))
@@ -119,10 +144,25 @@ class Store:
     # --- results -------------------------------------------------------------------------
     def add_results(self, rows: list[dict], *, bolt: str, options: dict,
                     job_id: str | None = None) -> list[int]:
-        """Store one row per estimated file; returns their ids in order.
+        """Store one row per estimated file.
 
-        Each row holds ``sha256``, ``name``, ``result`` (the file's JSON object, as the CLI
-        prints it) and optionally ``plot`` (spectrum and density for the page).
+        Parameters
+        ----------
+        rows : list of dict
+            Each holds ``sha256``, ``name``, ``result`` (the file's JSON object, as the CLI
+            prints it; tensions in kN) and optionally ``plot`` (spectrum and density for the
+            page).
+        bolt : str
+            The bolt type's name.
+        options : dict
+            The run's public options (JSON-ready).
+        job_id : str, optional
+            The job that produced them, None for a synchronous estimate.
+
+        Returns
+        -------
+        list of int
+            The new result ids, in the order of ``rows``.
         """
         now = time.time()
         ids = []
@@ -141,6 +181,7 @@ class Store:
 
     @staticmethod
     def _result_record(r: sqlite3.Row, with_plot: bool = False) -> dict:
+        """A results row as the API's JSON object (the plot data only when asked)."""
         out = {"id": r["id"], "time": _iso(r["created"]), "name": r["name"],
                "sha256": r["sha256"], "bolt": r["bolt"], "options": json.loads(r["options"]),
                "status": r["status"], "model_check": r["model_check"], "job_id": r["job_id"],
@@ -151,7 +192,23 @@ class Store:
 
     def list_results(self, *, limit: int = 50, bolt: str | None = None,
                      since: float | None = None) -> list[dict]:
-        """Stored results, newest first."""
+        """Stored results, newest first.
+
+        Parameters
+        ----------
+        limit : int
+            At most this many.
+        bolt : str, optional
+            Only this bolt type's.
+        since : float, optional
+            Only those stored at or after this Unix time (s).
+
+        Returns
+        -------
+        list of dict
+            Result records (``id, time, name, sha256, bolt, options, status, model_check,
+            job_id, result``), without plot data.
+        """
         sql, args = "SELECT * FROM results WHERE 1=1", []
         if bolt is not None:
             sql += " AND bolt = ?"
@@ -166,17 +223,53 @@ class Store:
         return [self._result_record(r) for r in rows]
 
     def get_result(self, result_id: int) -> dict | None:
+        """One stored result with its plot data.
+
+        Parameters
+        ----------
+        result_id : int
+            Its id.
+
+        Returns
+        -------
+        dict or None
+            The record as :meth:`list_results` gives it plus ``plot``; None if unknown.
+        """
         with self._lock:
             r = self._conn.execute("SELECT * FROM results WHERE id=?", (result_id,)).fetchone()
         return None if r is None else self._result_record(r, with_plot=True)
 
     def count_results(self) -> int:
+        """Number of stored results.
+
+        Returns
+        -------
+        int
+            Rows in the results table.
+        """
         with self._lock:
             return int(self._conn.execute("SELECT COUNT(*) FROM results").fetchone()[0])
 
     # --- jobs ----------------------------------------------------------------------------
     def add_job(self, job_id: str, *, bolt: str, options: dict, kind: str, inputs: list,
                 total: int) -> None:
+        """Record a new job, status ``queued``.
+
+        Parameters
+        ----------
+        job_id : str
+            Its id.
+        bolt : str
+            The bolt type's name.
+        options : dict
+            The run's options (JSON-ready).
+        kind : str
+            ``"files"`` (uploaded recordings) or ``"zip"`` (an uploaded archive).
+        inputs : list
+            The stored inputs (JSON-ready).
+        total : int
+            Number of files it will estimate.
+        """
         now = time.time()
         with self._lock, self._conn:
             self._conn.execute(
@@ -185,6 +278,19 @@ class Store:
                 (job_id, now, now, bolt, json.dumps(options), kind, json.dumps(inputs), total))
 
     def job(self, job_id: str) -> dict | None:
+        """A job's state.
+
+        Parameters
+        ----------
+        job_id : str
+            Its id.
+
+        Returns
+        -------
+        dict or None
+            ``id, status, bolt, options, kind, inputs, done, total, error, created,
+            updated`` (ISO times, UTC); None if unknown.
+        """
         with self._lock:
             r = self._conn.execute("SELECT * FROM jobs WHERE id=?", (job_id,)).fetchone()
         if r is None:
@@ -197,6 +303,24 @@ class Store:
 
     def set_job_status(self, job_id: str, status: str, error: str | None = None,
                        done: int | None = None) -> None:
+        """Update a job's status, error message and progress.
+
+        Parameters
+        ----------
+        job_id : str
+            Its id.
+        status : {"queued", "running", "done", "failed"}
+            The new status.
+        error : str, optional
+            The failure's one-line message.
+        done : int, optional
+            Files finished so far; unchanged when None.
+
+        Raises
+        ------
+        ArgumentError
+            For a status not in :data:`JOB_STATES`.
+        """
         if status not in JOB_STATES:
             raise ArgumentError(f"job status must be one of {JOB_STATES}, got {status!r}")
         with self._lock, self._conn:
@@ -209,16 +333,30 @@ class Store:
                     (status, error, done, time.time(), job_id))
 
     def unfinished_jobs(self) -> list[str]:
-        """Ids of the jobs a previous run left queued or running, oldest first."""
+        """Ids of the jobs a previous run left queued or running, oldest first.
+
+        Returns
+        -------
+        list of str
+            Job ids.
+        """
         with self._lock:
             rows = self._conn.execute("SELECT id FROM jobs WHERE status IN ('queued', "
                                       "'running') ORDER BY created").fetchall()
         return [r["id"] for r in rows]
 
     def delete_job_results(self, job_id: str) -> None:
+        """Delete the results a job stored (before it is run again).
+
+        Parameters
+        ----------
+        job_id : str
+            Its id.
+        """
         with self._lock, self._conn:
             self._conn.execute("DELETE FROM results WHERE job_id=?", (job_id,))
 
 
 def _iso(t: float) -> str:
+    """Unix time (s) as ISO 8601 UTC with milliseconds (``2026-01-02T03:04:05.678Z``)."""
     return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(t)) + f".{int(t % 1 * 1000):03d}Z"

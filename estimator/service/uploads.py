@@ -159,6 +159,7 @@ def is_zip(path: str | Path) -> bool:
 
 
 def _safe_member(name: str, archive: str) -> PurePosixPath:
+    """A zip member's relative path, or an UploadError if it is absolute or escapes."""
     p = PurePosixPath(name.replace("\\", "/"))
     if name.startswith(("/", "\\")) or re.match(r"^[A-Za-z]:", name) or ".." in p.parts:
         raise UploadError(f"{archive}: member {name!r} escapes the archive folder")
@@ -299,4 +300,5 @@ def remove_tree(path: Path) -> None:
 
 
 def _mb(n: int) -> str:
+    """A byte count in MB (10^6 bytes) for messages."""
     return f"{n / 1e6:.3g} MB"
