@@ -51,31 +51,50 @@ class CoverageResult:
 
     @property
     def coverage90(self) -> float:
+        """Share of the successful trials whose 90 % interval holds the truth."""
         ok = np.isfinite(self.median_N)
         return float(np.mean(self.inside90[ok]))
 
     @property
     def coverage68(self) -> float:
+        """Share of the successful trials whose 68 % interval holds the truth."""
         ok = np.isfinite(self.median_N)
         return float(np.mean(self.inside68[ok]))
 
     @property
     def rmse_N(self) -> float:
+        """Root-mean-square error of the posterior medians, N (successful trials)."""
         ok = np.isfinite(self.median_N)
         return float(np.sqrt(np.mean((self.median_N[ok] - self.true_tension_N[ok]) ** 2)))
 
     @property
     def bias_N(self) -> float:
+        """Mean error of the posterior medians, N (successful trials)."""
         ok = np.isfinite(self.median_N)
         return float(np.mean(self.median_N[ok] - self.true_tension_N[ok]))
 
     def to_dict(self) -> dict:
+        """The summary as JSON-ready data.
+
+        Returns
+        -------
+        dict
+            ``n_trials, n_failed, coverage90, coverage68`` and ``rmse_kN, bias_kN,
+            mean_std_kN`` (kN).
+        """
         return {"n_trials": int(self.true_tension_N.size), "n_failed": self.n_failed,
                 "coverage90": self.coverage90, "coverage68": self.coverage68,
                 "rmse_kN": self.rmse_N / N_PER_KN, "bias_kN": self.bias_N / N_PER_KN,
                 "mean_std_kN": float(np.nanmean(self.std_N)) / N_PER_KN}
 
     def to_pandas(self):
+        """One row per trial.
+
+        Returns
+        -------
+        pandas.DataFrame
+            ``true_tension_kN, median_kN, std_kN`` (kN), ``inside90, inside68``.
+        """
         import pandas as pd
 
         return pd.DataFrame({"true_tension_kN": self.true_tension_N / N_PER_KN,
@@ -113,6 +132,11 @@ def simulate_coverage(bolt, n_trials: int, *, rng, tension_kN=(0.5, 44.0), snr_d
         Draw each tap's bolt coefficients from the calibration posterior samples.
     progress : callable, optional
         ``progress(iterable, total)`` wrapper.
+
+    Returns
+    -------
+    CoverageResult
+        Per-trial truth, median and std (N) and interval hits, and the failures.
     """
     from estimator.app.pipeline import EstimateOptions, estimate_signal
     from estimator.exceptions import BoltTensionError
@@ -228,6 +252,11 @@ def synthetic_measurement(bolt, tension_N: float, rng, *, frequency_std_hz: floa
         Identification std of the damping ratio, relative.
     mode : int
         Mode number.
+
+    Returns
+    -------
+    ModalMeasurement
+        The measured frequency (Hz) and damping ratio with their stds.
     """
     from estimator.inference.inversion import ModalMeasurement
 
@@ -303,6 +332,11 @@ def tightening_path(rng, n_steps: int = 10) -> np.ndarray:
         Random source.
     n_steps : int
         Number of steps (>= 2).
+
+    Returns
+    -------
+    ndarray, shape (n_steps,)
+        Tensions, N, ascending.
     """
     start = rng.uniform(0.5e3, 2e3)
     rise = rng.uniform(30e3, 42e3) - start
@@ -327,7 +361,13 @@ class TrackingCheck:
     track_seconds: np.ndarray
 
     def rmse_kN(self) -> dict:
-        """RMSE of the per-step medians, the filtered and the smoothed track, kN."""
+        """RMSE of the per-step medians, the filtered and the smoothed track.
+
+        Returns
+        -------
+        dict of str to float
+            ``step``, ``filtered``, ``smoothed``: RMSE, kN.
+        """
         return {k: float(np.sqrt(np.mean(np.square(v)))) / N_PER_KN for k, v in
                 (("step", self.step_error_N), ("filtered", self.filtered_error_N),
                  ("smoothed", self.smoothed_error_N))}
@@ -356,6 +396,12 @@ def simulate_tracking(bolt, n_sequences: int, *, rng, n_steps: int = 10,
         Steps per sequence.
     frequency_std_hz, damping_rel_std : float
         Identification stds (Hz, relative) of the synthetic measurements.
+
+    Returns
+    -------
+    TrackingCheck
+        Errors (N) of the per-step, filtered and smoothed estimates, their NEES, and the
+        tracker's CPU time per sequence (s).
     """
     # The scoring loop is estimator.sim.bolt_sequences.simulate_sequences; this world is
     # its ``sequence``.

@@ -380,6 +380,7 @@ def _bound(tap, n_skip=0, noise_std=None):
 
 
 def _case_clipped(rng):
+    """The bolt's mode clipped for its first 0.4 s (bound: the ring after the last clip)."""
     tap = _tap(rng, _F0, _Z0, duration_s=3.0, snr_db=50.0, peak=1.0)
     level = clip_level_for(1.0, _F0, _Z0, 0.4)
     x = clip_at(tap.samples, level)
@@ -389,26 +390,23 @@ def _case_clipped(rng):
 
 
 def _case_no_pretrigger(rng):
+    """A tap at sample 0: no pre-trigger noise before the hit."""
     tap = _tap(rng, _F0, _Z0, duration_s=3.0, snr_db=50.0, pre_s=0.0)
     return tap, tap.samples, _bound(tap), None
 
 
-def _case_hum(rng):
-    tap = _tap(rng, _F1, _Z1, duration_s=1.0, snr_db=50.0)
-    hum = mains_hum(tap.samples.size, _FS, amplitude=30 * tap.noise_std, mains_hz=50.0,
-                    n_harmonics=20, rng=rng)
-    return tap, tap.samples + hum, _bound(tap), None
-
-
-def _case_hum60(rng):
-    tap = _tap(rng, _F1, _Z1, duration_s=1.0, snr_db=50.0)
-    hum = mains_hum(tap.samples.size, _FS, amplitude=30 * tap.noise_std, mains_hz=60.0,
-                    n_harmonics=16, rng=rng)
-    return tap, tap.samples + hum, _bound(tap), None
+def _case_hum(mains_hz: float, n_harmonics: int):
+    """Case maker: mains hum at ``mains_hz`` (Hz) with ``n_harmonics`` lines, 30x the noise."""
+    def make(rng):
+        tap = _tap(rng, _F1, _Z1, duration_s=1.0, snr_db=50.0)
+        hum = mains_hum(tap.samples.size, _FS, amplitude=30 * tap.noise_std,
+                        mains_hz=mains_hz, n_harmonics=n_harmonics, rng=rng)
+        return tap, tap.samples + hum, _bound(tap), None
+    return make
 
 
 def _case_fixture(rng):
-    # A fixture mode 12 % above the bolt's (outside a +/-10 % band), as strong and more damped.
+    """A fixture mode 12 % above the bolt's (outside a +/-10 % band), as strong, more damped."""
     tap = _tap(rng, _F0, _Z0, duration_s=3.0, snr_db=50.0,
                foreign_peaks=[(1.12 * _F0, 1e-3, 1.0)])
     b = crb.cramer_rao_bound(tap.samples.size - int(0.05 * _FS), _FS,
@@ -418,6 +416,7 @@ def _case_fixture(rng):
 
 
 def _case_pink(rng):
+    """Pink noise 40 dB under the peak instead of white (bound: the in-band noise level)."""
     tap = _tap(rng, _F1, _Z1, duration_s=1.0, snr_db=None)
     sigma = 0.5 / 10 ** (40.0 / 20)
     noise = pink_noise(tap.samples.size, std=sigma, rng=rng)
@@ -426,12 +425,14 @@ def _case_pink(rng):
 
 
 def _case_drift(rng):
+    """A slow DC drift of 0.2 of full scale under the tap."""
     tap = _tap(rng, _F1, _Z1, duration_s=1.0, snr_db=50.0)
     drift = dc_drift(tap.samples.size, _FS, span=0.2, period_s=8.0)
     return tap, tap.samples + drift, _bound(tap), None
 
 
 def _case_low_snr(snr_db):
+    """Case maker: a tap at ``snr_db`` (dB), with the hammer channel to find the hit."""
     def make(rng):
         tap = _tap(rng, _F1, _Z1, duration_s=1.0, snr_db=snr_db)
         return tap, tap.samples, _bound(tap), tap.force
@@ -441,8 +442,8 @@ def _case_low_snr(snr_db):
 _MAKERS = {
     "clipped first 0.4 s": (_case_clipped, _F0, _Z0),
     "no pre-trigger (tap at sample 0)": (_case_no_pretrigger, _F0, _Z0),
-    "mains hum 50 Hz + 19 harmonics": (_case_hum, _F1, _Z1),
-    "mains hum 60 Hz + 15 harmonics": (_case_hum60, _F1, _Z1),
+    "mains hum 50 Hz + 19 harmonics": (_case_hum(50.0, 20), _F1, _Z1),
+    "mains hum 60 Hz + 15 harmonics": (_case_hum(60.0, 16), _F1, _Z1),
     "fixture mode 12 % above the band": (_case_fixture, _F0, _Z0),
     "pink noise (40 dB)": (_case_pink, _F1, _Z1),
     "DC drift (0.2 FS)": (_case_drift, _F1, _Z1),
@@ -467,10 +468,12 @@ def hostile_case(name: str, rng) -> HostileCase:
     Returns
     -------
     HostileCase
+        The samples (full scale), the rate (Hz), the mode's true frequency (Hz) and damping
+        ratio, the band searched (Hz) and the Cramér-Rao stds the estimate should reach.
 
     Raises
     ------
-    ValueError
+    ArgumentError
         Unknown case name.
     """
     if name not in _MAKERS:

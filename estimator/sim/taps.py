@@ -98,7 +98,13 @@ class SyntheticTap:
         return self.samples.size / self.fs_hz
 
     def to_pandas(self):
-        """DataFrame with ``time_s``, ``samples``, ``force`` and ``clean`` columns."""
+        """The record as a table.
+
+        Returns
+        -------
+        pandas.DataFrame
+            ``time_s`` (s), ``samples``, ``force`` and ``clean`` (full scale).
+        """
         import pandas as pd
 
         return pd.DataFrame({"time_s": self.time_s, "samples": self.samples,
@@ -113,6 +119,11 @@ class SyntheticTap:
             Attach the hammer channel as ``Recording.force``.
         unit : str
             Unit label of the samples.
+
+        Returns
+        -------
+        Recording
+            The samples at ``fs_hz`` (Hz), flagged ``synthetic``.
         """
         flags = ("synthetic",)
         return Recording(samples=self.samples, fs_hz=self.fs_hz, unit=unit, source=None,
