@@ -19,30 +19,21 @@ from __future__ import annotations
 
 __all__ = ["calibrate", "calibrate_population", "load_training_data", "sample_posterior"]
 
-
-def calibrate(*args, **kwargs):
-    """Least-squares calibration; see :func:`calibration.fit.calibrate`."""
-    from .fit import calibrate as _calibrate
-
-    return _calibrate(*args, **kwargs)
+# The documented entry points and the submodule that defines each: imported on first use
+# (PEP 562), so that ``calibration.calibrate`` is the function itself, with its docstring.
+_ENTRY_POINTS = {"calibrate": "fit", "calibrate_population": "population",
+                 "load_training_data": "data", "sample_posterior": "bayes"}
 
 
-def calibrate_population(*args, **kwargs):
-    """Population calibration; see :func:`calibration.population.calibrate_population`."""
-    from .population import calibrate_population as _calibrate_population
+def __getattr__(name: str):
+    """An entry point of :data:`__all__`, imported from its submodule on first use."""
+    if name in _ENTRY_POINTS:
+        import importlib
 
-    return _calibrate_population(*args, **kwargs)
-
-
-def load_training_data(*args, **kwargs):
-    """Read training data; see :func:`calibration.data.load_training_data`."""
-    from .data import load_training_data as _load
-
-    return _load(*args, **kwargs)
+        return getattr(importlib.import_module(f"{__name__}.{_ENTRY_POINTS[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-def sample_posterior(*args, **kwargs):
-    """emcee posterior; see :func:`calibration.bayes.sample_posterior`."""
-    from .bayes import sample_posterior as _sample
-
-    return _sample(*args, **kwargs)
+def __dir__() -> list[str]:
+    """The module's names with the lazily imported entry points."""
+    return sorted({*globals(), *_ENTRY_POINTS})

@@ -103,16 +103,29 @@ class BayesResult:
 
     @property
     def n_samples(self) -> int:
+        """Number of posterior samples kept (after burn-in and thinning)."""
         return int(self.samples.shape[0])
 
     def to_pandas(self):
-        """One row per posterior sample."""
+        """One row per posterior sample.
+
+        Returns
+        -------
+        pandas.DataFrame
+            One column per sampled coefficient (nondimensional, Eq. 6 scaling).
+        """
         import pandas as pd
 
         return pd.DataFrame(self.samples, columns=self.names)
 
     def summary_table(self):
-        """Median and 5-95 % interval of every sampled quantity."""
+        """Median and 5-95 % interval of every sampled quantity.
+
+        Returns
+        -------
+        pandas.DataFrame
+            ``name, median, p05, p95`` and the autocorrelation time ``tau_steps`` (steps).
+        """
         import pandas as pd
 
         q = np.percentile(self.samples, [5, 50, 95], axis=0)
@@ -120,6 +133,14 @@ class BayesResult:
                              "tau_steps": self.tau})
 
     def to_dict(self) -> dict:
+        """The sampler's settings, diagnostics and medians as JSON-ready data.
+
+        Returns
+        -------
+        dict
+            ``names, n_samples, n_steps, n_walkers, burn_in, thin, tau_steps, acceptance,
+            converged, messages, elapsed_s`` (s) and ``median`` by name.
+        """
         return {"names": list(self.names), "n_samples": self.n_samples,
                 "n_steps": int(self.n_steps), "n_walkers": int(self.n_walkers),
                 "burn_in": int(self.burn_in), "thin": int(self.thin),
@@ -131,6 +152,7 @@ class BayesResult:
 
 
 def _log_prob_factory(problem, names, values, bounds):
+    """The vectorised log posterior of the sampled coefficients (flat prior in ``bounds``)."""
     k = len(names)
     n = problem.data.n_points
     lo, hi = bounds
@@ -274,6 +296,7 @@ def sample_posterior(result, *, rng=None, n_walkers: int | None = None,
 
 
 def _parameter_rows(problem, names, samples, values):
+    """Every coefficient per sample: the sampled ones from ``samples``, the rest fixed."""
     rows = {n: np.full(samples.shape[0], v) for n, v in {**problem.fixed, **values}.items()}
     for i, n in enumerate(names):
         rows[n] = samples[:, i]

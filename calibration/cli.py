@@ -51,6 +51,7 @@ PROG = "calibrate-bolt"
 
 
 def _parser() -> ArgumentParser:
+    """The ``calibrate-bolt`` argument parser (raises UsageError on bad usage)."""
     p = ArgumentParser(prog=PROG, description="Calibrate a bolt type's config from "
                        "training data (tension, frequency, damping) by least squares and, "
                        "optionally, Bayesian sampling.")
@@ -117,16 +118,59 @@ def _posterior_draws(result, path, rng, n: int = 4000) -> int:
 
 
 def _body(argv: list[str] | None) -> int:
+    """Run ``calibrate-bolt``: fit, sample, write the calibrated config; exit code 0."""
     args = _parser().parse_args(argv)
     configure_logging(args.debug, args.quiet)
-    from .bayes import predictive_spread, sample_posterior, save_predictive, save_samples
     from .data import load_training_data
     from .plots import write_plots
     from .population import calibrate_population
 
     config = load_config(args.config)
-    src = config.source
     section = dict(config.calibration or {})
+    data_path, out, inputs = _paths(args, config, section)
+
+    from estimator.model.bolt import BoltModel
+
+    data = load_training_data(data_path, BoltModel(config))
+    seed = args.seed if args.seed is not None else int(section.get("seed", 0))
+    rng = np.random.default_rng(seed)
+    if not args.quiet:
+        print(f"{PROG}: fitting {config.name} to {data.n_points} rows ({len(data.tests)} "
+              f"bolt(s)) from {data_path}", file=sys.stderr, flush=True)
+    result = calibrate_population(config, data, rng=rng,
+                                  loss=section.get("loss", "soft_l1"),
+                                  keep_outliers=args.keep_outliers,
+                                  progress=_progress_printer(not args.quiet, "stage"))
+    posterior = _posterior(args, result, out, inputs, rng)
+    _update_section(section, data_path, out, result, seed)
+    synthetic = bool(config.synthetic or _is_synthetic(Path(data_path)))
+    provenance = _provenance(args, result, data, section, synthetic)
+    calibrated = dataclasses.replace(result.config, calibration=section, posterior=posterior,
+                                     provenance=provenance, synthetic=synthetic)
+    dump_config(calibrated, out, header=_header(config, result, data, section, provenance,
+                                                synthetic))
+    load_config(out)  # the written config must load
+    result.config = calibrated
+    if args.plot:
+        paths = write_plots(result, args.plot)
+        if not args.quiet:
+            print(f"{PROG}: wrote {', '.join(str(p) for p in paths)}", file=sys.stderr)
+    print(result.summary())
+    if args.bayes:
+        b = result.least_squares.bayes
+        print(f"\n--bayes: emcee sampled the POOLED MODE-1 least-squares model (one curve, "
+              f"independent scatter; {b.n_samples} draws, "
+              f"{'converged' if b.converged else 'NOT converged'}), not the population model: "
+              "the population section is the hierarchical fit's, with its Laplace "
+              "uncertainty (see calibration.bayes).")
+    print(f"\nwrote {out} (+ {posterior['samples_file']}"
+          + (f", {posterior['predictive_file']}" if args.bayes else "") + ")")
+    return 0
+
+
+def _paths(args, config, section) -> tuple[Path, Path, list]:
+    """The training data, the output config, and the inputs it must not overwrite."""
+    src = config.source
     if args.data:
         data_path = Path(args.data)
     elif section.get("training_data"):
@@ -144,19 +188,13 @@ def _body(argv: list[str] | None) -> int:
         out = Path(src).with_name(f"{Path(src).stem}.calibrated.yaml")
     inputs = [data_path] + ([] if args.in_place else [src])
     guard_not_input(out, inputs, error=CalibrationError)
+    return data_path, out, inputs
 
-    from estimator.model.bolt import BoltModel
 
-    data = load_training_data(data_path, BoltModel(config))
-    seed = args.seed if args.seed is not None else int(section.get("seed", 0))
-    rng = np.random.default_rng(seed)
-    if not args.quiet:
-        print(f"{PROG}: fitting {config.name} to {data.n_points} rows ({len(data.tests)} "
-              f"bolt(s)) from {data_path}", file=sys.stderr, flush=True)
-    result = calibrate_population(config, data, rng=rng,
-                                  loss=section.get("loss", "soft_l1"),
-                                  keep_outliers=args.keep_outliers,
-                                  progress=_progress_printer(not args.quiet, "stage"))
+def _posterior(args, result, out: Path, inputs, rng) -> dict:
+    """Write the posterior samples (emcee with ``--bayes``, else Gaussian draws of the
+    population fit) beside ``out``; returns the config's ``posterior`` section."""
+    from .bayes import predictive_spread, sample_posterior, save_predictive, save_samples
 
     stem = out.name[:-5] if out.name.endswith(".yaml") else out.stem
     samples_file = f"{stem}.posterior.npz"
@@ -178,8 +216,12 @@ def _body(argv: list[str] | None) -> int:
     else:
         n = _posterior_draws(result, out.parent / samples_file, rng)
         posterior.update(n_samples=n, converged=True)
+    return posterior
 
-    # Calibration section: same settings, data path relative to the output config.
+
+def _update_section(section: dict, data_path, out: Path, result, seed: int) -> None:
+    """The calibration section written out: same settings, the data path relative to the
+    output config, the free parameters used and the seed."""
     try:
         rel = os.path.relpath(Path(data_path).resolve(), out.resolve().parent)
     except ValueError:  # different drive (Windows)
@@ -189,7 +231,10 @@ def _body(argv: list[str] | None) -> int:
                                                     "bounds": [float(f.lower), float(f.upper)]}
                                            for f in result.least_squares.free})
     section["seed"] = int(seed)
-    synthetic = bool(config.synthetic or _is_synthetic(Path(data_path)))
+
+
+def _provenance(args, result, data, section: dict, synthetic: bool) -> dict:
+    """The config's ``provenance`` section: tool, date, data hash, method and fit summary."""
     info = result.to_dict()
     provenance = {
         "tool": f"{PROG} (bolt-tension {__version__})",
@@ -218,8 +263,11 @@ def _body(argv: list[str] | None) -> int:
                                "tau_max_steps": float(np.max(b.tau)),
                                "acceptance": round(float(b.acceptance), 3),
                                "converged": bool(b.converged), "messages": list(b.messages)}
-    calibrated = dataclasses.replace(result.config, calibration=section, posterior=posterior,
-                                     provenance=provenance, synthetic=synthetic)
+    return provenance
+
+
+def _header(config, result, data, section: dict, provenance: dict, synthetic: bool) -> str:
+    """The comment lines at the top of the calibrated config."""
     header = (f"Bolt type {config.name}: calibrated by {PROG} on {provenance['date']}\n"
               f"from {section['training_data']} (sha256 {data.sha256[:16]}...), "
               f"{result.n_bolts} bolt(s), modes {result.modes}.")
@@ -229,23 +277,7 @@ def _body(argv: list[str] | None) -> int:
     if synthetic:
         header += ("\nCalibrated on SYNTHETIC training data (not measurements); "
                    "see provenance.")
-    dump_config(calibrated, out, header=header)
-    load_config(out)  # the written config must load
-    result.config = calibrated
-    if args.plot:
-        paths = write_plots(result, args.plot)
-        if not args.quiet:
-            print(f"{PROG}: wrote {', '.join(str(p) for p in paths)}", file=sys.stderr)
-    print(result.summary())
-    if args.bayes:
-        print(f"\n--bayes: emcee sampled the POOLED MODE-1 least-squares model (one curve, "
-              f"independent scatter; {b.n_samples} draws, "
-              f"{'converged' if b.converged else 'NOT converged'}), not the population model: "
-              "the population section is the hierarchical fit's, with its Laplace "
-              "uncertainty (see calibration.bayes).")
-    print(f"\nwrote {out} (+ {samples_file}"
-          + (f", {posterior['predictive_file']}" if args.bayes else "") + ")")
-    return 0
+    return header
 
 
 def main(argv: list[str] | None = None) -> int:

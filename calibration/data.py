@@ -153,11 +153,28 @@ class TrainingData:
                                    "hit must have the same length")
 
     def where(self) -> str:
-        """The source file as text for messages (``<training data>`` for arrays)."""
+        """The source file as text for messages.
+
+        Returns
+        -------
+        str
+            The file's path, or ``<training data>`` for arrays.
+        """
         return str(self.source) if self.source is not None else "<training data>"
 
     def row(self, i: int) -> int | str:
-        """Line number of point ``i`` in its file (1-based index for arrays)."""
+        """Line number of a point in its file.
+
+        Parameters
+        ----------
+        i : int
+            Index of the point (0-based).
+
+        Returns
+        -------
+        int
+            Its line in the CSV (or its recording's row), the 1-based index for arrays.
+        """
         return int(self.rows[i]) if self.rows[i] else i + 1
 
     @property
@@ -176,17 +193,51 @@ class TrainingData:
         return np.column_stack([self.frequency(k) for k in range(1, MAX_MODES + 1)])
 
     def frequency(self, mode: int) -> np.ndarray:
-        """Frequency of ``mode`` (1-based) at every row (Hz), NaN where absent."""
+        """Frequency of one mode at every row.
+
+        Parameters
+        ----------
+        mode : int
+            Mode number, 1..3.
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            Frequencies, Hz, NaN where the mode was not identified.
+        """
         return getattr(self, frequency_column(mode))
 
     def damping(self, mode: int) -> np.ndarray:
-        """Damping ratio of ``mode`` (1-based) at every row, NaN where absent."""
+        """Damping ratio of one mode at every row.
+
+        Parameters
+        ----------
+        mode : int
+            Mode number, 1..3.
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            Damping ratios, dimensionless, NaN where absent.
+        """
         return getattr(self, damping_column(mode))
 
     def modes_present(self, min_rows: int = 1, min_bolts: int = 1) -> list[int]:
         """Modes with at least ``min_rows`` identified rows from ``min_bolts`` bolts.
 
         Mode 1 is always listed (its column is required).
+
+        Parameters
+        ----------
+        min_rows : int
+            Fewest rows with the mode's frequency.
+        min_bolts : int
+            Fewest distinct bolts (tests) among them.
+
+        Returns
+        -------
+        list of int
+            Ascending mode numbers, starting with 1.
         """
         out = [1]
         for k in range(2, MAX_MODES + 1):
@@ -215,6 +266,16 @@ class TrainingData:
         frequency_2_hz, frequency_3_hz, damping_ratio_2, damping_ratio_3 : array_like, optional
             Higher modes (Hz; dimensionless), NaN where absent (when not given as columns of
             a 2-D ``frequency_hz`` / ``damping_ratio``).
+
+        Returns
+        -------
+        TrainingData
+            Checked (:meth:`check`), without a source file.
+
+        Raises
+        ------
+        CalibrationError
+            Mismatched lengths, more than 3 modes, or values out of range.
         """
         extra = {"frequency_2_hz": frequency_2_hz, "frequency_3_hz": frequency_3_hz,
                  "damping_ratio_2": damping_ratio_2, "damping_ratio_3": damping_ratio_3}
@@ -272,7 +333,18 @@ class TrainingData:
                                    "range of tensions")
 
     def subset(self, mask) -> TrainingData:
-        """The rows where ``mask`` is true (same source, for messages)."""
+        """The rows where ``mask`` is true (same source, for messages).
+
+        Parameters
+        ----------
+        mask : array_like of bool, shape (n,)
+            Rows to keep.
+
+        Returns
+        -------
+        TrainingData
+            The kept rows, with their original line numbers.
+        """
         m = np.asarray(mask, bool)
         kw = {c: getattr(self, c)[m] for c in _OPTIONAL}
         return TrainingData(self.tension_N[m], self.frequency_hz[m], self.damping_ratio[m],
@@ -280,8 +352,14 @@ class TrainingData:
                             kind=self.kind, rows=self.rows[m], **kw)
 
     def to_pandas(self):
-        """One row per point: tension_kN, frequency_hz, damping_ratio, the higher-mode
-        columns, test, hit."""
+        """One row per point, as in the training CSV.
+
+        Returns
+        -------
+        pandas.DataFrame
+            ``tension_kN`` (kN), ``frequency_hz`` (Hz), ``damping_ratio``, the higher-mode
+            columns, ``test`` and ``hit``.
+        """
         import pandas as pd
 
         cols = {"tension_kN": self.tension_N / N_PER_KN, "frequency_hz": self.frequency_hz,

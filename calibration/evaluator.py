@@ -79,6 +79,7 @@ def damping_ratio(omega, b_u, b_theta, k_n, c_u, c_theta, cbar_u, cbar_theta, d_
 
 
 def _param(params: dict, name: str, shape):
+    """One coefficient's values (a column per parameter row) broadcast to ``shape``."""
     return np.broadcast_to(np.asarray(params[name], dtype=float).reshape(-1, 1), shape)
 
 
@@ -219,6 +220,21 @@ class DirectEvaluator:
         self.n_modes = int(n_modes)
 
     def evaluate(self, k_u, k_theta) -> dict[str, np.ndarray]:
+        """Solve the beam at every training tension for the given end stiffnesses.
+
+        Parameters
+        ----------
+        k_u, k_theta : array_like
+            Nondimensional end stiffnesses (Eq. 21), broadcast against each other and the
+            tensions ``p``.
+
+        Returns
+        -------
+        dict of str to ndarray
+            ``omega`` (nondimensional frequency, Eq. 6), ``boundary_u`` and
+            ``boundary_theta`` (the boundary integrals of Eq. 19), each of shape
+            ``k_u.shape + (n_modes,)``.
+        """
         k_u, k_theta = np.broadcast_arrays(np.asarray(k_u, float), np.asarray(k_theta, float))
         pp = np.broadcast_to(self.p, k_u.shape)
         sol = solve_modes_many(pp.ravel(), k_u.ravel(), k_theta.ravel(), n_modes=self.n_modes)

@@ -100,7 +100,13 @@ class PopulationWorld:
     damping_tap_std: float = 0.10
 
     def to_dict(self) -> dict:
-        """The settings as a plain dict (for file headers)."""
+        """The settings as a plain dict (for file headers).
+
+        Returns
+        -------
+        dict of str to float
+            Every field: relative and log stds (dimensionless).
+        """
         return dataclasses.asdict(self)
 
 

@@ -100,7 +100,15 @@ class SmallAmplitudeLimit:
         return self.detuning_2to1 < MIN_DETUNING_2TO1
 
     def to_dict(self) -> dict:
-        """JSON-ready dict (``observed_mass`` 1-based)."""
+        """JSON-ready dict of the limit.
+
+        Returns
+        -------
+        dict
+            ``k1`` (N/m), ``k3`` and ``k3_cubic_only`` (N/m³; None for NaN),
+            ``first_mode_rad_s`` (rad/s), ``observed_mass`` (1-based), ``detuning_2to1``
+            (dimensionless) and ``resonant``.
+        """
         return {"k1": self.k1, "k3": None if math.isnan(self.k3) else self.k3,
                 "k3_cubic_only": self.k3_cubic_only,
                 "first_mode_rad_s": self.first_mode_rad_s,

@@ -156,7 +156,16 @@ class ChainFit:
     k3_eq30_norm = _normalised("k3_eq30", 3, "k3 A²/k_c of Eq. (30) (dimensionless).")
 
     def to_dict(self) -> dict:
-        """JSON-ready dict ``{"chains", "eq29": {k1, k3}, "eq30": {k1, k2, k3}, ...}``."""
+        """JSON-ready dict of the fit.
+
+        Returns
+        -------
+        dict
+            ``chains``; ``eq29: {k1, k3}`` and ``eq30: {k1, k2, k3}`` (N/m, N/m², N/m³);
+            their normalised forms (dimensionless); ``amplitude_m`` (m), ``first_mode_rad_s``
+            and ``band_rad_s`` (rad/s), the observed and impact masses (1-based), the fit
+            method and the damping correction (N s/m); NaN as None.
+        """
         return {
             "chains": self.n_chains,
             "eq29": {"k1": self.k1_eq29, "k3": self.k3_eq29},
@@ -200,11 +209,25 @@ class ChainTable:
         return len(self.fits)
 
     def to_dict(self) -> list[dict]:
-        """List of :meth:`ChainFit.to_dict`, one per chain count (the CLI's ``--json``)."""
+        """The table as JSON-ready data (the CLI's ``--json``).
+
+        Returns
+        -------
+        list of dict
+            :meth:`ChainFit.to_dict` of each chain count.
+        """
         return [f.to_dict() for f in self.fits]
 
     def to_pandas(self):
-        """DataFrame indexed by chain count with raw (SI) and normalised coefficients."""
+        """The table indexed by chain count.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Raw coefficients k1, k2, k3 (N/m, N/m², N/m³) of Eqs. (29) and (30), their
+            normalised forms (dimensionless), the amplitude (m), the first mode (rad/s), its
+            energy share and the control fits.
+        """
         import pandas as pd
 
         rows = []
@@ -255,7 +278,14 @@ class CouplingSweep:
         return np.array(out)
 
     def to_pandas(self):
-        """Long DataFrame: one row per (k, chains) with raw and normalised coefficients."""
+        """The sweep as one long table.
+
+        Returns
+        -------
+        pandas.DataFrame
+            One row per (coupling k in N/m, chain count): the columns of
+            :meth:`ChainTable.to_pandas` after ``coupling_N_per_m``.
+        """
         import pandas as pd
 
         frames = []
