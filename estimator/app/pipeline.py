@@ -144,6 +144,7 @@ class SignalEstimate:
 
     @property
     def ok(self) -> bool:
+        """Whether the estimate succeeded (``status`` is not ``"error"``)."""
         return self.status != "error"
 
     def to_dict(self) -> dict:
