@@ -528,7 +528,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(_Guard, token=settings.token,
                        max_body_bytes=max_bytes + _FORM_OVERHEAD_BYTES)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+    _add_error_handlers(app, settings)
+    _add_page(app)
+    _add_estimation_routes(app, service, settings, max_bytes)
+    _add_job_route(app, service, settings, max_bytes)
+    _add_result_routes(app, service)
+    return app
 
+
+def _add_error_handlers(app: FastAPI, settings: Settings) -> None:
+    """Every error answered as ``{"error": message}``: API errors, validation (422, or 413
+    for a body cut at the upload limit), HTTP errors and bugs (500, logged)."""
     @app.exception_handler(ApiError)
     async def _api_error(request: Request, exc: ApiError):
         return _error(exc.status, exc.message, exc.headers)
@@ -559,7 +569,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         logger.error("internal error on %s %s", request.method, request.url.path, exc_info=exc)
         return _error(500, f"internal error: {_one_line(exc)}")
 
-    # --- page and docs -------------------------------------------------------------------
+
+def _add_page(app: FastAPI) -> None:
+    """The web page (``/``) and the offline Swagger UI (``/docs``)."""
     @app.get("/", include_in_schema=False)
     async def page():
         return FileResponse(STATIC_DIR / "index.html", media_type="text/html")
@@ -572,7 +584,42 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                                    swagger_css_url="/static/swagger-ui/swagger-ui.css",
                                    swagger_favicon_url="/static/swagger-ui/favicon-32x32.png")
 
-    # --- API -----------------------------------------------------------------------------
+
+async def _save(service: Service, files: list[UploadFile], max_bytes: int,
+                dest: Path | None = None) -> list:
+    """Stream uploads to the store (content-addressed inputs, or ``dest``), checked against
+    the upload limit (413); returns the saved uploads in order."""
+    saved = []
+    for i, f in enumerate(files):
+        name = display_name(f.filename, fallback=f"upload_{i + 1}")
+        try:
+            up = await asyncio.to_thread(
+                save_stream, f.file, dest or service.store.inputs_dir,
+                service.store.tmp_dir, name=name, max_bytes=max_bytes)
+        except TooLargeError as exc:
+            raise ApiError(413, str(exc)) from None
+        finally:
+            await f.close()
+        service.store.add_input(up.sha256, up.size_bytes, up.ext)
+        saved.append(up)
+    return saved
+
+
+def _unique_names(saved):
+    """Engine uploads with distinct display names (``a.wav``, ``a.wav (2)``, ...)."""
+    seen: dict[str, int] = {}
+    out = []
+    for up in saved:
+        n = seen.get(up.name, 0)
+        seen[up.name] = n + 1
+        name = up.name if n == 0 else f"{up.name} ({n + 1})"
+        out.append(engine.Upload(up.path, name, up.sha256))
+    return out
+
+
+def _add_estimation_routes(app: FastAPI, service: Service, settings: Settings,
+                           max_bytes: int) -> None:
+    """Health, bolts and the synchronous ``/v1/estimate``."""
     @app.get("/v1/health", summary="Liveness and version")
     async def health():
         return {"status": "ok", "version": __version__, "workers": settings.workers,
@@ -582,32 +629,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def bolts():
         return [{k: v for k, v in b.items() if not k.startswith("_")}
                 for b in service.bolts().values()]
-
-    async def _save(files: list[UploadFile], dest: Path | None = None) -> list:
-        saved = []
-        for i, f in enumerate(files):
-            name = display_name(f.filename, fallback=f"upload_{i + 1}")
-            try:
-                up = await asyncio.to_thread(
-                    save_stream, f.file, dest or service.store.inputs_dir,
-                    service.store.tmp_dir, name=name, max_bytes=max_bytes)
-            except TooLargeError as exc:
-                raise ApiError(413, str(exc)) from None
-            finally:
-                await f.close()
-            service.store.add_input(up.sha256, up.size_bytes, up.ext)
-            saved.append(up)
-        return saved
-
-    def _unique_names(saved):
-        seen: dict[str, int] = {}
-        out = []
-        for up in saved:
-            n = seen.get(up.name, 0)
-            seen[up.name] = n + 1
-            name = up.name if n == 0 else f"{up.name} ({n + 1})"
-            out.append(engine.Upload(up.path, name, up.sha256))
-        return out
 
     @app.post("/v1/estimate", summary="Estimate the tension from recordings",
               response_description="exactly what `estimate-tension --json` prints: an object "
@@ -642,7 +663,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         service.admit()
         t0 = time.perf_counter()
         try:
-            uploads = _unique_names(await _save(files))
+            uploads = _unique_names(await _save(service, files, max_bytes))
             out = await service.run(engine.estimate_uploads, uploads, params)
         finally:
             service.pending -= 1
@@ -659,6 +680,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                            f"every file failed; first: {first}", headers)
         return Response(out["json"], media_type="application/json", headers=headers)
 
+
+def _add_job_route(app: FastAPI, service: Service, settings: Settings, max_bytes: int) -> None:
+    """``POST /v1/jobs``: a batch job from a zip of a campaign folder or many recordings."""
     @app.post("/v1/jobs", status_code=202, summary="Start a batch job",
               response_description='{"id": ...}; poll GET /v1/jobs/{id}')
     async def jobs(
@@ -685,35 +709,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         job_id = uuid.uuid4().hex[:16]
         root = service.job_root(job_id)
         try:
-            root.mkdir(parents=True)
-            if len(files) == 1:
-                (zip_up,) = await _save(files, dest=root)
-                kind = "zip" if is_zip(zip_up.path) else "files"
-            else:
-                kind = "files"
-            if kind == "zip":
-                try:
-                    n = await asyncio.to_thread(
-                        extract_zip, zip_up.path, root / "unzipped", archive=zip_up.name,
-                        max_members=settings.max_zip_members,
-                        max_total_bytes=int(settings.max_unzipped_mb * MB))
-                except TooLargeError as exc:
-                    raise ApiError(413, str(exc)) from None
-                except UploadError as exc:
-                    raise ApiError(400, str(exc)) from None
-                os.unlink(zip_up.path)
-                inputs: list = []
-                total = n
-            else:
-                saved = [zip_up] if len(files) == 1 else await _save(files)
-                if len(files) == 1:  # a single recording: keep it content-addressed
-                    target = service.store.input_path(zip_up.sha256, zip_up.ext)
-                    os.replace(zip_up.path, target)
-                    saved = [type(zip_up)(str(target), zip_up.name, zip_up.sha256,
-                                          zip_up.size_bytes, zip_up.ext)]
-                    service.store.add_input(zip_up.sha256, zip_up.size_bytes, zip_up.ext)
-                inputs = [[u.path, u.name, u.sha256] for u in _unique_names(saved)]
-                total = len(inputs)
+            kind, inputs, total = await _store_job_inputs(service, settings, files, root,
+                                                          max_bytes)
             params = _params(source, method=method, inversion=inversion,
                              no_damping=no_damping, lowest_mode_only=lowest_mode_only,
                              prior_kN=prior_kN, increment_kN=increment_kN,
@@ -732,6 +729,45 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return JSONResponse({"id": job_id, "status": "queued"}, status_code=202,
                             headers={"Location": f"/v1/jobs/{job_id}"})
 
+
+async def _store_job_inputs(service: Service, settings: Settings, files: list[UploadFile],
+                            root: Path, max_bytes: int) -> tuple[str, list, int]:
+    """Store a job's uploads under ``root``: a zip is extracted (checked: members, total size;
+    413 or 400), recordings are kept content-addressed. Returns (kind, inputs, total files)."""
+    root.mkdir(parents=True)
+    if len(files) == 1:
+        (zip_up,) = await _save(service, files, max_bytes, dest=root)
+        kind = "zip" if is_zip(zip_up.path) else "files"
+    else:
+        kind = "files"
+    if kind == "zip":
+        try:
+            n = await asyncio.to_thread(
+                extract_zip, zip_up.path, root / "unzipped", archive=zip_up.name,
+                max_members=settings.max_zip_members,
+                max_total_bytes=int(settings.max_unzipped_mb * MB))
+        except TooLargeError as exc:
+            raise ApiError(413, str(exc)) from None
+        except UploadError as exc:
+            raise ApiError(400, str(exc)) from None
+        os.unlink(zip_up.path)
+        inputs: list = []
+        total = n
+    else:
+        saved = [zip_up] if len(files) == 1 else await _save(service, files, max_bytes)
+        if len(files) == 1:  # a single recording: keep it content-addressed
+            target = service.store.input_path(zip_up.sha256, zip_up.ext)
+            os.replace(zip_up.path, target)
+            saved = [type(zip_up)(str(target), zip_up.name, zip_up.sha256,
+                                  zip_up.size_bytes, zip_up.ext)]
+            service.store.add_input(zip_up.sha256, zip_up.size_bytes, zip_up.ext)
+        inputs = [[u.path, u.name, u.sha256] for u in _unique_names(saved)]
+        total = len(inputs)
+    return kind, inputs, total
+
+
+def _add_result_routes(app: FastAPI, service: Service) -> None:
+    """A job's status and CSV, and the stored results."""
     def _job(job_id: str) -> dict:
         job = service.store.job(job_id)
         if job is None:
@@ -773,5 +809,3 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         if rec is None:
             raise ApiError(404, f"unknown result {result_id}")
         return _finite(rec)
-
-    return app
