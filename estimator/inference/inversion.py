@@ -626,6 +626,63 @@ def grid_posterior(bolt, measurements, *, prior=None, use_damping=True, n_grid=2
                     converged=True)
 
 
+def _walker_start(problem: _Problem, grid: _Grid, rng, n_walkers: int) -> np.ndarray:
+    """Walker start tensions (N) in the stationary distribution: a stratified draw from the
+    grid posterior, one walker per 1/n_walkers of its mass. A chain started there needs no
+    burn-in, so every step is kept (emcee's guide: burn-in only removes the memory of a poor
+    start)."""
+    low, high = problem.tension_range_N
+    u = (rng.permutation(n_walkers) + rng.random(n_walkers)) / n_walkers
+    start = np.clip(grid.quantile(u), low, high)
+    ok = np.isfinite(problem.log_posterior(start))
+    start[~ok] = grid.map_N
+    return start
+
+
+def _tabulated_log_prob(problem: _Problem, grid: _Grid) -> Callable:
+    """The walkers' vectorised log posterior: tabulated on the refined grid (n_grid nodes
+    over the region holding the mass, where it is smooth: linear interpolation), exact
+    outside it. Per call this costs microseconds instead of a millisecond of small-array
+    work, which keeps one signal within the 0.3 s budget."""
+    nodes, table = grid.tension_N, grid.log_post
+
+    def log_prob(theta):
+        n = theta[:, 0]
+        inside = (n >= nodes[0]) & (n <= nodes[-1])
+        out = np.interp(n, nodes, table)
+        if not np.all(inside):
+            out[~inside] = problem.log_posterior(n[~inside])
+        return out
+
+    return log_prob
+
+
+def _run_until_converged(sampler, state, chunk_steps: int, max_steps: int,
+                         tau_factor: float) -> tuple[int, float, bool]:
+    """Run the sampler until the chain is ``tau_factor`` autocorrelation times long.
+
+    emcee's guide: the chain must be at least tau_factor = 50 integrated autocorrelation
+    times long for tau, and the posterior summaries, to be trusted. A first run of
+    tau_factor times a typical tau, then top-ups to what the measured tau asks for,
+    re-measured after each, up to ``max_steps``. Returns (steps run, tau in steps,
+    converged); a NaN tau (a walker that never moved) is not converged.
+    """
+    tau, converged = math.nan, False
+    n_steps = 0
+    steps = min(max(chunk_steps, int(math.ceil(tau_factor * _TAU_FIRST_GUESS))), max_steps)
+    while steps > 0:
+        state = sampler.run_mcmc(state, steps, progress=False)
+        n_steps += steps
+        tau = integrated_time(sampler.get_chain()[:, :, 0])
+        if math.isfinite(tau) and n_steps >= tau_factor * tau:
+            converged = True
+            break
+        want = (int(math.ceil(_TOP_UP_MARGIN * tau_factor * tau)) - n_steps
+                if math.isfinite(tau) else chunk_steps)
+        steps = min(max(want, chunk_steps), max_steps - n_steps)
+    return n_steps, tau, converged
+
+
 def estimate_tension(bolt, measurements, *, rng=None, prior=None, method="emcee",
                      use_damping=True, n_walkers=32, moves=None, chunk_steps=16,
                      max_steps=5000, n_grid=2001, tau_factor=50.0,
@@ -691,55 +748,16 @@ def estimate_tension(bolt, measurements, *, rng=None, prior=None, method="emcee"
     problem = _Problem(bolt, measurements, prior, use_damping, force_higher_modes)
     _check_reach(problem)
     grid = _grid(problem, n_grid)
-    low, high = problem.tension_range_N
-
-    # Start in the stationary distribution: a stratified draw from the grid posterior (one
-    # walker per 1/n_walkers of its mass). A chain started there needs no burn-in, so every
-    # step is kept (emcee's guide: burn-in only removes the memory of a poor start).
-    u = (rng.permutation(n_walkers) + rng.random(n_walkers)) / n_walkers
-    start = np.clip(grid.quantile(u), low, high)
-    ok = np.isfinite(problem.log_posterior(start))
-    start[~ok] = grid.map_N
-
+    start = _walker_start(problem, grid, rng, n_walkers)
     if moves is None:
         moves = emcee.moves.DEMove(gamma0=2.0)
-
-    # The walkers sample the log posterior tabulated on the refined grid (n_grid nodes over
-    # the region holding the mass, where it is smooth: linear interpolation), and the exact
-    # function outside it. Per call this costs microseconds instead of a millisecond of
-    # small-array work, which keeps one signal within the 0.3 s budget.
-    nodes, table = grid.tension_N, grid.log_post
-
-    def log_prob(theta):
-        n = theta[:, 0]
-        inside = (n >= nodes[0]) & (n <= nodes[-1])
-        out = np.interp(n, nodes, table)
-        if not np.all(inside):
-            out[~inside] = problem.log_posterior(n[~inside])
-        return out
-
-    sampler = _sampler_class()(n_walkers, 1, log_prob, vectorize=True, moves=moves)
+    sampler = _sampler_class()(n_walkers, 1, _tabulated_log_prob(problem, grid),
+                               vectorize=True, moves=moves)
     state = emcee.State(start[:, None],
                         random_state=np.random.RandomState(
                             int(rng.integers(2**32 - 1))).get_state())
-    # Run length from the autocorrelation time (emcee's guide: the chain must be at least
-    # tau_factor = 50 integrated autocorrelation times long for tau, and the posterior
-    # summaries, to be trusted): a first run of tau_factor times a typical tau, then top-ups
-    # to what the measured tau asks for, re-measured after each.
-    tau, converged = math.nan, False
-    n_steps = 0
-    steps = min(max(chunk_steps, int(math.ceil(tau_factor * _TAU_FIRST_GUESS))), max_steps)
-    while steps > 0:
-        state = sampler.run_mcmc(state, steps, progress=False)
-        n_steps += steps
-        tau = integrated_time(sampler.get_chain()[:, :, 0])
-        # A NaN tau (a walker that never moved) is not converged.
-        if math.isfinite(tau) and n_steps >= tau_factor * tau:
-            converged = True
-            break
-        want = (int(math.ceil(_TOP_UP_MARGIN * tau_factor * tau)) - n_steps
-                if math.isfinite(tau) else chunk_steps)
-        steps = min(max(want, chunk_steps), max_steps - n_steps)
+    n_steps, tau, converged = _run_until_converged(sampler, state, chunk_steps, max_steps,
+                                                   tau_factor)
     chain = sampler.get_chain()[:, :, 0]
     samples = chain.ravel()
     acceptance = float(np.mean(sampler.acceptance_fraction))
