@@ -7,6 +7,7 @@ import pytest
 from calibration_cases import EVAL_TOL, bare_config
 
 from calibration.evaluator import ModalTable, modal_quantities
+from estimator.exceptions import CalibrationError
 from estimator.model.beam import solve_modes_many
 from estimator.model.bolt import BoltModel
 
@@ -41,5 +42,5 @@ class TestModalTable:
         assert np.allclose(zeta[0, :, 0], direct.damping_ratio[0], rtol=1e-5)
 
     def test_rejects_zero_tension(self):
-        with pytest.raises(ValueError, match="p must be > 0"):
+        with pytest.raises(CalibrationError, match="p must be > 0"):  # a ValueError too
             ModalTable([0.0, 1.0], 1.0, 1.0)

@@ -70,13 +70,6 @@ class TestUserErrorsAreProjectErrors:
         with pytest.raises(ArgumentError, match="unknown hostile case 'nope'"):
             hostile_case("nope", rng=np.random.default_rng(0))
 
-    def test_modal_table_tension(self):
-        from calibration.evaluator import ModalTable
-        from estimator.exceptions import CalibrationError
-
-        with pytest.raises(CalibrationError, match="p must be > 0"):
-            ModalTable([0.0], 1.0, 1.0)
-
     def test_command_line_usage(self):
         from estimator.cli.common import ArgumentParser, UsageError
 
