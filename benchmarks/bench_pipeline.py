@@ -159,7 +159,7 @@ def _coverage(out):
             out[f"coverage_with_calibration_draws_{name}_{k}"] = v
         res = simulate_coverage(bolt, 40, rng=np.random.default_rng(13), inversion="emcee")
         out[f"coverage_emcee_{name}_coverage90"] = res.coverage90
-        out[f"coverage_emcee_{name}_rmse_kN"] = res.rmse_N / 1e3
+        out[f"coverage_emcee_{name}_rmse_kN"] = res.to_dict()["rmse_kN"]
 
 
 def main() -> dict:
