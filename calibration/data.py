@@ -213,7 +213,7 @@ class TrainingData:
         Parameters
         ----------
         mode : int
-            Mode number, 1..3.
+            Mode number (1..3), as in :meth:`frequency`.
 
         Returns
         -------

@@ -257,7 +257,7 @@ class BoltModel:
         Parameters
         ----------
         tension_N : float or array_like
-            Axial tension, N.
+            Axial tension in newtons (any shape).
 
         Returns
         -------
@@ -273,7 +273,7 @@ class BoltModel:
         Parameters
         ----------
         tension_N : float or array_like
-            Axial tension, N.
+            Axial tension, N; the coefficients follow its shape.
 
         Returns
         -------
@@ -367,9 +367,9 @@ class BoltModel:
         Parameters
         ----------
         tension_N : float or array_like
-            Axial tension, N, >= 0.
+            Axial tension (N, >= 0), as in :meth:`frequency_hz`.
         mode : int
-            Mode number, 1 for the lowest bending mode.
+            Mode number (1-based), as in :meth:`frequency_hz`.
 
         Returns
         -------

@@ -147,7 +147,7 @@ def quality_flags_of(info: AudioInfo) -> tuple[str, ...]:
     Parameters
     ----------
     info : AudioInfo
-        The file's header (:func:`audio_info`).
+        The file's header, as for :func:`pcm_bits_of`.
 
     Returns
     -------
