@@ -11,6 +11,12 @@ temporary directory (never committed) and identified in a fresh subprocess, whic
 peak resident memory (VmHWM) and its wall and CPU time; the 10 min file is also read whole, as
 before streaming, for comparison. Targets: <= 200 MB and <= 10 s for 1 h.
 
+Low SNR (``--snr-sweep``, not part of the default run): three single modes (800 Hz at zeta
+1.8e-3, 3 kHz at 1.27e-4, 2 kHz at 1e-2), hits found from the hammer channel, 40 seeds a level,
+identified with the low-SNR screen off: reported std over actual RMSE per peak SNR, the modes
+lost, and the SNR integrated over the decay; where the ratios leave 0.8-1.25 sets
+``LOW_SNR_ERROR_DB`` and ``LOW_DECAY_SNR_ERROR_DB`` (``estimator.signal.modal``).
+
 Run as a script (``python benchmarks/bench_frontend.py``; ``--quick`` runs the hostile cases
 only, ``--cases hum,pink`` only the cases whose names contain those words); :func:`main`
 returns the numbers.
@@ -117,6 +123,68 @@ def _doublets(rng):
     return out
 
 
+#: The low-SNR sweep's modes: (frequency Hz, damping ratio, record s) and peak SNRs, dB.
+SNR_SWEEP_MODES = {"800 Hz, zeta 1.8e-3": (800.0, 1.8e-3, 1.0),
+                   "3 kHz, zeta 1.27e-4": (3000.0, 1.27e-4, 1.5),
+                   "2 kHz, zeta 1e-2": (2000.0, 1e-2, 0.3)}
+SNR_SWEEP_DB = (0.0, 0.5, 1.0, 2.0, 3.0, 6.0, 9.0, 10.0, 11.0, 12.0, 15.0)
+N_SNR_SEEDS = 40
+
+
+def _snr_sweep(levels=SNR_SWEEP_DB, n_seeds=N_SNR_SEEDS, screen=False):
+    """Reported std over actual RMSE per peak SNR (low-SNR screen off unless ``screen``)."""
+    from estimator.signal import modal
+    from estimator.signal.modal import decay_snr_db
+    from estimator.sim import hostile
+
+    saved = modal.LOW_SNR_ERROR_DB, modal.LOW_DECAY_SNR_ERROR_DB
+    if not screen:
+        modal.LOW_SNR_ERROR_DB = modal.LOW_DECAY_SNR_ERROR_DB = -np.inf
+    out = {}
+    try:
+        for label, (f0, z0, dur) in SNR_SWEEP_MODES.items():
+            for snr in levels:
+                rows, lost = [], 0
+                for s in range(n_seeds):
+                    rng = np.random.default_rng([SEED, int(f0), int(10 * snr) + 1000, s])
+                    tap = hostile._tap(rng, f0, z0, duration_s=dur, snr_db=snr)
+                    bf, bz = hostile._bound(tap)
+                    try:
+                        ident = identify(tap.samples, tap.fs_hz, (0.9 * f0, 1.1 * f0),
+                                         force=tap.force)
+                        m = min(ident, key=lambda q: abs(q.frequency_hz - f0))
+                    except ValueError:
+                        lost += 1
+                        continue
+                    rows.append((m.frequency_hz - f0, m.damping_ratio - z0, m.frequency_std_hz,
+                                 m.damping_ratio_std, bf, bz,
+                                 decay_snr_db(m, tap.fs_hz, dur - 0.05)))
+                r = np.array(rows, float).reshape(-1, 7)
+                cell = {"lost": lost, "n": n_seeds}
+                if r.shape[0] > 2:
+                    rf, rz = np.sqrt(np.mean(r[:, 0] ** 2)), np.sqrt(np.mean(r[:, 1] ** 2))
+                    cell.update(f_rmse_over_crb=float(rf / np.mean(r[:, 4])),
+                                zeta_rmse_over_crb=float(rz / np.mean(r[:, 5])),
+                                f_std_over_actual=float(np.mean(r[:, 2]) / rf),
+                                zeta_std_over_actual=float(np.mean(r[:, 3]) / rz),
+                                decay_snr_db=float(np.median(r[:, 6])))
+                out[f"{label}, {snr:g} dB"] = cell
+    finally:
+        modal.LOW_SNR_ERROR_DB, modal.LOW_DECAY_SNR_ERROR_DB = saved
+    return out
+
+
+def _print_snr_sweep(sweep):
+    print("\nlow SNR (force trigger): RMSE / CRB, reported std / actual, lost, decay SNR")
+    for name, c in sweep.items():
+        if "f_rmse_over_crb" in c:
+            print(f"{name:<32}{c['f_rmse_over_crb']:8.2f}{c['zeta_rmse_over_crb']:8.2f}"
+                  f"{c['f_std_over_actual']:8.2f}{c['zeta_std_over_actual']:8.2f}"
+                  f"{c['lost']:4d}/{c['n']}{c['decay_snr_db']:8.1f}")
+        else:
+            print(f"{name:<32}{'':32}{c['lost']:4d}/{c['n']}")
+
+
 def _lossy(rng, tmp):
     import soundfile as sf
 
@@ -178,7 +246,16 @@ def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="hostile cases only")
     ap.add_argument("--cases", default="", help="comma-separated words of case names")
+    ap.add_argument("--snr-sweep", action="store_true",
+                    help="only the low-SNR Monte Carlo (screen off; --screen: on)")
+    ap.add_argument("--screen", action="store_true", help="the sweep with the low-SNR screen")
     args = ap.parse_args(argv or [])  # run_all calls main() with no arguments
+    if args.snr_sweep:
+        logging.disable(logging.WARNING)
+        sweep = _snr_sweep(screen=args.screen)
+        logging.disable(logging.NOTSET)
+        _print_snr_sweep(sweep)
+        return {"snr_sweep": sweep}
     only = [w.strip() for w in args.cases.split(",") if w.strip()]
     quick = args.quick or bool(only)
     logging.disable(logging.WARNING)  # the hostile cases warn by design

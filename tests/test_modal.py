@@ -383,10 +383,66 @@ class TestLowSnr:
 
     def test_below_the_honest_level_is_an_error_for_the_hit(self):
         from estimator.signal.modal import LOW_SNR_ERROR_DB
+        from estimator.sim.taps import tap_response
 
-        tap = self._weak(LOW_SNR_ERROR_DB - 2.0)
-        with pytest.raises(IdentificationError, match=r"hit 1 at .*no longer honest"):
-            identify(tap.samples, 48_000.0, (700.0, 900.0), force=tap.force)
+        # 0.3 dB peak SNR (fitted 0.2 dB, seed 0): under the 1 dB the Monte Carlo found.
+        assert LOW_SNR_ERROR_DB == 1.0
+        tap = tap_response([3000.0], [1.27e-4], [1.0], fs_hz=48_000.0, duration_s=1.5,
+                           rng=np.random.default_rng(0), snr_db=0.3)
+        with pytest.raises(IdentificationError,
+                           match=r"hit 1 at .*SNR 0\.2 dB, below 1 dB .*no longer honest"):
+            identify(tap.samples, 48_000.0, (2700.0, 3300.0), force=tap.force)
+
+    def test_short_decay_below_the_honest_level_is_an_error(self):
+        # A heavily damped mode (2 kHz, zeta 1e-2, tau 8 ms) at 7 dB peak SNR holds 26.7 dB
+        # over its decay (seed 0), under LOW_DECAY_SNR_ERROR_DB: the Monte Carlo found its
+        # std dishonest at 10 dB peak (f RMSE 11x the bound, std/actual 0.18), not at 11.
+        from estimator.signal.modal import LOW_DECAY_SNR_ERROR_DB
+        from estimator.sim.taps import tap_response
+
+        assert LOW_DECAY_SNR_ERROR_DB == 30.0
+        tap = tap_response([2000.0], [1e-2], [1.0], fs_hz=48_000.0, duration_s=0.3,
+                           rng=np.random.default_rng(0), snr_db=7.0)
+        with pytest.raises(IdentificationError, match=r"26\.7 dB over its decay .*no longer"):
+            identify(tap.samples, 48_000.0, (1800.0, 2200.0), force=tap.force)
+
+    def test_decay_snr_is_the_energy_over_the_noise(self):
+        from estimator.signal.modal import decay_snr_db
+
+        fs, f, z, a, sigma, dur = 48_000.0, 2000.0, 1e-2, 0.3, 0.01, 0.05
+        x = crb.damped_sinusoids(int(dur * fs), fs, f, z, a, 0.4)
+        m = Mode(frequency_hz=f, damping_ratio=z, frequency_std_hz=1.0, damping_ratio_std=1.0,
+                 amplitude=a, snr_db=20 * np.log10(a / sigma), residual=0.0, method="esprit")
+        assert decay_snr_db(m, fs, dur) == pytest.approx(
+            10 * np.log10(np.sum(x**2) / sigma**2), abs=0.02)
+
+    @pytest.mark.slow
+    @pytest.mark.parametrize(("f", "zeta", "duration_s", "snr_db"), [
+        (800.0, 1.8e-3, 1.0, 2.0), (800.0, 1.8e-3, 1.0, 3.0), (2000.0, 1e-2, 0.3, 12.0)])
+    def test_std_is_honest_above_the_error_level(self, f, zeta, duration_s, snr_db):
+        # Just above the two limits the reported std covers the scatter (24 seeds: ratios
+        # carry ~15 % of sampling error). The 3 dB row of the hostile table had 9 of 16
+        # modes left out under the former 3 dB limit, and the survivors' zeta std/actual 1.59.
+        from estimator.sim.hostile import _bound, _tap
+
+        e, lost = [], 0
+        for seed in range(24):
+            tap = _tap(np.random.default_rng([12, seed]), f, zeta, duration_s=duration_s,
+                       snr_db=snr_db)
+            bf, bz = _bound(tap)
+            try:
+                m = identify(tap.samples, 48_000.0, (0.9 * f, 1.1 * f), force=tap.force)[0]
+            except IdentificationError:
+                lost += 1  # fitted SNR under a limit: the selection is the cost of the limit
+                continue
+            e.append((m.frequency_hz - f, m.damping_ratio - zeta, m.frequency_std_hz,
+                      m.damping_ratio_std, bf, bz))
+        assert lost <= 1
+        e = np.array(e)
+        rf, rz = np.sqrt(np.mean(e[:, 0] ** 2)), np.sqrt(np.mean(e[:, 1] ** 2))
+        assert 0.7 < np.mean(e[:, 2]) / rf < 1.4
+        assert 0.7 < np.mean(e[:, 3]) / rz < 1.4
+        assert rf / np.mean(e[:, 4]) < 1.4 and rz / np.mean(e[:, 5]) < 1.4
 
 
 class TestDoublets:
@@ -422,3 +478,52 @@ class TestDoublets:
         assert m.is_doublet and m.doublet_split_hz == pytest.approx(6.0, abs=0.05)
         assert abs(m.frequency_hz - 3000.0) < 4 * tr["crb_mean_frequency_std_hz"]
         assert m.frequency_std_hz == pytest.approx(tr["crb_mean_frequency_std_hz"], rel=0.2)
+
+
+class TestUnresolvedDoublets:
+    """A split under the half-power width (0.05 % at zeta 1e-3): one singular value over the
+    noise, so the model order saw one pole; the score test of its residual opens a two-pole
+    fit (modal._resolve_doublet). Before: 7 of 20 seeds split, reported std / actual against
+    the pair's mean 0.32 (f) and 0.23 (zeta)."""
+
+    def _pair(self, seed, snr_db=20.0):
+        from estimator.sim.hostile import two_mode_doublet
+
+        tau = 1 / (2 * np.pi * 3000.0 * 1e-3)
+        return two_mode_doublet(48_000.0, 8 * tau + 0.05, 3000.0, 5e-4, 1e-3, snr_db,
+                                rng=np.random.default_rng([99, seed]))
+
+    def test_fitted_with_two_poles_and_the_pair_bound(self):
+        x, tr = self._pair(0)
+        m = identify(x, 48_000.0, (2700.0, 3300.0))[0]
+        assert m.is_doublet
+        bf, bz = tr["crb_mean_frequency_std_hz"], tr["crb_mean_damping_std"]
+        assert abs(m.frequency_hz - 3000.0) < 3 * m.frequency_std_hz
+        assert abs(m.damping_ratio - 1e-3) < 3 * m.damping_ratio_std
+        assert 0.6 < m.frequency_std_hz / bf < 1.6 and 0.6 < m.damping_ratio_std / bz < 1.6
+
+    @pytest.mark.parametrize("snr_db", [20.0, 50.0])
+    def test_single_mode_is_not_split(self, snr_db):
+        from estimator.sim.taps import tap_response
+
+        for seed in range(4):
+            tap = tap_response([3000.0], [1e-3], [1.0], fs_hz=48_000.0, duration_s=0.5,
+                               rng=np.random.default_rng(seed), snr_db=snr_db)
+            m = identify(tap.samples, 48_000.0, (2700.0, 3300.0))[0]
+            assert not m.is_doublet
+
+    @pytest.mark.slow
+    def test_std_is_honest(self):
+        # 12 seeds: f RMSE/CRB 0.90, zeta 1.09; std/actual 1.04 / 0.86 (all 12 split).
+        e = []
+        for seed in range(12):
+            x, tr = self._pair(seed)
+            m = identify(x, 48_000.0, (2700.0, 3300.0))[0]
+            assert m.is_doublet
+            bf, bz = tr["crb_mean_frequency_std_hz"], tr["crb_mean_damping_std"]
+            e.append(((m.frequency_hz - 3000.0) / bf, (m.damping_ratio - 1e-3) / bz,
+                      m.frequency_std_hz / bf, m.damping_ratio_std / bz))
+        e = np.array(e)
+        rf, rz = np.sqrt(np.mean(e[:, 0] ** 2)), np.sqrt(np.mean(e[:, 1] ** 2))
+        assert rf < 1.4 and rz < 1.5
+        assert 0.7 < np.mean(e[:, 2]) / rf < 1.43 and 0.7 < np.mean(e[:, 3]) / rz < 1.43

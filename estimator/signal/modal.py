@@ -47,9 +47,16 @@ their mean is the model's frequency; an amplitude-weighted mean would move with 
 hammer struck (the planes' shares of the tap), and the lower peak is biased low by half the split.
 
 A mode whose peak SNR (initial amplitude over the noise std) is below :data:`LOW_SNR_WARN_DB`
-is reported with a warning; below :data:`LOW_SNR_ERROR_DB`, where the Monte Carlo of
-``benchmarks/bench_frontend.py`` shows the reported std no longer covers the scatter, it is
-left out of that hit (an error for the hit, named in the warnings).
+is reported with a warning; below :data:`LOW_SNR_ERROR_DB`, or below
+:data:`LOW_DECAY_SNR_ERROR_DB` of SNR integrated over its decay (:func:`decay_snr_db`), where
+the Monte Carlo of ``benchmarks/bench_frontend.py --snr-sweep`` shows the reported std no
+longer covers the scatter, it is left out of that hit (an error for the hit, named in the
+warnings).
+
+An unresolved doublet (split under the half-power width: one singular value over the noise)
+is detected by a score test of the one-pole fit's residual and fitted with two poles
+(:func:`_resolve_doublet`), so that the pair's mean and its two-mode bound are reported
+instead of the amplitude-weighted centre with a single mode's (too small) std.
 """
 
 from __future__ import annotations
@@ -83,6 +90,8 @@ __all__ = [
     "check_band_below_nyquist",
     "LOW_SNR_WARN_DB",
     "LOW_SNR_ERROR_DB",
+    "LOW_DECAY_SNR_ERROR_DB",
+    "decay_snr_db",
     "DOUBLET_CHOICE",
 ]
 
@@ -103,12 +112,25 @@ _N_BOOTSTRAP = 30
 _MAX_DAMPING_RATIO = 0.1     # poles damped faster than this are not modes
 _IMPACT_GUARD_S = 5e-4       # skipped after each onset: the forced part of the hammer pulse
 _PASSBAND_REL = 0.03          # passband half-width of the decimated band, fraction of fc
+# Unresolved doublets (_resolve_doublet): the score of the t^2 term a one-pole fit leaves
+# (chi-squared 2 dof, false alarm 1e-4) that opens a two-pole fit, and the likelihood ratio
+# (cost drop in in-band noise variances, 4 dof: false alarm 4e-5) the two poles must reach.
+_DOUBLET_SCORE = 18.4
+_DOUBLET_LR = 25.0
 
 #: A mode whose peak SNR (initial amplitude over the noise std) is below this warns, dB.
 LOW_SNR_WARN_DB = 10.0
-#: Below this peak SNR the reported std no longer covers the scatter of the estimates (Monte
-#: Carlo in benchmarks/bench_frontend.py, docs/frontend.md): the mode is left out of its hit, dB.
-LOW_SNR_ERROR_DB = 3.0
+#: Below this peak SNR the reported std no longer covers the scatter of the estimates: the
+#: mode is left out of its hit, dB. Monte Carlo (``benchmarks/bench_frontend.py --snr-sweep``,
+#: docs/frontend.md, 40 seeds a level): 800 Hz at zeta 1.8e-3 and 3 kHz at 1.27e-4 keep
+#: reported/actual std in 0.8-1.25 down to 1 and 0.5 dB; at 0 dB a third to a half of the
+#: modes fall under the noise (fitted amplitude < noise std) and the rest are a selection.
+LOW_SNR_ERROR_DB = 1.0
+#: Below this SNR integrated over the decay (:func:`decay_snr_db`) the std is not honest
+#: either, dB: a heavily damped mode (2 kHz, zeta 1e-2, tau 8 ms) holds 20 dB less energy
+#: than its peak suggests; the same Monte Carlo keeps it honest at 11 dB peak SNR (30.8 dB
+#: integrated, 40 of 40), not at 10 dB (29.8: f RMSE 11x the bound, std/actual 0.18).
+LOW_DECAY_SNR_ERROR_DB = 30.0
 #: What the inversion gets for a doublet (Mode.frequency_hz / damping_ratio).
 DOUBLET_CHOICE = "mean of the pair"
 
@@ -546,7 +568,7 @@ class _BandFit:
 
 
 def _fit_band(x, fs, fc, tau0, f_keep, noise_std, method, refine, spread_hz=0.0,
-              nuisance_hz=()):
+              nuisance_hz=(), order=None):
     """Identify the poles near ``fc``; returns _BandFit on the first ``window`` samples.
 
     ``spread_hz`` is the largest distance of a grouped peak from ``fc``: the passband must
@@ -573,7 +595,7 @@ def _fit_band(x, fs, fc, tau0, f_keep, noise_std, method, refine, spread_hz=0.0,
     sub = bandfit.decimate_band(xw[:n_sub], fs, fc, dec, n_taps)
     y, h = sub.y, sub.h
     noise_var = noise_std**2 * float(np.sum(h**2))
-    poles = _subspace_poles(y, noise_var, method)
+    poles = _subspace_poles(y, noise_var, method, order=order)
     fs_d = fs / dec
     comps = []
     lam = np.log(poles.astype(complex)) * fs_d + 2j * np.pi * fc
@@ -630,6 +652,100 @@ def _polish(xw, fs, fb, comps, nuisance_hz=(), others=()):
     target = fb.y - bandfit.band_model(fb, _params(others)) if others else None
     theta = bandfit.refine_band(fb, _params(comps), target, lines_hz=nuisance_hz)
     return _unpack(theta)
+
+
+def _band_residual(fb, comps, target, q):
+    """Stacked real residual of ``comps`` in the band ``fb`` (nuisance ``q`` projected out)."""
+    y = fb.y if target is None else target
+    r = bandfit._stack(y - bandfit.band_model(fb, _params(comps)))
+    return r - q @ (q.T @ r) if q.shape[1] else r
+
+
+def _doublet_score(fb, comp, noise_std, q, target=None):
+    """Score statistic of an unresolved doublet in a one-pole band fit (chi-squared, 2 dof).
+
+    Two poles ``lambda_c +/- d/2`` closer than the fit can resolve are, to second order in
+    ``d t``, one pole at their amplitude-weighted centre ``lambda_c`` times
+    ``1 + c t^2`` (the first-order term moves ``lambda_c``): the one-pole fit leaves the
+    component of ``t^2 e^{mu t}`` (``mu = lambda - i wc``) orthogonal to its own Jacobian.
+    The statistic is the residual's energy along that 2-D direction over the in-band noise
+    variance ``noise_std^2 / (2 D)`` (Rao score test; chi-squared with 2 dof without a doublet).
+    """
+    theta = _params([comp])
+    ym, jc = bandfit.band_model(fb, theta, jacobian=True)
+    r = bandfit._stack((fb.y if target is None else target) - ym)
+    jac = bandfit._stack(jc)
+    w = 2 * np.pi * comp.f
+    mu = -comp.z * w + 1j * w * math.sqrt(1 - comp.z**2) - 2j * np.pi * fb.fc   # Eq. (12)
+    t = fb.t
+    u = t * t * np.exp(mu * t)
+    cols = np.stack([bandfit._stack(u), bandfit._stack(1j * u)], axis=1)
+    if q.shape[1]:
+        r, jac, cols = (v - q @ (q.T @ v) for v in (r, jac, cols))
+    qj, _ = np.linalg.qr(jac)
+    cols = cols - qj @ (qj.T @ cols)
+    qu, _ = np.linalg.qr(cols)
+    return float(np.sum((qu.T @ r) ** 2) / (noise_std**2 * fb.noise_scale))
+
+
+def _resolve_doublet(x, fs, fit, fc, tau0, keep, noise_std, method, nuisance_hz, others,
+                     rel_tol):
+    """Two poles instead of one where the one-pole fit of a band hides a doublet.
+
+    A doublet split by less than the half-power width (0.05 % at zeta 1e-3) gives one
+    singular value over the noise, so the model order test sees one pole, whose frequency is
+    the amplitude-weighted centre and whose damping grows by the beat; its bound is that of
+    a single mode, several times smaller than the error against the pair's mean. Where
+    :func:`_doublet_score` exceeds :data:`_DOUBLET_SCORE`, two poles are fitted (ESPRIT of
+    order 2 and two split starts, each polished); they replace the one pole when the cost
+    falls by more than :data:`_DOUBLET_LR` in-band noise variances (likelihood ratio, 4 more
+    parameters) and they form a doublet (within ``rel_tol``, both over the noise).
+    Returns the components (unchanged when the test fails).
+    """
+    fb = fit.band
+    if fb is None or len(fit.comps) != 1:
+        return fit.comps
+    target = fb.y - bandfit.band_model(fb, _params(others)) if others else None
+    q = bandfit.band_nuisance(fb, nuisance_hz)
+    if _doublet_score(fb, fit.comps[0], noise_std, q, target) < _DOUBLET_SCORE:
+        return fit.comps
+    c = fit.comps[0]
+    s2 = noise_std**2 * fb.noise_scale
+    r1 = _band_residual(fb, fit.comps, target, q)
+    cost1 = float(r1 @ r1)
+    starts = []
+    try:
+        f2 = _fit_band(x, fs, fc, tau0, keep, noise_std, method, False,
+                       nuisance_hz=nuisance_hz, order=2)
+        if len(f2.comps) == 2:
+            starts.append(f2.comps)
+    except (linalg.LinAlgError, ValueError):
+        pass
+    split = 0.3 / (np.pi * tau0)   # 0.3 of the half-power width 2 zeta f
+    for share in (0.6, 0.4):
+        starts.append([_Component(f=c.f - split / 2, z=c.z, a=share * c.a, p=c.p),
+                       _Component(f=c.f + split / 2, z=c.z, a=(1 - share) * c.a, p=c.p)])
+    best, best_cost = None, cost1 - _DOUBLET_LR * s2
+    for st in starts:
+        try:
+            comps = sorted(_polish(x[:fit.window], fs, fb, st, nuisance_hz, others),
+                           key=lambda cp: cp.f)
+        except (linalg.LinAlgError, ValueError, FloatingPointError):
+            continue
+        if (len(comps) != 2 or not all(keep[0] <= cp.f <= keep[1] for cp in comps)
+                or comps[1].f - comps[0].f >= rel_tol * comps[0].f
+                or min(cp.a for cp in comps) <= noise_std
+                or max(cp.z for cp in comps) >= _MAX_DAMPING_RATIO):
+            continue
+        r2 = _band_residual(fb, comps, target, q)
+        cost2 = float(r2 @ r2)
+        if cost2 < best_cost:
+            best, best_cost = comps, cost2
+    if best is None:
+        return fit.comps
+    logger.debug("unresolved doublet at %.2f Hz: two poles %.3f / %.3f Hz (cost %.1f -> %.1f "
+                 "noise variances)", c.f, best[0].f, best[1].f, cost1 / s2, best_cost / s2)
+    return best
 
 
 def _crb_std(comps, n, fs, noise_std, nuisance_hz=(), band=None):
@@ -738,6 +854,12 @@ def _identify_one(x, fs, noise_std, f_range, method, refine, doublet_rel_tol, rn
             others = [c for j, (g, *_r) in enumerate(fits) if j != i for c in g.comps]
             fit.comps = sorted(_polish(x[:fit.window], fs, fit.band, fit.comps, lines, others),
                                key=lambda cp: cp.f)
+    if refine:
+        for i, (fit, fc, tau0, keep, inside, sigma_b, lines) in enumerate(fits):
+            if inside and len(fit.comps) == 1:
+                others = [c for j, (g, *_r) in enumerate(fits) if j != i for c in g.comps]
+                fit.comps = _resolve_doublet(x, fs, fit, fc, tau0, keep, sigma_b, fit.method,
+                                             lines, others, doublet_rel_tol)
     for best, fc, tau0, keep, inside, sigma_b, lines in fits:
         best.comps = [c for c in best.comps if f_range[0] <= c.f <= f_range[1]]
         if not inside or not best.comps:
@@ -1087,7 +1209,8 @@ def identify(signal, fs, f_range_hz=None, method="auto", *, force=None, refine=T
         samples = s.samples[guard:] if s.samples.size > 4 * guard else s.samples
         modes, w = _identify_one(samples, fs, s.noise_std, band, method, refine,
                                  doublet_rel_tol, rng, n_bootstrap, noise_at, hum_lines)
-        modes = _screen_low_snr(modes, f"hit {len(hits) + 1} at {s.start_index / fs:.4f} s", w)
+        modes = _screen_low_snr(modes, f"hit {len(hits) + 1} at {s.start_index / fs:.4f} s", w,
+                                fs, samples.size / fs)
         warns.extend(w)
         per_hit.append(modes)
         hits.append(HitIdentification(modes=tuple(modes), start_index=s.start_index,
@@ -1104,13 +1227,46 @@ def identify(signal, fs, f_range_hz=None, method="auto", *, force=None, refine=T
                           noise_std=seg.noise_std, fs_hz=fs)
 
 
-def _screen_low_snr(modes: list[Mode], hit: str, warns: list[str]) -> list[Mode]:
-    """Warn on modes under LOW_SNR_WARN_DB; drop (with a message) those under LOW_SNR_ERROR_DB."""
+def decay_snr_db(mode: Mode, fs_hz: float, duration_s: float = math.inf) -> float:
+    """SNR of a mode integrated over its decay, dB: energy over the noise variance.
+
+    ``sum_n (A e^{-zeta w t_n} cos(...))^2 / sigma^2 = A^2 fs tau (1 - e^{-2 T / tau}) /
+    (4 sigma^2)`` for decay time ``tau = 1 / (zeta w)`` and record ``T``: the peak SNR
+    (``Mode.snr_db``) plus ``10 log10(fs tau_eff / 4)``. The bound's validity depends on it,
+    not on the peak SNR alone.
+
+    Parameters
+    ----------
+    mode : Mode
+    fs_hz : float
+        Sampling rate, Hz.
+    duration_s : float
+        Length of the decay fitted, s.
+
+    Returns
+    -------
+    float
+        dB.
+    """
+    tau = 1.0 / (2 * np.pi * mode.frequency_hz * max(mode.damping_ratio, 1e-12))
+    tau_eff = tau * -math.expm1(-2.0 * duration_s / tau) if math.isfinite(duration_s) else tau
+    return float(mode.snr_db + 10 * math.log10(max(fs_hz * tau_eff / 4, 1e-300)))
+
+
+def _screen_low_snr(modes: list[Mode], hit: str, warns: list[str], fs: float = math.nan,
+                    duration_s: float = math.inf) -> list[Mode]:
+    """Warn on modes under LOW_SNR_WARN_DB; drop (with a message) those under
+    LOW_SNR_ERROR_DB peak SNR or LOW_DECAY_SNR_ERROR_DB integrated over the decay."""
     kept = []
     for m in modes:
-        if m.snr_db < LOW_SNR_ERROR_DB:
-            msg = (f"{hit}: the mode at {m.frequency_hz:.1f} Hz has SNR {m.snr_db:.1f} dB, "
-                   f"below {LOW_SNR_ERROR_DB:g} dB where its std is no longer honest; left out")
+        e_db = decay_snr_db(m, fs, duration_s) if math.isfinite(fs) else math.inf
+        if m.snr_db < LOW_SNR_ERROR_DB or e_db < LOW_DECAY_SNR_ERROR_DB:
+            why = (f"SNR {m.snr_db:.1f} dB, below {LOW_SNR_ERROR_DB:g} dB"
+                   if m.snr_db < LOW_SNR_ERROR_DB else
+                   f"SNR {e_db:.1f} dB over its decay (peak {m.snr_db:.1f} dB), below "
+                   f"{LOW_DECAY_SNR_ERROR_DB:g} dB")
+            msg = (f"{hit}: the mode at {m.frequency_hz:.1f} Hz has {why} where its std is "
+                   "no longer honest; left out")
             warns.append(msg)
             logger.warning(msg)
             continue
