@@ -50,3 +50,45 @@ class TestPackage:
         bolt = estimator.load_bolt("M12x260")
         assert bolt.name == "M12x260"
         assert bolt.tension_range_N == (0.0, 45e3)
+
+    def test_every_subpackage_docstring_names_its_modules(self):
+        import ast
+
+        for pkg in sorted(p for p in (ROOT / "estimator").iterdir()
+                          if (p / "__init__.py").is_file() and p.name not in ("cli",
+                                                                               "service")):
+            doc = ast.get_docstring(ast.parse((pkg / "__init__.py").read_text())) or ""
+            for module in sorted(pkg.glob("[!_]*.py")):
+                assert f"estimator.{pkg.name}.{module.stem}" in doc, (pkg.name, module.stem)
+
+    def test_no_private_names_imported_across_modules(self):
+        import ast
+
+        offenders = []
+        for path in sorted([*(ROOT / "estimator").rglob("*.py"),
+                            *(ROOT / "calibration").rglob("*.py")]):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.ImportFrom) and node.module:
+                    offenders += [f"{path.relative_to(ROOT)}: {node.module}.{a.name}"
+                                  for a in node.names
+                                  if a.name.startswith("_") and not a.name.startswith("__")]
+        assert offenders == []
+
+
+class TestCalibrationPackage:
+    def test_entry_points_load_lazily(self):
+        code = ("import sys, calibration; "
+                "print(sorted(m for m in sys.modules if m.startswith('calibration.')))")
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                             check=True)
+        assert out.stdout.strip() == "[]"
+
+    def test_entry_points_are_the_functions(self):
+        import calibration
+        from calibration import bayes, data, fit, population
+
+        assert calibration.calibrate is fit.calibrate
+        assert calibration.calibrate_population is population.calibrate_population
+        assert calibration.load_training_data is data.load_training_data
+        assert calibration.sample_posterior is bayes.sample_posterior
+        assert set(calibration.__all__) <= set(dir(calibration))

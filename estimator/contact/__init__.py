@@ -5,6 +5,8 @@ In the order the computation flows:
 
 - :mod:`estimator.contact.model` -- parameters (the captions of Figs. 7 and 8), the chain
   system of Eqs. (24)-(26), its static equilibrium and linear modes
+- :mod:`estimator.contact.integrator` -- batched DOP853 integration of Eq. (24)-type systems
+  (scipy's ``solve_ivp`` algorithm, several systems per step)
 - :mod:`estimator.contact.simulation` -- time integration of Eq. (24) after the impulse,
   energy, spectra (Fig. 7a), and an oscillator with a known correction force
 - :mod:`estimator.contact.reduction` -- the one-degree-of-freedom reduction of Eqs. (27)-(28)
