@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from estimator.exceptions import SignalError
+from estimator.exceptions import ArgumentError, SignalError
 from estimator.signal.recording import read_recording
 from estimator.signal.stream import identify_file, read_condensed, scan_hits
 from estimator.sim.hostile import write_long_wav
@@ -66,6 +66,8 @@ class TestReadCondensed:
         offset = rec.kept_ranges[0][1] - rec.kept_ranges[0][0]
         np.testing.assert_array_equal(rec.samples[offset:offset + b - a], full[a:b])
         assert rec.file_index(offset + 10) == a + 10
+        with pytest.raises(ArgumentError, match="beyond the"):
+            rec.file_index(rec.n_samples)
         assert not rec.quality_flags  # a 16-bit WAV: nothing to flag
 
     def test_read_recording_streams_long_files_only(self, long_wav):

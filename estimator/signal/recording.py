@@ -29,7 +29,7 @@ import numpy as np
 
 from estimator.atomic import atomic_path
 from estimator.constants import CLIP_COUNT
-from estimator.exceptions import SignalError
+from estimator.exceptions import ArgumentError, SignalError
 from estimator.validation import as_positive
 
 __all__ = [
@@ -201,6 +201,11 @@ class Recording:
         -------
         int
             The same index for a whole record; mapped through ``kept_ranges`` otherwise.
+
+        Raises
+        ------
+        ArgumentError
+            For an index beyond the kept samples.
         """
         if self.kept_ranges is None:
             return int(index)
@@ -209,7 +214,7 @@ class Recording:
             if index < offset + stop - start:
                 return int(start + index - offset)
             offset += stop - start
-        raise IndexError(f"index {index} beyond the {offset} kept samples")
+        raise ArgumentError(f"index {index} beyond the {offset} kept samples")
 
 
 # --------------------------------------------------------------------------- entry point
