@@ -25,10 +25,10 @@ Two methods share this posterior:
   run of 50 x a typical tau, then top-ups until the chain is at least 50 tau long, as in
   emcee's autocorrelation guide.
 
-For this 1-D problem the default stretch move accepts ~80 % of proposals (tau ~ 22 steps);
-the default move here is :class:`emcee.moves.DEMove` with ``gamma0=2.0``, which lands at an
-acceptance of ~0.39 with tau ~ 4.3 steps (the best of gamma0 = 1.4-2.4 and of a DE/snooker
-mix), inside the 0.2-0.5 target: about 215 steps of 32 walkers, ~1 ms each.
+For this 1-D problem emcee's default stretch move accepts most proposals and mixes slowly;
+the default move here is :class:`emcee.moves.DEMove` with ``gamma0=2.0``, whose acceptance
+lies inside the 0.2-0.5 target. Its measured acceptance, autocorrelation time and chain
+length are in ``docs/benchmarks.md`` (``make bench``, ``benchmarks/bench_inversion.py``).
 
 Flags (never a silent clamp): posterior piled at a range edge, a frequency outside the model's
 reach, multimodal or flat posterior, and a sampler run that has not converged.

@@ -1,1 +1,1 @@
-"""The estimation service: ``tension-server``, an HTTP API and a web page (issue 13)."""
+"""The estimation service: ``tension-server``, an HTTP API and a web page."""

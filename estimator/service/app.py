@@ -84,7 +84,7 @@ class Settings:
     retry_after_s : int
         The ``Retry-After`` of a 503, seconds.
     scheduler : str or None
-        Dask scheduler address for ``/v1/jobs`` (issue 14).
+        Dask scheduler address for ``/v1/jobs`` (``--scheduler``).
     """
 
     data_dir: str | os.PathLike = "tension-data"

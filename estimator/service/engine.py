@@ -145,7 +145,7 @@ def _run_sequences(sequences, names, params: RunParams, progress=None, scheduler
     It does what :func:`estimator.app.batch.run_sequences` does (the same
     :func:`~estimator.app.batch.run_file_task` per file, so the same random stream for the
     same name and seed; the same assembly and tracker), with ``names[path]`` as each file's
-    reported name: in this process, or on the Dask cluster at ``scheduler`` (issue 14; the
+    reported name: in this process, or on the Dask cluster at ``scheduler`` (the
     workers must see the data dir at the same path). Returns the results and the page's plot
     data of each file by name (in this process only).
     """
@@ -267,7 +267,7 @@ def _rows(payload, plots, shas) -> list[dict]:
 
 
 def _upload_sequences(uploads: list[Upload], sequence: bool):
-    """Uploaded files as the CLI groups named files (issue 15): one tracked sequence in the
+    """Uploaded files as the CLI groups named files: one tracked sequence in the
     order given with ``sequence``, else independent files."""
     from estimator.app.batch import SignalSequence
 
@@ -281,7 +281,7 @@ def _upload_sequences(uploads: list[Upload], sequence: bool):
 def estimate_uploads(uploads: list[Upload], params: RunParams) -> dict:
     """Estimate uploaded recordings, as ``estimate-tension FILES --json`` does.
 
-    Several files are one sequence only with ``params.sequence`` (issue 15); otherwise each
+    Several files are one sequence only with ``params.sequence``; otherwise each
     file is estimated on its own.
 
     Parameters
