@@ -525,7 +525,7 @@ def read_training_folder(path: str | os.PathLike, model, *, method: str = "auto"
     cols: dict[str, list] = {c: [] for c in ("tension_N",) + REQUIRED_COLUMNS[1:] + _OPTIONAL}
     tests, hits, linenos = [], [], []
     for lineno, row in rows:
-        t_kn = _number(row["tension_kN"], manifest, lineno, "tension_kN")
+        t_kN = _number(row["tension_kN"], manifest, lineno, "tension_kN")
         rec_path = folder / row["file"]
         if not rec_path.is_file():
             raise CalibrationError(f"{manifest}: row {lineno}: column 'file': "
@@ -541,11 +541,11 @@ def read_training_folder(path: str | os.PathLike, model, *, method: str = "auto"
         except (SignalError, IdentificationError) as exc:
             raise CalibrationError(f"{manifest}: row {lineno}: column 'file': {row['file']}: "
                                    f"{exc}") from None
-        higher = _higher_modes(ident, mode, model, t_kn * N_PER_KN, n_modes)
-        logger.info("%s: %.3f kN -> %s Hz, zeta %.3e", row["file"], t_kn,
+        higher = _higher_modes(ident, mode, model, t_kN * N_PER_KN, n_modes)
+        logger.info("%s: %.3f kN -> %s Hz, zeta %.3e", row["file"], t_kN,
                     ", ".join(f"{m.frequency_hz:.3f}" if m else "-" for m in [mode] + higher),
                     mode.damping_ratio)
-        cols["tension_N"].append(t_kn * N_PER_KN)
+        cols["tension_N"].append(t_kN * N_PER_KN)
         cols["frequency_hz"].append(mode.frequency_hz)
         cols["damping_ratio"].append(mode.damping_ratio)
         for k in range(2, MAX_MODES + 1):

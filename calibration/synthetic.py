@@ -206,15 +206,15 @@ def population_training_data(config: BoltConfig, world: PopulationWorld,
     for label in labels:
         bolt = draw_bolt(config, world, rng)
         bolts.append(bolt)
-        t_kn = tension_levels_kN(n_levels, rng=rng)
-        modes = BoltModel(bolt).modes(t_kn * N_PER_KN, n_modes=n_modes)
-        cols["tension_N"].append(t_kn * N_PER_KN)
+        t_kN = tension_levels_kN(n_levels, rng=rng)
+        modes = BoltModel(bolt).modes(t_kN * N_PER_KN, n_modes=n_modes)
+        cols["tension_N"].append(t_kN * N_PER_KN)
         for k in range(1, n_modes + 1):
             cols[frequency_column(k)].append(modes.frequency_hz[k - 1] * np.exp(
-                rng.normal(0, world.frequency_tap_std, t_kn.size)))
+                rng.normal(0, world.frequency_tap_std, t_kN.size)))
             cols[damping_column(k)].append(modes.damping_ratio[k - 1] * np.exp(
-                rng.normal(0, world.damping_tap_std, t_kn.size)))
-        tests += [label] * t_kn.size
+                rng.normal(0, world.damping_tap_std, t_kN.size)))
+        tests += [label] * t_kN.size
     arrays = {k: np.concatenate(v) for k, v in cols.items()}
     data = TrainingData.from_arrays(arrays.pop("tension_N"), arrays.pop("frequency_hz"),
                                     arrays.pop("damping_ratio"), test=tests, **arrays)
