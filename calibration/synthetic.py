@@ -1,6 +1,6 @@
 """SYNTHETIC populations of a bolt type: many bolts, each its own E, rho, l, d, c1..c4, damping.
 
-A bolt type is a population (population-notes.md): every physical bolt differs from the
+A bolt type is a population (docs/population.md): every physical bolt differs from the
 type's nominal coefficients. This module draws such bolts and computes their modes with the
 project's beam solver (:class:`estimator.model.bolt.BoltModel` on a per-bolt
 :class:`~estimator.model.config.BoltConfig`), so that training sets, sample signals and tests
