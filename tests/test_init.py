@@ -62,16 +62,15 @@ class TestPackage:
                 assert f"estimator.{pkg.name}.{module.stem}" in doc, (pkg.name, module.stem)
 
     def test_no_private_names_imported_across_modules(self):
-        import ast
-
+        statement = re.compile(r"^\s*from\s+(\S+)\s+import\s+(\([^)]*\)|[^\n]*)", re.M)
         offenders = []
         for path in sorted([*(ROOT / "estimator").rglob("*.py"),
                             *(ROOT / "calibration").rglob("*.py")]):
-            for node in ast.walk(ast.parse(path.read_text())):
-                if isinstance(node, ast.ImportFrom) and node.module:
-                    offenders += [f"{path.relative_to(ROOT)}: {node.module}.{a.name}"
-                                  for a in node.names
-                                  if a.name.startswith("_") and not a.name.startswith("__")]
+            for module, names in statement.findall(path.read_text()):
+                for item in re.sub(r"#[^\n]*", "", names).strip("()").split(","):
+                    name = item.split(" as ")[0].strip()  # the imported name, not its alias
+                    if name.startswith("_") and not name.startswith("__"):
+                        offenders.append(f"{path.relative_to(ROOT)}: {module}.{name}")
         assert offenders == []
 
 
