@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from estimator.constants import N_PER_KN
+from estimator.exceptions import ConfigError
 from estimator.model.bolt import BoltModel
 from estimator.model.config import BoltConfig
 
@@ -60,9 +61,12 @@ def nominal_config(config: BoltConfig) -> BoltConfig:
 
     Raises
     ------
-    KeyError
+    ConfigError
         ``config.name`` has no caption coefficients.
     """
+    if config.name not in CAPTION:
+        raise ConfigError(f"bolt {config.name!r} has no caption coefficients; known: "
+                          f"{', '.join(sorted(CAPTION))}")
     bare = dataclasses.replace(config, calibration=None, posterior=None, provenance=None,
                                population=None)
     return bare.replace_parameters(**CAPTION[config.name])
