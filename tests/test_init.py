@@ -26,9 +26,10 @@ class TestPackage:
         assert out.index("estimator.sim", apart) > apart
 
     def test_import_has_no_side_effects(self):
-        code = ("import sys, estimator; "
-                "print(sorted(m for m in ('numpy', 'matplotlib', 'scipy', 'estimator.model') "
-                "if m in sys.modules))")
+        # calibration too: its entry points (calibrate, ...) load their submodule on first use.
+        code = ("import sys, estimator, calibration; "
+                "print(sorted(m for m in sys.modules if m.split('.')[0] in ('numpy', "
+                "'matplotlib', 'scipy') or m.startswith(('estimator.model', 'calibration.'))))")
         out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                              check=True)
         assert out.stdout.strip() == "[]"
@@ -75,13 +76,6 @@ class TestPackage:
 
 
 class TestCalibrationPackage:
-    def test_entry_points_load_lazily(self):
-        code = ("import sys, calibration; "
-                "print(sorted(m for m in sys.modules if m.startswith('calibration.')))")
-        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                             check=True)
-        assert out.stdout.strip() == "[]"
-
     def test_entry_points_are_the_functions(self):
         import calibration
         from calibration import bayes, data, fit, population
