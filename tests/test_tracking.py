@@ -469,15 +469,26 @@ class TestRealBolt:
 # persistent state came from the population's factor form (it was L(N) u, AR(1) in ln N, and
 # started from one Gaussian), M12x260 population sequences gave a smoothed RMSE of 1.35x the
 # per-step one (4.17 against 3.09 kN) and smoothed NEES 28, 5.8, 3.2, 2.1 ... over the steps.
-# Measured now (10 sequences, this seed): smoothed / per-step RMSE 0.48 (M12x260), 0.50
-# (M12x140), 0.66 (M12x260, factor world); smoothed NEES 0.71-1.96, 1.70-2.27, 1.21-1.97.
-MC_SEQUENCES = 10
+# Measured at commit 80a85d7 (10 sequences, this seed): smoothed / per-step RMSE 0.48 (M12x260),
+# 0.50 (M12x140), 0.66 (M12x260, factor world); smoothed NEES 0.71-1.96, 1.70-2.27, 1.21-1.97;
+# M12x140 3 of 100 steps flagged (30 sequences: 4 of 300, seed 7: 3, seed 11: 5).
+# With the mean-curve discrepancy (tracking.py Eq. D1) and the validation gate, 30 sequences x
+# 10 steps per type (seeds 20261216 / 7 / 11):
+#   M12x140 flags 1 / 1 / 0 of 300 (were 4 / 3 / 5), smoothed NEES 0.70-0.99 / 0.80-1.22 /
+#           0.56-0.84 (band 0.46-1.79; were 0.91-1.40 / 1.23-2.32 / 1.04-1.73), smoothed
+#           RMSE 3.07 / 3.48 / 2.31 kN (were 3.02 / 3.79 / 2.31; per-step 5.59 / 4.47 / 4.13);
+#   M12x260 flags 0 / 0 / 0, smoothed NEES 0.82-1.42 / 0.48-0.92 / 1.03-1.86 (were
+#           0.95-1.98 / 0.71-1.17 / 1.18-2.03), smoothed RMSE 1.74 / 1.39 / 1.78 kN (were
+#           1.92 / 1.63 / 1.82; per-step 2.89 / 2.59 / 2.93).
+MC_SEQUENCES = 10  # the factor world
 MC_SEED = 20261216
+PHYSICAL_MC_SEQUENCES = 30  # physical world: 300 steps per type
 SMOOTHED_OVER_STEP_MAX = 0.8  # smoothed RMSE / per-step RMSE
-# Inconsistent steps of 100 (issue 15: <= 1 %). OPEN on M12x140: 3 of 100 (its calibration
-# puts 90 % of the ln f "tap" variance in the bolt's own smooth misfit, tap_persistent_share
-# 1.0, which a linear random-effects state carries only approximately).
-MC_MAX_FLAGS = {"M12x260": 1, "M12x140": 3}
+# Inconsistent steps of 300 (issue 15: <= 1 %, i.e. 3); measured 0 (M12x260) and 1 (M12x140).
+MC_MAX_FLAGS = {"M12x260": 0, "M12x140": 1}
+# Smoothed RMSE measured on this seed (kN), with 5 % slack: the test fails if it goes back up
+# (before the discrepancy: 1.92 and 3.02 kN).
+MC_SMOOTHED_RMSE_MAX_KN = {"M12x260": 1.74 * 1.05, "M12x140": 3.07 * 1.05}
 
 
 @pytest.fixture(scope="module")
@@ -487,7 +498,8 @@ def physical_mc(real_bolt):
     from estimator.sim.bolt_sequences import physical_sequence, simulate_sequences
 
     name, bolt = real_bolt
-    return name, simulate_sequences(bolt, MC_SEQUENCES, rng=np.random.default_rng(MC_SEED),
+    return name, simulate_sequences(bolt, PHYSICAL_MC_SEQUENCES,
+                                    rng=np.random.default_rng(MC_SEED),
                                     sequence=physical_sequence,
                                     frequency_std_hz=F_STD_HZ, damping_rel_std=ZETA_REL_STD)
 
@@ -503,6 +515,7 @@ class TestPopulationMonteCarlo:
         rmse = res.rmse_kN()
         assert rmse["smoothed"] < SMOOTHED_OVER_STEP_MAX * rmse["step"], (name, rmse)
         assert rmse["smoothed"] <= 1.05 * rmse["filtered"], (name, rmse)
+        assert rmse["smoothed"] < MC_SMOOTHED_RMSE_MAX_KN[name], (name, rmse)
 
     def test_smoothed_nees_in_band_at_every_step(self, physical_mc):
         # The steps of one sequence share the bolt's offset: the band of n_seq values, at
@@ -514,8 +527,11 @@ class TestPopulationMonteCarlo:
 
     def test_no_false_flags(self, physical_mc):
         name, (_, tracks) = physical_mc
+        steps = sum(len(t.step_status) for t in tracks)
+        assert steps == PHYSICAL_MC_SEQUENCES * 10 == 300
         flags = sum(s == "inconsistent" for t in tracks for s in t.step_status)
-        assert flags <= MC_MAX_FLAGS[name], (name, [t.nis.round(1) for t in tracks])
+        assert flags <= MC_MAX_FLAGS[name] <= 0.01 * steps, (
+            name, [t.nis.round(1) for t in tracks])
 
 
 @pytest.mark.slow

@@ -22,7 +22,18 @@ State
       out and their variance added to R. These components are constant over the steps. The
       share ``tap_persistent_share`` of the calibration's tap variance that is the bolt's own
       smooth misfit (not tap scatter) is one more component per observable, AR(1) in ln N
-      (correlation ``exp(-|d ln N| / 1.5)``), taken out of R;
+      (correlation ``exp(-|d ln N| / 1.5)``), taken out of R. The same AR(1) state carries
+      the type's mean-curve discrepancy (Eq. D1): the calibration's mean-curve variance
+      ``diag(J C J^T)(N)`` (``mean_cov``) once more, times that share, so that the component
+      of observable i has the std ``a_i(N) = sqrt(s_i t_i^2 + s_i [J C J^T]_ii(N))`` (t_i:
+      tap std, s_i: tap_persistent_share). Why: ``J dtheta`` lets the mean curves err only
+      along the k coefficient directions of the linearised fit, while a type calibrated on
+      a few bolts of a nonlinear population has mean curves that are off by about their
+      own uncertainty in shapes J does not span (M12x140 against 300 bolts of its physical
+      world: ln f1 off by 3x its J C J^T std from 1 to 40 kN, ln zeta1 by 2x). Where the
+      calibration found its residuals persistent (share s near 1: structure its curves miss)
+      the discrepancy is carried in full; where they were white (s = 0: the shape fits) not
+      at all;
     - without it (older configs), and on axes the population does not cover: ``F = L(N)``,
       the Cholesky factor of the persistent covariance (between-bolt + mean curve,
       :meth:`~estimator.inference.likelihood.TensionLikelihood.persistent_covariance`), AR(1)
@@ -70,8 +81,14 @@ Innovation check (NIS, interface 3)
     no prediction: its statistic is the profile ``min_N e^T S^-1 e`` (offset at its prior),
     with one degree of freedom fewer, not the type's prediction at a tension taken from the
     same data. A step whose NIS exceeds the chi-square 99.9 % point for its degrees of
-    freedom is ``inconsistent``; when more than half of the measured steps are, the files
-    do not look like one bolt being tightened.
+    freedom is ``inconsistent``; when more than half of the steps checked against a
+    prediction (every measured step but a first one without a prior) are, the files do not
+    look like one bolt being tightened. Such a step is left out of the track (a
+    validation gate, per start component: the component keeps its prediction, and the
+    step's innovation likelihood still weighs it): a tap of another bolt in a declared
+    sequence no longer drags the track, so the bolt's own later steps are judged against
+    its own track (before, the step after a slack bolt's tap inside a 22-36 kN sequence had
+    NIS 140 and was flagged too; now 0.6).
 
 Smoothing
     The unscented RTS smoother of :meth:`filterpy.kalman.UnscentedKalmanFilter.rts_smoother`
@@ -91,6 +108,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import logging
 import math
 from collections.abc import Sequence
@@ -134,6 +152,11 @@ _CHOL_JITTER = 1e-14  # added to the persistent covariance before its Cholesky f
 #: Principal components of the population's persistent offset whose RMS over the tension
 #: grid is under this many tap stds are left out of the state (their variance goes to R).
 PCA_DROP_RMS = 0.05
+#: Multiplier of the type's mean-curve variance (population ``mean_cov``, diag J C J^T)
+#: that the tracker carries a second time, times the persistent share, as a smooth
+#: discrepancy of the mean curves outside the span of J (AR(1) in ln N, Eq. D1 of the module
+#: doc); dimensionless. 0 gives the tracker of commit 80a85d7 back.
+MEAN_DISCREPANCY_SHARE = 1.0
 #: Width in ln N of the Gaussian components of the state after the first measured step,
 #: the lowest tension they cover (fraction of the range's top) and the smallest weight kept
 #: (see _start_from_posterior).
@@ -551,15 +574,24 @@ class _Tables:
         # beyond the random effects (unknown: all of it, the safe side): AR(1) in ln N.
         share = (np.ones(len(ip)) if pop.tap_persistent_share is None
                  else np.asarray(pop.tap_persistent_share, dtype=float)[jp])
-        misfit = [(i, sh) for i, sh in zip(ip, share, strict=True) if sh > 0]
+        # The type's mean-curve discrepancy (Eq. D1 of the module doc): the mean curves'
+        # error has the size the calibration measured (diag J C J^T, mean_cov) but not
+        # necessarily the shape of the k coefficient directions J: the same variance once
+        # more, times the persistent share (the evidence of structure the curves miss), as
+        # a smooth function of N in the same AR(1) state as the misfit share.
+        disc = (MEAN_DISCREPANCY_SHARE * share[None, :]
+                * np.clip(np.einsum("nii->ni", pop.covariance_at(nodes)[1])[:, jp], 0.0,
+                          None))  # (n, m), log units squared
+        misfit = [(i, sh, disc[:, c]) for c, (i, sh) in enumerate(zip(ip, share, strict=True))
+                  if sh > 0 or np.any(disc[:, c] > 0)]
         n_pc = int(keep.sum())
         r = n_pc + len(misfit) + len(other)
         factor = np.zeros((nodes.size, d, r))
         factor[:, ip, :n_pc] = rows @ v_keep
         dropped = np.zeros(d)
         dropped[ip] = np.max(np.sum((rows @ v_drop) ** 2, axis=2), axis=0)
-        for c, (i, sh) in enumerate(misfit, start=n_pc):
-            factor[:, i, c] = math.sqrt(sh * union.tap_var[i])
+        for c, (i, sh, var_disc) in enumerate(misfit, start=n_pc):
+            factor[:, i, c] = np.sqrt(sh * union.tap_var[i] + var_disc)
             self.tap_var[i] = (1.0 - sh) * union.tap_var[i]
         for c, i in enumerate(other, start=n_pc + len(misfit)):
             factor[:, i, c] = np.sqrt(np.clip(union.persistent_table[:, i, i], 0.0, None))
@@ -753,6 +785,7 @@ def _iterated_update(ukf, points, z, r, step, n_iterations):
     ukf.y, ukf.S = y, s_mat
     nis = (y.copy(), s_mat.copy())
     if n_iterations == 1:
+        ukf.P = _positive_definite(ukf.P)
         return True, nis
     p_prior_inv = _inv(p_prior)
     info_x_prior = p_prior_inv @ x_prior
@@ -773,8 +806,22 @@ def _iterated_update(ukf, points, z, r, step, n_iterations):
         if moved < _ITER_TOL:
             ukf.x, ukf.P = x, p
             return True, nis
-    ukf.x, ukf.P = x, p
+    ukf.x, ukf.P = x, _positive_definite(p)
     return False, nis
+
+
+def _positive_definite(p):
+    """``p`` itself when it has a Cholesky factor; else its symmetric part with the
+    eigenvalues floored at 1e-12 of the largest (the unscented update's ``P - K S K^T`` can
+    lose definiteness by rounding when a step pins the state; the next predict needs the
+    factor). Units of ``p``."""
+    try:
+        _cholesky(p)
+        return p
+    except np.linalg.LinAlgError:
+        lam, vec = np.linalg.eigh(0.5 * (p + p.T))
+        floor = 1e-12 * max(float(lam.max()), 1e-300)
+        return (vec * np.maximum(lam, floor)) @ vec.T
 
 
 def _linearised_step(ukf, points, step, z, r, x, p, p_prior_inv, info_x_prior, wc):
@@ -903,6 +950,15 @@ class _Run:
     ps_s: np.ndarray | None = None
 
 
+@functools.lru_cache(maxsize=16)
+def _gate_threshold(dof) -> float:
+    """Chi-square :data:`NIS_PROBABILITY` point for ``dof`` observables (dimensionless): a
+    component's update whose innovation NIS exceeds it is not applied (module doc)."""
+    from scipy import stats
+
+    return float(stats.chi2.ppf(NIS_PROBABILITY, dof))
+
+
 def _run_filter(seq, step_models, ukf, points, start, n_iterations, run, start_state=None):
     """Forward pass of one component (a generator: it yields after each step, so that the
     components advance together and an unlikely one can be dropped): filtered states,
@@ -928,11 +984,15 @@ def _run_filter(seq, step_models, ukf, points, start, n_iterations, run, start_s
                         seq.space.to_N(ukf.sigmas_f[:, 0])):
                     step.drop_damping()
                     bad_damping.append(k)
+                x_pred, p_pred = ukf.x.copy(), ukf.P.copy()
                 converged, (y, s_mat) = _iterated_update(ukf, points, step.z, step.r, step,
                                                          n_iterations)
                 innovations[k] = (y, s_mat)
                 sign, logdet = np.linalg.slogdet(2 * math.pi * s_mat)
-                log_lik[k] = -0.5 * (y @ np.linalg.solve(s_mat, y) + logdet)
+                q_k = float(y @ np.linalg.solve(s_mat, y))
+                log_lik[k] = -0.5 * (q_k + logdet)
+                if q_k > _gate_threshold(y.size):  # the validation gate (module doc)
+                    ukf.x, ukf.P = x_pred, p_pred
                 if not converged:
                     not_converged.append(k)
         xs[k], ps[k] = ukf.x, ukf.P
@@ -1061,8 +1121,10 @@ def _rts_step(ukf, x, p, x_next, p_next):
     return x + gain @ (x_next - xb), p + gain @ (p_next - pb) @ gain.T
 
 
-def _nis_check(seq, nis, dof):
-    """Per-step status and warnings of the innovation check (interface 3)."""
+def _nis_check(seq, nis, dof, start=None):
+    """Per-step status and warnings of the innovation check (interface 3). ``start``: the
+    first measured step when it has no prediction (its profile check cannot say whether the
+    taps are one bolt, so the "not one bolt" count leaves it out)."""
     from scipy import stats
 
     threshold = np.where(dof > 0, stats.chi2.ppf(NIS_PROBABILITY, np.maximum(dof, 1)), np.nan)
@@ -1080,11 +1142,16 @@ def _nis_check(seq, nis, dof):
                               f"step {k}: innovation NIS {nis[k]:.1f} > {threshold[k]:.1f} "
                               f"({100 * NIS_PROBABILITY:.1f} %): this tap disagrees with the "
                               "track (another bolt, a loosened bolt, or a bad identification?)"))
-    n_measured = sum(item is not None for item in seq.items)
-    if n_measured and len(bad) > 0.5 * n_measured:
+    # Steps checked against the track's prediction. Flagged steps are left out of the track
+    # (the validation gate), so in a sequence that alternates between two bolts only one
+    # bolt's taps disagree: "more than half" counts the predicted steps only.
+    checked = [k for k, item in enumerate(seq.items) if item is not None and k != start]
+    n_bad = sum(k in bad for k in checked)
+    if checked and n_bad > 0.5 * len(checked):
         seq.flags.append(("not_one_bolt",
-                          f"{len(bad)} of {n_measured} measured steps disagree with the track: "
-                          "these files do not look like one bolt being tightened"))
+                          f"{len(bad)} of {len(checked) + (start is not None)} measured "
+                          "steps disagree with the track: these files do not look like one "
+                          "bolt being tightened"))
     return threshold, tuple(status)
 
 
@@ -1162,7 +1229,7 @@ def track_tension(bolt, steps: Sequence, *, increment_scale_N=None, monotone=Tru
                            n_iterations)
     xs, ps, xs_s, ps_s, nis, dof, final_weights = _combine(
         seq, runs, [c[2] for c in components], start, nis0)
-    threshold, status = _nis_check(seq, nis, dof)
+    threshold, status = _nis_check(seq, nis, dof, start)
     for code, message in seq.flags:
         logger.warning("tracking flag %s: %s", code, message)
     space = seq.space
