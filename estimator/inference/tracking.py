@@ -101,7 +101,9 @@ Cost
     observables are read without building each step's likelihood tables, the union's mean
     table is interpolated for all observables at once, sigma points, fx and the smoother step
     act on all sigma points at once, and the small solves go to LAPACK directly (same results
-    to 1e-9).
+    to 1e-9). Re-measured on 2026-12-21 (idle machine, the same bench): 2.9-3.2 ms
+    (M12x260) and 4.1-4.2 ms (M12x140) before the mean-curve discrepancy and the gate, 3.1
+    and 4.1-4.2 ms after.
 """
 
 from __future__ import annotations
