@@ -691,3 +691,99 @@ class TestRecording:
             rec.samples[0] = 1.0
         with pytest.raises(AttributeError):
             rec.fs_hz = 1.0
+
+
+class TestImpulsiveChannel:
+    """A multichannel file read with no channel named: a hammer channel is recognised."""
+
+    @staticmethod
+    def hammer_and_response(n=36000, fs=FS, hits=(1500, 18000), pulse_s=1e-4, zeta=1e-4,
+                            seed=1):
+        """Half-sine hammer pulses and the ringing response they excite, with noise."""
+        rng = np.random.default_rng(seed)
+        t = np.arange(n) / fs
+        force = 1e-3 * rng.standard_normal(n)
+        resp = 1e-3 * rng.standard_normal(n)
+        width = max(int(round(pulse_s * fs)), 1)
+        for k, i0 in enumerate(hits):
+            amp = 0.8 / (k + 1)
+            force[i0:i0 + width] += amp * np.sin(np.pi * np.arange(width) / width)
+            tt = t[i0:] - t[i0]
+            resp[i0:] += 0.3 * amp * np.exp(-zeta * 2 * np.pi * 900 * tt) \
+                * np.sin(2 * np.pi * 900 * tt)
+        return force, resp
+
+    def test_peak_share_of_a_pulse_is_its_length(self):
+        from estimator.signal.recording import peak_share
+
+        x = 1e-3 * np.random.default_rng(0).standard_normal(10000)  # noise 60 dB down
+        x[100:110] += 1.0
+        assert peak_share(x) == pytest.approx(10 / 10000)
+        x[200] = -0.2  # 14 dB under the peak: counted
+        assert peak_share(x) == pytest.approx(11 / 10000)
+        assert peak_share(np.zeros(50)) == 1.0
+        assert peak_share(np.ones(50)) == 1.0  # no excursion from the median
+
+    def test_the_hammer_channel_is_found_in_either_position(self):
+        from estimator.signal.recording import impulsive_channel
+
+        force, resp = self.hammer_and_response()
+        assert impulsive_channel(np.column_stack([resp, force])) == 1
+        assert impulsive_channel(np.column_stack([force, resp])) == 0
+
+    def test_two_ringing_channels_have_no_hammer(self):
+        from estimator.signal.recording import impulsive_channel
+
+        _, a = self.hammer_and_response(seed=1)
+        _, b = self.hammer_and_response(seed=2, zeta=3e-4)
+        assert impulsive_channel(np.column_stack([a, b])) is None
+
+    def test_a_long_quiet_record_of_one_tap_still_tells_them_apart(self):
+        # 20 s with one tap at zeta 1e-3: the response is within 20 dB of its peak for 0.4 s,
+        # 1.7 % of the record, under IMPULSIVE_SHARE; the contrast with the pulse decides.
+        from estimator.signal.recording import impulsive_channel, peak_share
+
+        force, resp = self.hammer_and_response(n=20 * FS, hits=(FS,), zeta=1e-3)
+        assert 0.01 < peak_share(resp) < 0.02
+        assert peak_share(force) < 1e-5
+        assert impulsive_channel(np.column_stack([resp, force])) == 1
+
+    def test_read_wav_takes_the_hammer_as_force(self, tmp_path, caplog):
+        force, resp = self.hammer_and_response()
+        path = tmp_path / "tap.wav"
+        scipy.io.wavfile.write(path, FS, np.column_stack([force, resp]).astype(np.float32))
+        with caplog.at_level(logging.INFO, logger="estimator"):
+            rec = read_wav(path)
+        assert rec.channel == 1 and rec.force is not None
+        np.testing.assert_allclose(rec.force, force.astype(np.float32), rtol=0, atol=0)
+        assert "channel 0 looks like a hammer force" in caplog.text
+        # A channel named by the caller is taken as given, with no guess.
+        assert read_wav(path, channel=0).force is None
+
+    def test_no_hammer_warns_that_channel_0_is_the_response(self, tmp_path, caplog):
+        _, a = self.hammer_and_response(seed=1)
+        _, b = self.hammer_and_response(seed=2, zeta=3e-4)
+        path = tmp_path / "two.wav"
+        scipy.io.wavfile.write(path, FS, np.column_stack([a, b]).astype(np.float32))
+        with caplog.at_level(logging.WARNING, logger="estimator"):
+            rec = read_wav(path)
+        assert rec.channel == 0 and rec.force is None
+        assert re.search(r"two\.wav: 2 channels: channel 0 taken as the response", caplog.text)
+
+    def test_the_shipped_hammer_sample_needs_no_channel_options(self):
+        # sample_signals/*/step_06_hammer.wav (SYNTHETIC): two hits 0.35 s apart; read as
+        # channel 0 without its force, the second hit went unseen and zeta came out 4x high.
+        from pathlib import Path
+
+        from estimator import load_bolt
+        from estimator.signal.modal import identify
+
+        path = Path(__file__).parents[1] / "sample_signals" / "M12x260" / "step_06_hammer.wav"
+        auto = read_recording(path)
+        given = read_recording(path, channel=0, force_channel=1)
+        assert auto.channel == 0 and auto.force is not None
+        np.testing.assert_array_equal(auto.force, given.force)
+        band = load_bolt("M12x260").frequency_band_hz(1)
+        mode = identify(auto.samples, auto.fs_hz, f_range_hz=band, force=auto.force).modes[0]
+        assert mode.frequency_hz == pytest.approx(912.717431, rel=2e-6)  # the manifest's truth
+        assert mode.damping_ratio == pytest.approx(1.098161e-04, rel=0.02)

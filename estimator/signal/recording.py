@@ -478,7 +478,8 @@ def channel_index(path: Path, value, n: int, name: str) -> int:
     return int(value) % n
 
 
-def channel_pair(path: Path, channel, force_channel, n: int) -> tuple[int, int | None]:
+def channel_pair(path: Path, channel, force_channel, n: int,
+                 frames: np.ndarray | None = None) -> tuple[int, int | None]:
     """Validate the response and the hammer (force) channel indices of one file.
 
     Parameters
@@ -491,6 +492,13 @@ def channel_pair(path: Path, channel, force_channel, n: int) -> tuple[int, int |
         Hammer channel given by the caller, or None for none.
     n : int
         Number of channels in the file.
+    frames : numpy.ndarray, optional
+        The file's samples, shape (n_samples, n), when they are in memory. With neither
+        channel given and several channels, they let a hammer channel be recognised
+        (:func:`impulsive_channel`): it becomes the force channel and the first other
+        channel the response, with a log line that says so. Without them, or when no channel
+        is clearly a hammer's, channel 0 is the response and a multichannel file gets a
+        warning that says so.
 
     Returns
     -------
@@ -502,6 +510,18 @@ def channel_pair(path: Path, channel, force_channel, n: int) -> tuple[int, int |
     SignalError
         An index is not an integer or out of range, or both name the same channel.
     """
+    if channel is None and force_channel is None and n > 1:
+        hammer = None if frames is None else impulsive_channel(frames)
+        if hammer is None:
+            logger.warning("%s: %d channels: channel 0 taken as the response and no hammer "
+                           "channel; give channel / force_channel (--channel, "
+                           "--force-channel) to choose", path, n)
+            return 0, None
+        ch = 1 if hammer == 0 else 0
+        logger.info("%s: channel %d looks like a hammer force (it is loud only in short "
+                    "pulses): taken as the force channel, channel %d as the response; give "
+                    "channel / force_channel to choose", path, hammer, ch)
+        return ch, hammer
     ch = channel_index(path, 0 if channel is None else channel, n, "channel")
     fch = None
     if force_channel is not None:
@@ -509,6 +529,64 @@ def channel_pair(path: Path, channel, force_channel, n: int) -> tuple[int, int |
         if fch == ch:
             raise SignalError(f"{path}: force_channel and channel are both {ch}")
     return ch, fch
+
+
+#: A hammer channel's loud part is its pulses (0.1-1 ms a hit): under 2 % of its samples lie
+#: within 20 dB of its peak, and 20x fewer than of any other channel (a response rings for
+#: 0.1-2 s above that level after each hit, so even a long, mostly quiet record of one tap has
+#: 100x more such samples than the pulse that excited it). Counting samples near the peak, not
+#: a share of the energy, keeps a long record's noise out of the test.
+IMPULSIVE_SHARE = 0.02
+IMPULSIVE_CONTRAST = 20.0
+_PEAK_DB = 20.0
+
+
+def peak_share(x) -> float:
+    """Fraction of a channel's samples within 20 dB of its largest excursion from the median.
+
+    Parameters
+    ----------
+    x : array_like
+        One channel's samples (any unit).
+
+    Returns
+    -------
+    float
+        Between 0 and 1 (dimensionless): about (pulse length) / (record length) for a
+        hammer channel, the ring's length above -20 dB over the record's for a response;
+        1 for a constant channel.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    a = np.abs(x - np.median(x))
+    peak = a.max(initial=0.0)
+    if not peak > 0:
+        return 1.0
+    return float(np.count_nonzero(a >= peak * 10.0 ** (-_PEAK_DB / 20.0)) / x.size)
+
+
+def impulsive_channel(frames) -> int | None:
+    """The channel of a multichannel recording that is a hammer's force, if one clearly is.
+
+    Parameters
+    ----------
+    frames : array_like
+        Samples, shape (n_samples, n_channels), n_channels >= 2.
+
+    Returns
+    -------
+    int or None
+        The index of the one channel that is loud only in short pulses (under
+        ``IMPULSIVE_SHARE`` of its samples within 20 dB of its peak, ``IMPULSIVE_CONTRAST``
+        times fewer than every other channel; :func:`peak_share`), or None when no channel
+        looks so.
+    """
+    frames = np.asarray(frames)
+    share = np.array([peak_share(frames[:, k]) for k in range(frames.shape[1])])
+    k = int(np.argmin(share))
+    others = np.delete(share, k)
+    if share[k] < IMPULSIVE_SHARE and np.all(others >= IMPULSIVE_CONTRAST * share[k]):
+        return k
+    return None
 
 
 # --------------------------------------------------------------------------- WAV
@@ -621,7 +699,7 @@ def read_wav(path, *, channel=None, force_channel=None, fs_hz=None) -> Recording
         x = np.frombuffer(raw, f"<f{width}").astype(np.float64)
     x = x.reshape(n_frames, nch)
 
-    ch, fch = channel_pair(path, channel, force_channel, nch)
+    ch, fch = channel_pair(path, channel, force_channel, nch, frames=x)
     force = None if fch is None else x[:, fch].copy()
     check_fs_agrees(path, float(fs), fs_hz, "in the WAV header")
     return make_recording(path, x[:, ch].copy(), float(fs), unit="FS", channel=ch, force=force,

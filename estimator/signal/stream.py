@@ -229,7 +229,7 @@ def read_condensed(path, *, channel=None, force_channel=None, fs_hz=None, progre
     ch = 0 if channel is None else channel
     scan = scan_hits(path, channel=ch, progress=progress, **scan_kwargs)
     info = scan.info
-    ch, fch = channel_pair(path, ch, force_channel, info.n_channels)
+    ch, fch = channel_pair(path, channel, force_channel, info.n_channels)
     check_fs_agrees(path, info.fs_hz, fs_hz, f"in the {info.format} header")
     resp, force = [], []
     with open_audio(path) as f:
