@@ -534,6 +534,50 @@ class TestPopulationMonteCarlo:
             name, [t.nis.round(1) for t in tracks])
 
 
+
+# The same physical Monte Carlo with modes 1-3 and the mode-1 damping at every step (the
+# default observables where the calibration covers the higher modes). Measured on this seed,
+# 30 sequences x 10 steps, before (commit 80a85d7) -> with the mean-curve discrepancy and
+# the gate: M12x140 17 -> 1 flagged steps, smoothed RMSE 4.87 -> 3.78 kN (per-step 4.30),
+# smoothed NEES 9.1-28.7 -> 2.7-3.3; M12x260 12 -> 2 flagged, smoothed 0.70 -> 0.66 kN
+# (per-step 0.66), NEES 1.2-13.9 -> 0.67-2.51. Seed 7: M12x140 26 -> 1, 4.66 -> 3.59 kN,
+# NEES up to 33.7 -> 3.1; M12x260 13 -> 2, 0.74 -> 0.58 kN, NEES up to 46 -> 2.5.
+# OPEN: the NEES is still above its band (0.46-1.79): M12x140's mean curves are about 3x
+# their own std off the physical world's in every mode (f3 - f1 at 10 kN: -5.2 % against
+# 1.6 %), and the discrepancy carries them once more, not three times.
+MC3_MAX_FLAGS = {"M12x260": 2, "M12x140": 1}
+MC3_SMOOTHED_RMSE_MAX_KN = {"M12x260": 0.66 * 1.05, "M12x140": 3.78 * 1.05}
+MC3_NEES_MAX = 4.0
+
+
+@pytest.fixture(scope="module")
+def physical_mc_three_modes(real_bolt):
+    """:func:`physical_mc` with modes 1-3 identified at every step."""
+    from estimator.sim.bolt_sequences import physical_sequence, simulate_sequences
+
+    name, bolt = real_bolt
+    return name, simulate_sequences(bolt, PHYSICAL_MC_SEQUENCES,
+                                    rng=np.random.default_rng(MC_SEED),
+                                    sequence=physical_sequence, n_modes=3,
+                                    frequency_std_hz=F_STD_HZ, damping_rel_std=ZETA_REL_STD)
+
+
+@pytest.mark.slow
+class TestPopulationMonteCarloThreeModes:
+    def test_no_false_flags(self, physical_mc_three_modes):
+        name, (_, tracks) = physical_mc_three_modes
+        assert {int(d) for t in tracks for d in t.nis_dof[1:]} == {4}  # f1, f2, f3, zeta1
+        flags = sum(s == "inconsistent" for t in tracks for s in t.step_status)
+        assert flags <= MC3_MAX_FLAGS[name] <= 3, (name, [t.nis.round(1) for t in tracks])
+
+    def test_smoothed_rmse_and_nees(self, physical_mc_three_modes):
+        name, (res, _) = physical_mc_three_modes
+        rmse = res.rmse_kN()
+        assert rmse["smoothed"] < MC3_SMOOTHED_RMSE_MAX_KN[name], (name, rmse)
+        assert rmse["smoothed"] < 1.05 * rmse["step"], (name, rmse)
+        anees = res.nees_smoothed.mean(axis=0)
+        assert np.all(anees < MC3_NEES_MAX), (name, anees.round(2))
+
 @pytest.mark.slow
 def test_factor_world_smoothed_and_nees():
     """The calibration's own model (offset A(N) x, x ~ N(0, B) once per bolt) on M12x260."""

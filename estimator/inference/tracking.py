@@ -995,6 +995,7 @@ def _run_filter(seq, step_models, ukf, points, start, n_iterations, run, start_s
                 log_lik[k] = -0.5 * (q_k + logdet)
                 if q_k > _gate_threshold(y.size):  # the validation gate (module doc)
                     ukf.x, ukf.P = x_pred, p_pred
+                ukf.P = _positive_definite(ukf.P)  # the next predict needs its factor
                 if not converged:
                     not_converged.append(k)
         xs[k], ps[k] = ukf.x, ukf.P
