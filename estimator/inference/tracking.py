@@ -101,9 +101,9 @@ Cost
     observables are read without building each step's likelihood tables, the union's mean
     table is interpolated for all observables at once, sigma points, fx and the smoother step
     act on all sigma points at once, and the small solves go to LAPACK directly (same results
-    to 1e-9). Re-measured on 2026-12-21 (idle machine, the same bench): 2.9-3.2 ms
-    (M12x260) and 4.1-4.2 ms (M12x140) before the mean-curve discrepancy and the gate, 3.1
-    and 4.1-4.2 ms after.
+    to 1e-9). Re-measured on 2026-12-21 (the same bench, alternating runs, load 9-12):
+    2.9-3.4 ms (M12x260) and 4.1-4.3 ms (M12x140) before the mean-curve discrepancy, the
+    gate and the positive-definite floor, 3.1-3.6 and 4.1-4.6 ms after.
 """
 
 from __future__ import annotations
