@@ -219,8 +219,11 @@ class TestTrackingCheck:
         bolt = load_bolt(BOLT)
         kn = np.array([30.0, 2.0, 35.0, 1.0, 38.0, 1.5, 40.0, 1.0])
         res = tracked(bolt, kn * 1e3, np.random.default_rng(3))
-        n_bad = sum(s == "inconsistent" for s in res.track.step_status)
-        assert n_bad > len(kn) / 2
+        # Every drop (steps 2, 4, 6, 8) disagrees with a monotone track by design; the
+        # gate keeps a drop out of the track, so whether a rise is flagged too is chance.
+        status = np.array(res.track.step_status)
+        assert np.all(status[1::2] == "inconsistent"), status
+        assert np.sum(status == "inconsistent") >= len(kn) / 2
         assert any("do not look like one bolt" in w for w in res.warnings)
 
     @needs_nis
