@@ -44,7 +44,11 @@ from estimator.sim.hostile import HOSTILE_CASES, hostile_case, two_mode_doublet,
 
 SEED = 20261216
 N_SEEDS = 16  # the honesty ratios carry ~18 % sampling error (8 seeds: 25 %)
-N_DOUBLET_SEEDS = 5
+N_DOUBLET_SEEDS = 12  # was 5 (+-30 % of sampling error on the honesty ratios)
+#: The 50 Hz hum row again over more seeds (its own stream): 16 seeds had given zeta RMSE/CRB
+#: 2.07 and std/actual 0.60, but the same 16 records without the hum give 1.47 already.
+N_HUM_SEEDS = 64
+HUM_CASE = "mains hum 50 Hz + 19 harmonics"
 TARGET_RSS_MB = 200.0
 TARGET_TIME_1H_S = 10.0
 
@@ -100,26 +104,42 @@ def _hostile(rng, only=None):
                          (m.damping_ratio - c.damping_ratio) / bz,
                          m.frequency_std_hz / bf, m.damping_ratio_std / bz))
         out[name] = {**(_stats(errs) if errs else {}), "misses": misses, "n": N_SEEDS}
+    if not only or any(w in HUM_CASE for w in only):
+        errs = []
+        for i in range(N_HUM_SEEDS):
+            c = hostile_case(HUM_CASE, np.random.default_rng([SEED, 50, i]))
+            m = min(identify(c.samples, c.fs_hz, c.band_hz),
+                    key=lambda q: abs(q.frequency_hz - c.frequency_hz))
+            bf, bz = c.crb_frequency_std_hz, c.crb_damping_std
+            errs.append(((m.frequency_hz - c.frequency_hz) / bf,
+                         (m.damping_ratio - c.damping_ratio) / bz,
+                         m.frequency_std_hz / bf, m.damping_ratio_std / bz))
+        out[f"{HUM_CASE} ({N_HUM_SEEDS} seeds)"] = {**_stats(errs), "misses": 0,
+                                                     "n": N_HUM_SEEDS}
     return out
 
 
 def _doublets(rng):
+    # Each trial has its own seed [99, i] (the same records in every cell); the draws the
+    # former 5-seed stream took are still taken, so the codec rows keep their seeds.
+    rng.integers(2**32, size=2 * 3 * 3 * 5)
     out = {}
     for zeta in (1.27e-4, 1e-3):
         tau = 1 / (2 * np.pi * 3000.0 * zeta)
         for split in (5e-4, 2e-3, 1e-2):
             for snr in (20.0, 35.0, 50.0):
-                errs = []
-                for _ in range(N_DOUBLET_SEEDS):
+                errs, split_seen = [], 0
+                for i in range(N_DOUBLET_SEEDS):
                     x, tr = two_mode_doublet(48_000.0, min(8 * tau, 3.0) + 0.05, 3000.0, split,
-                                             zeta, snr, rng=np.random.default_rng(
-                                                 rng.integers(2**32)))
+                                             zeta, snr, rng=np.random.default_rng([99, i]))
                     m = min(identify(x, 48_000.0, (2700.0, 3300.0)),
                             key=lambda q: abs(q.frequency_hz - 3000.0))
+                    split_seen += m.is_doublet
                     bf, bz = tr["crb_mean_frequency_std_hz"], tr["crb_mean_damping_std"]
                     errs.append(((m.frequency_hz - 3000.0) / bf, (m.damping_ratio - zeta) / bz,
                                  m.frequency_std_hz / bf, m.damping_ratio_std / bz))
-                out[f"zeta {zeta:g}, split {100 * split:g} %, SNR {snr:g} dB"] = _stats(errs)
+                out[f"zeta {zeta:g}, split {100 * split:g} %, SNR {snr:g} dB"] = {
+                    **_stats(errs), "doublets": split_seen, "n": N_DOUBLET_SEEDS}
     return out
 
 
@@ -276,7 +296,8 @@ def main(argv=None) -> dict:
     print("\ndoublets: mean of the pair, RMSE / two-mode CRB and std / actual")
     for name, s in result["doublets"].items():
         print(f"{name:<40}{s['f_rmse_over_crb']:8.2f}{s['zeta_rmse_over_crb']:8.2f}"
-              f"{s['f_std_over_actual']:8.2f}{s['zeta_std_over_actual']:8.2f}")
+              f"{s['f_std_over_actual']:8.2f}{s['zeta_std_over_actual']:8.2f}"
+              f"{s['doublets']:4d}/{s['n']} split")
     print("\ncodecs: relative shift of zeta (mean, max) and of f (max)")
     for fmt, s in result["lossy"].items():
         print(f"{fmt:<8}{s['zeta_shift_rel_mean']:+9.3f}{s['zeta_shift_rel_max']:9.3f}"
@@ -297,10 +318,10 @@ def main(argv=None) -> dict:
 
 def _print_hostile(result):
     print("\nhostile cases: RMSE / CRB (usable data) and reported std / actual RMSE")
-    print(f"{'case':<36}{'f rmse':>8}{'z rmse':>8}{'f hon.':>8}{'z hon.':>8}{'miss':>6}")
+    print(f"{'case':<46}{'f rmse':>8}{'z rmse':>8}{'f hon.':>8}{'z hon.':>8}{'miss':>6}")
     for name, s in result["hostile"].items():
         if "f_rmse_over_crb" in s:
-            print(f"{name:<36}{s['f_rmse_over_crb']:8.2f}{s['zeta_rmse_over_crb']:8.2f}"
+            print(f"{name:<46}{s['f_rmse_over_crb']:8.2f}{s['zeta_rmse_over_crb']:8.2f}"
                   f"{s['f_std_over_actual']:8.2f}{s['zeta_std_over_actual']:8.2f}"
                   f"{s['misses']:6d}")
 
