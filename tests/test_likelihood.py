@@ -170,6 +170,55 @@ class TestTensionLikelihood:
             TensionLikelihood(object(), m)
 
 
+class TestPublicTables:
+    """The documented names the tracker reads instead of the likelihood's private state."""
+
+    def test_mean_is_the_table_interpolated_in_u(self):
+        bolt = FakeBolt()
+        lik = TensionLikelihood(bolt, measure(bolt, 20e3))
+        assert lik.names == ("frequency_1", "damping_ratio") and lik.u_scale == 45e3
+        u = lik.u_nodes
+        assert u[0] == 0.0 and u[-1] == 1.0 and np.all(np.diff(u) > 0)
+        # Table rows: ln f1 (f1 in Hz) and ln zeta1 of the analytic bolt at N = u^2 u_scale.
+        n = u * u * lik.u_scale
+        np.testing.assert_allclose(lik.mean_table, np.log(
+            [bolt.frequency_hz(n, 1), bolt.damping_ratio(n, 1)]), rtol=1e-14, atol=0.0)
+        t = np.array([0.0, 1234.5, 20e3, 44999.0, 45e3])
+        expected = [np.interp(np.sqrt(t / 45e3), u, row) for row in lik.mean_table]
+        np.testing.assert_array_equal(lik.mean(t), expected)
+
+    def test_tables_are_read_only(self):
+        bolt = FakeBolt()
+        lik = TensionLikelihood(bolt, measure(bolt, 20e3))
+        with pytest.raises(ValueError, match="read-only"):
+            lik.mean_table[0, 0] = 0.0
+        with pytest.raises(ValueError, match="read-only"):
+            lik.u_nodes[0] = 1.0
+        with pytest.raises(AttributeError):
+            lik.u_scale = 1.0
+        assert lik.mean(np.array([20e3]))[0, 0] == pytest.approx(math.log(float(
+            bolt.frequency_hz(20e3))), abs=1e-8)  # linear interpolation of the table
+
+    def test_observables_like_chooses_the_same_axes(self):
+        bolt = PopulationBolt(population(np.eye(2) * 1e-6, modes=(1, 2)))
+        template = TensionLikelihood(bolt, measure(bolt, 10e3), use_damping=False)
+        meas = measure(bolt, 30e3, (1, 2, 3))
+        full = TensionLikelihood(bolt, meas, use_damping=False)
+        light = TensionLikelihood.observables_like(template, meas, use_damping=False)
+        assert light.names == full.names == ("frequency_1", "frequency_2")
+        np.testing.assert_array_equal(light.z, full.z)
+        np.testing.assert_array_equal(light.meas_var, full.meas_var)
+        assert light.pop_index == full.pop_index and light.flags == full.flags
+        assert [c for c, _ in light.flags] == ["mode_not_calibrated"]
+        forced = TensionLikelihood.observables_like(template, meas, use_damping=False,
+                                                    force_higher_modes=True)
+        assert forced.names == ("frequency_1", "frequency_2", "frequency_3")
+        assert [c for c, _ in forced.flags] == ["forced_mode"]
+        with pytest.raises(InversionError, match="no mode is covered by the bolt model"):
+            TensionLikelihood.observables_like(template, [ModalMeasurement(
+                mode=9, frequency_hz=3e4, frequency_std_hz=1.0)])
+
+
 def one_mode_population(n_bolts, between=4e-6, default=False):
     grid = np.linspace(0.0, 45.0, 9)
     return Population(n_bolts=n_bolts, modes=(1,), observables=("ln_f1",), tension_kN=grid,

@@ -159,7 +159,15 @@ class ModalMeasurement:
         object.__setattr__(self, "mode", as_positive_int(self.mode, "mode", error=InversionError))
 
     def to_dict(self) -> dict:
-        """Plain-JSON dict of the measurement (SI units)."""
+        """Plain-JSON dict of the measurement.
+
+        Returns
+        -------
+        dict
+            ``mode`` (int), ``frequency_hz`` and ``frequency_std_hz`` (Hz),
+            ``damping_ratio`` and ``damping_ratio_std`` (dimensionless, ``None`` when not
+            identified).
+        """
         return {"mode": self.mode, "frequency_hz": self.frequency_hz,
                 "frequency_std_hz": self.frequency_std_hz, "damping_ratio": self.damping_ratio,
                 "damping_ratio_std": self.damping_ratio_std}
@@ -390,7 +398,15 @@ class ModelCheck:
     message: str = ""
 
     def to_dict(self) -> dict:
-        """The JSON ``model_check`` object."""
+        """The JSON ``model_check`` object.
+
+        Returns
+        -------
+        dict
+            ``status`` (``"ok"`` or ``"inconsistent"``), ``p_value`` (dimensionless),
+            ``residuals`` (standardized residual by observable name, dimensionless) and
+            ``message`` (str, "" when ok).
+        """
         return {"status": self.status, "p_value": float(self.p_value),
                 "residuals": {k: float(v) for k, v in self.residuals.items()},
                 "message": self.message}
@@ -428,6 +444,8 @@ class TensionLikelihood:
         The new-bolt predictive of the population (dof, between-bolt scale).
     dof, c2 : float
         The density's degrees of freedom and scale factor (module doc).
+    mean_table, u_nodes, u_scale
+        The tabulated mean curves behind :meth:`mean` (read-only properties).
     """
 
     def __init__(self, bolt, measurements, *, use_damping=True, force_higher_modes=False,
@@ -448,16 +466,83 @@ class TensionLikelihood:
         self.c2 = (t_scale2(self.dof) if math.isinf(self.predictive.dof) else
                    (_t_quantile95(self.predictive.dof) / _t_quantile95(self.dof)) ** 2)
         self.flags: list[tuple[str, str]] = []
-        self._choose_axes(bool(use_damping), bool(force_higher_modes))
+        self.choose_axes(bool(use_damping), bool(force_higher_modes))
         self._tabulate_mean()
         self._tabulate_covariance()
 
+    @classmethod
+    def observables_like(cls, template: TensionLikelihood, measurements, *,
+                         use_damping=True, force_higher_modes=False) -> TensionLikelihood:
+        """The observables of other measurements of the same bolt set-up, without tables.
+
+        The bolt, surrogate, tension range, population, predictive, ``dof`` and ``c2`` are
+        ``template``'s (not copied); :meth:`choose_axes` then picks the observables of
+        ``measurements``. The mean and covariance tables are not built (building them is
+        most of the constructor's cost), so :meth:`mean`, :meth:`covariance`,
+        :meth:`log_likelihood` and everything that evaluates the density are unavailable;
+        use the template's tables over its axes instead.
+
+        Parameters
+        ----------
+        template : TensionLikelihood
+            A fully built likelihood of the same bolt and options.
+        measurements : ModalMeasurement or sequence of ModalMeasurement
+            Identified modes (Hz, dimensionless damping).
+        use_damping : bool
+            Use ln zeta of mode 1 when it was identified.
+        force_higher_modes : bool
+            Let higher modes the calibration does not cover join (wide marked uncertainty).
+
+        Returns
+        -------
+        TensionLikelihood
+            With ``names``, ``axes``, ``z`` (log units), ``meas_var`` (log units squared),
+            ``measurements``, ``pop_index`` and ``flags`` set.
+
+        Raises
+        ------
+        InversionError
+            The measurements are invalid, or no mode is covered by the model and
+            calibration.
+        """
+        lik = object.__new__(cls)
+        for name in ("bolt", "surrogate", "tension_range_N", "population", "predictive",
+                     "dof", "c2"):
+            setattr(lik, name, getattr(template, name))
+        lik.measurements_all = as_measurements(measurements)
+        lik.flags = []
+        lik.choose_axes(use_damping, force_higher_modes)
+        return lik
+
     # ------------------------------------------------------------------ set-up
     def _flag(self, code, message):
+        """Record one (code, message) flag about the choice of observables."""
         self.flags.append((code, message))
 
-    def _choose_axes(self, use_damping, force):
-        """Pick the observables: calibrated modes, forced modes, mode-1 damping."""
+    def choose_axes(self, use_damping, force_higher_modes):
+        """Pick the observables: calibrated modes, forced modes, mode-1 damping.
+
+        Sets ``measurements`` (the modes used), ``axes`` ((kind, mode, source) with kind
+        ``"f"`` or ``"zeta"`` and source ``"pop"``, ``"disc"`` or ``"forced"``), ``names``,
+        ``z`` (log units), ``meas_var`` (the identification variances, delta method, log
+        units squared), ``rows``, ``has_damping`` and ``pop_index``, and appends to
+        ``flags`` (``mode_ignored``, ``forced_mode``, ``mode_not_calibrated``). Reads
+        ``measurements_all``, ``surrogate``, ``tension_range_N`` and ``population``.
+
+        Parameters
+        ----------
+        use_damping : bool
+            Use ln zeta of mode 1 when it was identified.
+        force_higher_modes : bool
+            Let higher modes the calibration does not cover join (source ``"forced"``).
+
+        Raises
+        ------
+        InversionError
+            No measured mode is covered by the bolt model or, without forcing, by the
+            calibration.
+        """
+        force = force_higher_modes
         probe_f, _ = self.surrogate.evaluate(np.array(self.tension_range_N))
         n_model = int(np.shape(probe_f)[0])
         pop = self.population
@@ -559,11 +644,45 @@ class TensionLikelihood:
 
     def persistent_covariance(self, tension_N) -> np.ndarray:
         """The part of the model covariance that persists over one bolt's sequence
-        (between-bolt + mean curve), shape (n, d, d), log units squared."""
+        (between-bolt + mean curve), interpolated linearly in N from the nodes.
+
+        Parameters
+        ----------
+        tension_N : array_like
+            Tensions, N (n values; inside the range).
+
+        Returns
+        -------
+        numpy.ndarray, shape (n, d, d)
+            Covariance of the observables ``names``, log units squared.
+        """
         t = np.atleast_1d(np.asarray(tension_N, dtype=float))
         return _interp_matrices(self.nodes_N, self.persistent_table, t)
 
     # ------------------------------------------------------------------ evaluation
+    @property
+    def mean_table(self) -> np.ndarray:
+        """Tabulated model observables behind :meth:`mean`, shape (d, n_u), log units (ln Hz,
+        ln of the dimensionless damping ratio; NaN where the model's zeta is invalid), at
+        :attr:`u_nodes`. A read-only view."""
+        view = self._mean_table.view()
+        view.flags.writeable = False
+        return view
+
+    @property
+    def u_nodes(self) -> np.ndarray:
+        """Increasing nodes of :attr:`mean_table` in ``u = sqrt(N / u_scale)``, dimensionless,
+        shape (n_u,). A read-only view."""
+        view = self._u_nodes.view()
+        view.flags.writeable = False
+        return view
+
+    @property
+    def u_scale(self) -> float:
+        """Tension that scales the table's coordinate ``u = sqrt(N / u_scale)``, N (the top of
+        the tension range)."""
+        return self._u_scale
+
     def _tabulate_mean(self):
         """Dense table of the model observables in u = sqrt(N / N_high) (speed)."""
         low, high = self.tension_range_N
@@ -587,20 +706,57 @@ class TensionLikelihood:
         return np.concatenate(rows, axis=0)
 
     def mean(self, tension_N) -> np.ndarray:
-        """Model observables at ``tension_N`` (N, inside the range), shape (d, n); NaN where
-        the model's zeta is invalid. Linear interpolation of a table in u = sqrt(N / N_high)
-        (uniform nodes plus geometric ones near N = 0, where ln f ~ ln u)."""
+        """Model observables (the type's mean curves) at given tensions.
+
+        Linear interpolation of a table in u = sqrt(N / N_high) (uniform nodes plus
+        geometric ones near N = 0, where ln f ~ ln u): :attr:`mean_table` at
+        :attr:`u_nodes`.
+
+        Parameters
+        ----------
+        tension_N : array_like
+            Tensions, N (n values; inside the range, the table's end values outside it).
+
+        Returns
+        -------
+        numpy.ndarray, shape (d, n)
+            ln f (f in Hz) and ln zeta (zeta dimensionless) of the observables ``names``;
+            NaN where the model's zeta is invalid.
+        """
         t = np.atleast_1d(np.asarray(tension_N, dtype=float))
         u = np.sqrt(np.clip(t, 0.0, None) / self._u_scale)
         return np.stack([np.interp(u, self._u_nodes, row) for row in self._mean_table])
 
     def model_covariance(self, tension_N) -> np.ndarray:
-        """Population (or discrepancy) covariance, without measurement, shape (n, d, d)."""
+        """Population (or discrepancy) covariance, without the measurement's.
+
+        Parameters
+        ----------
+        tension_N : array_like
+            Tensions, N (n values; inside the range).
+
+        Returns
+        -------
+        numpy.ndarray, shape (n, d, d)
+            Persistent plus tap-to-tap covariance of the observables, log units squared.
+        """
         t = np.atleast_1d(np.asarray(tension_N, dtype=float))
         return _interp_matrices(self.nodes_N, self.model_cov_table, t)
 
     def covariance(self, tension_N) -> np.ndarray:
-        """Full covariance S(N) of the observables (model + measurement), shape (n, d, d)."""
+        """Full covariance S(N) of the observables (model + measurement).
+
+        Parameters
+        ----------
+        tension_N : array_like
+            Tensions, N (n values; inside the range).
+
+        Returns
+        -------
+        numpy.ndarray, shape (n, d, d)
+            :meth:`model_covariance` plus the identification variances ``meas_var`` on the
+            diagonal, log units squared.
+        """
         return self.model_covariance(tension_N) + np.diag(self.meas_var)[None]
 
     def _gaussian_parts(self, tension_N):
@@ -667,14 +823,38 @@ class TensionLikelihood:
 
     def standardized_residuals(self, tension_N: float) -> dict:
         """Standardized residual ``r_j = (P e)_j / sqrt(P_jj)`` of each observable at one
-        tension (N), by observable name (dimensionless; NaN where zeta is invalid)."""
+        tension (module doc).
+
+        Parameters
+        ----------
+        tension_N : float
+            Tension, N (inside the range).
+
+        Returns
+        -------
+        dict
+            Residual by observable name (``frequency_<k>``, ``damping_ratio``),
+            dimensionless; NaN where the model's zeta is invalid.
+        """
         e, sdiag, prec, pe, q, logdet, bad = self._gaussian_parts(np.array([float(tension_N)]))
         r = pe[0] / np.sqrt(np.diag(prec[0]))
         r = np.where(bad[0], np.nan, r)
         return dict(zip(self.names, r.tolist(), strict=True))
 
     def mahalanobis(self, tension_N) -> np.ndarray:
-        """Squared Mahalanobis distance Q(N) of the observables under S(N), shape (n,)."""
+        """Squared Mahalanobis distance ``Q(N) = e^T S^-1 e`` of the observables under S(N)
+        (an observable with an invalid model zeta marginalised out).
+
+        Parameters
+        ----------
+        tension_N : array_like
+            Tensions, N (n values; inside the range).
+
+        Returns
+        -------
+        numpy.ndarray, shape (n,)
+            Q at each tension, dimensionless (>= 0).
+        """
         return self._gaussian_parts(tension_N)[4]
 
     def reach(self) -> list[dict]:

@@ -8,7 +8,7 @@ State
     linearises it well and no sigma point falls at a negative tension; ``"tension"``: s = N.
     ``w`` is the bolt's own offset from its type, standardized (prior ``N(0, I)``): a bolt's
     deviation from the type's mean curves persists through its whole sequence
-    (population-notes.md). It reaches the observables as ``F(N) w``:
+    (docs/population.md, section Tracking). It reaches the observables as ``F(N) w``:
 
     - with the population's factor form (config ``population.random_effects_design`` ...,
       :meth:`~estimator.model.config.Population.persistent_factors`): the calibration's
@@ -168,6 +168,7 @@ START_MIN_WEIGHT = 1e-6
 #: A component whose weight falls under this fraction of the likeliest one's is dropped.
 PRUNE_WEIGHT = 1e-6
 _START_POINTS = 1200  # grid points of the first step's posterior (twice: range, bulk)
+_STEP_DT = 1.0  # filterpy's dt of one step (the process model fx does not use it)
 
 
 def _solve(a, b):
@@ -261,7 +262,16 @@ class TrackResult:
     offset_std: np.ndarray | None = None
 
     def to_pandas(self):
-        """Per-step table (index ``step``), tensions in kN, with the NIS check."""
+        """Per-step table with the NIS check.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Indexed by ``step``; columns ``measured`` (bool), ``filtered_tension_kN``,
+            ``filtered_tension_kN_std``, ``tracked_tension_kN`` and ``tracked_tension_kN_std``
+            (smoothed; all kN), ``nis`` (dimensionless, NaN without a measurement) and
+            ``tracking`` (the step status).
+        """
         import pandas as pd
 
         return pd.DataFrame({
@@ -275,8 +285,17 @@ class TrackResult:
         }, index=pd.Index(self.step, name="step"))
 
     def to_dict(self) -> dict:
-        """JSON-ready dict; per-step tensions in kN (``tracked`` = smoothed) and the NIS check
-        under ``"tracking"``."""
+        """JSON-ready dict of the track.
+
+        Returns
+        -------
+        dict
+            ``steps``: per step ``step``, ``measured`` and the ``filtered_tension_kN`` and
+            ``tracked_tension_kN`` (smoothed) ``{"mean", "std"}``, kN; ``tracking``:
+            ``{"status": [...], "nis": [...]}`` (NIS dimensionless, ``None`` without a
+            measurement); ``state``; ``increment_scale_kN`` (kN); ``monotone``; ``flags``
+            and ``warnings`` (lists of str).
+        """
         nis = [None if not math.isfinite(v) else float(v) for v in self.nis]
         return {
             "steps": [
@@ -388,6 +407,7 @@ class _Space:
         self.floor_N = floor_N
 
     def to_N(self, x):
+        """Tension, N, of state values ``x`` (ln(N / 1 N) or N)."""
         return np.exp(x) if self.log else x
 
     def from_moments(self, mean_N, std_N):
@@ -508,15 +528,15 @@ class _Tables:
         self.factor = factor.reshape(self.nodes_N.size, d * self.r)
         self.ar = ar
         self.dropped_var = dropped
-        # The union's mean table (TensionLikelihood.mean: np.interp of each row in
-        # u = sqrt(N / N_high)), interpolated for all rows at once; np.interp per row was a
-        # quarter of a track's CPU time. Same values; the union's own mean() if its table is
-        # not there.
-        table = getattr(union, "_mean_table", None)
+        # The union's mean table (TensionLikelihood.mean: np.interp of each row of
+        # mean_table in u = sqrt(N / u_scale) at u_nodes), interpolated for all rows at once;
+        # np.interp per row was a quarter of a track's CPU time. Same values; the union's own
+        # mean() if it has no table.
+        table = getattr(union, "mean_table", None)
         self._u = None
-        if table is not None and hasattr(union, "_u_nodes") and hasattr(union, "_u_scale"):
-            self._u = np.asarray(union._u_nodes, dtype=float)
-            self._u_scale = float(union._u_scale)
+        if table is not None and hasattr(union, "u_nodes") and hasattr(union, "u_scale"):
+            self._u = np.asarray(union.u_nodes, dtype=float)
+            self._u_scale = float(union.u_scale)
             self._mu_table = np.asarray(table, dtype=float).T.copy()  # (n_u, d)
             with np.errstate(invalid="ignore"):
                 self._mu_slope = (np.diff(self._mu_table, axis=0)
@@ -607,6 +627,7 @@ class _Tables:
         return self._mean(t, np.minimum(np.maximum(t, self.low), self.high))
 
     def _mean(self, t, inside):
+        """mu (d, n) at tensions ``t`` (N), given ``t`` clipped to the range (``inside``)."""
         mu = self._union_mean(inside)
         if t.min() < self.low:
             below = t < self.low
@@ -632,19 +653,12 @@ class _Tables:
 
 def _step_axes(seq: _Sequence, item) -> TensionLikelihood:
     """The observables of one step (``names``, ``z``, ``meas_var``) without the likelihood's
-    tables: :meth:`TensionLikelihood._choose_axes` on the bolt-level set-up of the sequence's
-    union likelihood (same bolt, population and options). Building each step's mean and
-    covariance tables was a fifth of a track's CPU time, and the filter never reads them
-    (h(x) comes from the union's :class:`_Tables`)."""
-    union = seq.union
-    lik = object.__new__(TensionLikelihood)
-    for name in ("bolt", "surrogate", "tension_range_N", "population", "predictive", "dof",
-                 "c2"):
-        setattr(lik, name, getattr(union, name))
-    lik.measurements_all = as_measurements(item)
-    lik.flags = []
-    lik._choose_axes(seq.use_damping, seq.force_higher_modes)
-    return lik
+    tables: :meth:`TensionLikelihood.observables_like` the sequence's union likelihood (same
+    bolt, population and options). Building each step's mean and covariance tables was a
+    fifth of a track's CPU time, and the filter never reads them (h(x) comes from the
+    union's :class:`_Tables`)."""
+    return TensionLikelihood.observables_like(seq.union, item, use_damping=seq.use_damping,
+                                              force_higher_modes=seq.force_higher_modes)
 
 
 class _StepModel:
@@ -883,7 +897,7 @@ def _make_filter(seq: _Sequence, dim_x: int, alpha, beta, kappa):
             self.sigmas_f = (self.fx if fx is None else fx)(
                 self.points_fn.sigma_points(self.x, self.P), dt, **fx_args)
 
-    ukf = _Filter(dim_x=dim_x, dim_z=1, dt=1.0, hx=lambda x: x[:1], fx=fx, points=points)
+    ukf = _Filter(dim_x=dim_x, dim_z=1, dt=_STEP_DT, hx=lambda x: x[:1], fx=fx, points=points)
     return ukf, points
 
 
@@ -1115,7 +1129,7 @@ def _rts_step(ukf, x, p, x_next, p_next):
     (its formulas, with fx of all sigma points at once): the smoothed (x, P) at step k from
     the filtered (x, p) there and the smoothed state of step k + 1."""
     sigmas = ukf.points_fn.sigma_points(x, p)
-    sigmas_f = ukf.fx(sigmas, ukf._dt)
+    sigmas_f = ukf.fx(sigmas, _STEP_DT)  # the dt the filter was built with (_make_filter)
     xb = ukf.Wm @ sigmas_f
     dev_f = sigmas_f - xb
     pb = dev_f.T @ (ukf.Wc[:, None] * dev_f) + ukf.Q
