@@ -578,6 +578,25 @@ class TestPopulationMonteCarloThreeModes:
         anees = res.nees_smoothed.mean(axis=0)
         assert np.all(anees < MC3_NEES_MAX), (name, anees.round(2))
 
+class TestPopulationSequenceErrors:
+    # estimator.sim.bolt_sequences, the SYNTHETIC sequences of the Monte Carlo below.
+    def test_bolt_without_factor_form_is_a_model_error(self):
+        from estimator.exceptions import ModelError
+        from estimator.sim.bolt_sequences import population_sequence
+
+        with pytest.raises(ModelError, match=r"bolt \?: the population has no factor form"):
+            population_sequence(SqrtBolt(), [10e3], np.random.default_rng(0))
+
+    def test_too_many_modes_is_an_argument_error(self):
+        import estimator
+        from estimator.exceptions import ArgumentError
+        from estimator.sim.bolt_sequences import population_sequence
+
+        bolt = estimator.load_bolt("M12x260")  # population of modes 1-3
+        with pytest.raises(ArgumentError, match=r"n_modes must be <= 3, got 4"):
+            population_sequence(bolt, [10e3], np.random.default_rng(0), n_modes=4)
+
+
 @pytest.mark.slow
 def test_factor_world_smoothed_and_nees():
     """The calibration's own model (offset A(N) x, x ~ N(0, B) once per bolt) on M12x260."""

@@ -22,6 +22,7 @@ import time
 
 import numpy as np
 
+from estimator.exceptions import ArgumentError, ModelError
 from estimator.validation import as_positive_int
 
 __all__ = ["population_sequence", "physical_sequence", "simulate_sequences",
@@ -95,18 +96,20 @@ def population_sequence(bolt, truth_N, rng, *, n_modes: int = 1, frequency_std_h
 
     Raises
     ------
-    ValueError
-        The bolt has no population in factor form, or ``n_modes`` exceeds its modes.
+    ModelError
+        The bolt has no population in factor form.
+    ArgumentError
+        ``n_modes`` exceeds the population's modes.
     """
     from estimator.inference.likelihood import population_of
 
     pop = population_of(bolt)
     if pop is None or not pop.has_factors:
-        raise ValueError(f"bolt {getattr(bolt, 'name', '?')}: the population has no factor "
+        raise ModelError(f"bolt {getattr(bolt, 'name', '?')}: the population has no factor "
                          "form (random_effects_design, mean_design)")
     n_modes = as_positive_int(n_modes, "n_modes")
     if n_modes > len(pop.observable_modes):
-        raise ValueError(f"n_modes must be <= {len(pop.observable_modes)}, got {n_modes}")
+        raise ArgumentError(f"n_modes must be <= {len(pop.observable_modes)}, got {n_modes}")
     truth = np.asarray(truth_N, dtype=float).ravel()
     design, cov = pop.persistent_factors(truth)
     lam, vec = np.linalg.eigh(0.5 * (cov + cov.T))
