@@ -632,3 +632,23 @@ def test_random_walk_update_survives_a_lost_covariance():
     assert np.all(np.isfinite(tr.smoothed_mean_N)) and np.all(tr.smoothed_std_N > 0)
     # The track still rises with the frequencies, to the top of the range (45 kN).
     assert tr.smoothed_mean_N[-1] > 25e3 and np.all(np.diff(tr.filtered_mean_N[-4:]) > -5e3)
+
+
+def test_random_walk_survives_an_indefinite_innovation_covariance():
+    # A SYNTHETIC M12x140 bolt (physical world, 3 modes, seed 1) tracked as a random walk:
+    # at step 2 the unscented S came out indefinite (eigenvalues -65 ... 3.8e17), its
+    # log-determinant -inf, the mixture weights NaN, and track_tension raised ValueError
+    # ("max() arg is an empty sequence"). S is now R plus the positive part of S - R.
+    import estimator
+    from estimator.sim.bolt_sequences import physical_sequence
+    from estimator.sim.coverage import tightening_path
+
+    bolt = estimator.load_bolt("M12x140")
+    rng = np.random.default_rng(1)
+    truth = tightening_path(rng, 8)
+    meas = physical_sequence(bolt, truth, rng, n_modes=3)
+    tr = track_tension(bolt, meas, increment_scale_N=4e3, monotone=False)
+    assert np.all(np.isfinite(tr.smoothed_mean_N)) and np.all(tr.smoothed_std_N > 0)
+    assert np.all(np.isfinite(tr.nis))
+    # The monotone tracker on the same taps stays consistent at every step.
+    assert track_tension(bolt, meas, increment_scale_N=4e3).step_status == ("ok",) * 8

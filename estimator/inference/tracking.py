@@ -793,7 +793,7 @@ def _iterated_update(ukf, points, z, r, step, n_iterations):
     h = step.hx_many(ukf.sigmas_f)
     z_pred = ukf.Wm @ h
     dz, dx0 = h - z_pred, ukf.sigmas_f - x_prior
-    s_mat = (ukf.Wc[:, None] * dz).T @ dz + r
+    s_mat = _innovation_cov((ukf.Wc[:, None] * dz).T @ dz + r, r)
     gain = _solve(s_mat, ((ukf.Wc[:, None] * dx0).T @ dz).T).T
     y = z - z_pred
     ukf.x = x_prior + gain @ y
@@ -824,6 +824,22 @@ def _iterated_update(ukf, points, z, r, step, n_iterations):
             return True, nis
     ukf.x, ukf.P = x, _positive_definite(p)
     return False, nis
+
+
+def _innovation_cov(s_mat, r):
+    """The innovation covariance S itself when it has a Cholesky factor; else R plus the
+    positive part of S - R. The unscented weights can be negative, and where h is sharply
+    curved over the sigma points (a slack bolt tracked without the monotone prior) S came out
+    indefinite (eigenvalues -65 ... 3.8e17), its log-determinant -inf and the step's
+    likelihood +inf; the spread of the predicted measurement cannot be negative, so only that
+    part is dropped. Units of the observables squared."""
+    try:
+        _cholesky(s_mat)
+        return s_mat
+    except np.linalg.LinAlgError:
+        d = s_mat - r
+        lam, vec = np.linalg.eigh(0.5 * (d + d.T))
+        return (vec * np.maximum(lam, 0.0)) @ vec.T + r
 
 
 def _positive_definite(p):
