@@ -79,7 +79,7 @@ class PopulationWorld:
     Attributes
     ----------
     youngs_rel_std, density_rel_std : float
-        Batch spread of E and rho (relative; population-notes: about 1 %).
+        Batch spread of E and rho (relative; about 1 %, docs/assumptions.md#population-sources).
     length_rel_std : float
         Effective length l (relative): nut position, engagement, washer stack.
     diameter_rel_std : float
