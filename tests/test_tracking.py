@@ -650,5 +650,10 @@ def test_random_walk_survives_an_indefinite_innovation_covariance():
     tr = track_tension(bolt, meas, increment_scale_N=4e3, monotone=False)
     assert np.all(np.isfinite(tr.smoothed_mean_N)) and np.all(tr.smoothed_std_N > 0)
     assert np.all(np.isfinite(tr.nis))
+    # That random walk still diverges at steps 1-3 (filtered 1.7e40 kN at step 1, from
+    # sigma points at e^+-10 times a 0.7 kN state): no longer reported as ok.
+    assert "track_diverged" in tr.flags
+    assert tr.step_status[1:4] == ("inconsistent",) * 3
+    assert tr.filtered_mean_N[1] > 1e30
     # The monotone tracker on the same taps stays consistent at every step.
     assert track_tension(bolt, meas, increment_scale_N=4e3).step_status == ("ok",) * 8

@@ -1188,6 +1188,37 @@ def _nis_check(seq, nis, dof, start=None):
     return threshold, tuple(status)
 
 
+#: A filtered or smoothed tension this far outside the type's range (a share of the range's
+#: width) is a track that diverged, not a tension.
+DIVERGED_RANGE_SHARE = 0.5
+
+
+def _range_check(seq, status, f_mean, s_mean):
+    """Steps whose filtered or smoothed tension left the type's range by more than
+    :data:`DIVERGED_RANGE_SHARE` of its width, or is not finite: flagged ``track_diverged``
+    and ``inconsistent``. (A random walk from a slack start, whose unscented update spread its
+    sigma points over e^+-10 times the tension, once reported 1.7e40 kN as an ``ok`` step.)
+    Tensions in N; returns the per-step status."""
+    low, high = seq.tension_range_N
+    margin = DIVERGED_RANGE_SHARE * (high - low)
+    out = list(status)
+    bad = []
+    for k, (f, sm) in enumerate(zip(f_mean, s_mean, strict=True)):
+        if seq.items[k] is None and not out[k]:
+            continue
+        if not all(math.isfinite(v) and low - margin <= v <= high + margin for v in (f, sm)):
+            out[k] = "inconsistent"
+            bad.append(k)
+    if bad:
+        seq.flags.append(("track_diverged",
+                          f"steps {bad}: the track left the tension range "
+                          f"({low / 1e3:.0f}-{high / 1e3:.0f} kN; filtered up to "
+                          f"{np.nanmax(np.abs(f_mean[bad])) / 1e3:.3g} kN): its tensions at "
+                          "these steps are not usable; try the monotone model or a smaller "
+                          "increment scale"))
+    return tuple(out)
+
+
 def track_tension(bolt, steps: Sequence, *, increment_scale_N=None, monotone=True,
                   use_damping=True, initial_mean_N=None, initial_std_N=None,
                   state="log_tension", n_iterations=30, alpha=1.0, beta=2.0,
@@ -1263,11 +1294,12 @@ def track_tension(bolt, steps: Sequence, *, increment_scale_N=None, monotone=Tru
     xs, ps, xs_s, ps_s, nis, dof, final_weights = _combine(
         seq, runs, [c[2] for c in components], start, nis0)
     threshold, status = _nis_check(seq, nis, dof, start)
-    for code, message in seq.flags:
-        logger.warning("tracking flag %s: %s", code, message)
     space = seq.space
     f_mean, f_std = space.report(xs[:, 0], ps[:, 0, 0])
     s_mean, s_std = space.report(xs_s[:, 0], ps_s[:, 0, 0])
+    status = _range_check(seq, status, f_mean, s_mean)
+    for code, message in seq.flags:
+        logger.warning("tracking flag %s: %s", code, message)
     offset_mean = offset_std = None
     if d:
         # The mixture of each component's offset F(N_last) w at the last step.
