@@ -364,6 +364,71 @@ class TestOffNominalHum:
             assert np.sqrt(np.mean(ef**2)) < f_max and np.sqrt(np.mean(ez**2)) < z_max
 
 
+HUM_50 = "mains hum 50 Hz + 19 harmonics"
+
+
+class TestHumSecondPass:
+    """The mains frequency again on the record with the identified modes subtracted.
+
+    The hum fit weights the loud hit down, so it measured the mains on a shorter record: 109
+    microhertz rms under the 800 Hz tap of seeds [777, 0-15] (47 for the hum alone), a line
+    drifting 2.5 mHz at the 16th harmonic left under the mode; 64 seeds gave zeta RMSE/CRB 1.46
+    and std/actual 0.85 (the exact mains frequency: 1.31 / 0.95)."""
+
+    @pytest.mark.slow
+    def test_mains_frequency_error_falls(self, monkeypatch):
+        from estimator.signal import modal
+        from estimator.signal.noise import find_mains_hum
+        from estimator.sim.hostile import hostile_case
+
+        second = []
+
+        def spy(x, fs, **kw):
+            h = find_mains_hum(x, fs, **kw)
+            second.append(h.fundamental_hz)
+            return h
+
+        monkeypatch.setattr(modal, "find_mains_hum", spy)
+        e1, e2 = [], []
+        for seed in range(4):
+            c = hostile_case(HUM_50, np.random.default_rng([777, seed]))
+            e1.append(find_mains_hum(c.samples, c.fs_hz).fundamental_hz - 50.0)
+            identify(c.samples, c.fs_hz, c.band_hz)
+            e2.append(second[-1] - 50.0)
+        # Measured: 112 -> 43 microhertz rms (seeds [777, 0-3]).
+        r1, r2 = np.sqrt(np.mean(np.square(e1))), np.sqrt(np.mean(np.square(e2)))
+        assert r2 < 0.5 * r1 and r2 < 6e-5
+
+    @pytest.mark.slow
+    def test_zeta_std_is_honest(self):
+        # Measured (seeds [777, 0-23]): f RMSE/CRB 1.41, zeta 1.58, std/actual 0.88 / 0.79
+        # (before the second pass: the 64 seeds [777, i] gave zeta 1.46 / 0.85, now 1.35 /
+        # 0.92; their first 24 are the unlucky ones). The std is the bound with the line on
+        # the mode as a nuisance, 1.22x the hum-free bound.
+        rf, rz, hf, hz = _hum_honesty(24)
+        assert rz < 1.8 and rf < 1.7
+        assert 0.7 < hz < 1.43 and 0.7 < hf < 1.43
+
+
+def _hum_honesty(n):
+    """(f RMSE/CRB, zeta RMSE/CRB, f std/actual, zeta std/actual) of the 50 Hz hum case over
+    seeds [777, 0..n-1], against the hum-free bound."""
+    from estimator.sim.hostile import hostile_case
+
+    e = []
+    for seed in range(n):
+        c = hostile_case(HUM_50, np.random.default_rng([777, seed]))
+        m = min(identify(c.samples, c.fs_hz, c.band_hz),
+                key=lambda q: abs(q.frequency_hz - c.frequency_hz))
+        e.append(((m.frequency_hz - c.frequency_hz) / c.crb_frequency_std_hz,
+                  (m.damping_ratio - c.damping_ratio) / c.crb_damping_std,
+                  m.frequency_std_hz / c.crb_frequency_std_hz,
+                  m.damping_ratio_std / c.crb_damping_std))
+    e = np.array(e)
+    rf, rz = np.sqrt(np.mean(e[:, 0] ** 2)), np.sqrt(np.mean(e[:, 1] ** 2))
+    return rf, rz, float(np.mean(e[:, 2]) / rf), float(np.mean(e[:, 3]) / rz)
+
+
 class TestLowSnr:
     def _weak(self, snr_db, seed=0):
         from estimator.sim.taps import tap_response

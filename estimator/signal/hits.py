@@ -401,7 +401,7 @@ def segment_hits(signal, fs_hz, *, force=None, threshold_db: float = 6.0,
                  regrowth_db: float = 3.0, decay_time_constants: float = 8.0,
                  envelope_window_s: float = 4e-3, clipped: bool | None = None,
                  min_unclipped_snr_db: float = MIN_UNCLIPPED_SNR_DB,
-                 remove_hum: bool = True) -> HitSegmentation:
+                 remove_hum: bool = True, hum: MainsHum | None = None) -> HitSegmentation:
     """Find the hits in a tap-test recording and return their DC-free decays.
 
     Parameters
@@ -439,6 +439,9 @@ def segment_hits(signal, fs_hz, *, force=None, threshold_db: float = 6.0,
     remove_hum : bool
         Look for a mains hum (:func:`estimator.signal.noise.find_mains_hum`) and subtract it
         before segmentation (the segments are then hum-free).
+    hum : MainsHum, optional
+        A hum already estimated (e.g. on the record with its identified modes subtracted,
+        see :func:`estimator.signal.modal.identify`), used instead of searching for one.
 
     Returns
     -------
@@ -456,7 +459,8 @@ def segment_hits(signal, fs_hz, *, force=None, threshold_db: float = 6.0,
                   regrowth_db, decay_time_constants, envelope_window_s, min_unclipped_snr_db)
     notes: list[str] = []
     rails = _rails(p.x) if clipped is not False else None  # on the record as recorded
-    hum = find_mains_hum(p.x, p.fs) if remove_hum else None
+    if hum is None:
+        hum = find_mains_hum(p.x, p.fs) if remove_hum else None
     if hum is not None:
         p = replace(p, x=p.x - hum.waveform(p.x.size, p.fs), raw=p.x)
         notes.append(f"{hum.describe()}: subtracted before the hits are found; the lines "

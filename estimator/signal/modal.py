@@ -30,6 +30,10 @@ Pipeline of :func:`identify`:
 Structured noise (:mod:`estimator.signal.noise`, issue 12): a mains hum found by the
 segmentation is subtracted, and its lines inside a band are fitted again there as undamped
 nuisance sinusoids (projected out with the quadratic baseline; the std is the bound with them).
+The hum fit weights the loud hits down, so it measures the mains frequency on a shorter record;
+once the modes are identified the hum is fitted again on the record with them subtracted (the
+impacts themselves replaced by the first hum estimate) and the hits are identified again with
+that hum: the mains frequency error under an 800 Hz tap fell from 109 to 58 microhertz rms.
 With coloured noise each band uses the in-band noise level
 (:meth:`estimator.signal.hits.HitSegmentation.band_noise_std`) for its model order, SNR and
 bound: the decimated band is narrow, so the noise is locally white there.
@@ -77,6 +81,7 @@ from estimator.exceptions import IdentificationError, SignalError
 from estimator.signal import band as bandfit
 from estimator.signal import crb
 from estimator.signal.hits import segment_hits
+from estimator.signal.noise import find_mains_hum
 from estimator.validation import as_finite_array, as_nonnegative, as_positive, as_range
 
 __all__ = [
@@ -1197,11 +1202,46 @@ def identify(signal, fs, f_range_hz=None, method="auto", *, force=None, refine=T
     method = _check_method(method)
     band = _check_range(f_range_hz, fs)
     rng = rng or np.random.default_rng(0)
-    seg = segment_hits(signal, fs, force=force, **(segmentation_kwargs or {}))
-    warns = list(seg.warnings)
-    per_hit, hits = [], []
+    seg_kw = dict(segmentation_kwargs or {})
+    seg = segment_hits(signal, fs, force=force, **seg_kw)
     guard = int(round(as_nonnegative(impact_guard_s, "impact_guard_s", error=SignalError)
                       * fs))
+    args = (fs, band, method, refine, doublet_rel_tol, rng, n_bootstrap, guard)
+    per_hit, hits, warns = _identify_hits(seg, *args)
+    if seg.hum is not None and refine and method != "halfpower" and "hum" not in seg_kw:
+        # The hum fit weights the loud hit down, so the mains frequency is measured on a
+        # shorter record: 158 microhertz rms under an 800 Hz tap (47 without it), 2.5 mHz at
+        # the 16th harmonic, a drifting line left under the mode (zeta 1.46x the bound,
+        # 1.31x with the exact mains frequency). Again on the record with the modes
+        # subtracted, where the hit no longer needs down-weighting.
+        x = np.asarray(signal, dtype=np.float64)
+        clean = x - _hits_model(x.size, fs, hits, guard)
+        # The impact and the guard after it are not free decay (the model's residual there
+        # was ~100 noise stds, a broadband spike that moved every line): the first hum there.
+        first = seg.hum.waveform(x.size, fs) + float(np.median(clean))
+        for h in hits:
+            lo, hi = max(0, h.start_index - guard), min(x.size, h.start_index + guard)
+            clean[lo:hi] = first[lo:hi]
+        hum2 = find_mains_hum(clean, fs)
+        if hum2 is not None and hum2.harmonics.size:
+            seg2 = segment_hits(signal, fs, force=force, hum=hum2, **seg_kw)
+            per_hit, hits, warns = _identify_hits(seg2, *args)
+            seg = seg2
+    modes = _combine_hits([m for m in per_hit if m], hit_match_rel_tol)
+    if not modes:
+        why = [w for w in warns if "no longer honest" in w]
+        raise IdentificationError(f"no mode found in the band {band[0]:.1f}-{band[1]:.1f} Hz"
+                                  + (": " + "; ".join(why) if why else ""))
+    resolved = modes[0].method if method == "auto" else method
+    return Identification(modes=tuple(sorted(modes, key=lambda m: m.frequency_hz)),
+                          method=resolved, hits=tuple(hits), warnings=tuple(warns),
+                          noise_std=seg.noise_std, fs_hz=fs)
+
+
+def _identify_hits(seg, fs, band, method, refine, doublet_rel_tol, rng, n_bootstrap, guard):
+    """Modes of each hit of a segmentation: (per-hit mode lists, HitIdentifications, warnings)."""
+    warns = list(seg.warnings)
+    per_hit, hits = [], []
     noise_at = None if seg.noise_is_white else seg.band_noise_std
     hum_lines = () if seg.hum is None else tuple(
         seg.hum.all_lines_hz(seg.hum.frequencies_hz.max() + 1.0))
@@ -1216,15 +1256,24 @@ def identify(signal, fs, f_range_hz=None, method="auto", *, force=None, refine=T
         hits.append(HitIdentification(modes=tuple(modes), start_index=s.start_index,
                                       stop_index=s.stop_index, noise_std=s.noise_std,
                                       warnings=tuple(w)))
-    modes = _combine_hits([m for m in per_hit if m], hit_match_rel_tol)
-    if not modes:
-        why = [w for w in warns if "no longer honest" in w]
-        raise IdentificationError(f"no mode found in the band {band[0]:.1f}-{band[1]:.1f} Hz"
-                                  + (": " + "; ".join(why) if why else ""))
-    resolved = modes[0].method if method == "auto" else method
-    return Identification(modes=tuple(sorted(modes, key=lambda m: m.frequency_hz)),
-                          method=resolved, hits=tuple(hits), warnings=tuple(warns),
-                          noise_std=seg.noise_std, fs_hz=fs)
+    return per_hit, hits, warns
+
+
+def _hits_model(n, fs, hits, guard):
+    """The identified modes of every hit over a record of ``n`` samples (each from its fit's
+    start, ``guard`` samples after the hit's segment start), signal units."""
+    out = np.zeros(n)
+    for h in hits:
+        start = h.start_index + (guard if h.stop_index - h.start_index > 4 * guard else 0)
+        if start >= n:
+            continue
+        comps = [c for m in h.modes for c in (m.doublet or (m,))]
+        if comps:
+            out[start:] += crb.damped_sinusoids(
+                n - start, fs, [c.frequency_hz for c in comps],
+                [c.damping_ratio for c in comps], [c.amplitude for c in comps],
+                [c.phase_rad for c in comps])
+    return out
 
 
 def decay_snr_db(mode: Mode, fs_hz: float, duration_s: float = math.inf) -> float:
