@@ -22,6 +22,9 @@ ln zeta_1)``, f in Hz, with NaN for a mode that was not identified. For bolt b::
     column: d g / d ln c1 (matters most at low tension and for the higher modes);
   - ``ln_kn_onset``: how early the bolt's ends stiffen with tension, a change of ln c2 in
     Eq. (20) (k_n ~ c1 c2 p at low p, c1 at high p): the shape of the boundary law;
+  - ``ln_kn_softening``, ``ln_kn_recovery``: the other two coefficients of Eq. (20), ln c3
+    (depth of the low-tension softening ``1 / (1 + c3 exp(-c4 p))``) and ln c4 (how fast it
+    fades with tension); columns d g / d ln c3, d g / d ln c4;
   - ``ln_damping_scale``: a per-bolt offset of ln zeta (friction, surface state);
 
   so the cross-mode covariance of a new bolt ``Z(N) Sigma Z(N)^T`` emerges from the physics;
@@ -30,14 +33,21 @@ ln zeta_1)``, f in Hz, with NaN for a mode that was not identified. For bolt b::
 Fit, and why this way
 ---------------------
 theta, Sigma and s are fitted by **marginal likelihood** over the bolts, delta_b integrated
-out exactly after linearising g in delta (Z evaluated at the current theta; the fit is
-repeated once with Z re-linearised at the optimum). Every bolt contributes
-``N(y_b; g_b(theta), Z_b Sigma Z_b^T + diag(s^2))`` over its identified cells. The random
-effects are small (percent level in frequency), where g is linear to well below the tap
-scatter, so the linearisation costs nothing measurable and makes the integral exact; a
-Laplace approximation or emcee over the hierarchy would give the same optimum at many times
-the cost. The start is the pooled linear least-squares fit of mode 1
-(:func:`calibration.fit.calibrate`);
+out exactly after linearising g in delta. Every bolt contributes
+``N(y_b; g(theta + d_b) - Z_b d_b, Z_b Sigma Z_b^T + diag(s^2))`` over its identified cells,
+with ``d_b`` the bolt's conditional mode of its four boundary effects (ln c1..ln c4) and
+``Z_b`` the design at ``theta + d_b`` (first-order conditional estimation, FOCE; the other
+effects enter g linearly, exactly for ln_w0_scale, mode_k, ln_damping_scale). The fit
+alternates: maximise over (theta, Sigma, s) with Z_b and d_b held, then Gauss-Newton steps of
+each d_b (``E[delta_b | y_b]`` of the linearised model, iterated), three rounds per fit. Why
+not about theta alone (first order, d_b = 0): bolts of one type differ in their boundary
+coefficients by tens of percent, where g is curved in ln c (at 30 % the first-order std of ln
+f1 is 20-30 % off at 1.5-5 kN, and the mean shifts by 1 %; tests/test_population.py
+``TestConditionalLinearisation``); first order then puts the curvature into the tap stds and
+inflated boundary stds (docs/population.md). A new bolt's spread is still tabulated at
+theta (``Z(N) Sigma Z(N)^T``): the Monte Carlo of delta through the nonlinear model was
+measured and gained nothing beyond noise (docs/population.md). The start is the pooled
+linear least-squares fit of mode 1 (:func:`calibration.fit.calibrate`);
 every free coefficient is then refitted with a weak normal prior (``PRIOR_LOG_STD`` in ln,
 about that start) that keeps unseen directions from wandering.
 
@@ -98,7 +108,22 @@ logger = logging.getLogger(__name__)
 
 #: Random-effect components, in this order (see the module docstring).
 RANDOM_EFFECTS = ("ln_w0_scale", "mode_k", "ln_tension_scale", "ln_kn_scale",
-                  "ln_kn_onset", "ln_damping_scale")
+                  "ln_kn_onset", "ln_kn_softening", "ln_kn_recovery", "ln_damping_scale")
+#: Random effects that are a bolt's own change of one coefficient of Eq. (20), in log units:
+#: g is nonlinear in these, and the fit linearises each bolt about its own conditional mode.
+COEFFICIENT_EFFECTS = {"ln_kn_scale": "c1", "ln_kn_onset": "c2", "ln_kn_softening": "c3",
+                       "ln_kn_recovery": "c4"}
+#: Boundary random effects of the fit (all four coefficients of Eq. 20 by default).
+BOUNDARY_EFFECTS = ("ln_kn_scale", "ln_kn_onset", "ln_kn_softening", "ln_kn_recovery")
+#: Linearise each bolt's random effect about its conditional mode (first-order conditional
+#: estimation) instead of about zero (first order): True by default.
+CONDITIONAL_LINEARISATION = True
+#: Rounds of (fit, update of the conditional modes) per marginal-likelihood fit, and the
+#: Gauss-Newton steps of the modes per round.
+_ROUNDS, _MODE_STEPS = 3, 3
+#: A bolt's conditional mode of a coefficient effect is kept within +/- this (ln units; the
+#: tables cover it).
+_DELTA_MAX = 1.0
 #: Cells beyond this many robust sigma are outliers (issue 11).
 OUTLIER_Z = 5.0
 MAX_PASSES = 4
@@ -133,6 +158,8 @@ DEFAULT_SIGMA = {
     "ln_tension_scale": math.sqrt((2 * _L_REL) ** 2 + _E_REL**2 + (4 * _D_REL) ** 2),
     "ln_kn_scale": 0.5,  # boundary stiffness within a factor ~1.6 (seating, engagement)
     "ln_kn_onset": 0.3,  # the tension at which the ends stiffen, within ~30 %
+    "ln_kn_softening": 0.3,  # depth of the low-tension softening (c3), within ~30 %
+    "ln_kn_recovery": 0.3,  # how fast it fades with tension (c4), within ~30 %
     "ln_damping_scale": 0.3,  # friction and surface state: ~30 % in zeta
     "mode_k": 0.002,  # per-mode part beyond the common scale
 }
@@ -227,13 +254,24 @@ class _Observables:
         return (out[0] - out[1]) / (2 * _TENSION_H)
 
 
-def _design(obs: _Observables, values: dict, effects: list[str], modes: list[int]):
-    """Z (n, d, q): how each random-effect component moves each observable at each row."""
+def _design(obs: _Observables, values: dict, effects: list[str], modes: list[int],
+            bolt_values=None, groups=None):
+    """Z (n, d, q): how each random-effect component moves each observable at each row.
+
+    With ``bolt_values`` (one coefficient dict per bolt) and ``groups`` (each bolt's rows),
+    the columns of the coefficient effects (Eq. 20) are those of each bolt at its own
+    coefficients (the conditional linearisation point)."""
     n, d = obs.n, len(modes) + 1
     z = np.zeros((n, d, len(effects)))
     jt = jk = None
-    if {"ln_kn_scale", "ln_kn_onset"} & set(effects):
-        jk = obs.jacobian(values, ["c1", "c2"])  # k_n ~ c1 tanh(c2 p): Eq. (20)
+    coef = [COEFFICIENT_EFFECTS[e] for e in effects if e in COEFFICIENT_EFFECTS]
+    if coef:
+        if bolt_values is None:
+            jk = obs.jacobian(values, coef)  # k_n = c1 tanh(c2 p)/(1 + c3 e^-c4p): Eq. (20)
+        else:
+            jk = np.zeros((n, d, len(coef)))
+            for vb, rows in zip(bolt_values, groups, strict=True):
+                jk[rows] = obs.jacobian(vb, coef)[rows]
     for q, eff in enumerate(effects):
         if eff == "ln_w0_scale":
             z[:, :-1, q] = 1.0
@@ -242,10 +280,8 @@ def _design(obs: _Observables, values: dict, effects: list[str], modes: list[int
         elif eff == "ln_tension_scale":
             jt = obs.tension_jacobian(values) if jt is None else jt
             z[:, :, q] = jt
-        elif eff == "ln_kn_scale":
-            z[:, :, q] = jk[..., 0]
-        elif eff == "ln_kn_onset":
-            z[:, :, q] = jk[..., 1]
+        elif eff in COEFFICIENT_EFFECTS:
+            z[:, :, q] = jk[..., coef.index(COEFFICIENT_EFFECTS[eff])]
         elif eff == "ln_damping_scale":
             z[:, -1, q] = 1.0
     return z
@@ -287,6 +323,74 @@ class _Problem:
         self.weight = np.ones_like(y)
         self.mask = np.isfinite(y)
         self.theta_prior = np.array([math.log(self.base_values[n]) for n in self.names])
+        self.row_bolt = np.zeros(y.shape[0], int)
+        for b, rows in enumerate(self.groups):
+            self.row_bolt[rows] = b
+        # Conditional linearisation: each bolt's current mode of its random effect, and the
+        # coefficient effects (index in effects, coefficient name of Eq. 20).
+        self.coef_effects = [(q, COEFFICIENT_EFFECTS[e]) for q, e in enumerate(effects)
+                             if e in COEFFICIENT_EFFECTS]
+        self.delta_hat = np.zeros((len(self.groups), len(effects)))
+        self.correction = np.zeros_like(y)  # Z_nl delta_hat_nl of each row
+
+    @property
+    def conditional(self) -> bool:
+        """True when some bolt is linearised away from the type's mean coefficients."""
+        return bool(self.coef_effects) and bool(np.any(self.delta_hat[:, [q for q, _ in
+                                                                        self.coef_effects]]))
+
+    def bolt_values(self, values) -> list[dict]:
+        """Each bolt's coefficients at its conditional mode: c_j exp(delta_hat_bj)."""
+        out = []
+        for b in range(len(self.groups)):
+            vb = dict(values)
+            for q, c in self.coef_effects:
+                vb[c] = values.get(c, self.obs.fixed[c]) * math.exp(self.delta_hat[b, q])
+            out.append(vb)
+        return out
+
+    def linearise(self, values) -> np.ndarray:
+        """Z (n, d, q) at the current conditional modes; sets the rows' correction
+        ``Z_nl delta_hat_nl`` (the marginal mean is ``g(theta + delta_hat) - Z delta_hat``
+        for the coefficient effects)."""
+        if not self.conditional:
+            self.correction = np.zeros_like(self.y)
+            return _design(self.obs, values, self.effects, self.modes)
+        z = _design(self.obs, values, self.effects, self.modes, self.bolt_values(values),
+                    self.groups)
+        nl = [q for q, _ in self.coef_effects]
+        self.correction = np.einsum("ndq,nq->nd", z[:, :, nl],
+                                    self.delta_hat[self.row_bolt][:, nl])
+        return z
+
+    def update_modes(self, x, z, steps: int = _MODE_STEPS) -> np.ndarray:
+        """Gauss-Newton steps of each bolt's conditional mode of delta_b given its cells
+        (Sigma, tap stds and theta of ``x``); returns the Z at the last modes."""
+        theta, sigma, tap = self.unpack(x)
+        values = self.values_of(theta)
+        nl = [q for q, _ in self.coef_effects]
+        for _ in range(steps):
+            mean = self.mean(values)
+            new = np.zeros_like(self.delta_hat)
+            try:
+                terms = self.bolt_terms(mean, sigma, tap, z)
+            except np.linalg.LinAlgError:
+                break
+            for b, (_, _, r, zb, cf) in enumerate(terms):
+                new[b] = sigma**2 * (zb.T @ cho_solve(cf, r))
+            new[:, nl] = np.clip(new[:, nl], -_DELTA_MAX, _DELTA_MAX)
+            self.delta_hat = new
+            z = self.linearise(values)
+        return z
+
+    def jac(self, values, names) -> np.ndarray:
+        """d mean / d ln(names) at every row (n, d, k), each bolt at its conditional mode."""
+        if not self.conditional:
+            return self.obs.jacobian(values, names)
+        out = np.zeros((self.y.shape[0], self.y.shape[1], len(names)))
+        for vb, rows in zip(self.bolt_values(values), self.groups, strict=True):
+            out[rows] = self.obs.jacobian(vb, names)[rows]
+        return out
 
     def values_of(self, theta) -> dict:
         """Coefficients dict for log-parameters ``theta`` of ``names``."""
@@ -332,7 +436,7 @@ class _Problem:
             return bad
         k, q = len(self.names), len(self.effects)
         if grad and k:
-            jac = self.obs.jacobian(values, self.names)  # (n, d, k)
+            jac = self.jac(values, self.names)  # (n, d, k)
         g_theta, g_sigma, g_tap = np.zeros(k), np.zeros(q), np.zeros(tap.size)
         total = 0.0
         try:
@@ -364,8 +468,14 @@ class _Problem:
         return float(total), np.concatenate(parts)
 
     def mean(self, values) -> np.ndarray:
-        """g(N; values) at every row (n, d)."""
-        return self.obs.log_obs({n: np.array([v]) for n, v in values.items()})[0]
+        """Marginal mean at every row (n, d): g(N; values), or with conditional modes
+        ``g(N; values + delta_hat_b) - Z_b delta_hat_b`` (bolt b's rows)."""
+        if not self.conditional:
+            return self.obs.log_obs({n: np.array([v]) for n, v in values.items()})[0]
+        rows = self.bolt_values(values)
+        stacked = {n: np.array([vb[n] for vb in rows]) for n in rows[0]}
+        g = self.obs.log_obs(stacked)  # (n_bolts, n, d)
+        return g[self.row_bolt, np.arange(self.y.shape[0])] - self.correction
 
 
 def _initial_x(problem, free_map, values0, sigma0, tap0):
@@ -390,19 +500,29 @@ def _bounds(problem, free_map):
     return b
 
 
-def _fit_once(problem, x0, bounds, n_relinearise=2) -> _Fit:
-    """Maximise the marginal likelihood from ``x0``, re-linearising Z after each round."""
+def _fit_once(problem, x0, bounds, n_relinearise=None) -> _Fit:
+    """Maximise the marginal likelihood from ``x0``, re-linearising Z after each round.
+
+    With ``CONDITIONAL_LINEARISATION`` and coefficient effects, each round ends with
+    Gauss-Newton steps of every bolt's conditional mode, and the next round linearises g
+    about ``theta + delta_hat_b`` (first-order conditional estimation): the bolt-to-bolt
+    spread of c1..c4 is tens of percent, where g is not linear about the type's mean."""
+    conditional = CONDITIONAL_LINEARISATION and bool(problem.coef_effects)
+    rounds = n_relinearise or (_ROUNDS if conditional else 2)
     x = np.array(x0, float)
     n_iter = 0
-    for _ in range(n_relinearise):
+    for _ in range(rounds):
         theta, _, _ = problem.unpack(x)
-        z = _design(problem.obs, problem.values_of(theta), problem.effects, problem.modes)
+        z = problem.linearise(problem.values_of(theta))
         res = minimize(problem.nll, x, args=(z, True), jac=True, method="L-BFGS-B",
                        bounds=bounds, options={"maxiter": 500})
         x, n_iter = res.x, n_iter + res.nit
+        if conditional:
+            theta, _, _ = problem.unpack(x)
+            problem.update_modes(x, problem.linearise(problem.values_of(theta)))
     theta, sigma, tap = problem.unpack(x)
     values = problem.values_of(theta)
-    z = _design(problem.obs, values, problem.effects, problem.modes)
+    z = problem.linearise(values)
     return _Fit(x, values, np.array(sigma), np.array(tap), problem.nll(x, z), z, n_iter)
 
 
@@ -469,7 +589,7 @@ def _fisher_info(problem, fit, names):
     """Fisher information of the marginal likelihood in the log-coefficients ``names``."""
     if not names:
         return np.zeros((0, 0))
-    jac = problem.obs.jacobian(fit.values, names)  # (n, d, k)
+    jac = problem.jac(fit.values, names)  # (n, d, k)
     mean = problem.mean(fit.values)
     info = np.zeros((len(names), len(names)))
     for rows, m, _, _, cf in problem.bolt_terms(mean, fit.sigma, fit.tap, fit.z):
@@ -593,10 +713,11 @@ def _columns(modes):
 
 def _box(values, names):
     """Lowest and highest c1..c4 the tables must cover: the start values of the fitted ones
-    moved by +/- _THETA_RANGE (and c1, c2 by 1 more, for the boundary random effects)."""
+    moved by +/- _THETA_RANGE (and by _DELTA_MAX more for the boundary random effects)."""
     lo, hi = {}, {}
     for c in ("c1", "c2", "c3", "c4"):
-        r = (_THETA_RANGE if c in names else 0.0) + (1.0 if c in ("c1", "c2") else 0.0)
+        r = (_THETA_RANGE if c in names else 0.0) + (
+            _DELTA_MAX if any(COEFFICIENT_EFFECTS[e] == c for e in BOUNDARY_EFFECTS) else 0.0)
         lo[c], hi[c] = values[c] * math.exp(-r), values[c] * math.exp(r)
     return lo, hi
 
@@ -620,7 +741,8 @@ def _initial_spread(problem, values, modes):
     between = np.where(np.isfinite(between), between, 0.0)
     common = max(float(np.nanmin(between[:-1])), 1e-4)
     start = {"ln_w0_scale": common, "ln_tension_scale": 0.01, "ln_kn_scale": 0.05,
-             "ln_kn_onset": 0.05, "ln_damping_scale": max(float(between[-1]), 0.01)}
+             "ln_kn_onset": 0.05, "ln_kn_softening": 0.05, "ln_kn_recovery": 0.05,
+             "ln_damping_scale": max(float(between[-1]), 0.01)}
     sigma = [start.get(e, max(0.3 * common, 1e-4)) for e in problem.effects]
     return np.array(sigma), tap
 
@@ -690,7 +812,7 @@ def calibrate_population(config: BoltConfig, data: TrainingData, *, rng, loss="s
     effects = ["ln_w0_scale"]
     if len(modes) > 1:
         effects += [f"mode_{k}" for k in modes]
-    effects += ["ln_tension_scale", "ln_kn_scale", "ln_kn_onset", "ln_damping_scale"]
+    effects += ["ln_tension_scale", *BOUNDARY_EFFECTS, "ln_damping_scale"]
     fixed_sigma = (np.array([DEFAULT_SIGMA["mode_k" if e.startswith("mode_") else e]
                              for e in effects]) if one_bolt else None)
     box = _box(config.replace_parameters(**ls.values).parameters(), names)

@@ -194,3 +194,57 @@ class TestErrors:
         data, _ = common_scale_population(config, np.random.default_rng(1), n_bolts=2)
         with pytest.raises(CalibrationError, match="loss must be one of"):
             calibrate_population(config, data, rng=np.random.default_rng(0), loss="l7")
+
+
+def boundary_population(config, rng, n_bolts=6, log_sd=0.4):
+    """Bolts that differ only in the boundary stiffness scale c1 of Eq. (20), lognormal with
+    std ``log_sd`` (40 %: where g is far from linear in ln c1 at low tension)."""
+    a = rng.normal(0.0, log_sd, n_bolts)
+    c1 = config.parameters()["c1"]
+    t, f, z, tests = [], [], [], []
+    for b, ab in enumerate(a):
+        modes = BoltModel(config.replace_parameters(c1=c1 * np.exp(ab))).modes(
+            LEVELS_KN * 1e3, n_modes=3)
+        n = LEVELS_KN.size
+        t.append(LEVELS_KN * 1e3)
+        f.append(modes.frequency_hz.T * np.exp(rng.normal(0, TAP_F, (n, 3))))
+        z.append(modes.damping_ratio[0] * np.exp(rng.normal(0, TAP_Z, n)))
+        tests += [f"B{b + 1}"] * n
+    data = TrainingData.from_arrays(np.concatenate(t), np.vstack(f), np.concatenate(z),
+                                    test=tests)
+    return data, a
+
+
+@pytest.fixture(scope="module")
+def conditional_fits(config):
+    """The same boundary population fitted with (default) and without the conditional
+    linearisation."""
+    import calibration.population as population
+
+    data, a = boundary_population(config, np.random.default_rng(7))
+    foce = calibrate_population(config, data, rng=np.random.default_rng(0))
+    population.CONDITIONAL_LINEARISATION = False
+    try:
+        fo = calibrate_population(config, data, rng=np.random.default_rng(0))
+    finally:
+        population.CONDITIONAL_LINEARISATION = True
+    return a, foce, fo
+
+
+@pytest.mark.slow
+class TestConditionalLinearisation:
+    """Bolts 40 % apart in c1: linearised about each bolt's own conditional mode (the
+    default), the fit's tap stds are the world's; linearised about the type's mean (first
+    order) the curvature of g in ln c1 goes into the tap noise."""
+
+    def test_tap_stds_and_spread(self, conditional_fits):
+        a, foce, fo = conditional_fits
+        for k in ("ln_f1", "ln_f2", "ln_f3"):
+            assert foce.tap_std[k] == pytest.approx(TAP_F, rel=0.3), foce.tap_std
+        assert fo.tap_std["ln_f3"] > 1.2 * TAP_F, fo.tap_std
+        # the boundary spread lands on the c1 effect, closer to the bolts' own than first order
+        sd = np.std(a)
+        found = foce.random_effects["ln_kn_scale"]
+        assert abs(found / sd - 1) < abs(fo.random_effects["ln_kn_scale"] / sd - 1)
+        assert found == pytest.approx(sd, rel=0.4)
+        assert foce.nll < fo.nll - 20.0
