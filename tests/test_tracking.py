@@ -650,10 +650,30 @@ def test_random_walk_survives_an_indefinite_innovation_covariance():
     tr = track_tension(bolt, meas, increment_scale_N=4e3, monotone=False)
     assert np.all(np.isfinite(tr.smoothed_mean_N)) and np.all(tr.smoothed_std_N > 0)
     assert np.all(np.isfinite(tr.nis))
-    # That random walk still diverges at steps 1-3 (filtered 1.7e40 kN at step 1, from
-    # sigma points at e^+-10 times a 0.7 kN state): no longer reported as ok.
-    assert "track_diverged" in tr.flags
-    assert tr.step_status[1:4] == ("inconsistent",) * 3
-    assert tr.filtered_mean_N[1] > 1e30
+    # That random walk ran off to 1.7e40 kN at step 1 (sigma points at e^+-10 times a 0.7 kN
+    # state) and was reported ok. Its ln N step variance is now capped: it no longer runs
+    # off, but this three-mode M12x140 walk is still poor, and says so at every step.
+    assert np.all(tr.filtered_mean_N < 100e3)
+    assert tr.step_status[1:] == ("inconsistent",) * 7
+    assert "not_one_bolt" in tr.flags
+
+
+def test_random_walk_follows_a_jump_from_slack():
+    # A SYNTHETIC M12x260 bolt (physical world, 3 modes) tightened 0.63 -> 9.4 -> ... 32.8 kN,
+    # tracked as a random walk of 4 kN steps. The monotone model's validation gate rejected
+    # the first jump, and with no drift the walk never came back to the data: 7 of 8 steps
+    # flagged, 288 kN at the end. Without the gate for the random walk it follows.
+    import estimator
+    from estimator.sim.bolt_sequences import physical_sequence
+    from estimator.sim.coverage import tightening_path
+
+    bolt = estimator.load_bolt("M12x260")
+    truth = tightening_path(np.random.default_rng(3), 8)
+    meas = physical_sequence(bolt, truth, np.random.default_rng(103), n_modes=3)
+    tr = track_tension(bolt, meas, increment_scale_N=4e3, monotone=False)
+    rmse_kN = np.sqrt(np.mean((tr.smoothed_mean_N - truth) ** 2)) / 1e3
+    assert rmse_kN < 0.5, rmse_kN  # measured 0.28 kN
+    assert "track_diverged" not in tr.flags
+    assert sum(s == "inconsistent" for s in tr.step_status) <= 1  # the 0.6 -> 9.4 kN jump
     # The monotone tracker on the same taps stays consistent at every step.
     assert track_tension(bolt, meas, increment_scale_N=4e3).step_status == ("ok",) * 8

@@ -83,12 +83,17 @@ Innovation check (NIS, interface 3)
     same data. A step whose NIS exceeds the chi-square 99.9 % point for its degrees of
     freedom is ``inconsistent``; when more than half of the steps checked against a
     prediction (every measured step but a first one without a prior) are, the files do not
-    look like one bolt being tightened. Such a step is left out of the track (a
-    validation gate, per start component: the component keeps its prediction, and the
+    look like one bolt being tightened. Under the monotone model such a step is left out of
+    the track (a validation gate, per start component: the component keeps its prediction,
+    and the
     step's innovation likelihood still weighs it): a tap of another bolt in a declared
     sequence no longer drags the track, so the bolt's own later steps are judged against
     its own track (before, the step after a slack bolt's tap inside a 22-36 kN sequence had
-    NIS 140 and was flagged too; now 0.6).
+    NIS 140 and was flagged too; now 0.6). A random walk has no drift that would bring a
+    rejected prediction back to the data, so there the step is flagged but used. A step whose
+    update fails (a singular innovation covariance) is not used and is flagged, and a step
+    whose filtered or smoothed tension leaves the range by more than half its width is
+    flagged ``track_diverged``.
 
 Smoothing
     The unscented RTS smoother of :meth:`filterpy.kalman.UnscentedKalmanFilter.rts_smoother`
@@ -169,6 +174,10 @@ START_MIN_WEIGHT = 1e-6
 PRUNE_WEIGHT = 1e-6
 _START_POINTS = 1200  # grid points of the first step's posterior (twice: range, bulk)
 _STEP_DT = 1.0  # filterpy's dt of one step (the process model fx does not use it)
+#: Largest variance of one step's transition in ln N: that of a tension uniform in ln N over
+#: the two decades [START_LOW_FRACTION, 1] x the range's top, the widest a step can be
+#: unsure of where the tension went.
+LOG_STEP_VAR_MAX = math.log(1.0 / START_LOW_FRACTION) ** 2 / 12.0
 
 
 def _solve(a, b):
@@ -928,8 +937,11 @@ def _process_noise(seq: _Sequence, x, dim_x) -> tuple[np.ndarray, np.ndarray]:
     q = np.zeros((dim_x, dim_x))
     n_now = math.exp(float(x[0])) if seq.space.log else max(float(x[0]), seq.space.floor_N)
     if seq.space.log:
-        # Delta-method variance of ln(N + D) about the filtered median N = exp(x).
-        q[0, 0] = seq.q_var / (n_now + seq.drift) ** 2
+        # Delta-method variance of ln(N + D) about the filtered median N = exp(x), at most
+        # LOG_STEP_VAR_MAX: from a slack state a random walk's (D = 0) ratio reached 34 (a
+        # std of 5.8 in ln N), its sigma points e^+-10 times the tension, and the track ran
+        # off to 1e40 kN.
+        q[0, 0] = min(seq.q_var / (n_now + seq.drift) ** 2, LOG_STEP_VAR_MAX)
     else:
         q[0, 0] = seq.q_var
     step = math.log((n_now + seq.drift) / n_now) if seq.drift > 0 else 0.0
@@ -998,7 +1010,7 @@ def _run_filter(seq, step_models, ukf, points, start, n_iterations, run, start_s
     dim_x = ukf.x.size
     xs, ps, qs, rhos = run.xs, run.ps, run.qs, run.rhos
     innovations, log_lik = run.innovations, run.log_lik
-    bad_damping, not_converged = [], []
+    bad_damping, not_converged, failed = [], [], []
     for k, item in enumerate(seq.items):
         if k > 0:
             ukf.Q, seq.rho[0] = _process_noise(seq, ukf.x, dim_x)
@@ -1017,13 +1029,28 @@ def _run_filter(seq, step_models, ukf, points, start, n_iterations, run, start_s
                     step.drop_damping()
                     bad_damping.append(k)
                 x_pred, p_pred = ukf.x.copy(), ukf.P.copy()
-                converged, (y, s_mat) = _iterated_update(ukf, points, step.z, step.r, step,
-                                                         n_iterations)
+                try:
+                    converged, (y, s_mat) = _iterated_update(ukf, points, step.z, step.r,
+                                                             step, n_iterations)
+                except np.linalg.LinAlgError:
+                    # The unscented S is singular: sigma points far outside the range (a
+                    # random walk's wide prediction) where h is not a tension's. The step
+                    # is not used; its NIS is infinite (flagged inconsistent).
+                    ukf.x, ukf.P = x_pred, p_pred
+                    failed.append(k)
+                    xs[k], ps[k] = ukf.x, ukf.P
+                    if k < len(seq.items) - 1:
+                        yield k
+                    continue
                 innovations[k] = (y, s_mat)
                 sign, logdet = np.linalg.slogdet(2 * math.pi * s_mat)
                 q_k = float(y @ np.linalg.solve(s_mat, y))
                 log_lik[k] = -0.5 * (q_k + logdet)
-                if q_k > _gate_threshold(y.size):  # the validation gate (module doc)
+                # The validation gate (module doc), under the monotone model only: without a
+                # drift the prediction never moves toward data it rejected, so a random walk
+                # that gated one real jump (0.6 -> 9.4 kN) rejected every later step and ran
+                # off the range; its outlying steps are flagged, not left out.
+                if seq.drift > 0 and q_k > _gate_threshold(y.size):
                     ukf.x, ukf.P = x_pred, p_pred
                 ukf.P = _positive_definite(ukf.P)  # the next predict needs its factor
                 if not converged:
@@ -1036,6 +1063,11 @@ def _run_filter(seq, step_models, ukf, points, start, n_iterations, run, start_s
         flags.append(("damping_model_invalid",
                       f"steps {bad_damping}: the model's damping ratio is not positive near "
                       "the predicted tension; only the frequencies were used at these steps"))
+    if failed:
+        flags.append(("update_failed",
+                      f"steps {failed}: the measurement update failed (a singular innovation "
+                      "covariance: the predicted tension spread far outside the range); these "
+                      "taps were not used"))
     if not_converged:
         flags.append(("update_not_converged",
                       f"steps {not_converged}: the iterated measurement update did not "
@@ -1067,7 +1099,9 @@ def _run_components(seq, bolt, components, start, make_filter, x0, p0, n_iterati
         for i in alive:
             next(gens[i])
         lw = np.array([log_w0[i] + runs[i].log_lik[:k + 1].sum() for i in alive])
-        keep = lw >= lw.max() + math.log(PRUNE_WEIGHT)
+        lw = np.where(np.isnan(lw), -np.inf, lw)  # a component whose likelihood broke down
+        keep = (lw >= lw.max() + math.log(PRUNE_WEIGHT) if np.isfinite(lw.max())
+                else np.ones(lw.size, bool))  # none is likelier: keep them all
         for i, kept in zip(list(alive), keep, strict=True):
             if not kept:
                 runs[i].log_lik[k + 1:] = -np.inf
@@ -1116,6 +1150,9 @@ def _combine(seq, runs, weights0, start, nis0):
         w_before = (w_after[:, k - 1] if k > 0 else np.asarray(weights0))
         pairs = [(w, r.innovations[k]) for w, r in zip(w_before, runs, strict=True)
                  if w > 0 and r.innovations[k] is not None]
+        if not pairs:  # every component's update failed at this step (update_failed)
+            nis[k], dof[k] = np.inf, 1
+            continue
         # The predictive is a Gaussian sum: its tail probability is the weighted sum of the
         # components' chi-square tails; NIS is the single-Gaussian value of that tail.
         dof[k] = max(y.size for _, (y, _) in pairs)
