@@ -592,3 +592,39 @@ class TestUnresolvedDoublets:
         rf, rz = np.sqrt(np.mean(e[:, 0] ** 2)), np.sqrt(np.mean(e[:, 1] ** 2))
         assert rf < 1.4 and rz < 1.5
         assert 0.7 < np.mean(e[:, 2]) / rf < 1.43 and 0.7 < np.mean(e[:, 3]) / rz < 1.43
+
+
+class TestPartialDoublets:
+    """A hit that sees one peak of another hit's doublet is not averaged into the pair's mean."""
+
+    def test_record_with_a_late_beat_taken_for_a_hit(self):
+        # 1 % split at zeta 1.27e-4, 50 dB, seed [99, 0]: a beat 5.4 decay times in, at 4 dB
+        # SNR, is a second hit holding only the lower peak (2985 Hz). Averaged with the first
+        # hit's mean (3000 Hz) it had given an error of 6.5 bounds with a std of 1764 bounds
+        # (Birge ratio); now 0.46 bounds with a std of 1.00 bound.
+        from estimator.sim.hostile import two_mode_doublet
+
+        tau = 1 / (2 * np.pi * 3000.0 * 1.27e-4)
+        x, tr = two_mode_doublet(48_000.0, min(8 * tau, 3.0) + 0.05, 3000.0, 1e-2, 1.27e-4,
+                                 50.0, rng=np.random.default_rng([99, 0]))
+        ident = identify(x, 48_000.0, (2700.0, 3300.0))
+        m = ident[0]
+        assert len(ident.hits) == 2 and m.is_doublet
+        bf = tr["crb_mean_frequency_std_hz"]
+        assert abs(m.frequency_hz - 3000.0) < 2 * bf
+        assert 0.8 < m.frequency_std_hz / bf < 1.25
+
+    def test_single_peak_matching_a_doublet_peak_is_left_out(self):
+        from estimator.signal.modal import _combine_hits
+
+        def mode(f, std=0.01, doublet=None):
+            return Mode(frequency_hz=f, damping_ratio=1e-3, frequency_std_hz=std,
+                        damping_ratio_std=1e-5, amplitude=1.0, snr_db=30.0, residual=0.0,
+                        method="esprit", doublet=doublet)
+
+        pair = mode(3000.0, doublet=(mode(2985.0), mode(3015.0)))
+        out = _combine_hits([[pair], [mode(2985.1)]], 0.01)
+        assert len(out) == 1 and out[0].frequency_hz == 3000.0 and out[0].n_hits == 1
+        # A single mode nearer the pair's mean is another hit's unresolved view: combined.
+        out = _combine_hits([[pair], [mode(3000.2)]], 0.01)
+        assert out[0].n_hits == 2

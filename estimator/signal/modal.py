@@ -1025,6 +1025,7 @@ def _combine_hits(per_hit: list[list[Mode]], rel_tol: float) -> list[Mode]:
             groups.append([m])
     out = []
     for g in groups:
+        g = _without_partial_doublets(g)
         if len(g) == 1:
             out.append(g[0])
             continue
@@ -1039,6 +1040,30 @@ def _combine_hits(per_hit: list[list[Mode]], rel_tol: float) -> list[Mode]:
             residual=float(np.mean([m.residual for m in g])), n_hits=len(g),
             frequency_scatter_hz=fsc, damping_ratio_scatter=zsc))
     return out
+
+
+def _without_partial_doublets(group: list[Mode]) -> list[Mode]:
+    """A group's modes without single peaks that are one peak of another hit's doublet.
+
+    A hit that resolves only one peak of a doublet (a weak late hit, or a beat near the noise
+    taken for a hit) reports that peak, not the pair's mean: averaging it with the other hits'
+    means pulled the mean by up to half the split, and the Birge ratio of the two inflated the
+    std 1764-fold (1 % split at zeta 1.27e-4, 50 dB, seed [99, 0] of the doublet benchmark).
+    """
+    pairs = [m for m in group if m.doublet is not None]
+    if not pairs or len(pairs) == len(group):
+        return group
+    kept = []
+    for m in group:
+        if m.doublet is None:
+            d_peak = min(abs(m.frequency_hz - q.frequency_hz) for d in pairs for q in d.doublet)
+            d_mean = min(abs(m.frequency_hz - d.frequency_hz) for d in pairs)
+            if d_peak < d_mean:
+                logger.debug("hit mode at %.3f Hz is one peak of a doublet: left out of the "
+                             "pair's mean", m.frequency_hz)
+                continue
+        kept.append(m)
+    return kept
 
 
 def _weighted(values, stds):
