@@ -6,6 +6,7 @@
 - :mod:`estimator.signal.stream` -- long records block by block: only the hit windows are read
 - :mod:`estimator.signal.noise` -- structured noise: mains hum and coloured (1/f) noise
 - :mod:`estimator.signal.hits` -- finding the hammer hits in a record (clipping, no pre-trigger)
+- :mod:`estimator.signal.restrike` -- impacts in the response alone (a linear predictor's spikes)
 - :mod:`estimator.signal.band` -- a mode's decimated complex band: exact model, fit, bound
 - :mod:`estimator.signal.modal` -- modal identification (half-power, ESPRIT, matrix pencil)
 - :mod:`estimator.signal.crb` -- the Cramér-Rao bound of damped sinusoids in white noise
