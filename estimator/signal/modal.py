@@ -119,7 +119,7 @@ _IMPACT_GUARD_S = 5e-4       # skipped after each onset: the forced part of the 
 _PASSBAND_REL = 0.03          # passband half-width of the decimated band, fraction of fc
 # Unresolved doublets (_resolve_doublet): the score of the t^2 term a one-pole fit leaves
 # (chi-squared 2 dof, false alarm 1e-4) that opens a two-pole fit, and the likelihood ratio
-# (cost drop in in-band noise variances, 4 dof: false alarm 4e-5) the two poles must reach.
+# (cost drop in in-band noise variances, 4 dof: false alarm 5e-5) the two poles must reach.
 _DOUBLET_SCORE = 18.4
 _DOUBLET_LR = 25.0
 
