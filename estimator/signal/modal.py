@@ -1248,10 +1248,16 @@ def identify(signal, fs, f_range_hz=None, method="auto", *, force=None, refine=T
             lo, hi = max(0, h.start_index - guard), min(x.size, h.start_index + guard)
             clean[lo:hi] = first[lo:hi]
         hum2 = find_mains_hum(clean, fs)
-        if hum2 is not None and hum2.harmonics.size:
-            seg2 = segment_hits(signal, fs, force=force, hum=hum2, **seg_kw)
-            per_hit, hits, warns = _identify_hits(seg2, *args)
-            seg = seg2
+        # (A second estimate far from the first is not a refinement of it: keep the first.)
+        if (hum2 is not None and hum2.harmonics.size
+                and abs(hum2.fundamental_hz - seg.hum.fundamental_hz) < 0.05):
+            try:
+                seg2 = segment_hits(signal, fs, force=force, hum=hum2, **seg_kw)
+            except SignalError as exc:
+                logger.debug("second hum pass dropped: %s", exc)
+            else:
+                per_hit, hits, warns = _identify_hits(seg2, *args)
+                seg = seg2
     modes = _combine_hits([m for m in per_hit if m], hit_match_rel_tol)
     if not modes:
         why = [w for w in warns if "no longer honest" in w]
