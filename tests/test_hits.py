@@ -301,3 +301,36 @@ class TestStructuredNoise:
         # The broadband std is not the in-band level of 1/f noise.
         assert seg.noise_std < 0.7 * truth
         assert any("coloured" in w for w in seg.warnings)
+
+
+class TestRestrikeInTheResponse:
+    """A second, weaker hit during a strong ring, with no force channel: the envelope alone
+    took it for a doublet's beat; the response's prediction error finds it."""
+
+    def test_the_shipped_hammer_sample_read_without_its_force(self):
+        from pathlib import Path
+
+        from estimator import load_bolt
+        from estimator.signal.modal import identify
+        from estimator.signal.recording import read_recording
+
+        path = Path(__file__).parents[1] / "sample_signals" / "M12x260" / "step_06_hammer.wav"
+        rec = read_recording(path, channel=0)  # SYNTHETIC: 20 kN, hits 0.35 s apart
+        seg = segment_hits(rec.samples, rec.fs_hz)
+        # The force channel's segmentation starts the hits at samples 1557 and 18357.
+        np.testing.assert_allclose([s.start_index for s in seg.segments], [1557, 18357],
+                                   atol=48)
+        mode = identify(rec.samples, rec.fs_hz,
+                        f_range_hz=load_bolt("M12x260").frequency_band_hz(1)).modes[0]
+        # Was one 0.75 s hit: 911.64 Hz, zeta 4.65e-4 (truth 912.717431 Hz, 1.098161e-4).
+        assert mode.n_hits == 2
+        assert mode.frequency_hz == pytest.approx(912.717431, abs=5 * mode.frequency_std_hz)
+        assert mode.damping_ratio == pytest.approx(1.098161e-4, rel=0.01)
+
+    def test_a_clean_tap_gets_no_extra_hit(self):
+        from estimator.sim.taps import tap_response
+
+        for seed in range(3):
+            tap = tap_response([900.0, 2400.0], [1e-4, 2e-4], [1.0, 0.5], fs_hz=48000.0,
+                               duration_s=1.0, rng=np.random.default_rng(seed), snr_db=60.0)
+            assert len(segment_hits(tap.samples, 48000.0).segments) == 1

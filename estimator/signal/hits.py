@@ -525,6 +525,8 @@ def segment_hits(signal, fs_hz, *, force=None, threshold_db: float = 6.0,
                      # A hammer's pulses do not beat: the test is for the response only.
                      beat_blocks=(0 if p.force is not None
                                   else int(round(_BEAT_LOOKBACK_S * p.fs / p.block))))
+    if onsets and p.force is None and p.detector is None:
+        onsets = _with_restrikes(onsets, x, p, rails)
     if not onsets and level.starts_at_zero:
         onsets = [(0, False)]
     if not onsets:
@@ -858,6 +860,45 @@ def _noise_level(x, trig, p: _Settings, notes: list[str]) -> _NoiseLevel:
                        trig_noise=trig_noise, source=source,
                        starts_at_zero=starts_at_zero and pre_stop < _MIN_PRE_TRIGGER_SAMPLES,
                        piece=piece)
+
+
+def _with_restrikes(onsets, x, p: _Settings, rails):
+    """The envelope's onsets plus the impacts it missed: spikes of the record's prediction
+    error (:func:`estimator.signal.restrike.impulse_onsets`) after the first onset and at
+    least ``min_separation_s`` from every onset. A weaker restrike during a strong ring can
+    leave the running max under its earlier peak, where the envelope takes it for a doublet's
+    beat (the shipped two-hit hammer sample read without its force channel was one 0.75 s
+    hit, a phase jump inside, zeta 4x too high); the predictor tells them apart, as a beat
+    is predicted and an impact is not. Response trigger on white noise only."""
+    from estimator.signal.restrike import PREDICTOR_ORDER, impulse_onsets
+
+    if x.size <= 4 * PREDICTOR_ORDER:
+        return onsets
+    exclude = None
+    if rails is not None and any(r is not None for r in rails):
+        # Clipped samples are no linear recursion: their error must not count.
+        top, bottom = rails
+        tol = 1e-9 * max(abs(top or 0.0), abs(bottom or 0.0), 1e-300)
+        raw = p.raw if p.raw is not None else x
+        exclude = np.zeros(x.size, bool)
+        if top is not None:
+            exclude |= raw >= top - tol
+        if bottom is not None:
+            exclude |= raw <= bottom + tol
+    have = [b for b, _ in onsets]
+    gap = max(1, int(round(p.min_sep * p.fs / p.block)))
+    found = []
+    for i in impulse_onsets(x, p.fs, exclude=exclude):
+        b = int(i) // p.block
+        if b > have[0] and all(abs(b - h) >= gap for h in have + found):
+            found.append(b)
+    if not found:
+        return onsets
+    # Each is identified as a hit of its own, as the envelope's are: information, no warning.
+    logger.info("hit(s) at %s found as impacts in the response's prediction error (the "
+                "envelope took them for a doublet's beat)",
+                ", ".join(f"{b * p.block / p.fs:.3f} s" for b in found))
+    return sorted(onsets + [(b, True) for b in found])
 
 
 def _group_onsets(onsets, dh_blocks: int, min_gap: int) -> list[list[int]]:
