@@ -179,16 +179,27 @@ class HitSegmentation:
                                  half_band_hz, segment=self.noise_segment)
 
     def __len__(self) -> int:
+        """Number of hits kept."""
         return len(self.segments)
 
     def __iter__(self):
+        """The hit segments in time order."""
         return iter(self.segments)
 
     def __getitem__(self, i):
+        """Hit segment ``i``."""
         return self.segments[i]
 
     def to_pandas(self):
-        """Return one row per hit (start/stop in samples and seconds, SNR, flags)."""
+        """Return one row per hit (start/stop in samples and seconds, SNR, flags).
+
+        Returns
+        -------
+        pandas.DataFrame
+            Columns ``start_index``, ``stop_index`` (samples), ``start_s``, ``duration_s``,
+            ``decay_time_s`` (s), ``peak_amplitude``, ``noise_std`` (signal units),
+            ``snr_db`` (dB), ``double_hit``, ``clipped`` (bool) and ``clipped_samples``.
+        """
         import pandas as pd
 
         return pd.DataFrame([{
@@ -459,92 +470,11 @@ def segment_hits(signal, fs_hz, *, force=None, threshold_db: float = 6.0,
                   regrowth_db, decay_time_constants, envelope_window_s, min_unclipped_snr_db)
     notes: list[str] = []
     rails = _rails(p.x) if clipped is not False else None  # on the record as recorded
-    if hum is None:
-        hum = find_mains_hum(p.x, p.fs) if remove_hum else None
-    if hum is not None:
-        p = replace(p, x=p.x - hum.waveform(p.x.size, p.fs), raw=p.x)
-        notes.append(f"{hum.describe()}: subtracted before the hits are found; the lines "
-                     "inside a mode's band are fitted with it")
-    drift = _drift(p.x, p.fs)
-    if drift is not None:
-        # A DC drift grows the envelope as a new impact would (one tap was cut into three
-        # hits, each with a short segment's std) and poses as coloured noise: it is removed
-        # (its zero-phase low-pass, the DC offset kept).
-        p = replace(p, x=p.x - drift, raw=p.raw if p.raw is not None else None)
-        notes.append(f"a DC drift of {np.ptp(drift):.3g} over the record: removed (its part "
-                     f"below {DRIFT_CUTOFF_HZ:g} Hz) before the hits are found")
-    x, trig = p.x, (p.x if p.force is None else p.force)
-    first_notes: list[str] = []
-    level = _noise_level(x, trig, p, first_notes)
-    if hum is not None and level.piece is None:
-        # A bolt mode on a harmonic leaks into the whole-record estimate of that line: check
-        # each line on the pre-trigger (no mode there) and take that estimate where they differ.
-        fixed = _hum_checked_on_pretrigger(p.raw, hum, level.pre.size, p.fs)
-        if fixed is not hum:
-            hum = fixed
-            p = replace(p, x=p.raw - hum.waveform(p.raw.size, p.fs))
-            x, trig = p.x, (p.x if p.force is None else p.force)
-            first_notes = []
-            level = _noise_level(x, trig, p, first_notes)
-    if hum is not None and level.piece is None:
-        lines = hum.all_lines_hz(hum.frequencies_hz.max() + 1.0)
-        level = replace(level, noise_std=_std_without_lines(level.pre, p.fs, lines),
-                        pre=_without_lines(level.pre, p.fs, lines))
-    # The noise's colour: from the pre-trigger, or (too short, or none) from the record's
-    # quietest windows, each with its own mean removed (a drift is not colour).
-    colour_from = level if level.piece is None else None
-    flat0 = noise_flatness(level.pre, p.fs) if colour_from is not None else math.nan
-    if not np.isfinite(flat0) and level.piece is None:
-        # (Not for a record that starts with its hit: its quietest windows may be the ring.)
-        colour_from = _quiet_level(x, p)
-        flat0 = _pieces_flatness(colour_from, p)
-    segment = None if level.piece is None else level.piece
-    if p.force is None and flat0 < WHITE_NOISE_FLATNESS:
-        # Coloured noise: find the hits on the record whitened by an AR model of its quiet
-        # pieces (the 1/f wander would pose as many short hits); cut and fit the record itself.
-        a = whitening_filter(_noise_pieces(colour_from))
-        from scipy import signal as sps
-
-        p = replace(p, detector=sps.lfilter(a, [1.0], x - level.dc))
-        hum_std = level.noise_std
-        level = _noise_level(x, p.detector, p, notes)
-        if hum is not None and level.piece is None:
-            lines = hum.all_lines_hz(hum.frequencies_hz.max() + 1.0)
-            level = replace(level, noise_std=_std_without_lines(level.pre, p.fs, lines),
-                            pre=_without_lines(level.pre, p.fs, lines))
-        elif hum is not None:
-            level = replace(level, noise_std=hum_std)
-        segment = level.piece
-        notes.append(f"the noise is coloured (spectral flatness {flat0:.2f}): hits found on "
-                     "the whitened record, each band's noise level measured in the band")
-    else:
-        notes.extend(first_notes)
-    rms, runmax = _envelopes(level.trig_d, p.block, p.window)
-    onsets = _onsets(rms, runmax, p.thr * level.trig_noise, p.regrow,
-                     settle=max(1, p.window // p.block),
-                     # A hammer's pulses do not beat: the test is for the response only.
-                     beat_blocks=(0 if p.force is not None
-                                  else int(round(_BEAT_LOOKBACK_S * p.fs / p.block))))
-    if onsets and p.force is None and p.detector is None:
-        onsets = _with_restrikes(onsets, x, p, rails)
-    if not onsets and level.starts_at_zero:
-        onsets = [(0, False)]
-    if not onsets:
-        raise SignalError(f"no hit found: the envelope never exceeds {threshold_db:g} dB "
-                          "over the pre-trigger noise")
-    hits = _group_onsets(onsets, int(np.ceil(p.dh_win * p.fs / p.block)),
-                         max(1, int(round(p.min_sep * p.fs / p.block))))
-    segments, rejected = [], []
-    n_double = 0
-    for k, group in enumerate(hits):
-        next_onset = hits[k + 1][0] if k + 1 < len(hits) else None
-        seg, problem = _cut_segment(k, group, next_onset, p, level, rails, clipped, notes)
-        n_double += len(group) > 1
-        if problem:
-            rejected.append(problem)
-            notes.append(problem)
-        else:
-            segments.append(seg)
+    p, hum = _without_hum_and_drift(p, hum, remove_hum, notes)
+    p, hum, level, flat0 = _noise_and_colour(p, hum, notes)
+    segment = level.piece
+    hits = _hit_onsets(p, level, rails)
+    segments, rejected, n_double = _cut_segments(hits, p, level, rails, clipped, notes)
     flatness = flat0 if np.isfinite(flat0) else _pieces_flatness(level, p)
     if flatness < WHITE_NOISE_FLATNESS and hum is None and p.detector is None:
         notes.append(f"the noise is not white (spectral flatness {flatness:.2f} < "
@@ -561,6 +491,134 @@ def segment_hits(signal, fs_hz, *, force=None, threshold_db: float = 6.0,
                            rejected=tuple(rejected), noise_source=level.source,
                            noise_flatness=flatness, hum=hum,
                            noise_is_white=p.detector is None, noise_segment=segment)
+
+
+def _trigger(p: _Settings) -> np.ndarray:
+    """The channel the hits are found on: the force channel when given, else the response."""
+    return p.x if p.force is None else p.force
+
+
+def _without_hum_and_drift(p: _Settings, hum, remove_hum: bool, notes: list[str]):
+    """Subtract the mains hum (given, or searched for) and a slow DC drift: (settings, hum)."""
+    if hum is None:
+        hum = find_mains_hum(p.x, p.fs) if remove_hum else None
+    if hum is not None:
+        p = replace(p, x=p.x - hum.waveform(p.x.size, p.fs), raw=p.x)
+        notes.append(f"{hum.describe()}: subtracted before the hits are found; the lines "
+                     "inside a mode's band are fitted with it")
+    drift = _drift(p.x, p.fs)
+    if drift is not None:
+        # A DC drift grows the envelope as a new impact would (one tap was cut into three
+        # hits, each with a short segment's std) and poses as coloured noise: it is removed
+        # (its zero-phase low-pass, the DC offset kept).
+        p = replace(p, x=p.x - drift)
+        notes.append(f"a DC drift of {np.ptp(drift):.3g} over the record: removed (its part "
+                     f"below {DRIFT_CUTOFF_HZ:g} Hz) before the hits are found")
+    return p, hum
+
+
+def _level_without_lines(level: _NoiseLevel, hum: MainsHum, fs: float) -> _NoiseLevel:
+    """The noise level with the hum's lines projected out of the pre-trigger."""
+    lines = hum.all_lines_hz(hum.frequencies_hz.max() + 1.0)
+    return replace(level, noise_std=_std_without_lines(level.pre, fs, lines),
+                   pre=_without_lines(level.pre, fs, lines))
+
+
+def _hum_aware_level(p: _Settings, hum):
+    """Noise level, with the hum's lines checked on and removed from the pre-trigger.
+
+    Returns (settings, hum, level, notes of the level pass).
+    """
+    first_notes: list[str] = []
+    level = _noise_level(p.x, _trigger(p), p, first_notes)
+    if hum is not None and level.piece is None:
+        # A bolt mode on a harmonic leaks into the whole-record estimate of that line: check
+        # each line on the pre-trigger (no mode there) and take that estimate where they differ.
+        fixed = _hum_checked_on_pretrigger(p.raw, hum, level.pre.size, p.fs)
+        if fixed is not hum:
+            hum = fixed
+            p = replace(p, x=p.raw - hum.waveform(p.raw.size, p.fs))
+            first_notes = []
+            level = _noise_level(p.x, _trigger(p), p, first_notes)
+    if hum is not None and level.piece is None:
+        level = _level_without_lines(level, hum, p.fs)
+    return p, hum, level, first_notes
+
+
+def _noise_and_colour(p: _Settings, hum, notes: list[str]):
+    """Noise level and spectral flatness; whitened detector for coloured noise.
+
+    Returns (settings, hum, level, flatness); ``settings.detector`` is set when the noise
+    is coloured.
+    """
+    p, hum, level, first_notes = _hum_aware_level(p, hum)
+    # The noise's colour: from the pre-trigger, or (too short, or none) from the record's
+    # quietest windows, each with its own mean removed (a drift is not colour).
+    colour_from = level if level.piece is None else None
+    flat0 = noise_flatness(level.pre, p.fs) if colour_from is not None else math.nan
+    if not np.isfinite(flat0) and level.piece is None:
+        # (Not for a record that starts with its hit: its quietest windows may be the ring.)
+        colour_from = _quiet_level(p.x, p)
+        flat0 = _pieces_flatness(colour_from, p)
+    if p.force is None and flat0 < WHITE_NOISE_FLATNESS:
+        # Coloured noise: find the hits on the record whitened by an AR model of its quiet
+        # pieces (the 1/f wander would pose as many short hits); cut and fit the record itself.
+        p, level = _whitened(p, hum, level, colour_from, notes)
+        notes.append(f"the noise is coloured (spectral flatness {flat0:.2f}): hits found on "
+                     "the whitened record, each band's noise level measured in the band")
+    else:
+        notes.extend(first_notes)
+    return p, hum, level, flat0
+
+
+def _whitened(p: _Settings, hum, level: _NoiseLevel, colour_from, notes: list[str]):
+    """Settings with the whitened detector, and the noise level measured on it."""
+    a = whitening_filter(_noise_pieces(colour_from))
+    from scipy import signal as sps
+
+    p = replace(p, detector=sps.lfilter(a, [1.0], p.x - level.dc))
+    hum_std = level.noise_std
+    level = _noise_level(p.x, p.detector, p, notes)
+    if hum is not None and level.piece is None:
+        level = _level_without_lines(level, hum, p.fs)
+    elif hum is not None:
+        level = replace(level, noise_std=hum_std)
+    return p, level
+
+
+def _hit_onsets(p: _Settings, level: _NoiseLevel, rails) -> list[list[int]]:
+    """The impacts' onset blocks, grouped into hits (SignalError when there is none)."""
+    rms, runmax = _envelopes(level.trig_d, p.block, p.window)
+    onsets = _onsets(rms, runmax, p.thr * level.trig_noise, p.regrow,
+                     settle=max(1, p.window // p.block),
+                     # A hammer's pulses do not beat: the test is for the response only.
+                     beat_blocks=(0 if p.force is not None
+                                  else int(round(_BEAT_LOOKBACK_S * p.fs / p.block))))
+    if onsets and p.force is None and p.detector is None:
+        onsets = _with_restrikes(onsets, p.x, p, rails)
+    if not onsets and level.starts_at_zero:
+        onsets = [(0, False)]
+    if not onsets:
+        raise SignalError(f"no hit found: the envelope never exceeds {p.threshold_db:g} dB "
+                          "over the pre-trigger noise")
+    return _group_onsets(onsets, int(np.ceil(p.dh_win * p.fs / p.block)),
+                         max(1, int(round(p.min_sep * p.fs / p.block))))
+
+
+def _cut_segments(hits, p: _Settings, level: _NoiseLevel, rails, clipped, notes: list[str]):
+    """Cut every hit's decay: (segments, rejection messages, number of double hits)."""
+    segments, rejected = [], []
+    n_double = 0
+    for k, group in enumerate(hits):
+        next_onset = hits[k + 1][0] if k + 1 < len(hits) else None
+        seg, problem = _cut_segment(k, group, next_onset, p, level, rails, clipped, notes)
+        n_double += len(group) > 1
+        if problem:
+            rejected.append(problem)
+            notes.append(problem)
+        else:
+            segments.append(seg)
+    return segments, rejected, n_double
 
 
 def _noise_pieces(level) -> list[np.ndarray]:
