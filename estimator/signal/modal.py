@@ -27,13 +27,13 @@ Pipeline of :func:`identify`:
 4. The hits are combined per mode by inverse-variance weighting; when their scatter exceeds what
    the per-hit stds predict (Birge ratio > 1) the std is inflated by that ratio.
 
-Structured noise (:mod:`estimator.signal.noise`, issue 12): a mains hum found by the
+Structured noise (:mod:`estimator.signal.noise`): a mains hum found by the
 segmentation is subtracted, and its lines inside a band are fitted again there as undamped
 nuisance sinusoids (projected out with the quadratic baseline; the std is the bound with them).
 The hum fit weights the loud hits down, so it measures the mains frequency on a shorter record;
 once the modes are identified the hum is fitted again on the record with them subtracted (the
 impacts themselves replaced by the first hum estimate) and the hits are identified again with
-that hum: the mains frequency error under an 800 Hz tap fell from 109 to 58 microhertz rms.
+that hum.
 With coloured noise each band uses the in-band noise level
 (:meth:`estimator.signal.hits.HitSegmentation.band_noise_std`) for its model order, SNR and
 bound: the decimated band is narrow, so the noise is locally white there.
@@ -194,7 +194,16 @@ class Mode:
         return self.doublet is not None
 
     def to_dict(self) -> dict:
-        """Return the mode as plain JSON-ready values (doublet peaks nested)."""
+        """Return the mode as plain JSON-ready values (doublet peaks nested).
+
+        Returns
+        -------
+        dict
+            The attributes by name, in their units (``frequency_hz``, ``frequency_std_hz``,
+            ``frequency_scatter_hz`` and ``doublet_split_hz`` in Hz, ``phase_rad`` in rad,
+            ``amplitude`` in signal units, ``snr_db`` in dB, the damping ratios and
+            ``residual`` dimensionless); ``doublet`` is None or the two peaks' dicts.
+        """
         out = {k: v for k, v in asdict(self).items() if k != "doublet"}
         out["doublet"] = None if self.doublet is None else [m.to_dict() for m in self.doublet]
         return out
@@ -250,16 +259,27 @@ class Identification(Sequence):
     fs_hz: float = math.nan
 
     def __len__(self) -> int:
+        """Number of modes."""
         return len(self.modes)
 
     def __getitem__(self, i):
+        """Mode ``i`` (ascending frequency)."""
         return self.modes[i]
 
     def __iter__(self):
+        """The modes in ascending frequency."""
         return iter(self.modes)
 
     def to_pandas(self):
-        """Return one row per mode (doublet peaks summarised in two extra columns)."""
+        """Return one row per mode (doublet peaks summarised in an extra column).
+
+        Returns
+        -------
+        pandas.DataFrame
+            One row per mode, the columns of :meth:`Mode.to_dict` in their units (Hz, rad,
+            signal units, dB, dimensionless) without ``doublet``, plus
+            ``doublet_frequencies_hz`` (the two peaks' frequencies, Hz, or None).
+        """
         import pandas as pd
 
         rows = []
@@ -271,7 +291,14 @@ class Identification(Sequence):
         return pd.DataFrame(rows)
 
     def to_dict(self) -> dict:
-        """Return a JSON-ready dict."""
+        """Return a JSON-ready dict.
+
+        Returns
+        -------
+        dict
+            ``method``, ``noise_std`` (signal units), ``fs_hz`` (Hz), ``warnings`` (list of
+            str), ``n_hits`` and ``modes`` (list of :meth:`Mode.to_dict`).
+        """
         return {
             "method": self.method,
             "noise_std": self.noise_std,
@@ -515,6 +542,7 @@ def _refine(x, fs, comps, n_iter=8, rtol=1e-9, nuisance_hz=()):
     q = _nuisance_basis(n, fs, nuisance_hz)
 
     def project(v):
+        """``v`` with the nuisance lines and baseline projected out."""
         return v - q @ (q.T @ v)
 
     theta = _params(comps)
@@ -813,8 +841,20 @@ def _identify_one(x, fs, noise_std, f_range, method, refine, doublet_rel_tol, rn
     if not peaks:
         return [], warns
     bands = _band_edges(peaks, full)
-    results: list[Mode] = []
+    results, fits = _fit_bands(x, fs, noise_std, f_range, method, refine, rng, n_bootstrap,
+                               noise_at, hum_lines, bands, spectrum, warns)
+    if refine:
+        _refine_fits(x, fs, fits, doublet_rel_tol)
     band_cov: dict[int, tuple[np.ndarray, int]] = {}  # id(Mode) -> (its band's CRB, index)
+    results.extend(_fits_to_modes(x, fs, fits, f_range, method, rng, n_bootstrap, band_cov))
+    results = _without_spurious(results, f_range)
+    return _merge_doublets(results, doublet_rel_tol, band_cov), warns
+
+
+def _fit_bands(x, fs, noise_std, f_range, method, refine, rng, n_bootstrap, noise_at,
+               hum_lines, bands, spectrum, warns):
+    """First fit of every band: (half-power modes, list of band fits with their context)."""
+    results: list[Mode] = []
     fits = []
     for fc, keep, group, strongest in bands:
         inside = keep[1] >= f_range[0] and keep[0] <= f_range[1]
@@ -851,7 +891,12 @@ def _identify_one(x, fs, noise_std, f_range, method, refine, doublet_rel_tol, rn
                 break
         if best is not None and best.comps:
             fits.append((best, fc, tau0, keep, inside, sigma_b, lines))
-    if refine and len(fits) > 1:
+    return results, fits
+
+
+def _refine_fits(x, fs, fits, doublet_rel_tol) -> None:
+    """Polish each band with the others subtracted, then try a doublet in one-pole bands."""
+    if len(fits) > 1:
         # Each band again with the other bands' modes subtracted (their leakage would bias it).
         for i, (fit, *_rest, inside, _sb, lines) in enumerate(fits):
             if not inside:
@@ -859,12 +904,19 @@ def _identify_one(x, fs, noise_std, f_range, method, refine, doublet_rel_tol, rn
             others = [c for j, (g, *_r) in enumerate(fits) if j != i for c in g.comps]
             fit.comps = sorted(_polish(x[:fit.window], fs, fit.band, fit.comps, lines, others),
                                key=lambda cp: cp.f)
-    if refine:
-        for i, (fit, fc, tau0, keep, inside, sigma_b, lines) in enumerate(fits):
-            if inside and len(fit.comps) == 1:
-                others = [c for j, (g, *_r) in enumerate(fits) if j != i for c in g.comps]
-                fit.comps = _resolve_doublet(x, fs, fit, fc, tau0, keep, sigma_b, fit.method,
-                                             lines, others, doublet_rel_tol)
+    for i, (fit, fc, tau0, keep, inside, sigma_b, lines) in enumerate(fits):
+        if inside and len(fit.comps) == 1:
+            others = [c for j, (g, *_r) in enumerate(fits) if j != i for c in g.comps]
+            fit.comps = _resolve_doublet(x, fs, fit, fc, tau0, keep, sigma_b, fit.method,
+                                         lines, others, doublet_rel_tol)
+
+
+def _fits_to_modes(x, fs, fits, f_range, method, rng, n_bootstrap, band_cov) -> list[Mode]:
+    """The in-range modes of the band fits with their stds (CRB, or bootstrap for prony).
+
+    Fills ``band_cov`` with id(Mode) -> (its band's CRB covariance, index in it).
+    """
+    results: list[Mode] = []
     for best, fc, tau0, keep, inside, sigma_b, lines in fits:
         best.comps = [c for c in best.comps if f_range[0] <= c.f <= f_range[1]]
         if not inside or not best.comps:
@@ -884,6 +936,11 @@ def _identify_one(x, fs, noise_std, f_range, method, refine, doublet_rel_tol, rn
             results.append(mode)
             if cov is not None:
                 band_cov[id(mode)] = (cov, k)
+    return results
+
+
+def _without_spurious(results, f_range) -> list[Mode]:
+    """The modes in f_range that are structural, in ascending frequency."""
     results = [m for m in results if f_range[0] <= m.frequency_hz <= f_range[1]]
     # A pole damped faster than _MAX_DAMPING_RATIO is not a structural mode: it is the fit
     # absorbing the impact transient or a spectral sidelobe (seen at zeta ~ 0.75).
@@ -896,7 +953,7 @@ def _identify_one(x, fs, noise_std, f_range, method, refine, doublet_rel_tol, rn
                       for m in junk])
         results = [m for m in results if m not in junk]
     results.sort(key=lambda m: m.frequency_hz)
-    return _merge_doublets(results, doublet_rel_tol, band_cov), warns
+    return results
 
 
 def _bootstrap_std(x, fs, fit, noise_std, fc, tau0, keep, method, rng, n_boot):
