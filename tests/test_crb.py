@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from estimator.exceptions import ArgumentError, IdentificationError
 from estimator.signal import crb, modal
 
 CLOSED_FORM_RTOL = 0.01   # exact bound (with damping as a nuisance) vs large-N closed form
@@ -123,3 +124,49 @@ class TestNuisanceLines:
         assert q.shape == (4800, 4)
         np.testing.assert_allclose(q.T @ q, np.eye(4), atol=1e-10)
         assert crb.line_basis(10, self.FS, []).shape == (10, 0)
+
+
+class TestErrorClasses:
+    """Invalid components are an ArgumentError, a singular Fisher information an
+    IdentificationError; both are ValueErrors, which the modal fit's fallbacks catch."""
+
+    ARGS = {"n_samples": 500, "fs_hz": 8000.0, "frequency_hz": 700.0, "damping_ratio": 1e-3,
+            "amplitude": 1.0, "noise_std": 0.01}
+
+    @pytest.mark.parametrize("kwargs, match", [
+        ({"frequency_hz": [700.0, 800.0], "damping_ratio": [1e-3, 1e-3, 1e-3]},
+         "must have matching lengths"),
+        ({"frequency_hz": [[700.0], [800.0]]}, "scalar or a 1-D array"),
+        ({"frequency_hz": 0.0}, "frequency_hz must be > 0"),
+        ({"damping_ratio": 1.0}, "must be < 1"),
+    ])
+    def test_invalid_component_is_argument_error(self, kwargs, match):
+        with pytest.raises(ArgumentError, match=match):
+            crb.cramer_rao_bound(**{**self.ARGS, **kwargs})
+        with pytest.raises(ArgumentError, match=match):
+            crb.damped_sinusoids_jacobian(*(({**self.ARGS, **kwargs}[k]) for k in (
+                "n_samples", "fs_hz", "frequency_hz", "damping_ratio", "amplitude")))
+
+    def test_zero_amplitude_is_identification_error(self):
+        with pytest.raises(IdentificationError, match=r"singular \(zero amplitude\?\)"):
+            crb.cramer_rao_bound(**{**self.ARGS, "amplitude": 0.0})
+        jac = np.zeros((100, 4))
+        jac[:, 0] = 1.0
+        with pytest.raises(IdentificationError, match="zero amplitude"):
+            crb.bound_from_jacobian(jac, 0.1)
+
+    def test_identical_components_are_identification_error(self):
+        with pytest.raises(IdentificationError, match="components not identifiable"):
+            crb.cramer_rao_bound(**{**self.ARGS, "frequency_hz": [700.0, 700.0],
+                                    "damping_ratio": [1e-3, 1e-3], "amplitude": [1.0, 1.0],
+                                    "phase_rad": [0.0, 0.0]})
+
+    def test_modal_bound_falls_back_to_infinite_std(self):
+        # _crb_std's ``except ValueError`` still catches the IdentificationError: two equal
+        # components get an infinite std instead of an exception.
+        assert issubclass(IdentificationError, ValueError)
+        assert issubclass(ArgumentError, ValueError)
+        comps = [modal._Component(f=700.0, z=1e-3, a=1.0, p=0.0)] * 2
+        fstd, zstd, cov = modal._crb_std(comps, 500, 8000.0, 0.01)
+        assert cov is None
+        assert np.all(np.isinf(fstd)) and np.all(np.isinf(zstd))

@@ -18,6 +18,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from estimator.exceptions import ArgumentError, IdentificationError
 from estimator.validation import as_finite_array, as_positive, as_positive_int
 
 __all__ = [
@@ -57,11 +58,26 @@ class CramerRaoBound:
     covariance: np.ndarray
 
     def to_dict(self) -> dict:
-        """Return the bounds as plain lists (JSON-ready)."""
+        """Return the bounds as plain lists (JSON-ready).
+
+        Returns
+        -------
+        dict
+            The attributes by name, each a (nested) list of float: ``frequency_std_hz`` in
+            Hz, ``damping_ratio_std`` dimensionless, ``amplitude_std`` in signal units,
+            ``phase_std_rad`` in rad, ``covariance`` in the products of those units.
+        """
         return {k: np.asarray(v).tolist() for k, v in asdict(self).items()}
 
     def to_pandas(self):
-        """Return one row per component."""
+        """Return one row per component.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Columns ``frequency_std_hz`` (Hz), ``damping_ratio_std`` (dimensionless),
+            ``amplitude_std`` (signal units) and ``phase_std_rad`` (rad).
+        """
         import pandas as pd
 
         return pd.DataFrame({
@@ -81,14 +97,14 @@ def _components(frequency_hz, damping_ratio, amplitude, phase_rad):
     try:
         f, z, a, p = np.broadcast_arrays(f, z, a, p)
     except ValueError:
-        raise ValueError("frequency_hz, damping_ratio, amplitude and phase_rad must have "
-                         "matching lengths") from None
+        raise ArgumentError("frequency_hz, damping_ratio, amplitude and phase_rad must have "
+                            "matching lengths") from None
     if f.ndim != 1:
-        raise ValueError("frequency_hz must be a scalar or a 1-D array")
+        raise ArgumentError("frequency_hz must be a scalar or a 1-D array")
     if np.any(f <= 0):
-        raise ValueError("frequency_hz must be > 0")
+        raise ArgumentError("frequency_hz must be > 0")
     if np.any(z >= 1):
-        raise ValueError("damping_ratio must be < 1 (underdamped)")
+        raise ArgumentError("damping_ratio must be < 1 (underdamped)")
     return f.astype(float), z.astype(float), a.astype(float), p.astype(float)
 
 
@@ -123,8 +139,26 @@ def damped_sinusoids_jacobian(n_samples, fs_hz, frequency_hz, damping_ratio, amp
                               phase_rad=0.0):
     """Exact Jacobian of :func:`damped_sinusoids`, shape ``(N, 4K)``.
 
-    Columns are ordered ``(A_k, phi_k, f_k, zeta_k)`` per component; parameters and units as in
-    :func:`damped_sinusoids` (derivatives per unit of A, rad, Hz and damping ratio).
+    Parameters
+    ----------
+    n_samples : int
+        Number of samples N.
+    fs_hz : float
+        Sampling rate, Hz.
+    frequency_hz, damping_ratio, amplitude, phase_rad : float or array_like
+        Per component: undamped natural frequency (Hz), damping ratio (-), initial amplitude
+        (signal units) and phase (rad), as in :func:`damped_sinusoids`.
+
+    Returns
+    -------
+    ndarray
+        Shape ``(N, 4K)``, columns ordered ``(A_k, phi_k, f_k, zeta_k)`` per component:
+        derivatives of the model (signal units) per unit of A, rad, Hz and damping ratio.
+
+    Raises
+    ------
+    ArgumentError
+        If an argument is invalid (lengths that do not match, f <= 0, zeta >= 1).
     """
     n = as_positive_int(n_samples, "n_samples")
     fs = as_positive(fs_hz, "fs_hz")
@@ -181,9 +215,10 @@ def cramer_rao_bound(n_samples, fs_hz, frequency_hz, damping_ratio, amplitude, n
 
     Raises
     ------
-    ValueError
-        If an argument is invalid or the Fisher information is singular (e.g. two identical
-        components).
+    ArgumentError
+        If an argument is invalid.
+    IdentificationError
+        If the Fisher information is singular (e.g. two identical components).
     """
     sigma = as_positive(noise_std, "noise_std")
     jac = damped_sinusoids_jacobian(n_samples, fs_hz, frequency_hz, damping_ratio, amplitude,
@@ -205,9 +240,14 @@ def bound_from_jacobian(jacobian, noise_std) -> CramerRaoBound:
     noise_std : float
         Std of the white noise of each observation, signal units.
 
+    Returns
+    -------
+    CramerRaoBound
+        Std bounds per component (Hz, dimensionless, signal units, rad) and the covariance.
+
     Raises
     ------
-    ValueError
+    IdentificationError
         If the Fisher information is singular.
     """
     jac = np.asarray(jacobian, float)
@@ -215,10 +255,11 @@ def bound_from_jacobian(jacobian, noise_std) -> CramerRaoBound:
     # Scale to unit diagonal before inverting: f (Hz) and zeta differ by many decades.
     d = np.sqrt(np.diag(fisher))
     if np.any(d == 0) or not np.all(np.isfinite(d)):
-        raise ValueError("Fisher information is singular (zero amplitude?)")
+        raise IdentificationError("Fisher information is singular (zero amplitude?)")
     scaled = fisher / np.outer(d, d)
     if np.linalg.cond(scaled) > 1e14:
-        raise ValueError("Fisher information is singular (components not identifiable)")
+        raise IdentificationError("Fisher information is singular (components not "
+                                  "identifiable)")
     cov = np.linalg.inv(scaled) / np.outer(d, d)
     std = np.sqrt(np.diag(cov)).reshape(-1, 4)
     return CramerRaoBound(
@@ -231,7 +272,23 @@ def bound_from_jacobian(jacobian, noise_std) -> CramerRaoBound:
 
 
 def line_basis(n_samples, fs_hz, frequencies_hz) -> np.ndarray:
-    """Orthonormal basis (N, 2L) of cosines and sines at ``frequencies_hz`` (Hz), N samples."""
+    """Orthonormal basis of cosines and sines at given frequencies.
+
+    Parameters
+    ----------
+    n_samples : int
+        Number of samples N.
+    fs_hz : float
+        Sampling rate, Hz.
+    frequencies_hz : float or array_like
+        The L line frequencies, Hz.
+
+    Returns
+    -------
+    ndarray
+        Shape ``(N, 2L)``, orthonormal columns spanning the cosines and sines (dimensionless);
+        shape ``(N, 0)`` for no line.
+    """
     t = np.arange(int(n_samples)) / float(fs_hz)
     f = np.atleast_1d(np.asarray(frequencies_hz, dtype=float))
     if f.size == 0:
@@ -263,6 +320,11 @@ def undamped_frequency_crb_hz(n_samples, fs_hz, amplitude, noise_std) -> float:
         Sinusoid amplitude A, signal units.
     noise_std : float
         White-noise std sigma, signal units.
+
+    Returns
+    -------
+    float
+        Bound on the std of the frequency, Hz.
     """
     n = as_positive_int(n_samples, "n_samples")
     fs = as_positive(fs_hz, "fs_hz")
