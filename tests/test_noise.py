@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from estimator.exceptions import SignalError
 from estimator.signal.hits import noise_flatness
 from estimator.signal.noise import (
     HUM_MIN_HARMONICS,
@@ -111,5 +112,7 @@ class TestWhiteningFilter:
         assert np.max(np.abs(a[1:])) < 0.1
 
     def test_too_short(self):
-        with pytest.raises(ValueError, match="too short"):
+        with pytest.raises(SignalError, match="noise pieces too short for the AR order"):
             whitening_filter([np.zeros(5)], order=12)
+        with pytest.raises(ValueError, match="too short"):   # SignalError is a ValueError
+            whitening_filter([np.zeros(12), np.zeros(3)], order=12)

@@ -1,7 +1,7 @@
 """Structured noise of a tap record: mains hum and coloured (1/f) noise.
 
 Two field problems break the white-noise assumption of the hit segmentation and of the band
-fit (issue 12, "structured noise"):
+fit:
 
 - **Mains hum** -- narrow, stationary lines at 50 or 60 Hz and their harmonics. Their beats pose
   as hits in the envelope, and a line inside a mode's band biases its fit. :func:`find_mains_hum`
@@ -32,6 +32,7 @@ from scipy import linalg
 from scipy import signal as sps
 
 from estimator.constants import BAND_TOP_FRACTION_OF_FS, MAD_TO_STD
+from estimator.exceptions import SignalError
 
 __all__ = ["MAINS_HZ", "HUM_MIN_HARMONICS", "HUM_LINE_SNR", "MainsHum", "find_mains_hum",
            "in_band_noise_std", "whitening_filter"]
@@ -82,18 +83,49 @@ class MainsHum:
         return self.fundamental_hz * self.harmonics
 
     def all_lines_hz(self, top_hz: float) -> np.ndarray:
-        """Every harmonic of the fundamental below ``top_hz`` (significant or not), Hz."""
+        """Every harmonic of the fundamental below ``top_hz`` (significant or not).
+
+        Parameters
+        ----------
+        top_hz : float
+            Highest frequency included, Hz.
+
+        Returns
+        -------
+        ndarray
+            ``k * fundamental_hz`` for ``k = 1 .. floor(top_hz / fundamental_hz)``, Hz.
+        """
         k = np.arange(1, int(top_hz // self.fundamental_hz) + 1)
         return self.fundamental_hz * k
 
     def waveform(self, n: int, fs_hz: float) -> np.ndarray:
-        """The hum over ``n`` samples at ``fs_hz`` Hz, signal units."""
+        """The hum's waveform from sample 0.
+
+        Parameters
+        ----------
+        n : int
+            Number of samples.
+        fs_hz : float
+            Sampling rate, Hz.
+
+        Returns
+        -------
+        ndarray
+            Shape ``(n,)``, the sum of the significant lines, signal units.
+        """
         t = np.arange(int(n)) / fs_hz
         cs = self.amplitudes * np.exp(1j * self.phases_rad)
         return _lines(t, self.fundamental_hz, self.harmonics, cs)
 
     def describe(self) -> str:
-        """One line for the warnings."""
+        """One line for the warnings.
+
+        Returns
+        -------
+        str
+            Mains frequency (Hz), number of harmonics, highest line (Hz) and the
+            fundamental's amplitude (signal units; 0 when the fundamental is not significant).
+        """
         return (f"mains hum at {self.fundamental_hz:.2f} Hz ({self.harmonics.size} "
                 f"harmonics up to {self.frequencies_hz.max():.0f} Hz, fundamental "
                 f"{self.amplitudes[0] if self.harmonics[0] == 1 else 0.0:.3g})")
@@ -366,7 +398,7 @@ def _autocorrelation(pieces, order: int) -> np.ndarray:
         r += np.array([np.dot(p[: p.size - j], p[j:]) for j in range(order + 1)])
         count += p.size
     if count == 0:
-        raise ValueError("noise pieces too short for the AR order")
+        raise SignalError("noise pieces too short for the AR order")
     return r / count
 
 
@@ -384,7 +416,12 @@ def whitening_filter(pieces, order: int = 12) -> np.ndarray:
     Returns
     -------
     ndarray
-        Prediction-error filter, shape ``(order + 1,)``.
+        Prediction-error filter, shape ``(order + 1,)``, dimensionless.
+
+    Raises
+    ------
+    SignalError
+        If no piece is longer than ``order`` samples.
     """
     r = _autocorrelation(pieces, order)
     if r[0] <= 0:
