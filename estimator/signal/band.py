@@ -68,7 +68,22 @@ _MIN_PASSBAND_POWER = 0.98
 
 @lru_cache(maxsize=256)
 def fir_taps(n_taps: int, decimation: int, beta: float = 6.0) -> np.ndarray:
-    """Read-only low-pass taps of the band filter (cutoff 0.4 fs / decimation), DC gain 1."""
+    """Read-only low-pass taps of the band filter (cutoff 0.4 fs / decimation), DC gain 1.
+
+    Parameters
+    ----------
+    n_taps : int
+        Filter length, samples.
+    decimation : int
+        Decimation factor D (1 or less: the single tap 1).
+    beta : float
+        Kaiser window shape parameter, dimensionless.
+
+    Returns
+    -------
+    ndarray
+        Real taps, shape ``(n_taps,)`` (``(1,)`` without decimation), dimensionless.
+    """
     if decimation <= 1:
         h = np.ones(1)
     else:
@@ -78,13 +93,39 @@ def fir_taps(n_taps: int, decimation: int, beta: float = 6.0) -> np.ndarray:
 
 
 def noncircularity(h, fc_over_fs: float) -> float:
-    """|E[n^2]| / E[|n|^2] of the band noise: 0 when the image at -fc is filtered away."""
+    """|E[n^2]| / E[|n|^2] of the band noise: 0 when the image at -fc is filtered away.
+
+    Parameters
+    ----------
+    h : ndarray
+        Filter taps, dimensionless.
+    fc_over_fs : float
+        Mixing frequency over the full sampling rate, dimensionless.
+
+    Returns
+    -------
+    float
+        Non-circularity of white noise after mixing and filtering, dimensionless (0 to 1).
+    """
     j = np.arange(h.size)
     return float(abs(np.sum(h * h * np.exp(-4j * np.pi * fc_over_fs * j))) / np.sum(h * h))
 
 
 def passband_gain(h, offset_over_fs: float) -> float:
-    """|H| of the taps at ``offset_over_fs`` (frequency over the full rate) from the centre."""
+    """|H| of the taps at ``offset_over_fs`` (frequency over the full rate) from the centre.
+
+    Parameters
+    ----------
+    h : ndarray
+        Filter taps, dimensionless.
+    offset_over_fs : float
+        Frequency offset from the band centre over the full sampling rate, dimensionless.
+
+    Returns
+    -------
+    float
+        Magnitude of the filter's response there, dimensionless (1 at DC).
+    """
     j = np.arange(h.size)
     return float(abs(np.sum(h * np.exp(-2j * np.pi * offset_over_fs * j))))
 
@@ -97,15 +138,34 @@ def fit_band(x, fs, fc, half_band_hz):
     flat (within 1 % in power) out to ``half_band_hz`` from ``fc``, where the modes and their
     Lorentzians lie, because the in-band noise is white only where the gain is 1. The band
     noise must also be circular (the image of the mode at ``-fc`` outside the filter).
+
+    Parameters
+    ----------
+    x : array_like
+        Full-rate free decay, signal units (its quadratic baseline is removed first).
+    fs : float
+        Sampling rate, Hz.
+    fc : float
+        Band centre (mixing frequency), Hz.
+    half_band_hz : float
+        Half-width over which the passband must be flat, Hz.
+
+    Returns
+    -------
+    Band or None
+        The decimated band, or None when no decimation gives a flat, circular band with at
+        least 16 outputs.
     """
     x = detrend_quadratic(np.asarray(x, float))
     off = float(half_band_hz) / fs
 
     def taps(d):
+        """(length, taps) of the fit's filter for decimation ``d``."""
         n_taps = FIT_TAPS_PER_DECIMATION * d + 1
         return n_taps, fir_taps(n_taps, d, FIT_KAISER_BETA)
 
     def flat(d):
+        """True when the filter for decimation ``d`` is flat out to ``half_band_hz``."""
         return passband_gain(taps(d)[1], off) ** 2 >= _MIN_PASSBAND_POWER
 
     d = max(MIN_DECIMATION, x.size // FIT_OUTPUTS)
@@ -165,6 +225,26 @@ def decimate_band(x, fs, fc, decimation, n_taps, beta: float = 6.0) -> Band:
 
     Equal to ``convolve(x e^{-i wc n}, h[::-1], "valid")[::D]`` at a fraction of the cost:
     the mixing goes into complex taps, and only every D-th output is formed.
+
+    Parameters
+    ----------
+    x : array_like
+        Full-rate record, signal units.
+    fs : float
+        Sampling rate, Hz.
+    fc : float
+        Mixing frequency, Hz.
+    decimation : int
+        Decimation factor D.
+    n_taps : int
+        Filter length, samples.
+    beta : float
+        Kaiser window shape parameter, dimensionless.
+
+    Returns
+    -------
+    Band
+        The ``(N - n_taps) // D + 1`` complex outputs (signal units) with their filter.
     """
     x = np.asarray(x, float)
     d = int(decimation)
@@ -209,8 +289,22 @@ def _exponentials(band: Band, mus: np.ndarray) -> np.ndarray:
 def band_model(band: Band, theta, jacobian: bool = False):
     """Exact band outputs of the components ``theta`` (A, phi, f_hz, zeta per component).
 
-    Returns the model (M,) complex and, when ``jacobian``, its Jacobian (M, 4K) complex in the
-    parameter order of :mod:`estimator.signal.crb`.
+    Parameters
+    ----------
+    band : Band
+        The band (its filter, centre and decimation).
+    theta : array_like
+        Per component: amplitude (signal units), phase (rad), undamped frequency (Hz) and
+        damping ratio (dimensionless), flattened, length 4K.
+    jacobian : bool
+        Also return the Jacobian.
+
+    Returns
+    -------
+    ndarray or (ndarray, ndarray)
+        The model, shape ``(M,)`` complex, signal units; with ``jacobian``, also its Jacobian
+        ``(M, 4K)`` complex in the parameter order of :mod:`estimator.signal.crb` (per unit
+        of signal, rad, Hz and damping ratio).
     """
     th = np.asarray(theta, float).reshape(-1, 4)
     a, p, f, z = th[:, 0], th[:, 1], th[:, 2], np.abs(th[:, 3])
@@ -254,6 +348,18 @@ def band_nuisance(band: Band, lines_hz=()) -> np.ndarray:
     baseline is not a band nuisance: it is fitted on the full-rate window before the band is
     cut (:func:`fit_band`), because the band only sees its stopband leak, whose *direction*
     can alias onto the mode (fc D / fs an integer) while its size is negligible.
+
+    Parameters
+    ----------
+    band : Band
+        The band the lines are decimated into.
+    lines_hz : sequence of float
+        Hum line frequencies, Hz.
+
+    Returns
+    -------
+    ndarray
+        Orthonormal columns, shape ``(2M, 2L)`` (``(2M, 0)`` for no line), dimensionless.
     """
     key = ("nuisance", tuple(np.atleast_1d(np.asarray(lines_hz, float)).tolist()))
     if key not in band._cache:
@@ -287,7 +393,18 @@ def _trend_basis(n: int) -> np.ndarray:
 
 
 def detrend_quadratic(x: np.ndarray) -> np.ndarray:
-    """``x`` less its least-squares quadratic baseline (a DC drift, the slow part of 1/f)."""
+    """``x`` less its least-squares quadratic baseline (a DC drift, the slow part of 1/f).
+
+    Parameters
+    ----------
+    x : ndarray
+        Samples, signal units, 1-D.
+
+    Returns
+    -------
+    ndarray
+        The residual of the fit of a constant, a ramp and a parabola, signal units.
+    """
     q = _trend_basis(x.size)
     return x - q @ (q.T @ x)
 
@@ -299,6 +416,7 @@ def refine_band(band: Band, theta, target=None, lines_hz=(), n_iter: int = 12,
     Parameters
     ----------
     band : Band
+        The band to fit.
     theta : array_like
         Start (A, phi, f_hz, zeta per component).
     target : ndarray of complex, optional
@@ -321,6 +439,7 @@ def refine_band(band: Band, theta, target=None, lines_hz=(), n_iter: int = 12,
     q = band_nuisance(band, lines_hz)
 
     def project(v):
+        """``v`` with the nuisance lines projected out."""
         return v - q @ (q.T @ v) if q.shape[1] else v
 
     yt = _stack(band.y if target is None else target)
@@ -386,6 +505,7 @@ def band_bound(band: Band, theta, noise_std: float, lines_hz=()) -> crb.CramerRa
     Parameters
     ----------
     band : Band
+        The band the components were fitted in.
     theta : array_like
         Parameters (A, phi, f_hz, zeta per component).
     noise_std : float
@@ -393,10 +513,15 @@ def band_bound(band: Band, theta, noise_std: float, lines_hz=()) -> crb.CramerRa
     lines_hz : sequence of float
         Nuisance hum lines, Hz.
 
+    Returns
+    -------
+    CramerRaoBound
+        Std bounds per component (Hz, dimensionless, signal units, rad) and the covariance.
+
     Raises
     ------
-    ValueError
-        If the Fisher information is singular.
+    IdentificationError
+        If the Fisher information is singular (a ``ValueError``).
     """
     q = band_nuisance(band, lines_hz)
     theta = np.asarray(theta, float)
