@@ -124,6 +124,9 @@ _ROUNDS, _MODE_STEPS = 3, 3
 #: A bolt's conditional mode of a coefficient effect is kept within +/- this (ln units; the
 #: tables cover it).
 _DELTA_MAX = 1.0
+#: Half-normal prior on the random-effect stds, this many times their one-bolt defaults
+#: (0: none).
+SIGMA_PRIOR_FACTOR = 0.0
 #: Cells beyond this many robust sigma are outliers (issue 11).
 OUTLIER_Z = 5.0
 MAX_PASSES = 4
@@ -332,6 +335,8 @@ class _Problem:
                              if e in COEFFICIENT_EFFECTS]
         self.delta_hat = np.zeros((len(self.groups), len(effects)))
         self.correction = np.zeros_like(y)  # Z_nl delta_hat_nl of each row
+        self.sigma_scale = SIGMA_PRIOR_FACTOR * np.array(
+            [DEFAULT_SIGMA["mode_k" if e.startswith("mode_") else e] for e in effects])
 
     @property
     def conditional(self) -> bool:
@@ -363,9 +368,30 @@ class _Problem:
                                     self.delta_hat[self.row_bolt][:, nl])
         return z
 
+    def mode_objective(self, values, delta, sigma, tap, z) -> np.ndarray:
+        """Each bolt's conditional objective at ``delta`` (n_bolts, q): -ln p(y_b, delta_b)
+        up to a constant, ``sum r^2 / (2 s^2 / w) + sum delta^2 / (2 sigma^2)``, with the
+        coefficient effects through g itself and the others through Z (``z``)."""
+        nl = [q for q, _ in self.coef_effects]
+        lin = [q for q in range(len(self.effects)) if q not in nl]
+        rows = {n: np.repeat(float(values.get(n, v)), len(self.groups))
+                for n, v in self.obs.fixed.items()}
+        for q, c in self.coef_effects:
+            rows[c] = rows[c] * np.exp(delta[:, q])
+        g = self.obs.log_obs(rows)[self.row_bolt, np.arange(self.y.shape[0])]
+        g = g + np.einsum("ndq,nq->nd", z[:, :, lin], delta[self.row_bolt][:, lin])
+        with np.errstate(invalid="ignore"):
+            cell = np.where(self.mask, (self.y - g) ** 2 * self.weight / tap[None] ** 2, 0.0)
+        cell = np.where(np.isfinite(cell), cell, 1e30)
+        out = 0.5 * np.bincount(self.row_bolt, weights=cell.sum(axis=1),
+                                minlength=len(self.groups))
+        return out + 0.5 * np.sum(delta**2 / np.maximum(sigma, 1e-12) ** 2, axis=1)
+
     def update_modes(self, x, z, steps: int = _MODE_STEPS) -> np.ndarray:
         """Gauss-Newton steps of each bolt's conditional mode of delta_b given its cells
-        (Sigma, tap stds and theta of ``x``); returns the Z at the last modes."""
+        (Sigma, tap stds and theta of ``x``), each step halved (up to 5 times) until it
+        lowers that bolt's conditional objective (:meth:`mode_objective`): near-collinear
+        boundary directions otherwise overshoot to the clip. Returns the Z at the modes."""
         theta, sigma, tap = self.unpack(x)
         values = self.values_of(theta)
         nl = [q for q, _ in self.coef_effects]
@@ -379,7 +405,18 @@ class _Problem:
             for b, (_, _, r, zb, cf) in enumerate(terms):
                 new[b] = sigma**2 * (zb.T @ cho_solve(cf, r))
             new[:, nl] = np.clip(new[:, nl], -_DELTA_MAX, _DELTA_MAX)
-            self.delta_hat = new
+            old = self.delta_hat
+            j_old = self.mode_objective(values, old, sigma, tap, z)
+            step = new - old
+            for _ in range(6):
+                cand = old + step
+                worse = self.mode_objective(values, cand, sigma, tap, z) > j_old
+                if not np.any(worse):
+                    break
+                step[worse] *= 0.5
+            else:
+                cand = np.where(worse[:, None], old, cand)
+            self.delta_hat = cand
             z = self.linearise(values)
         return z
 
@@ -462,6 +499,12 @@ class _Problem:
         dev = (theta - self.theta_prior) / PRIOR_LOG_STD
         total += 0.5 * float(dev @ dev)
         g_theta += dev / PRIOR_LOG_STD
+        if self.fixed_sigma is None and SIGMA_PRIOR_FACTOR:
+            # Weak half-normal prior on each random-effect std: scale SIGMA_PRIOR_FACTOR x
+            # its one-bolt default (tolerances); -ln p = sigma^2 / (2 s^2).
+            u = sigma / self.sigma_scale
+            total += 0.5 * float(u @ u)
+            g_sigma += u**2
         if not grad:
             return float(total)
         parts = [g_theta] + ([g_sigma] if self.fixed_sigma is None else []) + [g_tap]
