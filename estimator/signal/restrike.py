@@ -64,7 +64,6 @@ def prediction_error(x, order: int = PREDICTOR_ORDER) -> np.ndarray:
         ``order`` not a positive integer, or ``x`` too short or constant.
     """
     from scipy.linalg import solve_toeplitz
-    from scipy.signal import lfilter
 
     if isinstance(order, bool) or not isinstance(order, (int, np.integer)) or order < 1:
         raise ArgumentError(f"order must be a positive integer, got {order!r}")
@@ -74,12 +73,13 @@ def prediction_error(x, order: int = PREDICTOR_ORDER) -> np.ndarray:
                             f"{x.shape}")
     x = x - x.mean()
     n = x.size
-    spectrum = np.fft.rfft(x, 2 * n)  # zero-padded: the linear, not circular, correlation
-    r = np.fft.irfft(spectrum.real ** 2 + spectrum.imag ** 2)[:order + 1] / n
+    # The first order + 1 lags of the biased autocorrelation, as dot products (order << n:
+    # cheaper than an FFT of the record).
+    r = np.array([x[:n - k] @ x[k:] for k in range(order + 1)]) / n
     if not r[0] > 0:
         raise ArgumentError("x is constant: it has no prediction error")
     a = solve_toeplitz(r[:order], r[1:order + 1])
-    return lfilter(np.concatenate(([1.0], -a)), [1.0], x)
+    return np.convolve(x, np.concatenate(([1.0], -a)))[:n]  # the FIR prediction-error filter
 
 
 def impulse_onsets(x, fs_hz: float, *, order: int = PREDICTOR_ORDER,
@@ -120,7 +120,9 @@ def impulse_onsets(x, fs_hz: float, *, order: int = PREDICTOR_ORDER,
         # the ``order`` samples after it too.
         spoiled = np.convolve(exclude, np.ones(order + 1, dtype=bool))[:e.size] > 0
         e[spoiled] = 0.0
-    scale = MAD_TO_STD * np.median(e)  # the error's median is ~0; |e|'s median is its MAD
+    # The error's median is ~0, so |e|'s median is its MAD (a partition, not a sort).
+    half = e.size // 2
+    scale = MAD_TO_STD * float(np.partition(e, half)[half])
     if not scale > 0:
         return np.array([], dtype=int)
     above = np.flatnonzero(e > threshold * scale)
