@@ -1,7 +1,7 @@
 """A bolt type as a population: hierarchical calibration of the type and its bolt-to-bolt spread.
 
-Model (population-notes.md)
----------------------------
+Model (docs/assumptions.md#population-model)
+--------------------------------------------
 Observables of one row (a tap of bolt b at known tension N): ``y = (ln f_1, .., ln f_K,
 ln zeta_1)``, f in Hz, with NaN for a mode that was not identified. For bolt b::
 
@@ -41,10 +41,9 @@ effects enter g linearly, exactly for ln_w0_scale, mode_k, ln_damping_scale). Th
 alternates: maximise over (theta, Sigma, s) with Z_b and d_b held, then Gauss-Newton steps of
 each d_b (``E[delta_b | y_b]`` of the linearised model, iterated), three rounds per fit. Why
 not about theta alone (first order, d_b = 0): bolts of one type differ in their boundary
-coefficients by tens of percent, where g is curved in ln c (at 30 % the first-order std of ln
-f1 is 20-30 % off at 1.5-5 kN, and the mean shifts by 1 %; tests/test_population.py
-``TestConditionalLinearisation``); first order then puts the curvature into the tap stds and
-inflated boundary stds (docs/population.md). A new bolt's spread is still tabulated at
+coefficients by tens of percent, where g is curved in ln c (measured in docs/population.md;
+tests/test_population.py ``TestConditionalLinearisation``); first order then puts the
+curvature into the tap stds and inflated boundary stds. A new bolt's spread is still tabulated at
 theta (``Z(N) Sigma Z(N)^T``): the Monte Carlo of delta through the nonlinear model was
 measured and gained nothing beyond noise (docs/population.md). The start is the pooled
 linear least-squares fit of mode 1 (:func:`calibration.fit.calibrate`);
@@ -127,12 +126,12 @@ _DELTA_MAX = 1.0
 #: Half-normal prior on the random-effect stds, this many times their one-bolt defaults
 #: (0: none).
 SIGMA_PRIOR_FACTOR = 0.0
-#: Cells beyond this many robust sigma are outliers (issue 11).
+#: Cells beyond this many robust sigma are outliers.
 OUTLIER_Z = 5.0
 MAX_PASSES = 4
 #: Points of the tabulated tension grid of the population section.
 GRID_POINTS = 24
-#: Fewest rows, and bolts, for a higher mode to join the population (interface 1).
+#: Fewest rows, and bolts, for a higher mode to join the population.
 MIN_MODE_ROWS, MIN_MODE_BOLTS = 3, 2
 _H = 1e-4  # finite-difference step in log units
 _TENSION_H = 1e-3  # step in ln N of the direct-solve tension Jacobian
@@ -149,7 +148,8 @@ _SIGMA_BOUNDS = (1e-6, 2.0)  # random-effect stds, log units
 _TAP_BOUNDS = (1e-6, 3.0)
 
 # Conservative between-bolt default for one bolt, from tolerances (relative stds):
-_E_REL, _RHO_REL = 0.01, 0.01  # batch spread of E and rho, about 1 % (population-notes)
+_E_REL, _RHO_REL = 0.01, 0.01  # batch spread of E and rho, about 1 %
+# (docs/assumptions.md#population-sources)
 _L_REL = 0.01  # effective length: nut position and washer stack, +/-2.5 mm on 250 mm
 _D_REL = 0.005  # shank diameter: h13-class tolerance on 12 mm
 #: One-bolt default of each random-effect std (log units).
@@ -196,12 +196,20 @@ class Outlier:
     excluded: bool = True
 
     def __str__(self) -> str:
+        """One line: file, row, column, value and robust z."""
         return (f"{self.file}: row {self.row}: column '{self.column}': {self.value:.6g} is "
                 f"{self.robust_z:+.1f} robust sigma from the fit"
                 + ("" if self.excluded else " (kept: --keep-outliers)"))
 
     def to_dict(self) -> dict:
-        """Plain-data form."""
+        """Plain-data form.
+
+        Returns
+        -------
+        dict
+            ``file``, ``row``, ``column``, ``robust_z`` (robust sigma), ``value`` (Hz, or
+            dimensionless for damping) and ``excluded``.
+        """
         return dataclasses.asdict(self)
 
 
@@ -446,6 +454,7 @@ class _Problem:
         return theta, sigma, tap
 
     def _cells(self, b):
+        """Bolt ``b``'s rows and its mask of cells in the fit (rows (r,), mask (r, d))."""
         rows = self.groups[b]
         m = self.mask[rows]
         return rows, m
@@ -522,6 +531,7 @@ class _Problem:
 
 
 def _initial_x(problem, free_map, values0, sigma0, tap0):
+    """Optimiser start: ln coefficients clipped into their bounds, ln sigma, ln tap std."""
     theta0 = [min(max(math.log(values0[n]), free_map[n].log_bounds[0] + 1e-9),
                   free_map[n].log_bounds[1] - 1e-9) for n in problem.names]
     parts = [np.array(theta0)]
@@ -532,6 +542,7 @@ def _initial_x(problem, free_map, values0, sigma0, tap0):
 
 
 def _bounds(problem, free_map):
+    """L-BFGS-B bounds of the optimiser vector (ln coefficients, ln sigma, ln tap std)."""
     b = []
     for n in problem.names:
         lo, hi = free_map[n].log_bounds
@@ -712,7 +723,15 @@ class PopulationCalibration:
         return self.population.default_between_bolt
 
     def to_pandas(self):
-        """One row per fitted quantity: group, name, value, log_std (pandas DataFrame)."""
+        """One row per fitted quantity.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Columns ``group`` ("type coefficient", "between-bolt std" or "tap std"),
+            ``name``, ``value`` (the coefficient in its config unit, or a std in log units)
+            and ``log_std`` (standard error of ln value; NaN for the stds).
+        """
         import pandas as pd
 
         rows = [{"group": "type coefficient", "name": n,
@@ -726,19 +745,34 @@ class PopulationCalibration:
         return pd.DataFrame(rows)
 
     def to_dict(self) -> dict:
-        """JSON-ready summary (see :func:`calibration.report.population_dict`)."""
+        """JSON-ready summary.
+
+        Returns
+        -------
+        dict
+            Plain data of :func:`calibration.report.population_dict`: coefficients (config
+            units), stds (log units), tensions (kN), outliers, notes and ``elapsed_s`` (s).
+        """
         from .report import population_dict
 
         return population_dict(self)
 
     def summary(self) -> str:
-        """Readable text summary with the cross-mode covariance (see calibration.report)."""
+        """Readable text summary with the cross-mode covariance.
+
+        Returns
+        -------
+        str
+            Multi-line text of :func:`calibration.report.population_summary` (tensions in
+            kN, stds in log units, the run time in s).
+        """
         from .report import population_summary
 
         return population_summary(self)
 
 
 def _progress(progress, done, total, message):
+    """Report stage ``done`` of ``total`` to the ``progress`` callback and the log."""
     if progress is not None:
         progress(done, total, message)
     logger.info("population calibration: %s", message)
@@ -751,6 +785,7 @@ def _observation_matrix(data: TrainingData, modes):
 
 
 def _columns(modes):
+    """CSV column names of the observables of ``modes``: frequencies, then damping."""
     return [frequency_column(k) for k in modes] + [damping_column(1)]
 
 
@@ -771,7 +806,7 @@ def _grid(config: BoltConfig) -> np.ndarray:
     return np.geomspace(max(lo, 0.01 * hi), hi, GRID_POINTS)
 
 
-def _initial_spread(problem, values, modes):
+def _initial_spread(problem, values):
     """Start values of the random-effect stds and the tap stds from the pooled residuals."""
     resid = problem.y - problem.mean(values)
     bolt_means = np.array([np.nanmean(resid[g], axis=0) for g in problem.groups])
@@ -790,9 +825,186 @@ def _initial_spread(problem, values, modes):
     return np.array(sigma), tap
 
 
+def _population_modes(config: BoltConfig, data: TrainingData, notes: list[str]) -> list[int]:
+    """Modes with enough rows and bolts to join the population; notes the ones left out."""
+    modes = [k for k in data.modes_present(MIN_MODE_ROWS, MIN_MODE_BOLTS)
+             if k <= config.n_modes]
+    dropped = [k for k in data.modes_present(1, 1) if k not in modes]
+    if dropped:
+        notes.append(f"mode(s) {', '.join(map(str, dropped))} left out of the population: "
+                     f"need >= {MIN_MODE_ROWS} rows from >= {MIN_MODE_BOLTS} bolts "
+                     f"(and <= n_modes = {config.n_modes})")
+    return modes
+
+
+def _least_squares_start(config: BoltConfig, data: TrainingData, rng):
+    """The pooled mode-1 least-squares start (:func:`calibration.fit.calibrate`)."""
+    # The start is a plain (linear-loss) pooled fit weighted by the default discrepancy: it
+    # then depends on the data and the initial values only, not on the config's current
+    # discrepancy, so recalibrating a calibrated config reproduces its result.
+    return calibrate(dataclasses.replace(config, discrepancy=Discrepancy()), data, rng=rng,
+                     loss="linear")
+
+
+def _note_one_bolt(bolts, notes: list[str]) -> None:
+    """Warn and note that one bolt only gets the between-bolt default from tolerances."""
+    msg = (f"ONE BOLT ONLY ({bolts[0]!r}): the bolt-to-bolt spread cannot be estimated "
+           "from the data; the documented conservative default from tolerances "
+           "(E, rho 1 %, l 1 %, d 0.5 %, boundary x1.6, damping 30 %) is used instead")
+    logger.warning(msg)
+    notes.append(msg)
+
+
+def _effects(modes: list[int]) -> list[str]:
+    """Random-effect components of the fit, in ``RANDOM_EFFECTS`` order."""
+    effects = ["ln_w0_scale"]
+    if len(modes) > 1:
+        effects += [f"mode_{k}" for k in modes]
+    effects += ["ln_tension_scale", *BOUNDARY_EFFECTS, "ln_damping_scale"]
+    return effects
+
+
+def _build_problem(config: BoltConfig, data: TrainingData, ls, effects, modes, one_bolt):
+    """The marginal-likelihood problem about the least-squares start, and its table box."""
+    names = [f.name for f in ls.free]
+    fixed_sigma = (np.array([DEFAULT_SIGMA["mode_k" if e.startswith("mode_") else e]
+                             for e in effects]) if one_bolt else None)
+    box = _box(config.replace_parameters(**ls.values).parameters(), names)
+    obs = _Observables(config, data.tension_N, modes, box)
+    y = _observation_matrix(data, modes)
+    problem = _Problem(obs, y, data.test, names, dict(ls.values), effects, modes, fixed_sigma)
+    return problem, box
+
+
+def _fit_passes(problem, data: TrainingData, free_map, columns, *, loss, keep_outliers,
+                progress, total):
+    """Marginal-likelihood fits until the outlier flags and loss weights settle.
+
+    Returns the final fit, the outliers, the bolt misfits ``{(bolt, column): cells}`` and
+    the number of passes."""
+    y = problem.y
+    sigma0, tap0 = _initial_spread(problem, problem.base_values)
+    x = _initial_x(problem, free_map, problem.base_values, sigma0, tap0)
+    bounds = _bounds(problem, free_map)
+    flags = np.zeros(y.shape, bool)
+    misfits: dict = {}
+    outliers: list[Outlier] = []
+    fit = None
+    passes = 0
+    settled = False
+    for passes in range(1, MAX_PASSES + 1):
+        _progress(progress, passes, total, f"marginal-likelihood fit, pass {passes}")
+        fit = _fit_once(problem, x, bounds)
+        x = fit.x
+        resid, _ = _conditional_residuals(problem, fit)
+        z = _robust_z(resid, data.tension_N)
+        new_flags = _isolated(np.isfinite(z) & (np.abs(z) > OUTLIER_Z), problem.groups,
+                              misfits)
+        weights = _loss_weight(loss, (np.nan_to_num(resid) / (ROBUST_F_SCALE * fit.tap)) ** 2)
+        weights = np.where(np.isfinite(resid), weights, 1.0)
+        changed = not np.array_equal(new_flags, flags)
+        flags = new_flags
+        outliers = [Outlier(data.where(), int(data.row(i)), columns[j], float(z[i, j]),
+                            float(np.exp(y[i, j])), excluded=not keep_outliers)
+                    for i, j in zip(*np.nonzero(flags), strict=True)]
+        if not keep_outliers:
+            problem.mask = np.isfinite(y) & ~flags
+        reweight = loss != "linear" and not np.allclose(weights, problem.weight, rtol=0.05)
+        problem.weight = weights
+        settled = not (changed and not keep_outliers) and not reweight
+        if settled:
+            break
+    if not settled:  # the last pass changed the cells or weights: fit once more with them
+        _progress(progress, MAX_PASSES + 1, total, "final marginal-likelihood fit")
+        fit = _fit_once(problem, x, bounds)
+    return fit, outliers, misfits, passes
+
+
+def _note_flags(bolts, columns, misfits, outliers, keep_outliers, notes: list[str]) -> None:
+    """Warn and note the bolts that deviate from the model's structure and the outliers."""
+    for (b, j), n in misfits.items():
+        msg = (f"bolt {bolts[b]!r} deviates from the model's bolt-to-bolt structure in column "
+               f"'{columns[j]}' ({n} cells beyond {OUTLIER_Z:g} robust sigma): not an outlier "
+               "row; kept in the fit, its spread widens the tap std")
+        logger.warning(msg)
+        notes.append(msg)
+    for o in outliers:
+        logger.warning("outlier: %s", o)
+    if outliers:
+        notes.append(f"{len(outliers)} training cell(s) beyond {OUTLIER_Z:g} robust sigma: "
+                     + ("kept in the fit (--keep-outliers)" if keep_outliers
+                        else "left out of the fit") + "; listed below")
+
+
+def _mean_uncertainty(problem, fit, all_names, notes: list[str]):
+    """Covariance C of the type's ln coefficients (Fisher information plus the weak prior),
+    their log stds (dict) and the coefficients the data do not identify."""
+    # Uncertainty of the type's mean curves over EVERY free coefficient: the Fisher
+    # information of the marginal likelihood plus a prior uniform in each log-bound box, so a
+    # direction the data do not see keeps its prior spread (and its projection to modes and
+    # tensions the data did not cover), while a combination they do see is pinned.
+    info = _fisher_info(problem, fit, all_names)
+    cov = np.linalg.inv(info + np.eye(len(all_names)) / PRIOR_LOG_STD**2)
+    cov = 0.5 * (cov + cov.T)
+    std_all = np.sqrt(np.maximum(np.diag(cov), 0))
+    log_std = dict(zip(all_names, std_all.tolist(), strict=True))
+    not_identified: list[str] = []
+    for n, sd in log_std.items():
+        if sd > _UNIDENTIFIED_FRACTION * PRIOR_LOG_STD:
+            not_identified.append(n)
+            notes.append(f"{n} is not identified by the data (log std {sd:.3g}, prior "
+                         f"{PRIOR_LOG_STD:g}); its prior spread enters mean_cov")
+    return cov, log_std, not_identified
+
+
+def _population_section(config: BoltConfig, problem, fit, box, cov, resid, data, *, loss,
+                        n_bolts):
+    """The ``population`` section: a new bolt's spread tabulated on the tension grid, and
+    the between-bolt covariance (n_grid, d, d; log units) before rounding."""
+    effects, modes, all_names = problem.effects, problem.modes, problem.names
+    one_bolt = n_bolts < 2
+    grid = _grid(config)
+    gobs = _Observables(config, grid, modes, box)
+    c_all = cov
+    jg = gobs.jacobian(fit.values, all_names) if all_names else np.zeros(
+        (grid.size, len(modes) + 1, 0))
+    mean_cov = np.einsum("nik,kl,njl->nij", jg, c_all, jg)
+    zg = _design(gobs, fit.values, effects, modes)
+    between = np.einsum("niq,q,njq->nij", zg, fit.sigma**2, zg)
+    mean_cov = 0.5 * (mean_cov + np.swapaxes(mean_cov, 1, 2))
+    between = 0.5 * (between + np.swapaxes(between, 1, 2))
+    method = ("hierarchical marginal likelihood (random effects " + ", ".join(effects)
+              + f" linearised in delta; {loss} loss; {n_bolts} bolt(s))")
+    if one_bolt:
+        method += "; between-bolt spread = one-bolt default from tolerances"
+    population = Population(
+        n_bolts=n_bolts, modes=tuple(modes),
+        observables=population_observables(modes, True),
+        tension_kN=np.round(grid / N_PER_KN, 6), between_bolt_cov=_sig(between),
+        mean_cov=_sig(mean_cov), tap_std=_sig(fit.tap), default_between_bolt=one_bolt,
+        method=method,
+        # The factor form: the tracker needs how a bolt's offset at one tension relates to
+        # its offset at another (Z(N1) Sigma Z(N2)^T), which the covariances alone lose.
+        random_effects=tuple(effects), random_effects_design=_sig(zg),
+        random_effects_cov=_sig(np.diag(fit.sigma**2)), mean_parameters=tuple(all_names),
+        mean_design=_sig(jg), mean_parameter_cov=_sig(c_all),
+        tap_persistent_share=_sig(_persistent_share(resid, data.tension_N, problem.groups)))
+    return population, between
+
+
+def _calibrated_config(config: BoltConfig, fit, free_map, population: Population, between):
+    """The config with the fitted coefficients, the population and its mode-1 discrepancy
+    (tap std and the median between-bolt variance ``between`` (n_grid, d, d), log units)."""
+    disc = Discrepancy(
+        frequency_rel_std=float(math.sqrt(fit.tap[0] ** 2 + np.median(between[:, 0, 0]))),
+        damping_log_std=float(math.sqrt(fit.tap[-1] ** 2 + np.median(between[:, -1, -1]))))
+    calibrated = config.replace_parameters(**{n: fit.values[n] for n in free_map})
+    return dataclasses.replace(calibrated, discrepancy=disc, population=population)
+
+
 def calibrate_population(config: BoltConfig, data: TrainingData, *, rng, loss="soft_l1",
                          keep_outliers: bool = False, progress=None) -> PopulationCalibration:
-    """Calibrate a bolt type and its bolt-to-bolt spread (interface 2 of issue 11).
+    """Calibrate a bolt type and its bolt-to-bolt spread.
 
     Parameters
     ----------
@@ -827,150 +1039,38 @@ def calibrate_population(config: BoltConfig, data: TrainingData, *, rng, loss="s
     bolts = data.tests
     n_bolts = len(bolts)
     notes: list[str] = []
-    modes = [k for k in data.modes_present(MIN_MODE_ROWS, MIN_MODE_BOLTS)
-             if k <= config.n_modes]
-    dropped = [k for k in data.modes_present(1, 1) if k not in modes]
-    if dropped:
-        notes.append(f"mode(s) {', '.join(map(str, dropped))} left out of the population: "
-                     f"need >= {MIN_MODE_ROWS} rows from >= {MIN_MODE_BOLTS} bolts "
-                     f"(and <= n_modes = {config.n_modes})")
+    modes = _population_modes(config, data, notes)
     total = MAX_PASSES + 3
     _progress(progress, 0, total, f"least-squares start on mode 1 ({data.n_points} rows)")
-    # The start is a plain (linear-loss) pooled fit weighted by the default discrepancy: it
-    # then depends on the data and the initial values only, not on the config's current
-    # discrepancy, so recalibrating a calibrated config reproduces its result.
-    ls = calibrate(dataclasses.replace(config, discrepancy=Discrepancy()), data, rng=rng,
-                   loss="linear")
-    free = ls.free
-    free_map = {f.name: f for f in free}
-    names = [f.name for f in free]
-    not_identified: list[str] = []
+    ls = _least_squares_start(config, data, rng)
+    free_map = {f.name: f for f in ls.free}
+    all_names = [f.name for f in ls.free]
     one_bolt = n_bolts < 2
     if one_bolt:
-        msg = (f"ONE BOLT ONLY ({bolts[0]!r}): the bolt-to-bolt spread cannot be estimated "
-               "from the data; the documented conservative default from tolerances "
-               "(E, rho 1 %, l 1 %, d 0.5 %, boundary x1.6, damping 30 %) is used instead")
-        logger.warning(msg)
-        notes.append(msg)
-    effects = ["ln_w0_scale"]
-    if len(modes) > 1:
-        effects += [f"mode_{k}" for k in modes]
-    effects += ["ln_tension_scale", *BOUNDARY_EFFECTS, "ln_damping_scale"]
-    fixed_sigma = (np.array([DEFAULT_SIGMA["mode_k" if e.startswith("mode_") else e]
-                             for e in effects]) if one_bolt else None)
-    box = _box(config.replace_parameters(**ls.values).parameters(), names)
-    obs = _Observables(config, data.tension_N, modes, box)
-    y = _observation_matrix(data, modes)
-    base_values = dict(ls.values)
-    problem = _Problem(obs, y, data.test, names, base_values, effects, modes, fixed_sigma)
-    sigma0, tap0 = _initial_spread(problem, base_values, modes)
-    x = _initial_x(problem, free_map, base_values, sigma0, tap0)
-    bounds = _bounds(problem, free_map)
+        _note_one_bolt(bolts, notes)
+    effects = _effects(modes)
+    problem, box = _build_problem(config, data, ls, effects, modes, one_bolt)
     columns = _columns(modes)
-    flags = np.zeros(y.shape, bool)
-    misfits: dict = {}
-    outliers: list[Outlier] = []
-    fit = None
-    passes = 0
-    settled = False
-    for passes in range(1, MAX_PASSES + 1):
-        _progress(progress, passes, total, f"marginal-likelihood fit, pass {passes}")
-        fit = _fit_once(problem, x, bounds)
-        x = fit.x
-        resid, _ = _conditional_residuals(problem, fit)
-        z = _robust_z(resid, data.tension_N)
-        new_flags = _isolated(np.isfinite(z) & (np.abs(z) > OUTLIER_Z), problem.groups,
-                              misfits)
-        weights = _loss_weight(loss, (np.nan_to_num(resid) / (ROBUST_F_SCALE * fit.tap)) ** 2)
-        weights = np.where(np.isfinite(resid), weights, 1.0)
-        changed = not np.array_equal(new_flags, flags)
-        flags = new_flags
-        outliers = [Outlier(data.where(), int(data.row(i)), columns[j], float(z[i, j]),
-                            float(np.exp(y[i, j])), excluded=not keep_outliers)
-                    for i, j in zip(*np.nonzero(flags), strict=True)]
-        if not keep_outliers:
-            problem.mask = np.isfinite(y) & ~flags
-        reweight = loss != "linear" and not np.allclose(weights, problem.weight, rtol=0.05)
-        problem.weight = weights
-        settled = not (changed and not keep_outliers) and not reweight
-        if settled:
-            break
-    if not settled:  # the last pass changed the cells or weights: fit once more with them
-        _progress(progress, MAX_PASSES + 1, total, "final marginal-likelihood fit")
-        fit = _fit_once(problem, x, bounds)
-    for (b, j), n in misfits.items():
-        msg = (f"bolt {bolts[b]!r} deviates from the model's bolt-to-bolt structure in column "
-               f"'{columns[j]}' ({n} cells beyond {OUTLIER_Z:g} robust sigma): not an outlier "
-               "row; kept in the fit, its spread widens the tap std")
-        logger.warning(msg)
-        notes.append(msg)
-    for o in outliers:
-        logger.warning("outlier: %s", o)
-    if outliers:
-        notes.append(f"{len(outliers)} training cell(s) beyond {OUTLIER_Z:g} robust sigma: "
-                     + ("kept in the fit (--keep-outliers)" if keep_outliers
-                        else "left out of the fit") + "; listed below")
+    fit, outliers, misfits, passes = _fit_passes(
+        problem, data, free_map, columns, loss=loss, keep_outliers=keep_outliers,
+        progress=progress, total=total)
+    _note_flags(bolts, columns, misfits, outliers, keep_outliers, notes)
     resid, blups = _conditional_residuals(problem, fit)
-
-    # Uncertainty of the type's mean curves over EVERY free coefficient: the Fisher
-    # information of the marginal likelihood plus a prior uniform in each log-bound box, so a
-    # direction the data do not see keeps its prior spread (and its projection to modes and
-    # tensions the data did not cover), while a combination they do see is pinned.
-    all_names = list(names)
-    info = _fisher_info(problem, fit, all_names)
-    cov = np.linalg.inv(info + np.eye(len(all_names)) / PRIOR_LOG_STD**2)
-    cov = 0.5 * (cov + cov.T)
-    std_all = np.sqrt(np.maximum(np.diag(cov), 0))
-    log_std = dict(zip(all_names, std_all.tolist(), strict=True))
-    for n, sd in log_std.items():
-        if sd > _UNIDENTIFIED_FRACTION * PRIOR_LOG_STD:
-            not_identified.append(n)
-            notes.append(f"{n} is not identified by the data (log std {sd:.3g}, prior "
-                         f"{PRIOR_LOG_STD:g}); its prior spread enters mean_cov")
+    cov, log_std, not_identified = _mean_uncertainty(problem, fit, all_names, notes)
     est = [n for n in all_names if n not in not_identified]
-
     _progress(progress, total - 1, total, "tabulating the spread of a new bolt")
-    grid = _grid(config)
-    gobs = _Observables(config, grid, modes, box)
-    c_all = cov
-    jg = gobs.jacobian(fit.values, all_names) if all_names else np.zeros(
-        (grid.size, len(modes) + 1, 0))
-    mean_cov = np.einsum("nik,kl,njl->nij", jg, c_all, jg)
-    zg = _design(gobs, fit.values, effects, modes)
-    between = np.einsum("niq,q,njq->nij", zg, fit.sigma**2, zg)
-    mean_cov = 0.5 * (mean_cov + np.swapaxes(mean_cov, 1, 2))
-    between = 0.5 * (between + np.swapaxes(between, 1, 2))
-    method = ("hierarchical marginal likelihood (random effects " + ", ".join(effects)
-              + f" linearised in delta; {loss} loss; {n_bolts} bolt(s))")
-    if one_bolt:
-        method += "; between-bolt spread = one-bolt default from tolerances"
-    population = Population(
-        n_bolts=n_bolts, modes=tuple(modes),
-        observables=population_observables(modes, True),
-        tension_kN=np.round(grid / N_PER_KN, 6), between_bolt_cov=_sig(between),
-        mean_cov=_sig(mean_cov), tap_std=_sig(fit.tap), default_between_bolt=one_bolt,
-        method=method,
-        # The factor form: the tracker needs how a bolt's offset at one tension relates to
-        # its offset at another (Z(N1) Sigma Z(N2)^T), which the covariances alone lose.
-        random_effects=tuple(effects), random_effects_design=_sig(zg),
-        random_effects_cov=_sig(np.diag(fit.sigma**2)), mean_parameters=tuple(all_names),
-        mean_design=_sig(jg), mean_parameter_cov=_sig(c_all),
-        tap_persistent_share=_sig(_persistent_share(resid, data.tension_N, problem.groups)))
-    disc = Discrepancy(
-        frequency_rel_std=float(math.sqrt(fit.tap[0] ** 2 + np.median(between[:, 0, 0]))),
-        damping_log_std=float(math.sqrt(fit.tap[-1] ** 2 + np.median(between[:, -1, -1]))))
-    calibrated = config.replace_parameters(**{n: fit.values[n] for n in free_map})
-    calibrated = dataclasses.replace(calibrated, discrepancy=disc, population=population)
-    obs_names = list(population.observables)
+    population, between = _population_section(config, problem, fit, box, cov, resid, data,
+                                               loss=loss, n_bolts=n_bolts)
+    calibrated = _calibrated_config(config, fit, free_map, population, between)
     result = PopulationCalibration(
         config=calibrated, population=population, outliers=outliers, data=data,
         least_squares=ls, names=est, log_std=log_std, not_identified=not_identified,
         random_effects=dict(zip(effects, fit.sigma.tolist(), strict=True)),
-        tap_std=dict(zip(obs_names, fit.tap.tolist(), strict=True)), bolt_effects=blups,
-        bolts=bolts, modes=modes, nll=fit.nll, notes=notes, loss=loss,
+        tap_std=dict(zip(list(population.observables), fit.tap.tolist(), strict=True)),
+        bolt_effects=blups, bolts=bolts, modes=modes, nll=fit.nll, notes=notes, loss=loss,
         keep_outliers=keep_outliers, elapsed_s=time.perf_counter() - t0, passes=passes,
         extras={"conditional_residuals": resid, "effects": effects, "cov_log": cov,
-                "all_names": all_names, "observations": y, "columns": columns})
+                "all_names": all_names, "observations": problem.y, "columns": columns})
     _progress(progress, total, total, f"done in {result.elapsed_s:.1f} s")
     return result
 
