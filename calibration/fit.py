@@ -117,6 +117,12 @@ def free_parameters(config: BoltConfig, names=None) -> list[FreeParameter]:
         Override which parameters are free (initial values and bounds from the config
         section when given there, else the defaults).
 
+    Returns
+    -------
+    list of FreeParameter
+        Name, initial value and positive (lower, upper) bounds of each, in the unit of the
+        coefficient in the config.
+
     Raises
     ------
     CalibrationError
@@ -205,7 +211,21 @@ class CalibrationProblem:
         return k_lo, k_hi
 
     def parameters(self, x, names=None) -> dict[str, np.ndarray]:
-        """All coefficients for log-parameter rows ``x`` (shape (m, k)) of ``names``."""
+        """All coefficients for rows of log-parameters.
+
+        Parameters
+        ----------
+        x : array_like, shape (m, k) or (k,)
+            ln values of the coefficients ``names`` (ln of their config units).
+        names : list of str, optional
+            The coefficients of the columns of ``x`` (default: the free ones).
+
+        Returns
+        -------
+        dict of numpy.ndarray
+            Every coefficient, shape (m,) each, in its config unit: exp(x) for ``names``,
+            the fixed value otherwise.
+        """
         names = self.names if names is None else names
         x = np.atleast_2d(x)
         out = {k: np.full(x.shape[0], v) for k, v in self.fixed.items()}
@@ -214,7 +234,20 @@ class CalibrationProblem:
         return out
 
     def predict_log(self, params: dict) -> tuple[np.ndarray, np.ndarray]:
-        """ln f (Hz) and ln zeta at every data point, shape (m, n_points)."""
+        """Predicted mode-1 observables at every data point.
+
+        Parameters
+        ----------
+        params : dict of numpy.ndarray
+            Every coefficient, shape (m,) each, in its config unit (as :meth:`parameters`).
+
+        Returns
+        -------
+        log_f : numpy.ndarray, shape (m, n_points)
+            ln of the frequency in Hz.
+        log_zeta : numpy.ndarray, shape (m, n_points)
+            ln of the damping ratio (dimensionless).
+        """
         omega, zeta = modal_quantities(params, self.p, self.evaluator)
         omega, zeta = omega[..., 0], zeta[..., 0]
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -223,7 +256,18 @@ class CalibrationProblem:
         return lf[:, self.index], lz[:, self.index]
 
     def with_values(self, values: dict[str, float]) -> CalibrationProblem:
-        """A shallow copy whose fixed coefficients are replaced by ``values``."""
+        """A shallow copy whose fixed coefficients are replaced by ``values``.
+
+        Parameters
+        ----------
+        values : dict of float
+            Coefficients to fix, in their config units.
+
+        Returns
+        -------
+        CalibrationProblem
+            Sharing the data and the evaluator with this problem.
+        """
         new = object.__new__(CalibrationProblem)
         new.__dict__.update(self.__dict__)
         new.fixed = {**self.fixed, **values}
@@ -442,19 +486,41 @@ class CalibrationResult:
     bayes: object = None
 
     def to_pandas(self):
-        """One row per free parameter: value, initial, bounds, standard error, identified."""
+        """One row per free parameter.
+
+        Returns
+        -------
+        pandas.DataFrame
+            :func:`calibration.report.parameters_table`: value, initial and bounds (config
+            units), standard error of ln value and whether the data identify it.
+        """
         from .report import parameters_table
 
         return parameters_table(self)
 
     def to_dict(self) -> dict:
-        """JSON-ready summary (see :func:`calibration.report.result_dict`)."""
+        """JSON-ready summary.
+
+        Returns
+        -------
+        dict
+            Plain data of :func:`calibration.report.result_dict`: coefficients (config
+            units), log standard errors, scatter (log units), RMSE (Hz; dimensionless for
+            damping), notes and ``elapsed_s`` (s).
+        """
         from .report import result_dict
 
         return result_dict(self)
 
     def summary(self) -> str:
-        """Readable text summary."""
+        """Readable text summary.
+
+        Returns
+        -------
+        str
+            Multi-line text of :func:`calibration.report.summary_text` (frequencies in Hz,
+            tensions in kN, the run time in s).
+        """
         from .report import summary_text
 
         return summary_text(self)
