@@ -10,11 +10,11 @@ optionally, structures the physics does not make (an extra per-bolt offset of ln
 and tap-to-tap jitter. The bolts' observables ``(ln f_1, ln f_2, ln f_3, ln zeta_1)`` come
 from :meth:`estimator.model.bolt.BoltModel.modes` (the beam solver itself, no surrogate).
 
-World-optimal estimator (population-notes.md): Monte Carlo over many bolts of the world (400
-in the benchmark). At each tension of a grid, the mean and covariance of the observables over
-the bolts, plus the tap jitter and the identification noise, give a Gaussian; the grid
-posterior under it, with all observables or with mode 1's (ln f_1, ln zeta_1) only, is the
-all-mode or mode-1 optimum (:class:`WorldGaussian`).
+World-optimal estimator (docs/assumptions.md#population-validation): Monte Carlo over many
+bolts of the world (400 in the benchmark). At each tension of a grid, the mean and covariance
+of the observables over the bolts, plus the tap jitter and the identification noise, give a
+Gaussian; the grid posterior under it, with all observables or with mode 1's (ln f_1,
+ln zeta_1) only, is the all-mode or mode-1 optimum (:class:`WorldGaussian`).
 
 The estimator under test is calibrated on a few (5) training bolts of the world, 16 levels
 and 3 modes each (:func:`calibrate_on`: ``calibration.calibrate_population``, the
@@ -156,11 +156,25 @@ class WorldBolts:
     mode_offsets: np.ndarray
 
     def __len__(self) -> int:
+        """Number of bolts drawn."""
         return len(self.configs)
 
     def observables(self, i: int, tension_N) -> np.ndarray:
-        """True observables ``(ln f1, ln f2, ln f3, ln zeta1)`` of bolt ``i`` at the tensions
-        (N), shape (n, 4), from the beam solver."""
+        """True observables of one bolt at the given tensions, from the beam solver.
+
+        Parameters
+        ----------
+        i : int
+            Index of the bolt (0 .. len - 1).
+        tension_N : float or array_like
+            Tensions (N).
+
+        Returns
+        -------
+        numpy.ndarray, shape (n, 4)
+            ``(ln f1, ln f2, ln f3, ln zeta1)`` per tension, f in Hz (with the bolt's
+            ``mode_offsets`` added), zeta dimensionless.
+        """
         from estimator.model.bolt import BoltModel
 
         t = np.atleast_1d(np.asarray(tension_N, dtype=float))
@@ -525,6 +539,7 @@ class WorldResult:
 
     @staticmethod
     def _rmse(est, truth):
+        """Root-mean-square error (N) of the medians ``est[:, 0]`` against ``truth`` (N)."""
         return float(np.sqrt(np.mean((est[:, 0] - truth) ** 2)))
 
     def _cluster_se(self, hit) -> float:
@@ -541,7 +556,19 @@ class WorldResult:
         return float(np.sqrt(ids.size / (ids.size - 1) * np.sum(dev ** 2)) / hit.size)
 
     def summary(self) -> dict:
-        """Coverage, RMSE (kN) and ratios; see the module doc."""
+        """Coverage, RMSE and ratios of the estimator against the world optima.
+
+        Returns
+        -------
+        dict
+            ``world``, ``taps``, ``method``; ``coverage90`` (share of taps whose 90 %
+            interval holds the truth), its clustered standard error ``coverage90_se``,
+            ``coverage90_opt``, ``coverage90_mode1``; ``rmse_kN``, ``rmse_mode1_kN``,
+            ``rmse_opt_all_kN``, ``rmse_opt_mode1_kN`` (kN); the dimensionless ratios
+            ``ratio_opt_all``, ``ratio_opt_mode1``, ``ratio_own_mode1``,
+            ``width_ratio_opt_all``; ``false_alarms`` and ``damping5_flagged`` (shares of
+            taps) and ``common_mode``.
+        """
         t = self.truth_N
         cover = float(np.mean((self.ours[:, 1] <= t) & (t <= self.ours[:, 2])))
         cover1 = float(np.mean((self.ours_mode1[:, 1] <= t) & (t <= self.ours_mode1[:, 2])))
@@ -625,6 +652,7 @@ def evaluate_world(world: World, base, *, rng, n_mc: int = 400, n_train: int = 5
     items = range(n_test) if progress is None else progress(range(n_test), n_test)
 
     def summary(p):
+        """(median, ci90 low, ci90 high) of a posterior, N."""
         return (p.median_N, p.ci90_N[0], p.ci90_N[1])
 
     for i in items:
