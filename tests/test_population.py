@@ -27,20 +27,25 @@ def common_scale_population(config, rng, n_bolts=N_BOLTS):
     """Bolts that differ only by a common frequency scale exp(a_b): the density is scaled by
     exp(-2 a_b), which scales w0 (Eq. 6) and leaves p = N l^2/EI and zeta unchanged."""
     a = rng.normal(0.0, COMMON_STD, n_bolts)
+    m = config.material
+    bolts = [dataclasses.replace(config, material=dataclasses.replace(
+        m, density_kg_m3=m.density_kg_m3 * np.exp(-2 * ab))) for ab in a]
+    return training_rows(bolts, rng), a
+
+
+def training_rows(bolts, rng):
+    """SYNTHETIC training data: each bolt config tapped at LEVELS_KN, modes 1-3 and mode-1
+    damping, with the tap scatter TAP_F, TAP_Z; one ``test`` per bolt (B1, B2, ...)."""
     t, f, z, tests = [], [], [], []
-    for b, ab in enumerate(a):
-        m = config.material
-        bolt = dataclasses.replace(config, material=dataclasses.replace(
-            m, density_kg_m3=m.density_kg_m3 * np.exp(-2 * ab)))
+    for b, bolt in enumerate(bolts):
         modes = BoltModel(bolt).modes(LEVELS_KN * 1e3, n_modes=3)
         n = LEVELS_KN.size
         t.append(LEVELS_KN * 1e3)
         f.append(modes.frequency_hz.T * np.exp(rng.normal(0, TAP_F, (n, 3))))
         z.append(modes.damping_ratio[0] * np.exp(rng.normal(0, TAP_Z, n)))
         tests += [f"B{b + 1}"] * n
-    data = TrainingData.from_arrays(np.concatenate(t), np.vstack(f), np.concatenate(z),
+    return TrainingData.from_arrays(np.concatenate(t), np.vstack(f), np.concatenate(z),
                                     test=tests)
-    return data, a
 
 
 def write_csv(path, data):
@@ -201,18 +206,7 @@ def boundary_population(config, rng, n_bolts=6, log_sd=0.4):
     std ``log_sd`` (40 %: where g is far from linear in ln c1 at low tension)."""
     a = rng.normal(0.0, log_sd, n_bolts)
     c1 = config.parameters()["c1"]
-    t, f, z, tests = [], [], [], []
-    for b, ab in enumerate(a):
-        modes = BoltModel(config.replace_parameters(c1=c1 * np.exp(ab))).modes(
-            LEVELS_KN * 1e3, n_modes=3)
-        n = LEVELS_KN.size
-        t.append(LEVELS_KN * 1e3)
-        f.append(modes.frequency_hz.T * np.exp(rng.normal(0, TAP_F, (n, 3))))
-        z.append(modes.damping_ratio[0] * np.exp(rng.normal(0, TAP_Z, n)))
-        tests += [f"B{b + 1}"] * n
-    data = TrainingData.from_arrays(np.concatenate(t), np.vstack(f), np.concatenate(z),
-                                    test=tests)
-    return data, a
+    return training_rows([config.replace_parameters(c1=c1 * np.exp(ab)) for ab in a], rng), a
 
 
 @pytest.fixture(scope="module")
