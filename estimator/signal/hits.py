@@ -932,17 +932,8 @@ def _with_restrikes(onsets, x, p: _Settings, rails):
 
     if x.size <= 4 * PREDICTOR_ORDER:
         return onsets
-    exclude = None
-    if rails is not None and any(r is not None for r in rails):
-        # Clipped samples are no linear recursion: their error must not count.
-        top, bottom = rails
-        tol = 1e-9 * max(abs(top or 0.0), abs(bottom or 0.0), 1e-300)
-        raw = p.raw if p.raw is not None else x
-        exclude = np.zeros(x.size, bool)
-        if top is not None:
-            exclude |= raw >= top - tol
-        if bottom is not None:
-            exclude |= raw <= bottom + tol
+    # Clipped samples are no linear recursion: their error must not count.
+    exclude = _at_rails(p.raw if p.raw is not None else x, rails)
     have = [b for b, _ in onsets]
     gap = max(1, int(round(p.min_sep * p.fs / p.block)))
     found = []
@@ -1021,10 +1012,10 @@ def _rails(x: np.ndarray) -> tuple[float | None, float | None]:
     return top, bottom
 
 
-def _last_clipped(raw: np.ndarray, rails) -> int:
-    """Index after the last sample of ``raw`` at a rail (0 when none is)."""
-    if rails is None:
-        return 0
+def _at_rails(raw: np.ndarray, rails) -> np.ndarray | None:
+    """Mask of the samples of ``raw`` at a rail, or None without rails."""
+    if rails is None or all(r is None for r in rails):
+        return None
     top, bottom = rails
     at = np.zeros(raw.size, bool)
     tol = 1e-9 * max(abs(top or 0.0), abs(bottom or 0.0), 1e-300)
@@ -1032,7 +1023,13 @@ def _last_clipped(raw: np.ndarray, rails) -> int:
         at |= raw >= top - tol
     if bottom is not None:
         at |= raw <= bottom + tol
-    idx = np.flatnonzero(at)
+    return at
+
+
+def _last_clipped(raw: np.ndarray, rails) -> int:
+    """Index after the last sample of ``raw`` at a rail (0 when none is)."""
+    at = _at_rails(raw, rails)
+    idx = np.flatnonzero(at) if at is not None else np.array([], int)
     return int(idx[-1]) + 1 if idx.size else 0
 
 
