@@ -123,9 +123,6 @@ _ROUNDS, _MODE_STEPS = 3, 3
 #: A bolt's conditional mode of a coefficient effect is kept within +/- this (ln units; the
 #: tables cover it).
 _DELTA_MAX = 1.0
-#: Half-normal prior on the random-effect stds, this many times their one-bolt defaults
-#: (0: none).
-SIGMA_PRIOR_FACTOR = 0.0
 #: Cells beyond this many robust sigma are outliers.
 OUTLIER_Z = 5.0
 MAX_PASSES = 4
@@ -343,8 +340,6 @@ class _Problem:
                              if e in COEFFICIENT_EFFECTS]
         self.delta_hat = np.zeros((len(self.groups), len(effects)))
         self.correction = np.zeros_like(y)  # Z_nl delta_hat_nl of each row
-        self.sigma_scale = SIGMA_PRIOR_FACTOR * np.array(
-            [DEFAULT_SIGMA["mode_k" if e.startswith("mode_") else e] for e in effects])
 
     @property
     def conditional(self) -> bool:
@@ -508,12 +503,6 @@ class _Problem:
         dev = (theta - self.theta_prior) / PRIOR_LOG_STD
         total += 0.5 * float(dev @ dev)
         g_theta += dev / PRIOR_LOG_STD
-        if self.fixed_sigma is None and SIGMA_PRIOR_FACTOR:
-            # Weak half-normal prior on each random-effect std: scale SIGMA_PRIOR_FACTOR x
-            # its one-bolt default (tolerances); -ln p = sigma^2 / (2 s^2).
-            u = sigma / self.sigma_scale
-            total += 0.5 * float(u @ u)
-            g_sigma += u**2
         if not grad:
             return float(total)
         parts = [g_theta] + ([g_sigma] if self.fixed_sigma is None else []) + [g_tap]
