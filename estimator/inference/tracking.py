@@ -1003,6 +1003,32 @@ def _gate_threshold(dof) -> float:
     return float(stats.chi2.ppf(NIS_PROBABILITY, dof))
 
 
+def _gated_update(seq, ukf, points, step, n_iterations):
+    """One step's measurement update of ``ukf`` in place, behind the validation gate:
+    ((y, S), log-likelihood, converged), or None when it failed (the state is then the
+    prediction)."""
+    x_pred, p_pred = ukf.x.copy(), ukf.P.copy()
+    try:
+        converged, (y, s_mat) = _iterated_update(ukf, points, step.z, step.r, step,
+                                                 n_iterations)
+    except np.linalg.LinAlgError:
+        # The unscented S is singular: sigma points far outside the range (a random walk's
+        # wide prediction) where h is not a tension's. The step is not used; its NIS is
+        # infinite (flagged inconsistent).
+        ukf.x, ukf.P = x_pred, p_pred
+        return None
+    _, logdet = np.linalg.slogdet(2 * math.pi * s_mat)
+    q_k = float(y @ np.linalg.solve(s_mat, y))
+    # The validation gate (module doc), under the monotone model only: without a drift the
+    # prediction never moves toward data it rejected, so a random walk that gated one real
+    # jump (0.6 -> 9.4 kN) rejected every later step and ran off the range; its outlying
+    # steps are flagged, not left out.
+    if seq.drift > 0 and q_k > _gate_threshold(y.size):
+        ukf.x, ukf.P = x_pred, p_pred
+    ukf.P = _positive_definite(ukf.P)  # the next predict needs its factor
+    return (y, s_mat), -0.5 * (q_k + logdet), converged
+
+
 def _run_filter(seq, step_models, ukf, points, start, n_iterations, run, start_state=None):
     """Forward pass of one component (a generator: it yields after each step, so that the
     components advance together and an unlikely one can be dropped): filtered states,
@@ -1028,33 +1054,13 @@ def _run_filter(seq, step_models, ukf, points, start, n_iterations, run, start_s
                         seq.space.to_N(ukf.sigmas_f[:, 0])):
                     step.drop_damping()
                     bad_damping.append(k)
-                x_pred, p_pred = ukf.x.copy(), ukf.P.copy()
-                try:
-                    converged, (y, s_mat) = _iterated_update(ukf, points, step.z, step.r,
-                                                             step, n_iterations)
-                except np.linalg.LinAlgError:
-                    # The unscented S is singular: sigma points far outside the range (a
-                    # random walk's wide prediction) where h is not a tension's. The step
-                    # is not used; its NIS is infinite (flagged inconsistent).
-                    ukf.x, ukf.P = x_pred, p_pred
+                update = _gated_update(seq, ukf, points, step, n_iterations)
+                if update is None:
                     failed.append(k)
-                    xs[k], ps[k] = ukf.x, ukf.P
-                    if k < len(seq.items) - 1:
-                        yield k
-                    continue
-                innovations[k] = (y, s_mat)
-                sign, logdet = np.linalg.slogdet(2 * math.pi * s_mat)
-                q_k = float(y @ np.linalg.solve(s_mat, y))
-                log_lik[k] = -0.5 * (q_k + logdet)
-                # The validation gate (module doc), under the monotone model only: without a
-                # drift the prediction never moves toward data it rejected, so a random walk
-                # that gated one real jump (0.6 -> 9.4 kN) rejected every later step and ran
-                # off the range; its outlying steps are flagged, not left out.
-                if seq.drift > 0 and q_k > _gate_threshold(y.size):
-                    ukf.x, ukf.P = x_pred, p_pred
-                ukf.P = _positive_definite(ukf.P)  # the next predict needs its factor
-                if not converged:
-                    not_converged.append(k)
+                else:
+                    innovations[k], log_lik[k], converged = update
+                    if not converged:
+                        not_converged.append(k)
         xs[k], ps[k] = ukf.x, ukf.P
         if k < len(seq.items) - 1:
             yield k
