@@ -191,13 +191,14 @@ def read_audio(path, *, channel=None, force_channel=None, fs_hz=None):
         info = AudioInfo(fs_hz=float(f.samplerate), n_frames=int(f.frames),
                          n_channels=int(f.channels), format=str(f.format),
                          subtype=str(f.subtype))
-        if channel is not None or force_channel is not None:  # bad indices fail before reading
-            channel_pair(path, channel, force_channel, info.n_channels)
+        # Channels the caller named are checked before reading; otherwise the samples tell.
+        named = channel is not None or force_channel is not None
+        pair = channel_pair(path, channel, force_channel, info.n_channels) if named else None
         try:
             data = f.read(dtype="float64", always_2d=True)
         except RuntimeError as exc:
             raise SignalError(f"{path}: corrupt or truncated {info.format} file ({exc})") from None
-    ch, fch = channel_pair(path, channel, force_channel, info.n_channels, frames=data)
+    ch, fch = pair or channel_pair(path, channel, force_channel, info.n_channels, frames=data)
     check_fs_agrees(path, info.fs_hz, fs_hz, f"in the {info.format} header")
     flags = quality_flags_of(info)
     for flag in flags:
