@@ -10,7 +10,9 @@ ln zeta_1)``, f in Hz, with NaN for a mode that was not identified. For bolt b::
 - ``g(N; theta)``: the forward model (Eqs. 6, 16, 19-23) at the type's mean log-parameters
   theta (the free coefficients of :mod:`calibration.fit`, c1..c4 and damping);
 - ``delta_b``: the bolt's random effect, constant over its whole tightening sequence, with
-  diagonal ``Sigma`` over the components (``RANDOM_EFFECTS``):
+  ``Sigma`` over the components (``RANDOM_EFFECTS``) diagonal except for the correlation of
+  ``ln_w0_scale`` and ``ln_tension_scale`` (``CORRELATED_GEOMETRY``: E, l and d move both,
+  with opposite signs):
 
   - ``ln_w0_scale``: a common log-frequency offset, the bolt's own ``w0 = sqrt(EI/(rho A l^4))``
     (Eq. 6): E, rho, d and l all enter it; column of Z: 1 for every ln f, 0 for ln zeta;
@@ -39,10 +41,11 @@ with ``d_b`` the bolt's conditional mode of its four boundary effects (ln c1..ln
 ``Z_b`` the design at ``theta + d_b`` (first-order conditional estimation, FOCE; the other
 effects enter g linearly, exactly for ln_w0_scale, mode_k, ln_damping_scale). The fit
 alternates: maximise over (theta, Sigma, s) with Z_b and d_b held, then Gauss-Newton steps of
-each d_b (``E[delta_b | y_b]`` of the linearised model, iterated), three rounds per fit. Why
-not about theta alone (first order, d_b = 0): bolts of one type differ in their boundary
-coefficients by tens of percent, where g is curved in ln c (measured in docs/population.md;
-tests/test_population.py ``TestConditionalLinearisation``); first order then puts the
+each d_b (``E[delta_b | y_b]`` of the linearised model, iterated), in rounds until the nll
+stops falling (up to 8; the best state is kept). Why not about theta alone (first order,
+d_b = 0): bolts of one type differ in their boundary coefficients by tens of percent,
+where g is curved in ln c (measured in docs/population.md; tests/test_population.py
+``TestConditionalLinearisation``); first order then puts the
 curvature into the tap stds and inflated boundary stds. A new bolt's spread is still tabulated at
 theta (``Z(N) Sigma Z(N)^T``): the Monte Carlo of delta through the nonlinear model was
 measured and gained nothing beyond noise (docs/population.md). The start is the pooled
@@ -117,9 +120,10 @@ BOUNDARY_EFFECTS = ("ln_kn_scale", "ln_kn_onset", "ln_kn_softening", "ln_kn_reco
 #: Linearise each bolt's random effect about its conditional mode (first-order conditional
 #: estimation) instead of about zero (first order): True by default.
 CONDITIONAL_LINEARISATION = True
-#: Rounds of (fit, update of the conditional modes) per marginal-likelihood fit, and the
+#: Rounds of (fit, update of the conditional modes) per marginal-likelihood fit: they
+#: continue, up to _MAX_ROUNDS, while one lowers the nll by more than _ROUND_TOL; and the
 #: Gauss-Newton steps of the modes per round.
-_ROUNDS, _MODE_STEPS = 3, 3
+_MAX_ROUNDS, _ROUND_TOL, _MODE_STEPS = 8, 0.5, 3
 #: A bolt's conditional mode of a coefficient effect is kept within +/- this (ln units; the
 #: tables cover it).
 _DELTA_MAX = 1.0
@@ -142,6 +146,18 @@ PRIOR_LOG_STD = 2.0
 #: identified" (the data shrink its variance less than 4x).
 _UNIDENTIFIED_FRACTION = 0.5
 _SIGMA_BOUNDS = (1e-6, 2.0)  # random-effect stds, log units
+#: Physical floors of the geometric stds (log units): no two bolts share E, rho, l and d to
+#: better than 0.1 %. Why a floor: a std that reaches ~0 has a zero gradient in ln sigma and
+#: never comes back; the common scale then went into independent per-mode offsets (which
+#: add spurious mode-ratio spread) in a boundary-dominated world (docs/population.md).
+_SIGMA_FLOOR = {"ln_w0_scale": 1e-3, "ln_tension_scale": 1e-3}
+#: Fit the correlation of ``ln_w0_scale`` and ``ln_tension_scale`` (True by default). E, d
+#: and l each move both w0 = sqrt(EI/(rho A l^4)) and p = N l^2/EI (Eq. 6), with opposite
+#: signs (w0 ~ sqrt(E/rho) d/l^2, p/N ~ l^2/(E d^4)): a bolt with a higher w0 feels tension
+#: less. Independent effects miss it, and the mode ratios, which carry the tension when the
+#: common scale cancels, then get the wrong spread (docs/population.md).
+CORRELATED_GEOMETRY = True
+_RHO_BOUND = 0.995  # |correlation| of the geometric pair stays below this
 _TAP_BOUNDS = (1e-6, 3.0)
 
 # Conservative between-bolt default for one bolt, from tolerances (relative stds):
@@ -317,6 +333,7 @@ class _Fit:
     nll: float
     z: np.ndarray
     n_iter: int
+    cov: np.ndarray = None  # Sigma (q, q): diag sigma^2 and the geometric pair's covariance
 
 
 class _Problem:
@@ -328,6 +345,15 @@ class _Problem:
         self.effects, self.modes = effects, modes
         self.groups = [np.flatnonzero(bolts == b) for b in dict.fromkeys(bolts.tolist())]
         self.fixed_sigma = fixed_sigma
+        # The correlated geometric pair (indices in effects), or None.
+        self.pair = ((effects.index("ln_w0_scale"), effects.index("ln_tension_scale"))
+                     if CORRELATED_GEOMETRY and "ln_w0_scale" in effects
+                     and "ln_tension_scale" in effects else None)
+        # The one-bolt default keeps the pair uncorrelated: the same tolerances give about
+        # -0.84, which narrows the mode-1 spread by cancellation, and a default that cannot be
+        # checked against the data must not lean on a cancellation.
+        self.fixed_cov = (None if fixed_sigma is None
+                          else self.cov_matrix(np.asarray(fixed_sigma, float), 0.0))
         self.weight = np.ones_like(y)
         self.mask = np.isfinite(y)
         self.theta_prior = np.array([math.log(self.base_values[n]) for n in self.names])
@@ -371,9 +397,23 @@ class _Problem:
                                     self.delta_hat[self.row_bolt][:, nl])
         return z
 
-    def mode_objective(self, values, delta, sigma, tap, z) -> np.ndarray:
+    def cov_matrix(self, sigma, rho: float = 0.0) -> np.ndarray:
+        """Sigma (q, q) from the stds ``sigma`` and the geometric pair's correlation."""
+        cov = np.diag(np.asarray(sigma, float) ** 2)
+        if self.pair is not None:
+            i, j = self.pair
+            cov[i, j] = cov[j, i] = rho * sigma[i] * sigma[j]
+        return cov
+
+    @staticmethod
+    def precision(cov) -> np.ndarray:
+        """Sigma^-1 through the correlation matrix (stds floored: a vanished effect is 0)."""
+        sd = np.sqrt(np.maximum(np.diag(cov), 1e-24))
+        return np.linalg.inv(cov / np.outer(sd, sd)) / np.outer(sd, sd)
+
+    def mode_objective(self, values, delta, cov, tap, z) -> np.ndarray:
         """Each bolt's conditional objective at ``delta`` (n_bolts, q): -ln p(y_b, delta_b)
-        up to a constant, ``sum r^2 / (2 s^2 / w) + sum delta^2 / (2 sigma^2)``, with the
+        up to a constant, ``sum r^2 / (2 s^2 / w) + delta^T Sigma^-1 delta / 2``, with the
         coefficient effects through g itself and the others through Z (``z``)."""
         nl = [q for q, _ in self.coef_effects]
         lin = [q for q in range(len(self.effects)) if q not in nl]
@@ -388,32 +428,32 @@ class _Problem:
         cell = np.where(np.isfinite(cell), cell, 1e30)
         out = 0.5 * np.bincount(self.row_bolt, weights=cell.sum(axis=1),
                                 minlength=len(self.groups))
-        return out + 0.5 * np.sum(delta**2 / np.maximum(sigma, 1e-12) ** 2, axis=1)
+        return out + 0.5 * np.einsum("bq,qr,br->b", delta, self.precision(cov), delta)
 
     def update_modes(self, x, z, steps: int = _MODE_STEPS) -> np.ndarray:
         """Gauss-Newton steps of each bolt's conditional mode of delta_b given its cells
         (Sigma, tap stds and theta of ``x``), each step halved (up to 5 times) until it
         lowers that bolt's conditional objective (:meth:`mode_objective`): near-collinear
         boundary directions otherwise overshoot to the clip. Returns the Z at the modes."""
-        theta, sigma, tap = self.unpack(x)
+        theta, cov, tap = self.unpack(x)
         values = self.values_of(theta)
         nl = [q for q, _ in self.coef_effects]
         for _ in range(steps):
             mean = self.mean(values)
             new = np.zeros_like(self.delta_hat)
             try:
-                terms = self.bolt_terms(mean, sigma, tap, z)
+                terms = self.bolt_terms(mean, cov, tap, z)
             except np.linalg.LinAlgError:
                 break
             for b, (_, _, r, zb, cf) in enumerate(terms):
-                new[b] = sigma**2 * (zb.T @ cho_solve(cf, r))
+                new[b] = cov @ (zb.T @ cho_solve(cf, r))
             new[:, nl] = np.clip(new[:, nl], -_DELTA_MAX, _DELTA_MAX)
             old = self.delta_hat
-            j_old = self.mode_objective(values, old, sigma, tap, z)
+            j_old = self.mode_objective(values, old, cov, tap, z)
             step = new - old
             for _ in range(6):
                 cand = old + step
-                worse = self.mode_objective(values, cand, sigma, tap, z) > j_old
+                worse = self.mode_objective(values, cand, cov, tap, z) > j_old
                 if not np.any(worse):
                     break
                 step[worse] *= 0.5
@@ -438,15 +478,22 @@ class _Problem:
         out.update({n: math.exp(t) for n, t in zip(self.names, theta, strict=True)})
         return out
 
+    @property
+    def n_spread(self) -> int:
+        """Spread parameters in the optimiser vector: ln sigma (q) and atanh(rho) of the
+        geometric pair (0 with a fixed Sigma)."""
+        if self.fixed_sigma is not None:
+            return 0
+        return len(self.effects) + (self.pair is not None)
+
     def unpack(self, x):
-        """(theta, sigma (q,), tap std (d,)) from the optimiser vector."""
+        """(theta, Sigma (q, q), tap std (d,)) from the optimiser vector."""
         k, q = len(self.names), len(self.effects)
         theta = x[:k]
         if self.fixed_sigma is not None:
-            sigma, tap = self.fixed_sigma, np.exp(x[k:])
-        else:
-            sigma, tap = np.exp(x[k:k + q]), np.exp(x[k + q:])
-        return theta, sigma, tap
+            return theta, self.fixed_cov, np.exp(x[k:])
+        rho = math.tanh(x[k + q]) if self.pair is not None else 0.0
+        return theta, self.cov_matrix(np.exp(x[k:k + q]), rho), np.exp(x[k + self.n_spread:])
 
     def _cells(self, b):
         """Bolt ``b``'s rows and its mask of cells in the fit (rows (r,), mask (r, d))."""
@@ -454,22 +501,22 @@ class _Problem:
         m = self.mask[rows]
         return rows, m
 
-    def bolt_terms(self, mean, sigma, tap, z):
-        """Per bolt: (rows, mask, residual cells, Z cells, Cholesky of V)."""
+    def bolt_terms(self, mean, cov, tap, z):
+        """Per bolt: (rows, mask, residual cells, Z cells, Cholesky of V = Z Sigma Z^T + D)."""
         out = []
         for b in range(len(self.groups)):
             rows, m = self._cells(b)
             r = (self.y[rows] - mean[rows])[m]
             zb = z[rows][m]  # (c, q)
             var = (tap[None, :] ** 2 / self.weight[rows])[m]
-            v = (zb * sigma**2) @ zb.T + np.diag(var)
+            v = zb @ cov @ zb.T + np.diag(var)
             out.append((rows, m, r, zb, cho_factor(v, lower=True)))
         return out
 
     def nll(self, x, z, grad: bool = False):
         """Negative log marginal likelihood (delta_b integrated out) and, with ``grad``, its
         gradient in ``x`` (Z held fixed: the linearisation point of this round)."""
-        theta, sigma, tap = self.unpack(x)
+        theta, cov, tap = self.unpack(x)
         values = self.values_of(theta)
         mean = self.mean(values)
         bad = (1e30, np.zeros_like(x)) if grad else 1e30
@@ -478,10 +525,11 @@ class _Problem:
         k, q = len(self.names), len(self.effects)
         if grad and k:
             jac = self.jac(values, self.names)  # (n, d, k)
-        g_theta, g_sigma, g_tap = np.zeros(k), np.zeros(q), np.zeros(tap.size)
+        g_theta, g_tap = np.zeros(k), np.zeros(tap.size)
+        g_cov = np.zeros((q, q))  # Z^T (V^-1 - alpha alpha^T) Z summed over bolts: 2 dnll/dSigma
         total = 0.0
         try:
-            terms = self.bolt_terms(mean, sigma, tap, z)
+            terms = self.bolt_terms(mean, cov, tap, z)
         except np.linalg.LinAlgError:
             return bad
         for rows, m, r, zb, cf in terms:
@@ -494,8 +542,8 @@ class _Problem:
             if k:
                 g_theta -= jac[rows][m].T @ alpha  # d mean / d theta = J
             if self.fixed_sigma is None:
-                vz = vinv @ zb
-                g_sigma += sigma**2 * (np.einsum("cq,cq->q", zb, vz) - (zb.T @ alpha) ** 2)
+                za = zb.T @ alpha
+                g_cov += zb.T @ (vinv @ zb) - np.outer(za, za)
             obs_idx = np.nonzero(m)[1]
             var = (tap[None, :] ** 2 / self.weight[rows])[m]
             g_cell = var * (np.diag(vinv) - alpha**2)
@@ -505,7 +553,17 @@ class _Problem:
         g_theta += dev / PRIOR_LOG_STD
         if not grad:
             return float(total)
-        parts = [g_theta] + ([g_sigma] if self.fixed_sigma is None else []) + [g_tap]
+        parts = [g_theta]
+        if self.fixed_sigma is None:
+            # Sigma_ij = rho_ij sigma_i sigma_j: d nll / d ln sigma_i = sum_j G_ij Sigma_ij;
+            # rho = tanh(u): d nll / du = G_ij (1 - rho^2) sigma_i sigma_j for the pair.
+            parts.append(np.sum(g_cov * cov, axis=1))
+            if self.pair is not None:
+                i, j = self.pair
+                sd_i, sd_j = math.sqrt(cov[i, i]), math.sqrt(cov[j, j])
+                rho = cov[i, j] / (sd_i * sd_j)
+                parts.append(np.array([g_cov[i, j] * (1 - rho**2) * sd_i * sd_j]))
+        parts.append(g_tap)
         return float(total), np.concatenate(parts)
 
     def mean(self, values) -> np.ndarray:
@@ -525,7 +583,10 @@ def _initial_x(problem, free_map, values0, sigma0, tap0):
                   free_map[n].log_bounds[1] - 1e-9) for n in problem.names]
     parts = [np.array(theta0)]
     if problem.fixed_sigma is None:
-        parts.append(np.log(np.clip(sigma0, *_SIGMA_BOUNDS)))
+        floor = np.array([_SIGMA_FLOOR.get(e, _SIGMA_BOUNDS[0]) for e in problem.effects])
+        parts.append(np.log(np.clip(sigma0, floor, _SIGMA_BOUNDS[1])))
+        if problem.pair is not None:
+            parts.append(np.zeros(1))  # atanh(rho): start uncorrelated
     parts.append(np.log(np.clip(tap0, *_TAP_BOUNDS)))
     return np.concatenate(parts)
 
@@ -538,7 +599,10 @@ def _bounds(problem, free_map):
         x0 = math.log(problem.base_values[n])
         b.append((max(lo, x0 - _THETA_RANGE), min(hi, x0 + _THETA_RANGE)))
     if problem.fixed_sigma is None:
-        b += [tuple(math.log(v) for v in _SIGMA_BOUNDS)] * len(problem.effects)
+        b += [(math.log(_SIGMA_FLOOR.get(e, _SIGMA_BOUNDS[0])), math.log(_SIGMA_BOUNDS[1]))
+              for e in problem.effects]
+        if problem.pair is not None:
+            b.append((-math.atanh(_RHO_BOUND), math.atanh(_RHO_BOUND)))
     b += [tuple(math.log(v) for v in _TAP_BOUNDS)] * problem.y.shape[1]
     return b
 
@@ -551,22 +615,71 @@ def _fit_once(problem, x0, bounds, n_relinearise=None) -> _Fit:
     about ``theta + delta_hat_b`` (first-order conditional estimation): the bolt-to-bolt
     spread of c1..c4 is tens of percent, where g is not linear about the type's mean."""
     conditional = CONDITIONAL_LINEARISATION and bool(problem.coef_effects)
-    rounds = n_relinearise or (_ROUNDS if conditional else 2)
+    rounds = n_relinearise or (_MAX_ROUNDS if conditional else 2)
     x = np.array(x0, float)
     n_iter = 0
+    # Each round's objective is that of its own linearisation, so a round can end worse than
+    # it began (re-linearised about new modes). Keep the best state seen: without this, the
+    # outlier passes swung the nll by +-1000 between passes (docs/population.md).
+    z = problem.linearise(problem.values_of(problem.unpack(x)[0]))
+    best = (math.inf, x, problem.delta_hat.copy())  # the first round is always taken
     for _ in range(rounds):
-        theta, _, _ = problem.unpack(x)
-        z = problem.linearise(problem.values_of(theta))
         res = minimize(problem.nll, x, args=(z, True), jac=True, method="L-BFGS-B",
                        bounds=bounds, options={"maxiter": 500})
         x, n_iter = res.x, n_iter + res.nit
         if conditional:
             theta, _, _ = problem.unpack(x)
             problem.update_modes(x, problem.linearise(problem.values_of(theta)))
-    theta, sigma, tap = problem.unpack(x)
+        z = problem.linearise(problem.values_of(problem.unpack(x)[0]))
+        current = problem.nll(x, z)
+        logger.debug("round: nll %.2f after %d iterations", current, res.nit)
+        if not current < best[0] - _ROUND_TOL:
+            if current < best[0]:
+                best = (current, x, problem.delta_hat.copy())
+            break
+        best = (current, x, problem.delta_hat.copy())
+    x, problem.delta_hat = best[1], best[2]
+    theta, cov, tap = problem.unpack(x)
     values = problem.values_of(theta)
     z = problem.linearise(values)
-    return _Fit(x, values, np.array(sigma), np.array(tap), problem.nll(x, z), z, n_iter)
+    return _Fit(x, values, np.sqrt(np.diag(cov)), np.array(tap), problem.nll(x, z), z, n_iter,
+                cov=np.array(cov))
+
+
+def _fit_structures(problem, x0, bounds):
+    """The first fit, twice: the geometric pair held uncorrelated, and correlated; the higher
+    marginal likelihood wins (same cells and weights, so the two are comparable).
+
+    The correlated model nests the uncorrelated one, but its fit does not always reach the
+    nested optimum: with FOCE the objective moves with each round's linearisation, and in a
+    boundary-dominated world the free correlation led collinear boundary effects to their
+    bounds (nll -1730 against -1954 held; docs/population.md). Returns the fit and the
+    bounds of the later passes (the correlation stays held when the held fit won)."""
+    u = len(problem.names) + len(problem.effects)
+    held = list(bounds)
+    held[u] = (0.0, 0.0)
+    x_held = np.array(x0, float)
+    x_held[u] = 0.0
+    start = problem.delta_hat.copy()
+    fit_held = _fit_once(problem, x_held, held)
+    modes_held = problem.delta_hat.copy()
+    # Freed from the held optimum (never worse than it: _fit_once keeps its best state) ...
+    fit_freed = _fit_once(problem, fit_held.x, bounds)
+    modes_freed = problem.delta_hat.copy()
+    # ... and free from the start.
+    problem.delta_hat = start
+    fit_free = _fit_once(problem, x0, bounds)
+    logger.debug("geometric pair: nll held %.2f, freed %.2f, free %.2f", fit_held.nll,
+                 fit_freed.nll, fit_free.nll)
+    if fit_held.nll <= min(fit_freed.nll, fit_free.nll):
+        problem.delta_hat = modes_held
+        problem.linearise(fit_held.values)
+        return fit_held, held
+    if fit_freed.nll <= fit_free.nll:
+        problem.delta_hat = modes_freed
+        problem.linearise(fit_freed.values)
+        return fit_freed, bounds
+    return fit_free, bounds
 
 
 def _conditional_residuals(problem, fit):
@@ -575,8 +688,8 @@ def _conditional_residuals(problem, fit):
     mean = problem.mean(fit.values)
     out = np.full(problem.y.shape, np.nan)
     blups = []
-    for rows, _, r, zb, cf in problem.bolt_terms(mean, fit.sigma, fit.tap, fit.z):
-        delta = fit.sigma**2 * (zb.T @ cho_solve(cf, r))  # E[delta_b | y_b]
+    for rows, _, r, zb, cf in problem.bolt_terms(mean, fit.cov, fit.tap, fit.z):
+        delta = fit.cov @ (zb.T @ cho_solve(cf, r))  # E[delta_b | y_b]
         blups.append(delta)
         out[rows] = problem.y[rows] - mean[rows] - fit.z[rows] @ delta
     return out, np.array(blups)
@@ -635,7 +748,7 @@ def _fisher_info(problem, fit, names):
     jac = problem.jac(fit.values, names)  # (n, d, k)
     mean = problem.mean(fit.values)
     info = np.zeros((len(names), len(names)))
-    for rows, m, _, _, cf in problem.bolt_terms(mean, fit.sigma, fit.tap, fit.z):
+    for rows, m, _, _, cf in problem.bolt_terms(mean, fit.cov, fit.tap, fit.z):
         jb = jac[rows][m]  # (c, k)
         info += jb.T @ cho_solve(cf, jb)
     return info
@@ -883,7 +996,10 @@ def _fit_passes(problem, data: TrainingData, free_map, columns, *, loss, keep_ou
     settled = False
     for passes in range(1, MAX_PASSES + 1):
         _progress(progress, passes, total, f"marginal-likelihood fit, pass {passes}")
-        fit = _fit_once(problem, x, bounds)
+        if passes == 1 and problem.n_spread > len(problem.effects):
+            fit, bounds = _fit_structures(problem, x, bounds)
+        else:
+            fit = _fit_once(problem, x, bounds)
         x = fit.x
         resid, _ = _conditional_residuals(problem, fit)
         z = _robust_z(resid, data.tension_N)
@@ -959,7 +1075,7 @@ def _population_section(config: BoltConfig, problem, fit, box, cov, resid, data,
         (grid.size, len(modes) + 1, 0))
     mean_cov = np.einsum("nik,kl,njl->nij", jg, c_all, jg)
     zg = _design(gobs, fit.values, effects, modes)
-    between = np.einsum("niq,q,njq->nij", zg, fit.sigma**2, zg)
+    between = np.einsum("niq,qr,njr->nij", zg, fit.cov, zg)
     mean_cov = 0.5 * (mean_cov + np.swapaxes(mean_cov, 1, 2))
     between = 0.5 * (between + np.swapaxes(between, 1, 2))
     method = ("hierarchical marginal likelihood (random effects " + ", ".join(effects)
@@ -975,7 +1091,7 @@ def _population_section(config: BoltConfig, problem, fit, box, cov, resid, data,
         # The factor form: the tracker needs how a bolt's offset at one tension relates to
         # its offset at another (Z(N1) Sigma Z(N2)^T), which the covariances alone lose.
         random_effects=tuple(effects), random_effects_design=_sig(zg),
-        random_effects_cov=_sig(np.diag(fit.sigma**2)), mean_parameters=tuple(all_names),
+        random_effects_cov=_sig(fit.cov), mean_parameters=tuple(all_names),
         mean_design=_sig(jg), mean_parameter_cov=_sig(c_all),
         tap_persistent_share=_sig(_persistent_share(resid, data.tension_N, problem.groups)))
     return population, between
@@ -1059,6 +1175,7 @@ def calibrate_population(config: BoltConfig, data: TrainingData, *, rng, loss="s
         bolt_effects=blups, bolts=bolts, modes=modes, nll=fit.nll, notes=notes, loss=loss,
         keep_outliers=keep_outliers, elapsed_s=time.perf_counter() - t0, passes=passes,
         extras={"conditional_residuals": resid, "effects": effects, "cov_log": cov,
+                "random_effects_cov": fit.cov,
                 "all_names": all_names, "observations": problem.y, "columns": columns})
     _progress(progress, total, total, f"done in {result.elapsed_s:.1f} s")
     return result

@@ -14,7 +14,7 @@ import numpy as np
 from estimator.constants import N_PER_KN
 
 __all__ = ["parameters_table", "result_dict", "summary_text", "covariance_tables",
-           "population_dict", "population_summary"]
+           "population_dict", "population_summary", "geometric_correlation"]
 
 
 def parameters_table(result):
@@ -216,11 +216,34 @@ def population_dict(result) -> dict:
                            "identified": n in result.names}
                        for n in result.names + result.not_identified},
         "random_effects_std": {k: float(v) for k, v in result.random_effects.items()},
+        "geometric_correlation": _f(geometric_correlation(result)),
         "tap_std": {k: float(v) for k, v in result.tap_std.items()},
         "outliers": [o.to_dict() for o in result.outliers],
         "notes": list(result.notes), "nll": float(result.nll),
         "elapsed_s": round(float(result.elapsed_s), 2),
     }
+
+
+def geometric_correlation(result):
+    """Fitted correlation of the ``ln_w0_scale`` and ``ln_tension_scale`` random effects.
+
+    Parameters
+    ----------
+    result : calibration.population.PopulationCalibration
+
+    Returns
+    -------
+    float or None
+        Dimensionless, in [-1, 1]; None when the fit has not both effects.
+    """
+    pop = result.population
+    names = list(pop.random_effects or ())
+    if pop.random_effects_cov is None or not {"ln_w0_scale", "ln_tension_scale"} <= set(names):
+        return None
+    c = np.asarray(pop.random_effects_cov, dtype=float)
+    i, j = names.index("ln_w0_scale"), names.index("ln_tension_scale")
+    den = math.sqrt(c[i, i] * c[j, j])
+    return float(c[i, j] / den) if den > 0 else 0.0
 
 
 def population_summary(result) -> str:
@@ -256,6 +279,10 @@ def population_summary(result) -> str:
         lines.append(f"  {n:<17}{params[n]:>13.6g}{se:>11}  {status}")
     lines += ["", "  between-bolt random effects (std, log units):  " + ", ".join(
         f"{k} {v:.3g}" for k, v in result.random_effects.items())]
+    rho = geometric_correlation(result)
+    if rho is not None:
+        lines.append(f"  correlation of ln_w0_scale and ln_tension_scale (E, l, d move both): "
+                     f"{rho:+.2f}")
     lines.append("  tap-to-tap std (log units):  " + ", ".join(
         f"{_observable_label(k)} {v:.3g}" for k, v in result.tap_std.items()))
     labels = [_observable_label(o) for o in pop.observables]

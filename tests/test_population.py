@@ -242,3 +242,74 @@ class TestConditionalLinearisation:
         assert abs(found / sd - 1) < abs(fo.random_effects["ln_kn_scale"] / sd - 1)
         assert found == pytest.approx(sd, rel=0.4)
         assert foce.nll < fo.nll - 20.0
+
+
+LENGTH_STD = 0.01  # true bolt-to-bolt std of ln l (length population)
+RHO_MAX = -0.7  # fitted correlation of ln_w0_scale and ln_tension_scale when l varies alone
+
+
+def length_population(config, rng, n_bolts=N_BOLTS):
+    """Bolts that differ only in their length l exp(a_b): w0 ~ 1/l^2 and p/N ~ l^2 (Eq. 6),
+    so ln w0 moves by -2 a_b and ln p by +2 a_b: the geometric pair is correlated -1."""
+    a = rng.normal(0.0, LENGTH_STD, n_bolts)
+    g = config.geometry
+    bolts = [dataclasses.replace(config, geometry=dataclasses.replace(
+        g, length_m=g.length_m * np.exp(ab))) for ab in a]
+    return training_rows(bolts, rng), a
+
+
+@pytest.fixture(scope="module")
+def length_fit(config):
+    data, a = length_population(config, np.random.default_rng(11))
+    return a, calibrate_population(config, data, rng=np.random.default_rng(0))
+
+
+@pytest.mark.slow
+class TestGeometricPair:
+    """E, l and d move w0 and the tension scale together (CORRELATED_GEOMETRY)."""
+
+    def test_length_population_is_anticorrelated(self, length_fit):
+        a, res = length_fit
+        cov = res.extras["random_effects_cov"]
+        i, j = res.extras["effects"].index("ln_w0_scale"), res.extras["effects"].index(
+            "ln_tension_scale")
+        rho = cov[i, j] / np.sqrt(cov[i, i] * cov[j, j])
+        assert rho < RHO_MAX, (rho, res.random_effects)
+        # the w0 part: 2 x the rms of the drawn ln l offsets
+        assert np.sqrt(cov[i, i]) == pytest.approx(2 * np.sqrt(np.mean(a**2)), rel=STD_RTOL)
+        # the stored Sigma is the fitted one, and Z Sigma Z^T reproduces the table
+        pop = res.population
+        np.testing.assert_allclose(pop.random_effects_cov, cov, rtol=1e-6, atol=1e-15)
+
+    def test_nll_gradient_in_the_spread_matches_finite_differences(self, config, length_fit):
+        from calibration import population as P
+
+        _, res = length_fit
+        modes = res.modes
+        effects = P._effects(modes)
+        problem, _ = P._build_problem(config, res.data, res.least_squares, effects, modes,
+                                      False)
+        assert problem.pair is not None and problem.n_spread == len(effects) + 1
+        free_map = {f.name: f for f in res.least_squares.free}
+        s0, t0 = P._initial_spread(problem, problem.base_values)
+        x = P._initial_x(problem, free_map, problem.base_values, s0, t0)
+        u = len(problem.names) + len(effects)
+        x[u] = np.arctanh(-0.6)  # a correlated point
+        z = problem.linearise(problem.values_of(problem.unpack(x)[0]))
+        _, grad = problem.nll(x, z, True)
+        for i in range(len(problem.names), len(x)):
+            h = 1e-6
+            xp, xm = x.copy(), x.copy()
+            xp[i] += h
+            xm[i] -= h
+            fd = (problem.nll(xp, z) - problem.nll(xm, z)) / (2 * h)
+            assert grad[i] == pytest.approx(fd, rel=1e-4, abs=1e-5), (i, grad[i], fd)
+
+    def test_report_prints_the_correlation(self, length_fit):
+        from calibration.report import geometric_correlation, population_dict
+
+        _, res = length_fit
+        rho = geometric_correlation(res)
+        assert rho < RHO_MAX
+        assert f"ln_tension_scale (E, l, d move both): {rho:+.2f}" in res.summary()
+        assert population_dict(res)["geometric_correlation"] == pytest.approx(rho)

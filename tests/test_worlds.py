@@ -161,3 +161,22 @@ class TestEstimatorInWorlds:
         assert 0.8 <= s["coverage90"] <= 1.0, s
         assert s["false_alarms"] <= 0.05, s
         assert s["damping5_flagged"] >= 0.95, s
+
+    def test_parameters_world_five_bolts_within_the_rmse_goal(self, base):
+        # E, rho, l, d and the boundary vary per bolt: E, l and d move w0 and the tension
+        # scale together (correlation about -0.8 here). Without the fitted correlation of
+        # the pair this seed gave 1.35x the optimum (12 x 6 taps; 1.74x on the benchmark's
+        # seed), with it 1.07x (1.13x). Seeds 2 and 3: 1.28x, 1.44x (were 1.47x, 2.32x).
+        world = WORLDS["parameters_small"]
+        optimum = world_gaussian(world, base, rng=np.random.default_rng(71), n_bolts=100)
+        cfg = dataclasses.replace(base, calibration={**base.calibration, "multistart": 1})
+        res = evaluate_world(world, cfg, rng=np.random.default_rng(1), n_test=8,
+                             taps_per_bolt=4, optimum=optimum)
+        s = res.summary()
+        pop = res.calibration.population
+        i, j = (pop.random_effects.index(k) for k in ("ln_w0_scale", "ln_tension_scale"))
+        c = pop.random_effects_cov
+        assert c[i, j] / np.sqrt(c[i, i] * c[j, j]) < -0.5, res.calibration.random_effects
+        assert s["ratio_opt_all"] <= 1.3, s
+        assert 0.8 <= s["coverage90"] <= 1.0, s
+        assert s["false_alarms"] <= 0.05, s
