@@ -137,7 +137,6 @@ MIN_MODE_ROWS, MIN_MODE_BOLTS = 3, 2
 _H = 1e-4  # finite-difference step in log units
 _TENSION_H = 1e-3  # step in ln N of the direct-solve tension Jacobian
 _TABLE_STEP = 0.2  # ln k_n grid step of the tables: ~2e-7 relative in f (h^4 from 1e-8 at 0.1)
-_THETA_RANGE = 2.0  # the population fit moves each ln coefficient <= this from the start
 #: Weak prior of every free ln coefficient: normal, this std, about the pooled least-squares
 #: start. It keeps directions the data do not see from wandering and gives them their
 #: predictive spread in mean_cov.
@@ -146,11 +145,13 @@ PRIOR_LOG_STD = 2.0
 #: identified" (the data shrink its variance less than 4x).
 _UNIDENTIFIED_FRACTION = 0.5
 _SIGMA_BOUNDS = (1e-6, 2.0)  # random-effect stds, log units
-#: Physical floors of the geometric stds (log units): no two bolts share E, rho, l and d to
+#: Physical floor of the common-scale std (log units): no two bolts share E, rho, l and d to
 #: better than 0.1 %. Why a floor: a std that reaches ~0 has a zero gradient in ln sigma and
 #: never comes back; the common scale then went into independent per-mode offsets (which
-#: add spurious mode-ratio spread) in a boundary-dominated world (docs/population.md).
-_SIGMA_FLOOR = {"ln_w0_scale": 1e-3, "ln_tension_scale": 1e-3}
+#: add spurious mode-ratio spread) in a boundary-dominated world (docs/population.md). The
+#: tension scale has none: with a floor and the correlation, a world without any tension-
+#: scale spread got ln_w0_scale 0.0072 for bolts whose rms offset was 0.0040.
+_SIGMA_FLOOR = {"ln_w0_scale": 1e-3}
 #: Fit the correlation of ``ln_w0_scale`` and ``ln_tension_scale`` (True by default). E, d
 #: and l each move both w0 = sqrt(EI/(rho A l^4)) and p = N l^2/EI (Eq. 6), with opposite
 #: signs (w0 ~ sqrt(E/rho) d/l^2, p/N ~ l^2/(E d^4)): a bolt with a higher w0 feels tension
@@ -463,6 +464,25 @@ class _Problem:
             z = self.linearise(values)
         return z
 
+    def recentre(self, x, bounds) -> np.ndarray:
+        """Move the bolts' mean conditional mode of each coefficient effect into the type's
+        coefficient (theta_c + mean_b delta_bc, delta_bc - mean): every bolt's coefficients
+        and fit are unchanged, and Sigma no longer has to hold a shift common to all bolts.
+
+        Why: along the nearly flat ln c1 / ln c3 direction theta stayed put while all five
+        bolts' modes moved alike (+1.06 and +1.2 in every bolt of a world without any boundary
+        variation), and Sigma took the shift as a spread of 1.1-1.2 (docs/population.md)."""
+        x = np.array(x, float)
+        for q, c in self.coef_effects:
+            if c not in self.names:
+                continue
+            i = self.names.index(c)
+            lo, hi = bounds[i]
+            shift = float(np.clip(np.mean(self.delta_hat[:, q]), lo - x[i], hi - x[i]))
+            x[i] += shift
+            self.delta_hat[:, q] -= shift
+        return x
+
     def jac(self, values, names) -> np.ndarray:
         """d mean / d ln(names) at every row (n, d, k), each bolt at its conditional mode."""
         if not self.conditional:
@@ -593,11 +613,11 @@ def _initial_x(problem, free_map, values0, sigma0, tap0):
 
 def _bounds(problem, free_map):
     """L-BFGS-B bounds of the optimiser vector (ln coefficients, ln sigma, ln tap std)."""
-    b = []
-    for n in problem.names:
-        lo, hi = free_map[n].log_bounds
-        x0 = math.log(problem.base_values[n])
-        b.append((max(lo, x0 - _THETA_RANGE), min(hi, x0 + _THETA_RANGE)))
+    # The type's coefficients keep only their config bounds. A range about the least-squares
+    # start (it was +-2 in ln) held c3 below 7.6 where the bolts had 25.7: the pooled mode-1
+    # start cannot see c3, and the bolts' random effects then carried the whole shift as a
+    # spread of 1.2 (docs/population.md).
+    b = [tuple(free_map[n].log_bounds) for n in problem.names]
     if problem.fixed_sigma is None:
         b += [(math.log(_SIGMA_FLOOR.get(e, _SIGMA_BOUNDS[0])), math.log(_SIGMA_BOUNDS[1]))
               for e in problem.effects]
@@ -630,6 +650,7 @@ def _fit_once(problem, x0, bounds, n_relinearise=None) -> _Fit:
         if conditional:
             theta, _, _ = problem.unpack(x)
             problem.update_modes(x, problem.linearise(problem.values_of(theta)))
+            x = problem.recentre(x, bounds)
         z = problem.linearise(problem.values_of(problem.unpack(x)[0]))
         current = problem.nll(x, z)
         logger.debug("round: nll %.2f after %d iterations", current, res.nit)
@@ -891,14 +912,15 @@ def _columns(modes):
     return [frequency_column(k) for k in modes] + [damping_column(1)]
 
 
-def _box(values, names):
-    """Lowest and highest c1..c4 the tables must cover: the start values of the fitted ones
-    moved by +/- _THETA_RANGE (and by _DELTA_MAX more for the boundary random effects)."""
+def _box(values, log_bounds):
+    """Lowest and highest c1..c4 the tables must cover: the config bounds of the fitted ones
+    (``log_bounds``: name -> (ln lo, ln hi)), the values of the others, each widened by
+    _DELTA_MAX for the boundary random effects."""
     lo, hi = {}, {}
     for c in ("c1", "c2", "c3", "c4"):
-        r = (_THETA_RANGE if c in names else 0.0) + (
-            _DELTA_MAX if any(COEFFICIENT_EFFECTS[e] == c for e in BOUNDARY_EFFECTS) else 0.0)
-        lo[c], hi[c] = values[c] * math.exp(-r), values[c] * math.exp(r)
+        r = _DELTA_MAX if any(COEFFICIENT_EFFECTS[e] == c for e in BOUNDARY_EFFECTS) else 0.0
+        a, b = log_bounds.get(c, (math.log(values[c]), math.log(values[c])))
+        lo[c], hi[c] = math.exp(a - r), math.exp(b + r)
     return lo, hi
 
 
@@ -971,7 +993,8 @@ def _build_problem(config: BoltConfig, data: TrainingData, ls, effects, modes, o
     names = [f.name for f in ls.free]
     fixed_sigma = (np.array([DEFAULT_SIGMA["mode_k" if e.startswith("mode_") else e]
                              for e in effects]) if one_bolt else None)
-    box = _box(config.replace_parameters(**ls.values).parameters(), names)
+    box = _box(config.replace_parameters(**ls.values).parameters(),
+               {f.name: f.log_bounds for f in ls.free})
     obs = _Observables(config, data.tension_N, modes, box)
     y = _observation_matrix(data, modes)
     problem = _Problem(obs, y, data.test, names, dict(ls.values), effects, modes, fixed_sigma)

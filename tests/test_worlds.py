@@ -18,6 +18,7 @@ from estimator.sim.coverage import synthetic_measurement
 from estimator.sim.worlds import (
     TENSION_GRID_KN,
     WORLDS,
+    calibrate_on,
     draw_bolts,
     evaluate_world,
     measurements_of,
@@ -180,3 +181,18 @@ class TestEstimatorInWorlds:
         assert s["ratio_opt_all"] <= 1.3, s
         assert 0.8 <= s["coverage90"] <= 1.0, s
         assert s["false_alarms"] <= 0.05, s
+
+    def test_no_boundary_spread_where_the_bolts_have_none(self, base):
+        # The common-mode world varies only rho (and damping). On this training draw the fit
+        # used to give sigma(ln c1) 1.07 and sigma(ln c3) 1.21 with every bolt's mode alike
+        # (+1.06, +1.2): c3 was held below 7.6 by a range about the mode-1 start (1.03)
+        # while the bolts had 25.7, and the bolts' effects carried the shift. RMSE 2.64x the
+        # optimum then; 0.97x with the config bounds and the modes' mean moved into theta.
+        world = WORLDS["common_mode"]
+        _, train_rng, _ = np.random.default_rng(1).spawn(3)
+        bolts = draw_bolts(world, base, 5, train_rng)
+        _, _, cal = calibrate_on(world, base, bolts, train_rng)
+        for e in ("ln_kn_scale", "ln_kn_onset", "ln_kn_softening", "ln_kn_recovery"):
+            assert cal.random_effects[e] < 0.05, cal.random_effects
+        assert cal.config.parameters()["c3"] == pytest.approx(base.parameters()["c3"], rel=0.5)
+        assert np.all(np.abs(cal.bolt_effects.mean(axis=0)) < 0.05), cal.bolt_effects
