@@ -133,21 +133,18 @@ def draw_bolt(config: BoltConfig, world: PopulationWorld, rng: np.random.Generat
         Named ``<type>-bolt`` and marked synthetic.
     """
     z = rng.standard_normal(13)
-    g, m = config.geometry, config.material
-    geometry = dataclasses.replace(g, length_m=g.length_m * (1 + world.length_rel_std * z[0]),
-                                   diameter_m=g.diameter_m * (1 + world.diameter_rel_std * z[1]))
-    material = dataclasses.replace(
-        m, youngs_modulus_pa=m.youngs_modulus_pa * (1 + world.youngs_rel_std * z[2]),
-        density_kg_m3=m.density_kg_m3 * (1 + world.density_rel_std * z[3]))
-    p = config.parameters()
-    values = {c: p[c] * np.exp(world.boundary_log_std * z[4 + i])
-              for i, c in enumerate(("c1", "c2", "c3", "c4"))}
-    values.update({c: p[c] * np.exp(world.damping_log_std * z[8 + i])
-                   for i, c in enumerate(("cbar_u", "cbar_theta", "d_e"))})
-    bolt = dataclasses.replace(config, geometry=geometry, material=material,
-                               name=f"{config.name}-bolt", synthetic=True, calibration=None,
-                               posterior=None, provenance=None, population=None)
-    return bolt.replace_parameters(**{k: float(v) for k, v in values.items()})
+    factors = {"length_m": 1 + world.length_rel_std * z[0],
+               "diameter_m": 1 + world.diameter_rel_std * z[1],
+               "youngs_modulus_pa": 1 + world.youngs_rel_std * z[2],
+               "density_kg_m3": 1 + world.density_rel_std * z[3]}
+    factors.update({c: np.exp(world.boundary_log_std * z[4 + i])
+                    for i, c in enumerate(("c1", "c2", "c3", "c4"))})
+    factors.update({c: np.exp(world.damping_log_std * z[8 + i])
+                    for i, c in enumerate(("cbar_u", "cbar_theta", "d_e"))})
+    bolt = dataclasses.replace(config, name=f"{config.name}-bolt", synthetic=True,
+                               calibration=None, posterior=None, provenance=None,
+                               population=None)
+    return bolt.scaled(factors)
 
 
 def tension_levels_kN(n_levels: int = 16, low_kN: float = 0.5, high_kN: float = 40.0,

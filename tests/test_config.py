@@ -297,3 +297,30 @@ class TestPopulation:
         with pytest.raises(ConfigError, match=r"mean_parameter_cov' is missing"):
             load_config(write(tmp_path, dict(VALID, population=sec)))
 
+
+
+class TestScaled:
+    """BoltConfig.scaled: one bolt of a type, its properties multiplied by factors."""
+
+    def test_factors_multiply_geometry_material_and_coefficients(self):
+        from estimator.model.config import load_config
+
+        base = load_config("M12x260")
+        out = base.scaled({"length_m": 1.01, "density_kg_m3": 0.98, "c3": 2.0, "d_e": 0.5})
+        assert out.geometry.length_m == pytest.approx(1.01 * base.geometry.length_m)
+        assert out.geometry.diameter_m == base.geometry.diameter_m
+        assert out.material.density_kg_m3 == pytest.approx(0.98 * base.material.density_kg_m3)
+        assert out.parameters()["c3"] == pytest.approx(2.0 * base.parameters()["c3"])
+        assert out.parameters()["d_e"] == pytest.approx(0.5 * base.parameters()["d_e"])
+        assert out.parameters()["c1"] == base.parameters()["c1"]
+        assert base.scaled({}) == base
+
+    def test_zero_coefficient_stays_zero_and_bad_factor_is_an_error(self):
+        from estimator.exceptions import ConfigError
+        from estimator.model.config import load_config
+
+        base = load_config("M12x260")
+        assert base.parameters()["d_i"] == 0.0
+        assert base.scaled({"d_i": 3.0}).parameters()["d_i"] == 0.0
+        with pytest.raises(ConfigError, match="c1"):
+            base.scaled({"c1": -1.0})

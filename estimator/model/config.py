@@ -661,6 +661,37 @@ class BoltConfig:
                    for sec, kv in sections.items()}
         return dataclasses.replace(self, **changes)
 
+    def scaled(self, factors: dict) -> BoltConfig:
+        """Return a variant with properties multiplied by factors (one bolt of a type).
+
+        The one place where a bolt of a type's population is made from the type's config:
+        :func:`estimator.sim.worlds.draw_bolts` and :func:`calibration.synthetic.draw_bolt`
+        draw the factors each their own way.
+
+        Parameters
+        ----------
+        factors : dict of str to float
+            Multipliers (dimensionless) by name: ``length_m``, ``diameter_m`` (geometry),
+            ``youngs_modulus_pa``, ``density_kg_m3`` (material) and any coefficient of
+            :data:`PARAMETER_NAMES`. A coefficient whose value is 0 stays 0.
+
+        Returns
+        -------
+        BoltConfig
+            The copy (coefficients validated as in :meth:`replace_parameters`).
+        """
+        geometry = dataclasses.replace(self.geometry, **{
+            k: getattr(self.geometry, k) * f for k, f in factors.items()
+            if k in ("length_m", "diameter_m")})
+        material = dataclasses.replace(self.material, **{
+            k: getattr(self.material, k) * f for k, f in factors.items()
+            if k in ("youngs_modulus_pa", "density_kg_m3")})
+        params = self.parameters()
+        coeffs = {k: float(params[k] * f) for k, f in factors.items()
+                  if k in params and params[k] > 0}
+        out = dataclasses.replace(self, geometry=geometry, material=material)
+        return out.replace_parameters(**coeffs) if coeffs else out
+
     def resolve(self, relative: str | os.PathLike) -> Path:
         """Resolve a path written in the config relative to the config's folder.
 

@@ -24,7 +24,6 @@ on request), then estimates new bolts (:func:`evaluate_world`).
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 from dataclasses import dataclass, field
@@ -60,8 +59,6 @@ TENSION_GRID_KN = (0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 6.5, 8.0, 10.0, 12.5
                    21.0, 24.0, 27.0, 30.0, 33.0, 36.0, 39.0, 42.0, 45.0)
 #: Training levels, kN: those of the shipped training sets (16 levels, 0.5-40 kN, geometric).
 TRAINING_LEVELS_KN = tuple(float(v) for v in np.geomspace(0.5, 40.0, 16).round(4))
-_GEOMETRY = ("length_m", "diameter_m")
-_MATERIAL = ("youngs_modulus_pa", "density_kg_m3")
 _BASE_SD = {"youngs_modulus_pa": 0.01, "density_kg_m3": 0.01, "length_m": 0.005,
             "diameter_m": 0.003, "c1": 0.10, "c2": 0.10, "c3": 0.10, "c4": 0.05,
             "cbar_u": 0.10, "cbar_theta": 0.10, "d_e": 0.10}
@@ -208,14 +205,7 @@ def draw_bolts(world: World, base, n: int, rng) -> WorldBolts:
             dof = world.tail_dof.get(name)
             e = rng.standard_t(dof) if dof else rng.standard_normal()
             factor[name] = math.exp(sd * e)
-        geometry = dataclasses.replace(base.geometry, **{
-            k: getattr(base.geometry, k) * factor[k] for k in _GEOMETRY if k in factor})
-        material = dataclasses.replace(base.material, **{
-            k: getattr(base.material, k) * factor[k] for k in _MATERIAL if k in factor})
-        params = base.parameters()
-        coeffs = {k: params[k] * f for k, f in factor.items() if k in params and params[k] > 0}
-        cfg = dataclasses.replace(base, geometry=geometry, material=material)
-        configs.append(cfg.replace_parameters(**coeffs) if coeffs else cfg)
+        configs.append(base.scaled(factor))
     offsets = rng.standard_normal((n, 3)) * np.asarray(world.mode_offset_sd)
     return WorldBolts(configs, offsets)
 
