@@ -62,7 +62,9 @@ the loss's weight rho'(z) at z = (r / (3 s))^2). Up to ``MAX_PASSES`` fits, unti
 flags stop changing.
 
 Prediction for a NEW bolt, tabulated on a tension grid (the config's ``population``):
-``between_bolt_cov(N) = Z(N) Sigma Z(N)^T``; ``mean_cov(N) = J(N) C J(N)^T`` with J the
+``between_bolt_cov(N) = Z(N) Sigma Z(N)^T``, where Z and Sigma also hold the second-order
+term of the boundary effects as pseudo-effects (:func:`_second_order`: at low tension the
+spread leaves the linear span); ``mean_cov(N) = J(N) C J(N)^T`` with J the
 Jacobian of the observables in the log-coefficients and C the covariance of theta (inverse
 Fisher information of the marginal likelihood plus the weak prior ``PRIOR_LOG_STD``), so
 a direction the data do not see keeps its prior spread; ``tap_std = s``.
@@ -135,6 +137,7 @@ GRID_POINTS = 24
 #: Fewest rows, and bolts, for a higher mode to join the population.
 MIN_MODE_ROWS, MIN_MODE_BOLTS = 3, 2
 _H = 1e-4  # finite-difference step in log units
+_HESSIAN_H = 0.05  # step of the second differences (log units): the spread is ~0.1-0.5
 _TENSION_H = 1e-3  # step in ln N of the direct-solve tension Jacobian
 _TABLE_STEP = 0.2  # ln k_n grid step of the tables: ~2e-7 relative in f (h^4 from 1e-8 at 0.1)
 #: Weak prior of every free ln coefficient: normal, this std, about the pooled least-squares
@@ -267,6 +270,29 @@ class _Observables:
             rows[name][k + i] *= math.exp(-_H)
         y = self.log_obs(rows)
         return np.moveaxis((y[:k] - y[k:]) / (2 * _H), 0, -1)
+
+    def hessian(self, values: dict, names, h: float = _HESSIAN_H) -> np.ndarray:
+        """d^2 observables / d ln(a) d ln(b) for ``names`` at ``values``: (n, d, k, k), by
+        central differences of step ``h`` (log units)."""
+        k = len(names)
+        signs = [(a, b, sa, sb) for a in range(k) for b in range(a, k)
+                 for sa, sb in ((1, 1), (1, -1), (-1, 1), (-1, -1))]
+        rows = {n: np.full(len(signs) + 1, float(values.get(n, v)))
+                for n, v in self.fixed.items()}
+        for r, (a, b, sa, sb) in enumerate(signs):
+            rows[names[a]][r] *= math.exp(sa * h)
+            rows[names[b]][r] *= math.exp(sb * h)  # a == b: +-2h along a (or 0)
+        y = self.log_obs(rows)
+        out = np.zeros((self.n, y.shape[2], k, k))
+        for r in range(0, len(signs), 4):
+            a, b = signs[r][:2]
+            pp, pm, mp, mm = y[r], y[r + 1], y[r + 2], y[r + 3]
+            if a == b:  # rows: +2h, 0, 0, -2h
+                v = (pp - 2 * y[-1] + mm) / (4 * h * h)
+            else:
+                v = (pp - pm - mp + mm) / (4 * h * h)
+            out[:, :, a, b] = out[:, :, b, a] = v
+        return out
 
     def tension_jacobian(self, values: dict) -> np.ndarray:
         """d observables / d ln N at ``values`` (direct beam solves): (n, d)."""
@@ -1085,6 +1111,37 @@ def _mean_uncertainty(problem, fit, all_names, notes: list[str]):
     return cov, log_std, not_identified
 
 
+def _second_order(gobs, values, effects, cov):
+    """The second-order part of a new bolt's spread as extra factors (columns, cov, names).
+
+    g(theta + delta) ~ g + Z delta + (1/2) delta^T H delta in the coefficient effects of Eq.
+    (20). The quadratic term is a bolt's own, persistent, and uncorrelated with delta: as
+    pseudo-effects eta_ab = delta_a delta_b - Sigma_ab (a <= b) with columns H_ab (1/2 H_aa on
+    the diagonal) and Cov(eta_ab, eta_cd) = Sigma_ac Sigma_bd + Sigma_ad Sigma_bc (Isserlis),
+    it joins the factor form, so Z Sigma Z^T still reproduces the table and the tracker keeps
+    its cross-tension correlations.
+
+    Why: at low tension f2 and f3 depend steeply and nonlinearly on the boundary. For a
+    recalibrated M12x260 (10 bolts) the linearised spread held 0.035x the physical
+    population's variance in one direction at 1 kN; this term gives 0.31x, a Monte Carlo
+    through the beam model 0.28x (docs/population.md). The mean shift (1/2) tr(H Sigma) is
+    left out: the type's mean curve is g(theta).
+    """
+    idx = [q for q, e in enumerate(effects) if e in COEFFICIENT_EFFECTS]
+    if not idx:
+        return np.zeros((gobs.n, len(gobs.modes) + 1, 0)), np.zeros((0, 0)), []
+    names = [COEFFICIENT_EFFECTS[effects[q]] for q in idx]
+    hess = gobs.hessian(values, names)  # (n, d, k, k)
+    sc = cov[np.ix_(idx, idx)]
+    pairs = [(a, b) for a in range(len(idx)) for b in range(a, len(idx))]
+    cols = np.stack([0.5 * hess[:, :, a, a] if a == b else hess[:, :, a, b]
+                     for a, b in pairs], axis=-1)
+    eta = np.array([[sc[a, c] * sc[b, d] + sc[a, d] * sc[b, c] for c, d in pairs]
+                    for a, b in pairs])
+    labels = [f"{effects[idx[a]]}*{effects[idx[b]]}" for a, b in pairs]
+    return cols, eta, labels
+
+
 def _population_section(config: BoltConfig, problem, fit, box, cov, resid, data, *, loss,
                         n_bolts):
     """The ``population`` section: a new bolt's spread tabulated on the tension grid, and
@@ -1098,7 +1155,12 @@ def _population_section(config: BoltConfig, problem, fit, box, cov, resid, data,
         (grid.size, len(modes) + 1, 0))
     mean_cov = np.einsum("nik,kl,njl->nij", jg, c_all, jg)
     zg = _design(gobs, fit.values, effects, modes)
-    between = np.einsum("niq,qr,njr->nij", zg, fit.cov, zg)
+    cols, eta, labels = _second_order(gobs, fit.values, effects, fit.cov)
+    zg = np.concatenate([zg, cols], axis=2)
+    q = len(effects)
+    sigma_all = np.zeros((q + len(labels), q + len(labels)))
+    sigma_all[:q, :q], sigma_all[q:, q:] = fit.cov, eta
+    between = np.einsum("niq,qr,njr->nij", zg, sigma_all, zg)
     mean_cov = 0.5 * (mean_cov + np.swapaxes(mean_cov, 1, 2))
     between = 0.5 * (between + np.swapaxes(between, 1, 2))
     method = ("hierarchical marginal likelihood (random effects " + ", ".join(effects)
@@ -1113,8 +1175,8 @@ def _population_section(config: BoltConfig, problem, fit, box, cov, resid, data,
         method=method,
         # The factor form: the tracker needs how a bolt's offset at one tension relates to
         # its offset at another (Z(N1) Sigma Z(N2)^T), which the covariances alone lose.
-        random_effects=tuple(effects), random_effects_design=_sig(zg),
-        random_effects_cov=_sig(fit.cov), mean_parameters=tuple(all_names),
+        random_effects=tuple(effects) + tuple(labels), random_effects_design=_sig(zg),
+        random_effects_cov=_sig(sigma_all), mean_parameters=tuple(all_names),
         mean_design=_sig(jg), mean_parameter_cov=_sig(c_all),
         tap_persistent_share=_sig(_persistent_share(resid, data.tension_N, problem.groups)))
     return population, between

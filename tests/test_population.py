@@ -134,7 +134,10 @@ class TestFactorForm:
     def test_factors_reproduce_the_covariances(self, population):
         res = population[2]
         pop = res.population
-        assert pop.has_factors and pop.random_effects == tuple(res.random_effects)
+        # the fitted effects, then the second-order pseudo-effects (TestSecondOrderSpread)
+        q = len(res.random_effects)
+        assert pop.has_factors and pop.random_effects[:q] == tuple(res.random_effects)
+        assert all("*" in e for e in pop.random_effects[q:])
         z, sig = pop.random_effects_design, pop.random_effects_cov
         np.testing.assert_allclose(np.einsum("nia,ab,njb->nij", z, sig, z),
                                    pop.between_bolt_cov, rtol=1e-6, atol=1e-14)
@@ -279,7 +282,8 @@ class TestGeometricPair:
         assert np.sqrt(cov[i, i]) == pytest.approx(2 * np.sqrt(np.mean(a**2)), rel=STD_RTOL)
         # the stored Sigma is the fitted one, and Z Sigma Z^T reproduces the table
         pop = res.population
-        np.testing.assert_allclose(pop.random_effects_cov, cov, rtol=1e-6, atol=1e-15)
+        q = cov.shape[0]
+        np.testing.assert_allclose(pop.random_effects_cov[:q, :q], cov, rtol=1e-6, atol=1e-15)
 
     def test_nll_gradient_in_the_spread_matches_finite_differences(self, config, length_fit):
         from calibration import population as P
@@ -313,3 +317,49 @@ class TestGeometricPair:
         assert rho < RHO_MAX
         assert f"ln_tension_scale (E, l, d move both): {rho:+.2f}" in res.summary()
         assert population_dict(res)["geometric_correlation"] == pytest.approx(rho)
+
+
+@pytest.mark.slow
+class TestSecondOrderSpread:
+    """The second-order part of a new bolt's spread (calibration.population._second_order)."""
+
+    def test_hessian_matches_direct_beam_solves(self, config):
+        from calibration import population as P
+
+        values = config.parameters()
+        names = ["c1", "c3"]
+        t = np.array([1e3, 10e3])
+        box = P._box(values, {n: (np.log(values[n]) - 1.0, np.log(values[n]) + 1.0)
+                              for n in names})
+        obs = P._Observables(config, t, [1, 2, 3], box)
+        hess = obs.hessian(values, names)  # (n, d, 2, 2)
+        h = 0.05
+
+        def g(da, db):
+            cfg = config.replace_parameters(c1=values["c1"] * np.exp(da),
+                                            c3=values["c3"] * np.exp(db))
+            m = BoltModel(cfg).modes(t, 3)
+            return np.column_stack([np.log(m.frequency_hz.T), np.log(m.damping_ratio[0])])
+
+        direct_aa = (g(2 * h, 0) - 2 * g(0, 0) + g(-2 * h, 0)) / (4 * h * h)
+        direct_ab = (g(h, h) - g(h, -h) - g(-h, h) + g(-h, -h)) / (4 * h * h)
+        np.testing.assert_allclose(hess[:, :3, 0, 0], direct_aa[:, :3], rtol=0.02, atol=1e-5)
+        np.testing.assert_allclose(hess[:, :3, 0, 1], direct_ab[:, :3], rtol=0.02, atol=1e-5)
+        np.testing.assert_allclose(hess[..., 0, 1], hess[..., 1, 0])
+
+    def test_pseudo_effects_join_the_factor_form(self, length_fit):
+        _, res = length_fit
+        pop = res.population
+        pairs = [e for e in pop.random_effects if "*" in e]
+        coef = [e for e in res.extras["effects"] if e.startswith("ln_kn_")]
+        assert len(pairs) == len(coef) * (len(coef) + 1) // 2
+        z, sig = pop.random_effects_design, pop.random_effects_cov
+        np.testing.assert_allclose(np.einsum("niq,qr,njr->nij", z, sig, z),
+                                   pop.between_bolt_cov, rtol=1e-6, atol=1e-14)
+        # Isserlis: Var(delta_a^2 - Sigma_aa) = 2 Sigma_aa^2
+        q = len(res.extras["effects"])
+        a = res.extras["effects"].index(coef[0])
+        k = pop.random_effects.index(f"{coef[0]}*{coef[0]}")
+        assert sig[k, k] == pytest.approx(2 * res.extras["random_effects_cov"][a, a] ** 2,
+                                          rel=1e-6, abs=1e-30)
+        assert np.all(sig[:q, q:] == 0)
