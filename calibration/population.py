@@ -46,10 +46,11 @@ stops falling (up to 8; the best state is kept). Why not about theta alone (firs
 d_b = 0): bolts of one type differ in their boundary coefficients by tens of percent,
 where g is curved in ln c (measured in docs/population.md; tests/test_population.py
 ``TestConditionalLinearisation``); first order then puts the
-curvature into the tap stds and inflated boundary stds. A new bolt's spread is still tabulated at
-theta (``Z(N) Sigma Z(N)^T``): the Monte Carlo of delta through the nonlinear model was
-measured and gained nothing beyond noise (docs/population.md). The start is the pooled
-linear least-squares fit of mode 1 (:func:`calibration.fit.calibrate`);
+curvature into the tap stds and inflated boundary stds. A new bolt's spread is tabulated at
+theta (``Z(N) Sigma Z(N)^T``) with the second-order term of the boundary effects: a Monte
+Carlo of delta through the nonlinear model gained nothing beyond it in the validation worlds
+(2-43 kN), but at 1 kN the linear term alone missed a direction (docs/population.md). The
+start is the pooled linear least-squares fit of mode 1 (:func:`calibration.fit.calibrate`);
 every free coefficient is then refitted with a weak normal prior (``PRIOR_LOG_STD`` in ln,
 about that start) that keeps unseen directions from wandering.
 
@@ -355,12 +356,16 @@ class _Fit:
 
     x: np.ndarray
     values: dict
-    sigma: np.ndarray
+    cov: np.ndarray  # Sigma (q, q): diag sigma^2 and the geometric pair's covariance
     tap: np.ndarray
     nll: float
     z: np.ndarray
     n_iter: int
-    cov: np.ndarray = None  # Sigma (q, q): diag sigma^2 and the geometric pair's covariance
+
+    @property
+    def sigma(self) -> np.ndarray:
+        """Random-effect stds (q,), log units."""
+        return np.sqrt(np.diag(self.cov))
 
 
 class _Problem:
@@ -680,22 +685,22 @@ def _fit_once(problem, x0, bounds, n_relinearise=None) -> _Fit:
         z = problem.linearise(problem.values_of(problem.unpack(x)[0]))
         current = problem.nll(x, z)
         logger.debug("round: nll %.2f after %d iterations", current, res.nit)
-        if not current < best[0] - _ROUND_TOL:
-            if current < best[0]:
-                best = (current, x, problem.delta_hat.copy())
+        gain = best[0] - current
+        if gain > 0:
+            best = (current, x, problem.delta_hat.copy())
+        if not gain > _ROUND_TOL:
             break
-        best = (current, x, problem.delta_hat.copy())
-    x, problem.delta_hat = best[1], best[2]
+    nll, x, problem.delta_hat = best
     theta, cov, tap = problem.unpack(x)
     values = problem.values_of(theta)
-    z = problem.linearise(values)
-    return _Fit(x, values, np.sqrt(np.diag(cov)), np.array(tap), problem.nll(x, z), z, n_iter,
-                cov=np.array(cov))
+    z = problem.linearise(values)  # the correction of the kept modes
+    return _Fit(x, values, np.array(cov), np.array(tap), nll, z, n_iter)
 
 
 def _fit_structures(problem, x0, bounds):
-    """The first fit, twice: the geometric pair held uncorrelated, and correlated; the higher
-    marginal likelihood wins (same cells and weights, so the two are comparable).
+    """The first fit three ways: the geometric pair held uncorrelated, freed from that fit,
+    and free from the start; the highest marginal likelihood wins (same cells and weights,
+    so the three are comparable).
 
     The correlated model nests the uncorrelated one, but its fit does not always reach the
     nested optimum: with FOCE the objective moves with each round's linearisation, and in a
@@ -708,25 +713,21 @@ def _fit_structures(problem, x0, bounds):
     x_held = np.array(x0, float)
     x_held[u] = 0.0
     start = problem.delta_hat.copy()
-    fit_held = _fit_once(problem, x_held, held)
-    modes_held = problem.delta_hat.copy()
+    candidates = []  # (fit, its conditional modes, the bounds of the later passes)
+    fit = _fit_once(problem, x_held, held)
+    candidates.append((fit, problem.delta_hat.copy(), held))
     # Freed from the held optimum (never worse than it: _fit_once keeps its best state) ...
-    fit_freed = _fit_once(problem, fit_held.x, bounds)
-    modes_freed = problem.delta_hat.copy()
+    fit = _fit_once(problem, fit.x, bounds)
+    candidates.append((fit, problem.delta_hat.copy(), bounds))
     # ... and free from the start.
     problem.delta_hat = start
-    fit_free = _fit_once(problem, x0, bounds)
-    logger.debug("geometric pair: nll held %.2f, freed %.2f, free %.2f", fit_held.nll,
-                 fit_freed.nll, fit_free.nll)
-    if fit_held.nll <= min(fit_freed.nll, fit_free.nll):
-        problem.delta_hat = modes_held
-        problem.linearise(fit_held.values)
-        return fit_held, held
-    if fit_freed.nll <= fit_free.nll:
-        problem.delta_hat = modes_freed
-        problem.linearise(fit_freed.values)
-        return fit_freed, bounds
-    return fit_free, bounds
+    candidates.append((_fit_once(problem, x0, bounds), problem.delta_hat.copy(), bounds))
+    logger.debug("geometric pair: nll held %.2f, freed %.2f, free %.2f",
+                 *(c[0].nll for c in candidates))
+    fit, modes, later = min(candidates, key=lambda c: c[0].nll)  # ties: the first
+    problem.delta_hat = modes
+    problem.linearise(fit.values)
+    return fit, later
 
 
 def _conditional_residuals(problem, fit):
