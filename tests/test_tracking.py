@@ -480,15 +480,21 @@ class TestRealBolt:
 #   M12x260 flags 0 / 0 / 0, smoothed NEES 0.82-1.42 / 0.48-0.92 / 1.03-1.86 (were
 #           0.95-1.98 / 0.71-1.17 / 1.18-2.03), smoothed RMSE 1.74 / 1.39 / 1.78 kN (were
 #           1.92 / 1.63 / 1.82; per-step 2.89 / 2.59 / 2.93).
-MC_SEQUENCES = 10  # the factor world
+# With the discrepancy carried whatever the persistent share (2026-12-21, third session),
+# seed 20261216: M12x260 NEES 0.75-1.12, smoothed 1.83 kN (was 1.74), 0 flags. M12x140,
+# recalibrated the same day (hierarchical fit of calibration.population on its shipped
+# training set; the config before: NEES 0.70-0.99, 3.07 kN, 1 flag): NEES 0.87-0.98, 2.93 kN,
+# 0 flags. On types recalibrated on fresh training draws the discrepancy took the modes-1-3
+# flags from 20-31 to 5-12 of 300 (benchmarks/bench_recalibration.py, docs/population.md).
+MC_SEQUENCES = 30  # the factor world (10 sequences: a band so wide that one bolt moved it)
 MC_SEED = 20261216
 PHYSICAL_MC_SEQUENCES = 30  # physical world: 300 steps per type
 SMOOTHED_OVER_STEP_MAX = 0.8  # smoothed RMSE / per-step RMSE
 # Inconsistent steps of 300 (issue 15: <= 1 %, i.e. 3); measured 0 (M12x260) and 1 (M12x140).
-MC_MAX_FLAGS = {"M12x260": 0, "M12x140": 1}
+MC_MAX_FLAGS = {"M12x260": 0, "M12x140": 0}
 # Smoothed RMSE measured on this seed (kN), with 5 % slack: the test fails if it goes back up
 # (before the discrepancy: 1.92 and 3.02 kN).
-MC_SMOOTHED_RMSE_MAX_KN = {"M12x260": 1.74 * 1.05, "M12x140": 3.07 * 1.05}
+MC_SMOOTHED_RMSE_MAX_KN = {"M12x260": 1.83 * 1.05, "M12x140": 2.93 * 1.05}
 
 
 @pytest.fixture(scope="module")
@@ -545,9 +551,13 @@ class TestPopulationMonteCarlo:
 # OPEN: the NEES is still above its band (0.46-1.79): M12x140's mean curves are about 3x
 # their own std off the physical world's in every mode (f3 - f1 at 10 kN: -5.2 % against
 # 1.6 %), and the discrepancy carries them once more, not three times.
-MC3_MAX_FLAGS = {"M12x260": 2, "M12x140": 1}
-MC3_SMOOTHED_RMSE_MAX_KN = {"M12x260": 0.66 * 1.05, "M12x140": 3.78 * 1.05}
-MC3_NEES_MAX = 4.0
+# Third session (discrepancy ungated): M12x260 0 flags, smoothed 0.65 kN (per-step 0.66),
+# NEES 0.44-3.14. M12x140 recalibrated: 0 flags, 1.47 kN (per-step 1.96; the config before:
+# 3.78 kN, per-step 4.30), NEES 0.74-2.67 (before: 2.5-3.3). OPEN: the first, low-tension
+# steps stay above the band.
+MC3_MAX_FLAGS = {"M12x260": 0, "M12x140": 0}
+MC3_SMOOTHED_RMSE_MAX_KN = {"M12x260": 0.65 * 1.05, "M12x140": 1.46 * 1.05}
+MC3_NEES_MAX = {"M12x260": 3.5, "M12x140": 3.0}
 
 
 @pytest.fixture(scope="module")
@@ -576,7 +586,7 @@ class TestPopulationMonteCarloThreeModes:
         assert rmse["smoothed"] < MC3_SMOOTHED_RMSE_MAX_KN[name], (name, rmse)
         assert rmse["smoothed"] < 1.05 * rmse["step"], (name, rmse)
         anees = res.nees_smoothed.mean(axis=0)
-        assert np.all(anees < MC3_NEES_MAX), (name, anees.round(2))
+        assert np.all(anees < MC3_NEES_MAX[name]), (name, anees.round(2))
 
 class TestPopulationSequenceErrors:
     # estimator.sim.bolt_sequences, the SYNTHETIC sequences of the Monte Carlo below.
@@ -606,7 +616,9 @@ def test_factor_world_smoothed_and_nees():
     bolt = estimator.load_bolt("M12x260")
     res, tracks = simulate_sequences(bolt, MC_SEQUENCES, rng=np.random.default_rng(MC_SEED),
                                      frequency_std_hz=F_STD_HZ, damping_rel_std=ZETA_REL_STD)
-    assert sum(s == "inconsistent" for t in tracks for s in t.step_status) <= 1
+    # 300 steps: 2 flagged (<= 1 %, issue 15); smoothed NEES 0.91-1.70, RMSE 2.26 kN against
+    # 3.15 per step (third session; with the discrepancy gated: 1.14-1.51, 2.04 kN)
+    assert sum(s == "inconsistent" for t in tracks for s in t.step_status) <= 3
     rmse = res.rmse_kN()
     assert rmse["smoothed"] < SMOOTHED_OVER_STEP_MAX * rmse["step"], rmse
     lo, hi = nees_band(MC_SEQUENCES)
@@ -652,10 +664,14 @@ def test_random_walk_survives_an_indefinite_innovation_covariance():
     assert np.all(np.isfinite(tr.nis))
     # That random walk ran off to 1.7e40 kN at step 1 (sigma points at e^+-10 times a 0.7 kN
     # state) and was reported ok. Its ln N step variance is now capped: it no longer runs
-    # off, but this three-mode M12x140 walk is still poor, and says so at every step.
+    # off. With the config calibrated before 2026-12-21 (third session) this three-mode walk
+    # was still poor and flagged at every step; with the recalibrated M12x140 only the jump
+    # from 1.3 to 8.3 kN and the step after it are flagged, and the smoothed track stays
+    # within 2.5 kN of the truth.
     assert np.all(tr.filtered_mean_N < 100e3)
-    assert tr.step_status[1:] == ("inconsistent",) * 7
-    assert "not_one_bolt" in tr.flags
+    assert tr.step_status[3:] == ("ok",) * 5
+    assert "not_one_bolt" not in tr.flags
+    assert np.max(np.abs(tr.smoothed_mean_N - truth)) < 2.5e3
 
 
 def test_random_walk_follows_a_jump_from_slack():

@@ -24,16 +24,16 @@ State
       smooth misfit (not tap scatter) is one more component per observable, AR(1) in ln N
       (correlation ``exp(-|d ln N| / 1.5)``), taken out of R. The same AR(1) state carries
       the type's mean-curve discrepancy (Eq. D1): the calibration's mean-curve variance
-      ``diag(J C J^T)(N)`` (``mean_cov``) once more, times that share, so that the component
-      of observable i has the std ``a_i(N) = sqrt(s_i t_i^2 + s_i [J C J^T]_ii(N))`` (t_i:
-      tap std, s_i: tap_persistent_share). Why: ``J dtheta`` lets the mean curves err only
+      ``diag(J C J^T)(N)`` (``mean_cov``) once more, so that the component of observable i
+      has the std ``a_i(N) = sqrt(s_i t_i^2 + [J C J^T]_ii(N))`` (t_i: tap std, s_i:
+      tap_persistent_share). Why: ``J dtheta`` lets the mean curves err only
       along the k coefficient directions of the linearised fit, while a type calibrated on
       a few bolts of a nonlinear population has mean curves that are off by about their
       own uncertainty in shapes J does not span (M12x140 against 300 bolts of its physical
-      world: ln f1 off by 3x its J C J^T std from 1 to 40 kN, ln zeta1 by 2x). Where the
-      calibration found its residuals persistent (share s near 1: structure its curves miss)
-      the discrepancy is carried in full; where they were white (s = 0: the shape fits) not
-      at all;
+      world: ln f1 off by 3x its J C J^T std from 1 to 40 kN, ln zeta1 by 2x). The
+      discrepancy is carried whatever the share: the training bolts' residuals cannot show
+      an error of the mean curves, which is common to all of them
+      (:data:`MEAN_DISCREPANCY_SHARE`);
     - without it (older configs), and on axes the population does not cover: ``F = L(N)``,
       the Cholesky factor of the persistent covariance (between-bolt + mean curve,
       :meth:`~estimator.inference.likelihood.TensionLikelihood.persistent_covariance`), AR(1)
@@ -160,9 +160,14 @@ _CHOL_JITTER = 1e-14  # added to the persistent covariance before its Cholesky f
 #: grid is under this many tap stds are left out of the state (their variance goes to R).
 PCA_DROP_RMS = 0.05
 #: Multiplier of the type's mean-curve variance (population ``mean_cov``, diag J C J^T)
-#: that the tracker carries a second time, times the persistent share, as a smooth
-#: discrepancy of the mean curves outside the span of J (AR(1) in ln N, Eq. D1 of the module
-#: doc); dimensionless. 0 gives the tracker of commit 80a85d7 back.
+#: that the tracker carries a second time as a smooth discrepancy of the mean curves outside
+#: the span of J (AR(1) in ln N, Eq. D1 of the module doc); dimensionless. 0 gives the
+#: tracker of commit 80a85d7 back. Not gated by the persistent share since 2026-12-21
+#: (third session): the mean curves' error is the sampling error of the type's mean over n
+#: bolts, common to every training bolt and absorbed by theta, so their residuals cannot show
+#: it. M12x260 recalibrated on 4 fresh training draws (share 0 in every frequency), modes
+#: 1-3, 300 steps each: flags 31, 22, 20, 20 -> 9, 5, 12, 10; worst per-step NEES 139, 23,
+#: 21, 45 -> 4.8, 4.6, 8.8, 27 (benchmarks/bench_recalibration.py).
 MEAN_DISCREPANCY_SHARE = 1.0
 #: Width in ln N of the Gaussian components of the state after the first measured step,
 #: the lowest tension they cover (fraction of the range's top) and the smallest weight kept
@@ -585,7 +590,10 @@ class _Tables:
         nodes = self.nodes_N
         design, cov = pop.persistent_factors(nodes)  # (n, d_pop, p), (p, p)
         # A NEW bolt's random effects: the likelihood's predictive scale (n + 1) / n of a
-        # between-bolt covariance estimated from n bolts (population_predictive).
+        # between-bolt covariance estimated from n bolts (population_predictive). Not the
+        # Student-t's covariance (dof / (dof - 2) more, 2.4 for 5 bolts): tried on the shipped
+        # types and on 6 recalibrated ones, it moved the NEES both ways (mode 1 of M12x260 draw
+        # 3: 2.26 -> 2.03, of M12x140 draw 1: 1.49 -> 1.62) and cost up to 8 % in RMSE.
         q = pop.random_effects_cov.shape[0]
         cov[:q, :q] *= getattr(getattr(union, "predictive", None), "between_scale", 1.0)
         lam, vec = np.linalg.eigh(0.5 * (cov + cov.T))
@@ -608,9 +616,8 @@ class _Tables:
         # The type's mean-curve discrepancy (Eq. D1 of the module doc): the mean curves'
         # error has the size the calibration measured (diag J C J^T, mean_cov) but not
         # necessarily the shape of the k coefficient directions J: the same variance once
-        # more, times the persistent share (the evidence of structure the curves miss), as
-        # a smooth function of N in the same AR(1) state as the misfit share.
-        disc = (MEAN_DISCREPANCY_SHARE * share[None, :]
+        # more, as a smooth function of N in the same AR(1) state as the misfit share.
+        disc = (MEAN_DISCREPANCY_SHARE
                 * np.clip(np.einsum("nii->ni", pop.covariance_at(nodes)[1])[:, jp], 0.0,
                           None))  # (n, m), log units squared
         misfit = [(i, sh, disc[:, c]) for c, (i, sh) in enumerate(zip(ip, share, strict=True))
