@@ -1,0 +1,144 @@
+"""Honesty of a type recalibrated on fresh training draws (issue 11): tracking and per-step.
+
+One calibration is one draw of 5 training bolts, and its error is common to every sequence
+tracked with it: a Monte Carlo of 30 sequences on one calibration measures that draw, not the
+method. Here each shipped type is recalibrated on ``DRAWS`` fresh SYNTHETIC training sets
+(``scripts/make_training_data.py`` with seeds ``[draw, type index]``; the shipped set is the
+draw ``20240611``) with :func:`calibration.population.calibrate_population`, and each result
+is scored on new bolts of the same physical population (their own E, rho, l, d, boundary and
+damping coefficients, solved with the beam model; :func:`estimator.sim.bolt_sequences.
+physical_sequence`): 30 tightening sequences x 10 steps, mode 1 and its damping, and modes
+1-3 with the damping.
+
+Per draw and observable set: the smoothed NEES averaged over the sequences at each step
+(its 99 % band for 30 sequences is 0.46-1.79), the steps flagged ``inconsistent`` (valid taps:
+false alarms), the smoothed and per-step RMSE (kN), and the per-step 90 % coverage.
+
+Run as a script (``python benchmarks/bench_recalibration.py [--draws 1 2 3]``); :func:`main`
+returns the figures.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import logging  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+BOLTS = ("M12x260", "M12x140")
+DRAWS = (1, 2, 3)
+SHIPPED_DRAW = 20240611  # scripts/make_training_data.SEED: the shipped training sets
+N_SEQUENCES, N_STEPS = 30, 10
+MC_SEED = 20261216
+
+
+def _training(name: str, draw: int, folder: Path):
+    """The SYNTHETIC training set of ``name`` for training draw ``draw`` (TrainingData),
+    written to ``folder`` by the generator of the shipped sets."""
+    sys.path.insert(0, str(ROOT / "scripts"))
+    try:
+        import make_training_data as make
+    finally:
+        sys.path.pop(0)
+    from calibration.data import read_training_csv
+    from calibration.synthetic import CAPTION
+
+    index = list(CAPTION).index(name)
+    path = folder / f"{name}-draw{draw}.csv"
+    path.write_text(make.make_training_csv(name, np.random.default_rng([draw, index])))
+    return read_training_csv(path)
+
+
+def _score(bolt, n_modes: int) -> dict:
+    """Tracker and per-step figures of one calibrated type on new physical bolts."""
+    from estimator.sim.bolt_sequences import physical_sequence, simulate_sequences
+
+    res, tracks = simulate_sequences(bolt, N_SEQUENCES, rng=np.random.default_rng(MC_SEED),
+                                     sequence=physical_sequence, n_modes=n_modes)
+    nees = res.nees_smoothed.mean(axis=0)
+    rmse = res.rmse_kN()
+    return {"nees_per_step": [round(float(v), 2) for v in nees],
+            "nees_max": round(float(nees.max()), 2), "nees_mean": round(float(nees.mean()), 2),
+            "flags": int(sum(s == "inconsistent" for t in tracks for s in t.step_status)),
+            "smoothed_rmse_kN": round(rmse["smoothed"], 3),
+            "step_rmse_kN": round(rmse["step"], 3)}
+
+
+def _coverage(bolt, n_modes: int) -> float:
+    """90 % coverage of the per-step grid posterior on 300 taps of new physical bolts."""
+    from estimator.inference.inversion import grid_posterior
+    from estimator.sim.bolt_sequences import physical_sequence
+    from estimator.sim.coverage import tightening_path
+
+    rng = np.random.default_rng(MC_SEED + 1)
+    hit = []
+    for _ in range(N_SEQUENCES):
+        truth = tightening_path(rng, N_STEPS)
+        for t, m in zip(truth, physical_sequence(bolt, truth, rng, n_modes=n_modes),
+                        strict=True):
+            lo, hi = grid_posterior(bolt, m).ci90_N
+            hit.append(lo <= t <= hi)
+    return round(float(np.mean(hit)), 3)
+
+
+def run(draws=DRAWS, bolts=BOLTS) -> dict:
+    """Figures per type and draw (see the module docstring)."""
+    import tempfile
+
+    import estimator
+    from calibration.population import calibrate_population
+    from estimator.model.bolt import BoltModel
+
+    logging.getLogger("estimator").setLevel(logging.ERROR)
+    logging.getLogger("calibration").setLevel(logging.ERROR)
+    out = {}
+    jobs = [(name, d) for name in bolts for d in (*draws, SHIPPED_DRAW)]
+    for k, (name, draw) in enumerate(jobs, start=1):
+        config = estimator.load_bolt(name).config
+        t0 = time.perf_counter()
+        with tempfile.TemporaryDirectory() as tmp:
+            data = _training(name, draw, Path(tmp))
+        cal = calibrate_population(config, data, rng=np.random.default_rng(0))
+        seconds = time.perf_counter() - t0
+        bolt = BoltModel(cal.config)
+        row = {"calibration_s": round(seconds, 1),
+               "damping": "offset" if "ln_damping_scale" in cal.random_effects
+               else "coefficients"}
+        for n_modes in (1, 3):
+            row[f"modes_{n_modes}"] = {**_score(bolt, n_modes),
+                                       "step_coverage90": _coverage(bolt, n_modes)}
+        out.setdefault(name, {})["shipped" if draw == SHIPPED_DRAW else f"draw_{draw}"] = row
+        print(f"[{k}/{len(jobs)}] {name} draw {draw}: mode 1 NEES max "
+              f"{row['modes_1']['nees_max']}, modes 1-3 NEES max {row['modes_3']['nees_max']}, "
+              f"flags {row['modes_1']['flags']}/{row['modes_3']['flags']}", file=sys.stderr,
+              flush=True)
+    in_band = [r[f"modes_{m}"]["nees_max"] < 1.79 for v in out.values() for r in v.values()
+               for m in (1, 3)]
+    out["summary"] = {"draws_x_types_x_observable_sets": len(in_band),
+                      "nees_in_band_at_every_step": int(sum(in_band)),
+                      "nees_band": [0.46, 1.79], "sequences": N_SEQUENCES,
+                      "steps": N_STEPS}
+    return out
+
+
+def main() -> dict:
+    return run()
+
+
+if __name__ == "__main__":
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--draws", type=int, nargs="+", default=list(DRAWS))
+    p.add_argument("--bolts", nargs="+", default=list(BOLTS))
+    args = p.parse_args()
+    import json
+
+    print(json.dumps(run(args.draws, args.bolts), indent=1))
