@@ -110,9 +110,7 @@ def run(draws=DRAWS, bolts=BOLTS) -> dict:
         cal = calibrate_population(config, data, rng=np.random.default_rng(0))
         seconds = time.perf_counter() - t0
         bolt = BoltModel(cal.config)
-        row = {"calibration_s": round(seconds, 1),
-               "damping": "offset" if "ln_damping_scale" in cal.random_effects
-               else "coefficients"}
+        row = {"calibration_s": round(seconds, 1)}
         for n_modes in (1, 3):
             row[f"modes_{n_modes}"] = {**_score(bolt, n_modes),
                                        "step_coverage90": _coverage(bolt, n_modes)}

@@ -490,7 +490,7 @@ MC_SEQUENCES = 30  # the factor world (10 sequences: a band so wide that one bol
 MC_SEED = 20261216
 PHYSICAL_MC_SEQUENCES = 30  # physical world: 300 steps per type
 SMOOTHED_OVER_STEP_MAX = 0.8  # smoothed RMSE / per-step RMSE
-# Inconsistent steps of 300 (issue 15: <= 1 %, i.e. 3); measured 0 (M12x260) and 1 (M12x140).
+# Inconsistent steps of 300 (issue 15: <= 1 %, i.e. 3); measured 0 (M12x260) and 0 (M12x140).
 MC_MAX_FLAGS = {"M12x260": 0, "M12x140": 0}
 # Smoothed RMSE measured on this seed (kN), with 5 % slack: the test fails if it goes back up
 # (before the discrepancy: 1.92 and 3.02 kN).
@@ -548,11 +548,11 @@ class TestPopulationMonteCarlo:
 # smoothed NEES 9.1-28.7 -> 2.7-3.3; M12x260 12 -> 2 flagged, smoothed 0.70 -> 0.66 kN
 # (per-step 0.66), NEES 1.2-13.9 -> 0.67-2.51. Seed 7: M12x140 26 -> 1, 4.66 -> 3.59 kN,
 # NEES up to 33.7 -> 3.1; M12x260 13 -> 2, 0.74 -> 0.58 kN, NEES up to 46 -> 2.5.
-# OPEN: the NEES is still above its band (0.46-1.79): M12x140's mean curves are about 3x
-# their own std off the physical world's in every mode (f3 - f1 at 10 kN: -5.2 % against
-# 1.6 %), and the discrepancy carries them once more, not three times.
+# The NEES was still above its band (0.46-1.79): that M12x140 config's mean curves were about
+# 3x their own std off the physical world's in every mode (f3 - f1 at 10 kN: -5.2 % against
+# 1.6 %), and the discrepancy carried them once more, not three times.
 # Third session (discrepancy ungated): M12x260 0 flags, smoothed 0.65 kN (per-step 0.66),
-# NEES 0.44-3.14. M12x140 recalibrated: 0 flags, 1.47 kN (per-step 1.96; the config before:
+# NEES 0.44-3.14. M12x140 recalibrated: 0 flags, 1.46 kN (per-step 1.96; the config before:
 # 3.78 kN, per-step 4.30), NEES 0.74-2.67 (before: 2.5-3.3). OPEN: the first, low-tension
 # steps stay above the band.
 MC3_MAX_FLAGS = {"M12x260": 0, "M12x140": 0}
