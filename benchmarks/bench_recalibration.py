@@ -75,19 +75,11 @@ def _score(bolt, n_modes: int) -> dict:
 
 def _coverage(bolt, n_modes: int) -> float:
     """90 % coverage of the per-step grid posterior on 300 taps of new physical bolts."""
-    from estimator.inference.inversion import grid_posterior
-    from estimator.sim.bolt_sequences import physical_sequence
-    from estimator.sim.coverage import tightening_path
+    from estimator.sim.bolt_sequences import step_coverage90
 
-    rng = np.random.default_rng(MC_SEED + 1)
-    hit = []
-    for _ in range(N_SEQUENCES):
-        truth = tightening_path(rng, N_STEPS)
-        for t, m in zip(truth, physical_sequence(bolt, truth, rng, n_modes=n_modes),
-                        strict=True):
-            lo, hi = grid_posterior(bolt, m).ci90_N
-            hit.append(lo <= t <= hi)
-    return round(float(np.mean(hit)), 3)
+    hit, _ = step_coverage90(bolt, N_SEQUENCES, rng=np.random.default_rng(MC_SEED + 1),
+                             n_steps=N_STEPS, n_modes=n_modes)
+    return round(float(hit.mean()), 3)
 
 
 def run(draws=DRAWS, bolts=BOLTS) -> dict:

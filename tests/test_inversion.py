@@ -432,42 +432,27 @@ class TestRealBolt:
 
 
 #: 90 % coverage of the shipped types on bolts of their physical population (300 taps per type
-#: and observable set, seed 20261216, measured 2026-12-21): M12x260 mode 1 93.3 %, modes 1-3
-#: 97.0 %; M12x140 (recalibrated) 91.7 % and 87.3 %. By step of the tightening path (about
-#: 1.3, 5, 10 ... 35 kN) modes 1-3 cover 80 % and 90 % (M12x260), 80 % and 80 % (M12x140) at
-#: the first two steps, where mode 1 alone covers 100 % and 90-93 %: OPEN (README,
-#: docs/population.md).
+#: and observable set, seed 20261216, measured 2026-12-21): M12x260 mode 1 98.7 %, modes 1-3
+#: 95.3 %; M12x140 (recalibrated) 89.3 % and 90.7 %. By step of the tightening path (about
+#: 1.3, 5, 10 ... 35 kN) modes 1-3 cover 70 % and 93 % (M12x260), 83 % and 83 % (M12x140) at
+#: the first two steps, where mode 1 alone covers 100 % and 100 %, 97 % and 90 %: OPEN
+#: (README, docs/population.md).
 PHYSICAL_COVERAGE90 = (0.85, 0.99)
-
-
-@pytest.fixture(scope="module", params=["M12x260", "M12x140"])
-def physical_taps(request):
-    """30 bolts of the type's physical population (their own E, rho, l, d, boundary and
-    damping coefficients, beam-solved; SYNTHETIC), 10 taps each along a tightening path."""
-    import estimator
-    from estimator.sim.bolt_sequences import physical_sequence
-    from estimator.sim.coverage import tightening_path
-
-    bolt = estimator.load_bolt(request.param)
-    rng = np.random.default_rng(20261216)
-    taps = {1: [], 3: []}
-    for _ in range(30):
-        truth = tightening_path(rng, 10)
-        for n_modes in (1, 3):
-            taps[n_modes] += list(zip(truth, physical_sequence(bolt, truth, rng,
-                                                               n_modes=n_modes), strict=True))
-    return request.param, bolt, taps
 
 
 @pytest.mark.slow
 class TestShippedTypesOnPhysicalBolts:
-    """Bolts the calibration never saw, made under a structure the likelihood does not assume."""
+    """Bolts the calibration never saw, made under a structure the likelihood does not assume
+    (30 bolts of the type's physical population, 10 taps each along a tightening path)."""
 
     @pytest.mark.parametrize("n_modes", [1, 3])
-    def test_coverage90(self, physical_taps, n_modes):
-        name, bolt, taps = physical_taps
-        assert len(taps[n_modes]) == 300
-        ci = [grid_posterior(bolt, m).ci90_N for _, m in taps[n_modes]]
-        hit = [a <= t <= b for (t, _), (a, b) in zip(taps[n_modes], ci, strict=True)]
+    @pytest.mark.parametrize("name", ["M12x260", "M12x140"])
+    def test_coverage90(self, name, n_modes):
+        import estimator
+        from estimator.sim.bolt_sequences import step_coverage90
+
+        hit, _ = step_coverage90(estimator.load_bolt(name), 30,
+                                 rng=np.random.default_rng(20261216), n_modes=n_modes)
+        assert hit.shape == (30, 10)
         lo, hi = PHYSICAL_COVERAGE90
-        assert lo <= np.mean(hit) <= hi, (name, n_modes, np.mean(hit))
+        assert lo <= hit.mean() <= hi, (name, n_modes, hit.mean(), hit.mean(axis=0))

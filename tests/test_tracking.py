@@ -590,6 +590,12 @@ class TestPopulationMonteCarloThreeModes:
 
 class TestPopulationSequenceErrors:
     # estimator.sim.bolt_sequences, the SYNTHETIC sequences of the Monte Carlo below.
+    def test_step_coverage_needs_a_sequence(self):
+        from estimator.sim.bolt_sequences import step_coverage90
+
+        with pytest.raises(ValueError, match="n_sequences"):
+            step_coverage90(SqrtBolt(), 0, rng=np.random.default_rng(0))
+
     def test_bolt_without_factor_form_is_a_model_error(self):
         from estimator.exceptions import ModelError
         from estimator.sim.bolt_sequences import population_sequence

@@ -12,7 +12,8 @@ A bolt's deviation from its type is its own for the whole sequence. Two worlds d
   deviation from the type is as nonlinear as the physics makes it.
 
 :func:`simulate_sequences` tracks such sequences and scores per-step, filtered and smoothed
-estimates against the truth (:class:`estimator.sim.coverage.TrackingCheck`).
+estimates against the truth (:class:`estimator.sim.coverage.TrackingCheck`);
+:func:`step_coverage90` scores the per-step 90 % intervals alone.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from estimator.exceptions import ArgumentError, ModelError
 from estimator.validation import as_positive_int
 
 __all__ = ["population_sequence", "physical_sequence", "simulate_sequences",
-           "measurements_from_modes"]
+           "measurements_from_modes", "step_coverage90"]
 
 logger = logging.getLogger(__name__)
 
@@ -218,3 +219,45 @@ def simulate_sequences(bolt, n_sequences: int, *, rng, sequence=population_seque
         if progress is not None:
             progress(i + 1, n_sequences)
     return TrackingCheck(truth, step, filt, smooth, nees_f, nees_s, seconds), tracks
+
+
+def step_coverage90(bolt, n_sequences: int, *, rng, sequence=physical_sequence,
+                    n_steps: int = 10, **kwargs) -> tuple[np.ndarray, np.ndarray]:
+    """Per-step 90 % coverage of the grid posterior on SYNTHETIC one-bolt sequences.
+
+    Each sequence follows :func:`estimator.sim.coverage.tightening_path`; its taps come from
+    ``sequence(bolt, truth_N, rng, **kwargs)`` (default :func:`physical_sequence`: a new bolt
+    of the type's physical population) and each is inverted on its own.
+
+    Parameters
+    ----------
+    bolt : BoltModel
+        The bolt type.
+    n_sequences : int
+        Number of sequences (one bolt each).
+    rng : numpy.random.Generator
+        Random source.
+    sequence : callable
+        ``sequence(bolt, truth_N, rng, **kwargs)`` -> one list of measurements per step.
+    n_steps : int
+        Steps per sequence.
+    **kwargs
+        Passed to ``sequence`` (``n_modes``, ``frequency_std_hz`` in Hz, ...).
+
+    Returns
+    -------
+    (hit, truth_N) : ndarray of bool, ndarray of float, both (n_sequences, n_steps)
+        Whether the truth lies in the 90 % interval, and the true tensions (N).
+    """
+    from estimator.inference.inversion import grid_posterior
+    from estimator.sim.coverage import tightening_path
+
+    n_sequences = as_positive_int(n_sequences, "n_sequences")
+    hit = np.zeros((n_sequences, n_steps), bool)
+    truth = np.zeros((n_sequences, n_steps))
+    for i in range(n_sequences):
+        truth[i] = tightening_path(rng, n_steps)
+        for k, m in enumerate(sequence(bolt, truth[i], rng, **kwargs)):
+            low, high = grid_posterior(bolt, m).ci90_N
+            hit[i, k] = low <= truth[i, k] <= high
+    return hit, truth
