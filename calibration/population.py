@@ -49,7 +49,10 @@ where g is curved in ln c (measured in docs/population.md; tests/test_population
 curvature into the tap stds and inflated boundary stds. A new bolt's spread is tabulated at
 theta (``Z(N) Sigma Z(N)^T``) with the second-order term of the boundary effects: a Monte
 Carlo of delta through the nonlinear model gained nothing beyond it in the validation worlds
-(2-43 kN), but at 1 kN the linear term alone missed a direction (docs/population.md). The
+(2-43 kN), but at 1 kN the linear term alone missed a direction (docs/population.md). With a
+physical population's own parameters the second-order term still misses one direction where
+the softening fades (5.6x at 2.5 kN for M12x260, 2.7x at 10 kN for M12x140;
+``scripts/spread_propagation.py``, docs/population.md "Session 6"). The
 start is the pooled linear least-squares fit of mode 1 (:func:`calibration.fit.calibrate`);
 every free coefficient is then refitted with a weak normal prior (``PRIOR_LOG_STD`` in ln,
 about that start) that keeps unseen directions from wandering.
