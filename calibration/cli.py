@@ -68,6 +68,10 @@ def _parser() -> ArgumentParser:
                    "5 robust sigma but keep them in the fit")
     p.add_argument("--plot", metavar="DIR", help="write frequency, damping and residual PNGs")
     p.add_argument("--seed", type=int, help="random seed (default: calibration.seed or 0)")
+    p.add_argument("--cross-validate", action="store_true", help="also recalibrate without "
+                   "each fold of bolts (up to 5 more fits) and report, per tension band, "
+                   "whether the all-mode tension of held-out bolts is as honest as mode 1's "
+                   "(calibration.cross_validation; stored in the provenance)")
     add_common_options(p)
     return p
 
@@ -142,9 +146,19 @@ def _body(argv: list[str] | None) -> int:
                                   keep_outliers=args.keep_outliers,
                                   progress=_progress_printer(not args.quiet, "stage"))
     posterior = _posterior(args, result, out, inputs, rng)
+    cv = None
+    if args.cross_validate:
+        from .cross_validation import cross_validate
+
+        cv = cross_validate(config, data, rng=rng, loss=section.get("loss", "soft_l1"),
+                            keep_outliers=args.keep_outliers,
+                            progress=_progress_printer(not args.quiet, "cross-validation fold"))
     _update_section(section, data_path, out, result, seed)
     synthetic = bool(config.synthetic or _is_synthetic(Path(data_path)))
     provenance = _provenance(args, result, data, section, synthetic)
+    if cv is not None:
+        provenance["cross_validation"] = cv.to_dict()
+        provenance["notes"] = provenance["notes"] + list(cv.notes)
     calibrated = dataclasses.replace(result.config, calibration=section, posterior=posterior,
                                      provenance=provenance, synthetic=synthetic)
     dump_config(calibrated, out, header=_header(config, result, data, section, provenance,
@@ -156,6 +170,8 @@ def _body(argv: list[str] | None) -> int:
         if not args.quiet:
             print(f"{PROG}: wrote {', '.join(str(p) for p in paths)}", file=sys.stderr)
     print(result.summary())
+    if cv is not None:
+        print(cv.summary())
     if args.bayes:
         b = result.least_squares.bayes
         print(f"\n--bayes: emcee sampled the POOLED MODE-1 least-squares model (one curve, "

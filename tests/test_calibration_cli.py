@@ -88,6 +88,17 @@ class TestCli:
             "M12x260_correlation.png", "M12x260_damping.png", "M12x260_frequency.png",
             "M12x260_residuals.png"]
 
+    @pytest.mark.slow
+    def test_cross_validate_flag(self, cli_setup, capsys):
+        from calibration.cli import main
+
+        assert main([str(cli_setup), "--quiet", "--cross-validate"]) == 0
+        cv = load_config(cli_setup.with_name("bolt.calibrated.yaml")).provenance[
+            "cross_validation"]
+        assert cv["folds"] == 3 and cv["modes"] == [1, 2] and sum(cv["rows"]) == 24
+        assert len(cv["z2_all_modes"]) == len(cv["band_edges_kN"]) - 1 == 5
+        assert "leave-bolts-out cross-validation (3 folds" in capsys.readouterr().out
+
     def test_errors(self, cli_setup, tmp_path, capsys):
         from calibration.cli import main
 
