@@ -71,7 +71,9 @@ def _parser() -> ArgumentParser:
     p.add_argument("--cross-validate", action="store_true", help="also recalibrate without "
                    "each fold of bolts (up to 5 more fits) and report, per tension band, "
                    "whether the all-mode tension of held-out bolts is as honest as mode 1's "
-                   "(calibration.cross_validation; stored in the provenance)")
+                   "(calibration.cross_validation; in the provenance). Below the lowest "
+                   "tension it validates, the signal pipeline then uses mode 1 alone "
+                   "(population.higher_modes_from_kN)")
     add_common_options(p)
     return p
 
@@ -153,6 +155,11 @@ def _body(argv: list[str] | None) -> int:
         cv = cross_validate(config, data, rng=rng, loss=section.get("loss", "soft_l1"),
                             keep_outliers=args.keep_outliers,
                             progress=_progress_printer(not args.quiet, "cross-validation fold"))
+        # Below this tension the signal pipeline uses mode 1 alone (its verdict).
+        population = dataclasses.replace(result.population,
+                                         higher_modes_from_kN=cv.higher_modes_from_kN)
+        result.population = population
+        result.config = dataclasses.replace(result.config, population=population)
     _update_section(section, data_path, out, result, seed)
     synthetic = bool(config.synthetic or _is_synthetic(Path(data_path)))
     provenance = _provenance(args, result, data, section, synthetic)

@@ -32,6 +32,17 @@ per degree of freedom for the band's count. It is ``None`` when every band passe
 top of the range when the top band fails.
 
 The figures are conservative for the full calibration: each fold's fit has fewer bolts.
+
+``calibrate-bolt --cross-validate`` stores the verdict as the population's
+``higher_modes_from_kN``. The signal pipeline (:func:`estimator.app.pipeline.estimate_signal`)
+then leaves the higher modes out where the mode-1 posterior median lies below it
+(:func:`estimator.inference.likelihood.higher_modes_validated`), and the result carries the
+flag ``modes_not_validated``. Forced higher modes (``EstimateOptions(force_higher_modes=True)``)
+still join.
+
+What it cannot see: a direction in which the training bolts happen to agree more than the
+population does. The shipped M12x260 set, recalibrated, passes the 2.85-6.88 kN band (held-out
+bolts 100 % covered), while new bolts at 5 kN are covered 73-80 % (docs/population.md).
 """
 
 from __future__ import annotations
@@ -284,8 +295,9 @@ def cross_validate(config, data, *, rng, loss: str = "soft_l1", keep_outliers: b
                                           float(tension[ok].max() / N_PER_KN))
         result.notes.append(
             f"modes {', '.join(map(str, modes))} together are less honest than mode 1 alone "
-            f"below {result.higher_modes_from_kN:.3g} kN in leave-bolts-out cross-validation: "
-            "use --lowest-mode-only for taps below that tension")
+            f"below {result.higher_modes_from_kN:.3g} kN in leave-bolts-out cross-validation; "
+            "with this verdict in the config (calibrate-bolt --cross-validate: "
+            "population.higher_modes_from_kN) the signal pipeline uses mode 1 alone there")
     if len(modes) < 2:
         result.notes.append("only mode 1 is calibrated: both observable sets are mode 1")
     logger.info("cross-validation: %d folds in %.1f s", len(folds), result.elapsed_s)

@@ -1,4 +1,4 @@
-# Bolt type M12x140: calibrated by calibrate-bolt on 2026-12-21T17:04:31+00:00
+# Bolt type M12x140: calibrated by calibrate-bolt on 2026-12-21T18:35:38+00:00
 # from training/M12x140.csv (sha256 5dc64371568ff5e3...), 5 bolt(s), modes [1, 2, 3].
 # Calibrated on SYNTHETIC training data (not measurements); see provenance.
 name: M12x140
@@ -806,9 +806,10 @@ population:
   - [8.429238764e-07, -2.458084408e-07, 6.35071542e-07, -5.422672309e-08, 1.608417199e-06,
     -4.882253517e-06, 3.999999998]
   tap_persistent_share: [0.0, 0.0, 0.0, 0.0]
+  higher_modes_from_kN: 6.875660538862316
 provenance:
   tool: calibrate-bolt (bolt-tension 0.1.0)
-  date: '2026-12-21T17:04:31+00:00'
+  date: '2026-12-21T18:35:38+00:00'
   data_file: training/M12x140.csv
   data_sha256: 5dc64371568ff5e3306e563f49d47388b39c1aa504d1574be86ad98fbe4edaf4
   data_kind: csv
@@ -836,4 +837,19 @@ provenance:
     d_e: 1.9999999995324977}
   outliers: []
   notes: ['d_e is not identified by the data (log std 2, prior 2); its prior spread
-      enters mean_cov']
+      enters mean_cov', 'modes 1, 2, 3 together are less honest than mode 1 alone
+      below 6.88 kN in leave-bolts-out cross-validation; with this verdict in the
+      config (calibrate-bolt --cross-validate: population.higher_modes_from_kN) the
+      signal pipeline uses mode 1 alone there']
+  cross_validation:
+    folds: 5
+    modes: [1, 2, 3]
+    band_edges_kN: [0.49, 1.1819, 2.8506, 6.8757, 16.5839, 40.0]
+    rows: [15, 18, 17, 13, 17]
+    coverage90_all_modes: [0.6, 0.6111, 0.4706, 0.7692, 1.0]
+    coverage90_mode1: [0.8, 0.7778, 0.9412, 1.0, 1.0]
+    z2_all_modes: [3.6564, 3.1479, 2.9005, 1.5621, 0.6484]
+    z2_mode1: [0.5393, 0.4739, 0.2958, 0.5495, 0.5117]
+    z2_limit: [2.0385, 1.9336, 1.9652, 2.1299, 1.9652]
+    higher_modes_from_kN: 6.8757
+    elapsed_s: 60.94

@@ -291,6 +291,27 @@ class TestPopulation:
         with pytest.raises(ConfigError, match=match):
             load_config(write(tmp_path, dict(VALID, population=sec)))
 
+    def test_higher_mode_gate_round_trip(self, tmp_path):
+        from estimator.inference.likelihood import higher_modes_validated
+        from estimator.model.bolt import BoltModel
+
+        cfg = load_config(write(tmp_path, dict(VALID, population=dict(
+            population_section(), higher_modes_from_kN=6.5))))
+        assert cfg.population.higher_modes_from_kN == 6.5
+        again = load_config(dump_config(cfg, tmp_path / "copy.yaml"))
+        assert again == cfg
+        bolt = BoltModel(cfg)
+        assert not higher_modes_validated(bolt, 6.4e3) and higher_modes_validated(bolt, 6.5e3)
+        plain = load_config(write(tmp_path, dict(VALID, population=population_section())))
+        assert plain.population.higher_modes_from_kN is None
+        assert higher_modes_validated(BoltModel(plain), 0.0)
+
+    @pytest.mark.parametrize("value", [-1.0, "x", True, float("inf")])
+    def test_bad_higher_mode_gate(self, tmp_path, value):
+        sec = dict(population_section(), higher_modes_from_kN=value)
+        with pytest.raises(ConfigError, match=r"higher_modes_from_kN' must be a tension"):
+            load_config(write(tmp_path, dict(VALID, population=sec)))
+
     def test_factor_form_needs_all_three_keys(self, tmp_path):
         sec = with_factors(population_section())
         del sec["mean_parameter_cov"]

@@ -456,3 +456,21 @@ class TestShippedTypesOnPhysicalBolts:
         assert hit.shape == (30, 10)
         lo, hi = PHYSICAL_COVERAGE90
         assert lo <= hit.mean() <= hi, (name, n_modes, hit.mean(), hit.mean(axis=0))
+
+    def test_higher_mode_gate_keeps_low_tension_honest(self):
+        # The shipped M12x140 validates its higher modes from 6.88 kN (calibrate-bolt
+        # --cross-validate). Its first two steps (about 1.3 and 5 kN): modes 1-3 cover 83 %
+        # and 83 %; with the pipeline's gate (mode 1 alone below it) 97 % and 90 %, as
+        # mode 1 alone does (97 %, 90 %).
+        import estimator
+        from estimator.sim.bolt_sequences import step_coverage90
+
+        bolt = estimator.load_bolt("M12x140")
+        assert bolt.config.population.higher_modes_from_kN == pytest.approx(6.88, abs=0.01)
+        low = {}
+        for gate in (False, True):
+            hit, truth = step_coverage90(bolt, 30, rng=np.random.default_rng(20261216),
+                                         n_modes=3, gate_higher_modes=gate)
+            low[gate] = hit[:, :2].mean()
+        assert truth[:, 0].mean() < 2e3 and truth[:, 1].mean() < 6e3
+        assert low[False] <= 0.85 < 0.9 <= low[True], low

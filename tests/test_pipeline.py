@@ -57,6 +57,30 @@ class TestEstimateSignal:
         assert low.posterior.observables == ("frequency_1", "damping_ratio")
         assert np.diff(est.posterior.ci90_N)[0] < np.diff(low.posterior.ci90_N)[0]
 
+    def test_higher_modes_left_out_below_the_validated_tension(self, population_bolt):
+        # A calibration whose cross-validation validated the higher modes only from 35 kN
+        # (calibration.cross_validation): a 30 kN tap uses mode 1 alone, with a warning;
+        # forced higher modes still join.
+        gated = BoltModel(population_bolt.config, population=dataclasses.replace(
+            population_bolt.population, higher_modes_from_kN=35.0))
+        rec = _tap(population_bolt, 30e3, 2)
+        est = estimate_signal(rec, gated, rng=np.random.default_rng(2),
+                              options=EstimateOptions(inversion="grid"))
+        assert est.posterior.observables == ("frequency_1", "damping_ratio")
+        assert [m.mode for m in est.measurements] == [1]
+        assert "modes_not_validated" in est.posterior.flags  # a flag, not a warning:
+        assert not any("valid" in w for w in est.warnings)  # nothing is wrong with the tap
+        assert est.posterior.ci90_N[0] < 30e3 < est.posterior.ci90_N[1]
+        forced = estimate_signal(rec, gated, rng=np.random.default_rng(2),
+                                 options=EstimateOptions(inversion="grid",
+                                                         force_higher_modes=True))
+        assert len(forced.measurements) > 1
+        below = BoltModel(population_bolt.config, population=dataclasses.replace(
+            population_bolt.population, higher_modes_from_kN=20.0))
+        est = estimate_signal(rec, below, rng=np.random.default_rng(2),
+                              options=EstimateOptions(inversion="grid"))
+        assert est.posterior.observables[:2] == ("frequency_1", "frequency_2")
+
     def test_forced_higher_modes_are_flagged(self, bolt):
         est = estimate_signal(_tap(bolt, 30e3, 3), bolt, rng=np.random.default_rng(3),
                               options=EstimateOptions(inversion="grid",

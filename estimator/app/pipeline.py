@@ -14,7 +14,11 @@ How the bolt's modes are chosen
    predicts where modes 2..n must be. An identified mode inside that prediction (90 %
    interval, widened by 5 sigma of the model and between-bolt spread) that rings clearly
    (zeta <= 0.01, SNR >= 20 dB) joins the joint likelihood, and the tension is inverted
-   again. This goes beyond the paper, which uses the lowest mode only.
+   again. This goes beyond the paper, which uses the lowest mode only. Where the
+   calibration's leave-bolts-out cross-validation found modes 1..n less honest than mode 1
+   (the population's ``higher_modes_from_kN``, written by ``calibrate-bolt
+   --cross-validate``; :mod:`calibration.cross_validation`), the higher modes are left out
+   (flag ``modes_not_validated``) when the mode-1 posterior median lies below it.
 3. Never less honest than mode 1 alone: when the joint posterior's 90 % interval does not
    overlap mode 1's, the modes disagree; the result falls back to mode 1 with a warning.
 4. A lossy recording (OGG Vorbis/Opus, MP3: the recording's "lossy ..." quality flag) is
@@ -32,6 +36,7 @@ How the bolt's modes are chosen
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import re
@@ -222,6 +227,7 @@ def estimate_signal(recording, bolt, *, rng, options: EstimateOptions | None = N
         When no tension can be estimated (no mode in the band, bad signal...).
     """
     from estimator.inference.inversion import estimate_tension, grid_posterior
+    from estimator.inference.likelihood import higher_modes_validated, population_of
     from estimator.signal.modal import identify, select_bolt_mode
 
     options = options or EstimateOptions()
@@ -260,12 +266,22 @@ def estimate_signal(recording, bolt, *, rng, options: EstimateOptions | None = N
     kwargs = dict(prior=prior, use_damping=use_damping,
                   force_higher_modes=options.force_higher_modes)
     first = None
+    gated = False
     if top_mode > 1:
         # Locate the tension from mode 1 on the (fast, deterministic) grid, then look for
         # the higher modes where that posterior says they must be.
         first = grid_posterior(bolt, meas, **kwargs)
-        meas.extend(_higher_modes(bolt, ident, mode1, first, top_mode,
-                                  damping=use_damping or codec is None))
+        if options.force_higher_modes or higher_modes_validated(bolt, first.median_N):
+            meas.extend(_higher_modes(bolt, ident, mode1, first, top_mode,
+                                      damping=use_damping or codec is None))
+        else:
+            # The calibration's cross-validation found modes 1..n less honest than mode 1
+            # below this tension (calibration.cross_validation): mode 1 alone here. A flag,
+            # not a warning: nothing is wrong with the tap.
+            gated = True
+            logger.info("%s: higher modes left out below %.3g kN (not validated by the "
+                        "calibration); mode 1 gives %.2f kN", name,
+                        population_of(bolt).higher_modes_from_kN, first.median_N / N_PER_KN)
     if first is not None and len(meas) == 1 and options.inversion == "grid":
         posterior = first  # no higher mode joined: the mode-1 grid posterior is the result
     else:
@@ -282,6 +298,9 @@ def estimate_signal(recording, bolt, *, rng, options: EstimateOptions | None = N
             posterior = (first if options.inversion == "grid" else
                          estimate_tension(bolt, meas, rng=rng, method=options.inversion,
                                           **kwargs))
+    if gated:
+        posterior = dataclasses.replace(posterior,
+                                        flags=posterior.flags + ("modes_not_validated",))
     for m in meas:
         if m.snr_db is not None and m.snr_db < _LOW_SNR_DB:
             warnings.append(f"mode {m.mode} was identified at SNR {m.snr_db:.1f} dB "

@@ -72,6 +72,9 @@ FLAG_CODES = {
     "mode_ignored": "a measured mode is not covered by the model and was ignored",
     "mode_not_calibrated": "an identified higher mode is not covered by the calibration: left out",
     "forced_mode": "a higher mode the calibration does not cover was forced in, wide uncertainty",
+    "modes_not_validated": "the calibration's cross-validation did not validate its higher "
+                           "modes at this tension (population.higher_modes_from_kN): mode 1 "
+                           "alone",
     "damping_model_invalid": "the model's damping ratio is invalid where the posterior lies",
 }
 

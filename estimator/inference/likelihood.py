@@ -77,6 +77,7 @@ __all__ = [
     "as_measurements",
     "surrogate_of",
     "population_of",
+    "higher_modes_validated",
     "t_scale2",
     "population_predictive",
     "PopulationPredictive",
@@ -262,6 +263,30 @@ def population_of(bolt):
     if pop is None:
         pop = getattr(getattr(bolt, "config", None), "population", None)
     return pop
+
+
+def higher_modes_validated(bolt, tension_N: float) -> bool:
+    """Whether the calibration validated its higher modes at ``tension_N``.
+
+    False below the population's ``higher_modes_from_kN``: the tension the calibration's
+    leave-bolts-out cross-validation found the all-mode estimate less honest than mode 1's
+    below (:mod:`calibration.cross_validation`). True without a population or without
+    that field.
+
+    Parameters
+    ----------
+    bolt : BoltModel or object
+        The bolt type (see :func:`population_of`).
+    tension_N : float
+        Tension, N (typically the mode-1 posterior median).
+
+    Returns
+    -------
+    bool
+    """
+    pop = population_of(bolt)
+    gate = getattr(pop, "higher_modes_from_kN", None)
+    return gate is None or float(tension_N) >= gate * N_PER_KN
 
 
 @functools.lru_cache(maxsize=8)

@@ -34,6 +34,8 @@ Schema (all SI unless the key says otherwise)::
       mean_parameter_cov: [...]           #   C (k, k): mean_cov = J C J^T
       tap_persistent_share: [...]         #   optional, d values in [0, 1]: the share of
                                           #   tap_std^2 that is the bolt's smooth misfit
+      higher_modes_from_kN: 1.18          #   optional: below it the pipeline uses mode 1
+                                          #   (calibrate-bolt --cross-validate)
     provenance: {...}                     # optional, free-form: written by calibrate-bolt
 
 Every coefficient is nondimensional as in Eq. (6) (docs/assumptions.md#eq-20: c1..c4 act on
@@ -131,7 +133,7 @@ POPULATION_KEYS = ("n_bolts", "modes", "observables", "tension_kN", "between_bol
                    "mean_cov", "tap_std", "default_between_bolt", "method",
                    "random_effects", "random_effects_design", "random_effects_cov",
                    "mean_parameters", "mean_design", "mean_parameter_cov",
-                   "tap_persistent_share")
+                   "tap_persistent_share", "higher_modes_from_kN")
 #: Correlation length (in ln N) of the part of a bolt's misfit that the random effects do not
 #: explain: smooth in tension, so it persists over neighbouring steps of the bolt's sequence.
 MISFIT_CORRELATION_LENGTH = 1.5
@@ -215,6 +217,11 @@ class Population:
         misfit beyond the random effects, smooth in tension (correlation
         ``exp(-|d ln N| / MISFIT_CORRELATION_LENGTH)``), from the lag-1 autocorrelation of the
         calibration's within-bolt residuals. None: unknown.
+    higher_modes_from_kN : float or None
+        Tension (kN) below which the calibration's leave-bolts-out cross-validation found
+        the all-mode tension less honest than mode 1's
+        (:mod:`calibration.cross_validation`): there the signal pipeline leaves the higher
+        modes out by default. None: no restriction (or not cross-validated).
     """
 
     n_bolts: int
@@ -233,6 +240,7 @@ class Population:
     mean_design: np.ndarray | None = None
     mean_parameter_cov: np.ndarray | None = None
     tap_persistent_share: np.ndarray | None = None
+    higher_modes_from_kN: float | None = None
 
     def __post_init__(self):
         for name in ("tension_kN", "between_bolt_cov", "mean_cov", "tap_std") + _FACTOR_ARRAYS:
@@ -256,6 +264,7 @@ class Population:
                 and self.method == other.method
                 and self.random_effects == other.random_effects
                 and self.mean_parameters == other.mean_parameters
+                and self.higher_modes_from_kN == other.higher_modes_from_kN
                 and all(_same_array(getattr(self, k), getattr(other, k))
                         for k in ("tension_kN", "between_bolt_cov", "mean_cov", "tap_std")
                         + _FACTOR_ARRAYS))
@@ -382,7 +391,9 @@ class Population:
                     "mean_parameter_cov": self.mean_parameter_cov.tolist()}
                    if self.mean_design is not None else {}),
                 **({"tap_persistent_share": [float(v) for v in self.tap_persistent_share]}
-                   if self.tap_persistent_share is not None else {})}
+                   if self.tap_persistent_share is not None else {}),
+                **({"higher_modes_from_kN": float(self.higher_modes_from_kN)}
+                   if self.higher_modes_from_kN is not None else {})}
 
 
 _FACTOR_ARRAYS = ("random_effects_design", "random_effects_cov", "mean_design",
@@ -509,6 +520,13 @@ def parse_population(raw, source=None, n_modes: int = 10) -> Population | None:
             raise _population_error(source, "tap_persistent_share", f"must hold {d} values "
                                     f"in [0, 1], got {share.tolist()}")
         factors["tap_persistent_share"] = share
+    if raw.get("higher_modes_from_kN") is not None:
+        gate = raw["higher_modes_from_kN"]
+        if (isinstance(gate, bool) or not isinstance(gate, int | float)
+                or not math.isfinite(gate) or gate < 0):
+            raise _population_error(source, "higher_modes_from_kN", f"must be a tension "
+                                    f"in kN >= 0, got {gate!r}")
+        factors["higher_modes_from_kN"] = float(gate)
     return Population(n_bolts=n_bolts, modes=tuple(modes), observables=tuple(obs),
                       tension_kN=grid, between_bolt_cov=covs["between_bolt_cov"],
                       mean_cov=covs["mean_cov"], tap_std=tap, default_between_bolt=default,

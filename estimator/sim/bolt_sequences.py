@@ -222,7 +222,8 @@ def simulate_sequences(bolt, n_sequences: int, *, rng, sequence=population_seque
 
 
 def step_coverage90(bolt, n_sequences: int, *, rng, sequence=physical_sequence,
-                    n_steps: int = 10, **kwargs) -> tuple[np.ndarray, np.ndarray]:
+                    n_steps: int = 10, gate_higher_modes: bool = False,
+                    **kwargs) -> tuple[np.ndarray, np.ndarray]:
     """Per-step 90 % coverage of the grid posterior on SYNTHETIC one-bolt sequences.
 
     Each sequence follows :func:`estimator.sim.coverage.tightening_path`; its taps come from
@@ -241,6 +242,10 @@ def step_coverage90(bolt, n_sequences: int, *, rng, sequence=physical_sequence,
         ``sequence(bolt, truth_N, rng, **kwargs)`` -> one list of measurements per step.
     n_steps : int
         Steps per sequence.
+    gate_higher_modes : bool
+        Apply the calibration's higher-mode gate as the signal pipeline does: mode 1 alone
+        where its posterior median lies below the population's ``higher_modes_from_kN``
+        (:func:`estimator.inference.likelihood.higher_modes_validated`).
     **kwargs
         Passed to ``sequence`` (``n_modes``, ``frequency_std_hz`` in Hz, ...).
 
@@ -250,6 +255,7 @@ def step_coverage90(bolt, n_sequences: int, *, rng, sequence=physical_sequence,
         Whether the truth lies in the 90 % interval, and the true tensions (N).
     """
     from estimator.inference.inversion import grid_posterior
+    from estimator.inference.likelihood import higher_modes_validated
     from estimator.sim.coverage import tightening_path
 
     n_sequences = as_positive_int(n_sequences, "n_sequences")
@@ -258,6 +264,11 @@ def step_coverage90(bolt, n_sequences: int, *, rng, sequence=physical_sequence,
     for i in range(n_sequences):
         truth[i] = tightening_path(rng, n_steps)
         for k, m in enumerate(sequence(bolt, truth[i], rng, **kwargs)):
-            low, high = grid_posterior(bolt, m).ci90_N
+            post = grid_posterior(bolt, m)
+            if gate_higher_modes and len(m) > 1:
+                first = grid_posterior(bolt, m[:1])
+                if not higher_modes_validated(bolt, first.median_N):
+                    post = first
+            low, high = post.ci90_N
             hit[i, k] = low <= truth[i, k] <= high
     return hit, truth
