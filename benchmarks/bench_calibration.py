@@ -3,6 +3,8 @@
 Targets (issue 11): calibration of 5 bolts x 16 levels x 3 modes <= 5 min (300 s).
 Recovery: 6 SYNTHETIC bolts that differ by a common frequency scale (std 1 %), fitted over
 several seeds: the recovered std of ``ln_w0_scale`` against the drawn bolts' own std.
+Cross-validation: the extra time of ``calibrate-bolt --cross-validate`` (5 refits) on the
+shipped M12x260 set, and its verdict.
 Run: ``python benchmarks/bench_calibration.py [--quick]`` (prints and returns a dict).
 """
 
@@ -41,6 +43,23 @@ def shipped(name: str) -> dict:
             "outliers": len(res.outliers)}
 
 
+def cross_validation(name: str) -> dict:
+    """Time ``calibrate-bolt --cross-validate``'s extra work on a shipped training set
+    (:func:`calibration.cross_validation.cross_validate`: 5 folds) and give its verdict."""
+    from calibration.cross_validation import cross_validate
+    from calibration.data import read_training_csv
+    from estimator.model.config import load_config
+
+    config = load_config(REPO / "configs" / f"{name}.yaml")
+    data = read_training_csv(REPO / "configs" / "training" / f"{name}.csv")
+    t0 = time.perf_counter()
+    cv = cross_validate(config, data, rng=np.random.default_rng(0))
+    return {"folds": cv.folds, "seconds": round(time.perf_counter() - t0, 1),
+            "higher_modes_from_kN": cv.to_dict()["higher_modes_from_kN"],
+            "coverage90_all_modes": cv.to_dict()["coverage90_all_modes"],
+            "coverage90_mode1": cv.to_dict()["coverage90_mode1"]}
+
+
 def recovery(seeds) -> dict:
     """Recovered common-scale std over ``seeds`` (6 bolts x 10 levels x 3 modes each)."""
     from calibration_cases import bare_config
@@ -75,6 +94,8 @@ def main(argv=None) -> dict:
     if not quick:
         out["M12x140"] = shipped("M12x140")
     out["recovery_common_scale_1pct"] = recovery([2024, 1, 2] if not quick else [2024, 1])
+    if not quick:
+        out["cross_validation_M12x260"] = cross_validation("M12x260")
     print(json.dumps(out, indent=2))
     return out
 

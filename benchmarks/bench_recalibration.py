@@ -12,7 +12,13 @@ physical_sequence`): 30 tightening sequences x 10 steps, mode 1 and its damping,
 
 Per draw and observable set: the smoothed NEES averaged over the sequences at each step
 (its 99 % band for 30 sequences is 0.46-1.79), the steps flagged ``inconsistent`` (valid taps:
-false alarms), the smoothed and per-step RMSE (kN), and the per-step 90 % coverage.
+false alarms), the smoothed and per-step RMSE (kN), and the per-step 90 % coverage (all steps
+and the first two, about 1.3 and 5 kN).
+
+Each draw is also cross-validated (:func:`calibration.cross_validation.cross_validate`, as
+``calibrate-bolt --cross-validate``). Its gate ``higher_modes_from_kN`` is scored as the
+signal pipeline applies it: modes 1-3 with mode 1 alone below the gate
+(:func:`estimator.sim.bolt_sequences.gated_sequence`), tracked and per step.
 
 Run as a script (``python benchmarks/bench_recalibration.py [--draws 1 2 3]``); :func:`main`
 returns the figures.
@@ -58,12 +64,18 @@ def _training(name: str, draw: int, folder: Path):
     return read_training_csv(path)
 
 
-def _score(bolt, n_modes: int) -> dict:
-    """Tracker and per-step figures of one calibrated type on new physical bolts."""
-    from estimator.sim.bolt_sequences import physical_sequence, simulate_sequences
+def _score(bolt, n_modes: int, gated: bool = False) -> dict:
+    """Tracker and per-step figures of one calibrated type on new physical bolts (with the
+    higher-mode gate of the signal pipeline when ``gated``)."""
+    from estimator.sim.bolt_sequences import (
+        gated_sequence,
+        physical_sequence,
+        simulate_sequences,
+    )
 
     res, tracks = simulate_sequences(bolt, N_SEQUENCES, rng=np.random.default_rng(MC_SEED),
-                                     sequence=physical_sequence, n_modes=n_modes)
+                                     sequence=gated_sequence if gated else physical_sequence,
+                                     n_modes=n_modes)
     nees = res.nees_smoothed.mean(axis=0)
     rmse = res.rmse_kN()
     return {"nees_per_step": [round(float(v), 2) for v in nees],
@@ -73,20 +85,24 @@ def _score(bolt, n_modes: int) -> dict:
             "step_rmse_kN": round(rmse["step"], 3)}
 
 
-def _coverage(bolt, n_modes: int) -> float:
-    """90 % coverage of the per-step grid posterior on 300 taps of new physical bolts."""
+def _coverage(bolt, n_modes: int, gated: bool = False) -> dict:
+    """90 % coverage of the per-step grid posterior on 300 taps of new physical bolts: all
+    steps and the first two (about 1.3 and 5 kN)."""
     from estimator.sim.bolt_sequences import step_coverage90
 
     hit, _ = step_coverage90(bolt, N_SEQUENCES, rng=np.random.default_rng(MC_SEED + 1),
-                             n_steps=N_STEPS, n_modes=n_modes)
-    return round(float(hit.mean()), 3)
+                             n_steps=N_STEPS, n_modes=n_modes, gate_higher_modes=gated)
+    return {"step_coverage90": round(float(hit.mean()), 3),
+            "step_coverage90_first_two": [round(float(v), 3) for v in hit[:, :2].mean(axis=0)]}
 
 
 def run(draws=DRAWS, bolts=BOLTS) -> dict:
     """Figures per type and draw (see the module docstring)."""
+    import dataclasses
     import tempfile
 
     import estimator
+    from calibration.cross_validation import cross_validate
     from calibration.population import calibrate_population
     from estimator.model.bolt import BoltModel
 
@@ -104,12 +120,20 @@ def run(draws=DRAWS, bolts=BOLTS) -> dict:
         bolt = BoltModel(cal.config)
         row = {"calibration_s": round(seconds, 1)}
         for n_modes in (1, 3):
-            row[f"modes_{n_modes}"] = {**_score(bolt, n_modes),
-                                       "step_coverage90": _coverage(bolt, n_modes)}
+            row[f"modes_{n_modes}"] = {**_score(bolt, n_modes), **_coverage(bolt, n_modes)}
+        # calibrate-bolt --cross-validate: the gate, and modes 1-3 through it
+        cv = cross_validate(config, data, rng=np.random.default_rng(1))
+        gated = BoltModel(dataclasses.replace(cal.config, population=dataclasses.replace(
+            cal.population, higher_modes_from_kN=cv.higher_modes_from_kN)))
+        row["higher_modes_from_kN"] = cv.to_dict()["higher_modes_from_kN"]
+        row["modes_3_gated"] = {**_score(gated, 3, gated=True), **_coverage(gated, 3, True)}
         out.setdefault(name, {})["shipped" if draw == SHIPPED_DRAW else f"draw_{draw}"] = row
         print(f"[{k}/{len(jobs)}] {name} draw {draw}: mode 1 NEES max "
               f"{row['modes_1']['nees_max']}, modes 1-3 NEES max {row['modes_3']['nees_max']}, "
-              f"flags {row['modes_1']['flags']}/{row['modes_3']['flags']}", file=sys.stderr,
+              f"flags {row['modes_1']['flags']}/{row['modes_3']['flags']}; gate "
+              f"{row['higher_modes_from_kN']} kN: first two steps "
+              f"{row['modes_3']['step_coverage90_first_two']} -> "
+              f"{row['modes_3_gated']['step_coverage90_first_two']}", file=sys.stderr,
               flush=True)
     in_band = [r[f"modes_{m}"]["nees_max"] < 1.79 for v in out.values() for r in v.values()
                for m in (1, 3)]

@@ -29,7 +29,10 @@ bands of the training range the result gives, for each observable set:
 The higher modes are **validated from** the lowest band edge above which, in every band, the
 all-mode z^2 is below the larger of two values: mode 1's, and the 99 % point of a chi-square
 per degree of freedom for the band's count. It is ``None`` when every band passes, and the
-top of the range when the top band fails.
+top of the range when the top band fails. A band where mode 1 itself exceeds that limit is
+*inconclusive* and does not fail: the fits without a fold are then poor for every observable
+set (on one M12x140 training draw a fold's fit gave mode-1 z^2 2.9-3.9 above 6.9 kN, and
+gating there would have cost the tracked RMSE 1.6 -> 6.4 kN); the report says so.
 
 The figures are conservative for the full calibration: each fold's fit has fewer bolts.
 
@@ -100,6 +103,9 @@ class CrossValidation:
         Wall time, s.
     notes : list of str
         Plain-language findings.
+    rows : pandas.DataFrame or None
+        One line per held-out row: ``tension_kN``, ``fold``, ``z_all_modes``, ``z_mode1``
+        (standardized error of the posterior median; NaN where not inverted).
     """
 
     band_edges_kN: np.ndarray
@@ -114,11 +120,20 @@ class CrossValidation:
     modes: list
     elapsed_s: float
     notes: list = field(default_factory=list)
+    rows: object = None
+
+    def inconclusive(self) -> np.ndarray:
+        """Bands where mode 1 itself fails the chi-square limit (bool array): the fold fits
+        are then poor for every observable set, and the band cannot judge the higher
+        modes."""
+        return np.nan_to_num(self.z2_mode1, nan=0.0) > self.z2_limit
 
     def passed(self) -> np.ndarray:
-        """Whether the all-mode tension passes the band test in each band (bool array)."""
+        """Whether the all-mode tension passes the band test in each band (bool array):
+        False only where its mean z^2 exceeds both the limit and mode 1's, and mode 1
+        passes the limit."""
         limit = np.maximum(self.z2_limit, np.nan_to_num(self.z2_mode1, nan=0.0))
-        return ~(self.z2_all > limit)  # NaN bands (no rows) pass
+        return ~(self.z2_all > limit) | self.inconclusive()  # NaN bands (no rows) pass
 
     def to_pandas(self):
         """One row per band.
@@ -164,7 +179,8 @@ class CrossValidation:
                 f"    {lo:6.2f}-{hi:6.2f}  {self.count[i]:4d}  {_pct(self.coverage_all[i]):>6s}"
                 f" / {_pct(self.coverage_mode1[i]):>6s}              {self.z2_all[i]:6.2f} / "
                 f"{self.z2_mode1[i]:5.2f} ({self.z2_limit[i]:.2f})"
-                + ("" if ok else "   <- all modes less honest than mode 1"))
+                + ("" if ok else "   <- all modes less honest than mode 1")
+                + ("   (mode 1 fails too: inconclusive)" if self.inconclusive()[i] else ""))
         lines += [f"  note: {n}" for n in self.notes]
         return "\n".join(lines)
 
@@ -230,6 +246,8 @@ def cross_validate(config, data, *, rng, loss: str = "soft_l1", keep_outliers: b
     CalibrationError
         Fewer than 3 bolts (a fold's fit needs 2), or bad settings.
     """
+    import pandas as pd
+
     from estimator.inference.inversion import grid_posterior
     from estimator.model.bolt import BoltModel
 
@@ -249,8 +267,10 @@ def cross_validate(config, data, *, rng, loss: str = "soft_l1", keep_outliers: b
     hit_all = np.full(tension.size, np.nan)
     hit_one = np.full(tension.size, np.nan)
     modes: list[int] = [1]
+    fold_of = np.full(tension.size, -1)
     for j, fold in enumerate(folds):
         held = np.isin(data.test, fold)
+        fold_of[held] = j
         cal = calibrate_population(config, data.subset(~held),
                                    rng=np.random.default_rng(int(rng.integers(2**32))),
                                    loss=loss, keep_outliers=keep_outliers)
@@ -285,7 +305,9 @@ def cross_validate(config, data, *, rng, loss: str = "soft_l1", keep_outliers: b
         band_edges_kN=edges / N_PER_KN, count=count, coverage_all=per_band(hit_all),
         coverage_mode1=per_band(hit_one), z2_all=z2_all, z2_mode1=z2_one, z2_limit=limit,
         higher_modes_from_kN=None, folds=len(folds), modes=modes,
-        elapsed_s=time.perf_counter() - t0)
+        elapsed_s=time.perf_counter() - t0,
+        rows=pd.DataFrame({"tension_kN": tension / N_PER_KN, "fold": fold_of,
+                           "z_all_modes": z_all, "z_mode1": z_one}))
     passed = result.passed()
     if not passed.all():
         failing = np.flatnonzero(~passed)
@@ -298,6 +320,15 @@ def cross_validate(config, data, *, rng, loss: str = "soft_l1", keep_outliers: b
             f"below {result.higher_modes_from_kN:.3g} kN in leave-bolts-out cross-validation; "
             "with this verdict in the config (calibrate-bolt --cross-validate: "
             "population.higher_modes_from_kN) the signal pipeline uses mode 1 alone there")
+    weak = np.flatnonzero(result.inconclusive())
+    if weak.size:
+        bands = ", ".join(f"{result.band_edges_kN[b]:.3g}-{result.band_edges_kN[b + 1]:.3g}"
+                          for b in weak)
+        result.notes.append(
+            f"held-out bolts are overconfident from mode 1 alone too at {bands} kN (mean "
+            "z^2 beyond the chi-square limit): the fits without a fold are poor there, so "
+            "the cross-validation cannot judge the higher modes in those bands; more "
+            "training bolts would tell")
     if len(modes) < 2:
         result.notes.append("only mode 1 is calibrated: both observable sets are mode 1")
     logger.info("cross-validation: %d folds in %.1f s", len(folds), result.elapsed_s)

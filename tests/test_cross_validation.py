@@ -38,8 +38,16 @@ class TestFolds:
 class TestBandTest:
     def test_a_band_fails_only_beyond_both_limits(self):
         # limit = max(chi-square 99 % point per dof (2.04), mode 1's z^2)
-        cv = _cv([5.0, 2.5, 1.0], [0.1, 3.0, 0.5])
+        cv = _cv([5.0, 2.0, 1.0], [0.1, 1.5, 0.5])
         np.testing.assert_array_equal(cv.passed(), [False, True, True])
+        cv = _cv([5.0, 2.1, 1.0], [0.1, 1.5, 0.5])
+        np.testing.assert_array_equal(cv.passed(), [False, False, True])
+
+    def test_a_band_where_mode_one_fails_too_is_inconclusive(self):
+        cv = _cv([5.0, 6.0, 1.0], [0.1, 3.0, 0.5])  # band 2: mode 1 beyond the limit too
+        np.testing.assert_array_equal(cv.inconclusive(), [False, True, False])
+        np.testing.assert_array_equal(cv.passed(), [False, True, True])
+        assert "inconclusive" in cv.summary()
 
     def test_a_band_without_rows_passes(self):
         cv = _cv([math.nan, 1.0, 1.0], [math.nan, 1.0, 1.0], count=(0, 15, 15))

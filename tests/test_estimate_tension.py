@@ -40,6 +40,19 @@ class TestEstimateTensionOneFile:
         median = float(line.split()[1])
         assert median == pytest.approx(truth_kn("step_05.wav"), abs=0.5)
 
+    def test_gated_higher_modes_are_said(self, capsys):
+        # The shipped M12x140 validates its higher modes from 6.88 kN (calibrate-bolt
+        # --cross-validate); its first sample step (about 1 kN, SYNTHETIC) uses mode 1 alone.
+        short = ROOT / "sample_signals" / "M12x140"
+        code, out, err = run(estimate_tension.main, [str(short / "step_01.wav"), "--bolt",
+                                                     "M12x140", "--inversion", "grid"], capsys)
+        assert code == 0, err
+        assert "modes used: 1 (the calibration's cross-validation did not validate" in out
+        code, out, err = run(estimate_tension.main, [str(short / "step_01.wav"), "--bolt",
+                                                     "M12x140", "--inversion", "grid",
+                                                     "--json"], capsys)
+        assert "modes_not_validated" in json.loads(out)["posterior"]["flags"]
+
     @pytest.mark.parametrize("name", ["step_06.csv", "step_06.uff", "step_06_hammer.wav"])
     def test_json_for_every_format(self, capsys, name):
         argv = [str(SAMPLES / name), "--bolt", "M12x260", "--inversion", "grid", "--json"]

@@ -596,6 +596,17 @@ class TestPopulationSequenceErrors:
         with pytest.raises(ValueError, match="n_sequences"):
             step_coverage90(SqrtBolt(), 0, rng=np.random.default_rng(0))
 
+    def test_gated_sequence_keeps_mode_one_below_the_gate(self):
+        # The shipped M12x140 validates its higher modes from 6.88 kN: a SYNTHETIC physical
+        # bolt's steps at 2 and 30 kN keep mode 1 alone, then all three modes.
+        import estimator
+        from estimator.sim.bolt_sequences import gated_measurements, gated_sequence
+
+        bolt = estimator.load_bolt("M12x140")
+        steps = gated_sequence(bolt, [2e3, 30e3], np.random.default_rng(3), n_modes=3)
+        assert [[m.mode for m in step] for step in steps] == [[1], [1, 2, 3]]
+        assert gated_measurements(bolt, steps[0]) == steps[0]  # one mode: unchanged
+
     def test_bolt_without_factor_form_is_a_model_error(self):
         from estimator.exceptions import ModelError
         from estimator.sim.bolt_sequences import population_sequence

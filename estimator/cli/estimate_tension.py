@@ -147,6 +147,9 @@ def _print_single(e, out):
     used = [x.mode for x in e.measurements]
     if len(used) > 1:
         out.write(f"  modes used: {', '.join(map(str, used))} (joint likelihood)\n")
+    elif "modes_not_validated" in p.flags:
+        out.write("  modes used: 1 (the calibration's cross-validation did not validate the "
+                  "higher modes at this tension)\n")
     if e.tracked is not None:
         out.write(f"  tracked    {e.tracked['mean']:.2f} +- {e.tracked['std']:.2f} kN "
                   f"(smoothed)\n")

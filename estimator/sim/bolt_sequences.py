@@ -27,7 +27,8 @@ from estimator.exceptions import ArgumentError, ModelError
 from estimator.validation import as_positive_int
 
 __all__ = ["population_sequence", "physical_sequence", "simulate_sequences",
-           "measurements_from_modes", "step_coverage90"]
+           "measurements_from_modes", "step_coverage90", "gated_measurements",
+           "gated_sequence"]
 
 logger = logging.getLogger(__name__)
 
@@ -162,6 +163,57 @@ def physical_sequence(bolt, truth_N, rng, *, n_modes: int = 1, frequency_std_hz=
                                    damping_rel_std=damping_rel_std)
 
 
+def gated_measurements(bolt, measurements) -> list:
+    """One step's measurements with the calibration's higher-mode gate, as the signal
+    pipeline applies it: mode 1 alone when its grid posterior median lies below the
+    population's ``higher_modes_from_kN``
+    (:func:`estimator.inference.likelihood.higher_modes_validated`).
+
+    Parameters
+    ----------
+    bolt : BoltModel
+        The bolt type.
+    measurements : list of ModalMeasurement
+        One step (mode 1 first; frequencies in Hz).
+
+    Returns
+    -------
+    list of ModalMeasurement
+    """
+    from estimator.inference.inversion import grid_posterior
+    from estimator.inference.likelihood import higher_modes_validated
+
+    meas = list(measurements)
+    if len(meas) < 2:
+        return meas
+    first = grid_posterior(bolt, meas[:1])
+    return meas if higher_modes_validated(bolt, first.median_N) else meas[:1]
+
+
+def gated_sequence(bolt, truth_N, rng, *, inner=physical_sequence, **kwargs):
+    """``inner(bolt, truth_N, rng, **kwargs)`` with :func:`gated_measurements` at every step
+    (SYNTHETIC: what the batch pipeline hands the tracker).
+
+    Parameters
+    ----------
+    bolt : BoltModel
+        The bolt type.
+    truth_N : array_like
+        True tension at each step, N.
+    rng : numpy.random.Generator
+        Random source.
+    inner : callable
+        The sequence generator (default :func:`physical_sequence`).
+    **kwargs
+        Passed to ``inner``.
+
+    Returns
+    -------
+    list of list of ModalMeasurement
+    """
+    return [gated_measurements(bolt, m) for m in inner(bolt, truth_N, rng, **kwargs)]
+
+
 def simulate_sequences(bolt, n_sequences: int, *, rng, sequence=population_sequence,
                        n_steps: int = 10, progress=None, **kwargs):
     """Track SYNTHETIC one-bolt tightening sequences and score them against the truth.
@@ -245,7 +297,7 @@ def step_coverage90(bolt, n_sequences: int, *, rng, sequence=physical_sequence,
     gate_higher_modes : bool
         Apply the calibration's higher-mode gate as the signal pipeline does: mode 1 alone
         where its posterior median lies below the population's ``higher_modes_from_kN``
-        (:func:`estimator.inference.likelihood.higher_modes_validated`).
+        (:func:`gated_measurements`).
     **kwargs
         Passed to ``sequence`` (``n_modes``, ``frequency_std_hz`` in Hz, ...).
 
@@ -255,7 +307,6 @@ def step_coverage90(bolt, n_sequences: int, *, rng, sequence=physical_sequence,
         Whether the truth lies in the 90 % interval, and the true tensions (N).
     """
     from estimator.inference.inversion import grid_posterior
-    from estimator.inference.likelihood import higher_modes_validated
     from estimator.sim.coverage import tightening_path
 
     n_sequences = as_positive_int(n_sequences, "n_sequences")
@@ -264,11 +315,7 @@ def step_coverage90(bolt, n_sequences: int, *, rng, sequence=physical_sequence,
     for i in range(n_sequences):
         truth[i] = tightening_path(rng, n_steps)
         for k, m in enumerate(sequence(bolt, truth[i], rng, **kwargs)):
-            post = grid_posterior(bolt, m)
-            if gate_higher_modes and len(m) > 1:
-                first = grid_posterior(bolt, m[:1])
-                if not higher_modes_validated(bolt, first.median_N):
-                    post = first
-            low, high = post.ci90_N
+            step = gated_measurements(bolt, m) if gate_higher_modes else m
+            low, high = grid_posterior(bolt, step).ci90_N
             hit[i, k] = low <= truth[i, k] <= high
     return hit, truth
