@@ -57,11 +57,13 @@ def _row(s: dict) -> str:
 
 
 def run(n_mc=400, n_test=12, taps=12, seed=20261216, calibration=True, worlds=None,
-        oracle=True, calibrated=True, train_bolts=(5,)) -> list[dict]:
+        oracle=True, calibrated=True, train_bolts=(5,), cross_validate=False) -> list[dict]:
     """Evaluate every world; return one summary dict per (world, population) row.
 
     ``train_bolts``: numbers of training bolts, one calibrated row each (same test bolts and
-    taps: ``evaluate_world`` draws them from their own stream of the seed)."""
+    taps: ``evaluate_world`` draws them from their own stream of the seed).
+    ``cross_validate``: the calibrated rows cross-validated and scored through their
+    higher-mode gate (``calibrate-bolt --cross-validate``)."""
     from estimator.model.config import load_config
     from estimator.sim.worlds import WORLDS, evaluate_world
 
@@ -77,7 +79,8 @@ def run(n_mc=400, n_test=12, taps=12, seed=20261216, calibration=True, worlds=No
             res = evaluate_world(WORLDS[name], base, rng=np.random.default_rng(seed),
                                  n_mc=n_mc, n_train=n_train or 5, n_test=n_test,
                                  taps_per_bolt=taps, use_calibration=calibration,
-                                 oracle=use_oracle, optimum=optimum)
+                                 oracle=use_oracle, optimum=optimum,
+                                 cross_validate=cross_validate and not use_oracle)
             optimum = res.world_optimum
             s = res.summary()
             if not use_oracle:
@@ -148,6 +151,9 @@ def _parser():
     p.add_argument("--oracle-only", action="store_true", help="only the oracle rows")
     p.add_argument("--write", type=Path, help="write the markdown table to this file")
     p.add_argument("--json", action="store_true")
+    p.add_argument("--cross-validate", action="store_true",
+                   help="cross-validate each calibration and score through its higher-mode "
+                        "gate, as calibrate-bolt --cross-validate and the pipeline do")
     return p
 
 
@@ -160,7 +166,7 @@ def main(argv=None) -> dict:
                calibration=not args.standin,
                worlds=(args.world or []) + (args.worlds or []) or None,
                oracle=not args.no_oracle, calibrated=not args.oracle_only,
-               train_bolts=tuple(args.train_bolts))
+               train_bolts=tuple(args.train_bolts), cross_validate=args.cross_validate)
     text = markdown(rows, args)
     print(json.dumps(rows, indent=1) if args.json else text)
     if args.write:

@@ -26,10 +26,15 @@ bands of the training range the result gives, for each observable set:
 - the 90 % coverage;
 - the mean z^2 of the posterior median, ``((median - N) / std)^2`` (1 when honest).
 
-The higher modes are **validated from** the lowest band edge above which, in every band, the
-all-mode z^2 is below the larger of two values: mode 1's, and the 99 % point of a chi-square
-per degree of freedom for the band's count. It is ``None`` when every band passes, and the
-top of the range when the top band fails. A band where mode 1 itself exceeds that limit is
+A band **fails** when its all-mode z^2 exceeds the larger of two values: mode 1's, and the
+99 % point of a chi-square per degree of freedom for the band's count. The higher modes are
+**validated from** the upper edge of the run of failing bands that starts at the lowest band
+(``None`` when the lowest band passes): a low-tension cutoff, where the known mechanism acts
+(the boundary, nonlinear and weakly identified by few bolts). Failing bands above a passing
+one are reported, not gated: folds of one bolt fewer can be pessimistic. In the
+``higher_mode_offsets`` world the 4-bolt folds covered the all-mode tension 60-70 % above
+6.9 kN where the 5-bolt fit covers 99 %, and gating there cost 3.4x the RMSE
+(benchmarks/bench_worlds.py --cross-validate). A band where mode 1 itself exceeds that limit is
 *inconclusive* and does not fail: the fits without a fold are then poor for every observable
 set (on one M12x140 training draw a fold's fit gave mode-1 z^2 2.9-3.9 above 6.9 kN, and
 gating there would have cost the tracked RMSE 1.6 -> 6.4 kN); the report says so.
@@ -185,6 +190,15 @@ class CrossValidation:
         return "\n".join(lines)
 
 
+def _gate_kN(edges_kN, passed) -> float | None:
+    """The low-tension cutoff: the upper edge (kN) of the run of failing bands that starts
+    at the lowest band; None when the lowest band passes."""
+    run = 0
+    while run < len(passed) and not passed[run]:
+        run += 1
+    return float(edges_kN[run]) if run else None
+
+
 def _pct(v) -> str:
     return "-" if not math.isfinite(v) else f"{100 * v:.0f} %"
 
@@ -309,17 +323,25 @@ def cross_validate(config, data, *, rng, loss: str = "soft_l1", keep_outliers: b
         rows=pd.DataFrame({"tension_kN": tension / N_PER_KN, "fold": fold_of,
                            "z_all_modes": z_all, "z_mode1": z_one}))
     passed = result.passed()
-    if not passed.all():
-        failing = np.flatnonzero(~passed)
-        top = int(failing.max())
-        result.higher_modes_from_kN = float(result.band_edges_kN[top + 1])
-        result.higher_modes_from_kN = min(result.higher_modes_from_kN,
-                                          float(tension[ok].max() / N_PER_KN))
+    result.higher_modes_from_kN = _gate_kN(result.band_edges_kN, passed)
+    if result.higher_modes_from_kN is not None:
         result.notes.append(
             f"modes {', '.join(map(str, modes))} together are less honest than mode 1 alone "
             f"below {result.higher_modes_from_kN:.3g} kN in leave-bolts-out cross-validation; "
             "with this verdict in the config (calibrate-bolt --cross-validate: "
             "population.higher_modes_from_kN) the signal pipeline uses mode 1 alone there")
+    above = [b for b in np.flatnonzero(~passed)
+             if result.higher_modes_from_kN is None
+             or result.band_edges_kN[b] >= result.higher_modes_from_kN]
+    if above:
+        bands = ", ".join(f"{result.band_edges_kN[b]:.3g}-{result.band_edges_kN[b + 1]:.3g}"
+                          for b in above)
+        result.notes.append(
+            f"modes {', '.join(map(str, modes))} together are also less honest than mode 1 "
+            f"at {bands} kN in cross-validation, above bands that pass: not gated (the gate "
+            "is a low-tension cutoff, and folds of fewer bolts can be pessimistic there: in "
+            "the higher_mode_offsets world such a verdict cost 3.4x the RMSE while the "
+            "full fit covered 99 %); --lowest-mode-only is the conservative choice")
     weak = np.flatnonzero(result.inconclusive())
     if weak.size:
         bands = ", ".join(f"{result.band_edges_kN[b]:.3g}-{result.band_edges_kN[b + 1]:.3g}"

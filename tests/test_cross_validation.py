@@ -54,6 +54,15 @@ class TestBandTest:
         assert cv.passed().all()
         assert cv.to_dict()["z2_all_modes"][0] is None
 
+    def test_the_gate_is_a_low_tension_cutoff(self):
+        from calibration.cross_validation import _gate_kN
+
+        edges = [0.5, 1.2, 2.9, 6.9, 16.6, 40.0]
+        assert _gate_kN(edges, [False, False, True, True, True]) == 2.9
+        assert _gate_kN(edges, [True, True, True, False, False]) is None  # high bands only
+        assert _gate_kN(edges, [False, True, False, True, True]) == 1.2
+        assert _gate_kN(edges, [False] * 5) == 40.0
+
     def test_table(self):
         table = _cv([5.0, 1.0, 1.0], [0.1, 1.0, 1.0]).to_pandas()
         assert list(table["passed"]) == [False, True, True]

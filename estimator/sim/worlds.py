@@ -446,7 +446,7 @@ def oracle_population(optimum: WorldGaussian, world: World):
 
 
 def calibrate_on(world: World, base, bolts: WorldBolts, rng, *, levels_kN=TRAINING_LEVELS_KN,
-                 use_calibration: bool = True):
+                 use_calibration: bool = True, cross_validate: bool = False):
     """Calibrate the estimator on the world's training bolts.
 
     Parameters
@@ -462,6 +462,10 @@ def calibrate_on(world: World, base, bolts: WorldBolts, rng, *, levels_kN=TRAINI
     use_calibration : bool
         ``calibration.calibrate_population`` (the hierarchical fit the shipped configs use)
         on modes 1-3 and mode-1 damping; False: the labelled :func:`standin_population`.
+    cross_validate : bool
+        Also cross-validate the calibration (``calibrate-bolt --cross-validate``: its
+        ``higher_modes_from_kN`` gate goes into the population; a fixed seed of its own, so
+        that the training stream is the same with or without it).
 
     Returns
     -------
@@ -483,7 +487,16 @@ def calibrate_on(world: World, base, bolts: WorldBolts, rng, *, levels_kN=TRAINI
             np.column_stack([np.exp(taps[:, :, 3].ravel()), np.full((n_b * n_l, 2), np.nan)]),
             test=np.repeat([f"bolt{i}" for i in range(n_b)], n_l))
         cal = calibrate_population(base, data, rng=rng)
-        return BoltModel(cal.config), "calibrate_population", cal
+        config = cal.config
+        if cross_validate:
+            import dataclasses
+
+            from calibration.cross_validation import cross_validate as run_cv
+
+            cv = run_cv(base, data, rng=np.random.default_rng(1))
+            config = dataclasses.replace(config, population=dataclasses.replace(
+                cal.population, higher_modes_from_kN=cv.higher_modes_from_kN))
+        return BoltModel(config), "calibrate_population", cal
     pop = standin_population(base, t, taps)
     return BoltModel(base, population=pop), "stand-in", None
 
@@ -584,7 +597,8 @@ class WorldResult:
 def evaluate_world(world: World, base, *, rng, n_mc: int = 400, n_train: int = 5,
                    n_test: int = 12, taps_per_bolt: int = 6, tension_kN=(2.0, 43.0),
                    use_calibration: bool = True, oracle: bool = False, optimum=None,
-                   levels_kN=TRAINING_LEVELS_KN, progress=None) -> WorldResult:
+                   levels_kN=TRAINING_LEVELS_KN, progress=None,
+                   cross_validate: bool = False) -> WorldResult:
     """Calibrate on ``n_train`` bolts of the world and score estimates on new bolts.
 
     ``rng`` is split into three streams (Monte Carlo, training, test): for one ``rng`` seed
@@ -616,12 +630,17 @@ def evaluate_world(world: World, base, *, rng, n_mc: int = 400, n_train: int = 5
         Training levels, kN (see :func:`calibrate_on`).
     progress : callable, optional
         ``progress(iterable, total)`` wrapper over the test bolts.
+    cross_validate : bool
+        Cross-validate the calibration and score the default through its higher-mode gate,
+        as the signal pipeline applies it (:func:`calibrate_on`,
+        :func:`estimator.sim.bolt_sequences.gated_measurements`).
 
     Returns
     -------
     WorldResult
     """
     from estimator.inference.inversion import grid_posterior
+    from estimator.sim.bolt_sequences import gated_measurements
 
     mc_rng, train_rng, test_rng = rng.spawn(3)
     if optimum is None:
@@ -635,7 +654,8 @@ def evaluate_world(world: World, base, *, rng, n_mc: int = 400, n_train: int = 5
         bolt, method, cal = calibrate_on(world, base, draw_bolts(world, base, n_train,
                                                                  train_rng),
                                          train_rng, levels_kN=levels_kN,
-                                         use_calibration=use_calibration)
+                                         use_calibration=use_calibration,
+                                         cross_validate=cross_validate)
     rng = test_rng
     test = draw_bolts(world, base, n_test, rng)
     rows = {k: [] for k in ("truth", "ours", "one", "opt", "opt1", "bad", "d5", "bolt")}
@@ -650,7 +670,8 @@ def evaluate_world(world: World, base, *, rng, n_mc: int = 400, n_train: int = 5
         z_true = test.observables(i, truth)
         for j in range(taps_per_bolt):
             meas, z, var = measurements_of(world, z_true[j], rng)
-            post = grid_posterior(bolt, meas, n_samples=200)
+            used = gated_measurements(bolt, meas) if cross_validate else meas
+            post = grid_posterior(bolt, used, n_samples=200)
             rows["truth"].append(truth[j])
             rows["bolt"].append(i)
             rows["ours"].append(summary(post))
@@ -659,6 +680,8 @@ def evaluate_world(world: World, base, *, rng, n_mc: int = 400, n_train: int = 5
             rows["opt1"].append(optimum.posterior(z, var, axes=(0, 3)))
             rows["bad"].append(post.model_check["status"] != "ok")
             meas5, _, _ = measurements_of(world, z_true[j], rng, damping_factor=5.0)
+            if cross_validate:
+                meas5 = gated_measurements(bolt, meas5)
             check5 = grid_posterior(bolt, meas5, n_samples=200).model_check
             rows["d5"].append(check5["status"] != "ok")
     arr = {k: np.asarray(v) for k, v in rows.items()}
