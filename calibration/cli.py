@@ -138,6 +138,10 @@ def _body(argv: list[str] | None) -> int:
     from estimator.model.bolt import BoltModel
 
     data = load_training_data(data_path, BoltModel(config))
+    if args.cross_validate:  # before any fit or output: a fold's fit needs 2 bolts
+        from .cross_validation import check_bolts
+
+        check_bolts(data)
     seed = args.seed if args.seed is not None else int(section.get("seed", 0))
     rng = np.random.default_rng(seed)
     if not args.quiet:

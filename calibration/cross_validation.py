@@ -66,7 +66,7 @@ from scipy import stats
 from estimator.constants import N_PER_KN
 from estimator.exceptions import CalibrationError
 
-__all__ = ["CrossValidation", "cross_validate", "MAX_FOLDS", "N_BANDS"]
+__all__ = ["CrossValidation", "cross_validate", "check_bolts", "MAX_FOLDS", "N_BANDS"]
 
 logger = logging.getLogger(__name__)
 
@@ -203,6 +203,20 @@ def _pct(v) -> str:
     return "-" if not math.isfinite(v) else f"{100 * v:.0f} %"
 
 
+def check_bolts(data) -> None:
+    """Raise CalibrationError unless ``data`` holds at least 3 bolts (``test`` labels): each
+    fold's fit needs 2.
+
+    Parameters
+    ----------
+    data : TrainingData
+    """
+    n = len(data.tests)
+    if n < 3:
+        raise CalibrationError(f"{data.where()}: cross-validation needs at least 3 bolts "
+                               f"(column test); the training data have {n}")
+
+
 def _folds(bolts: list[str], max_folds: int) -> list[list[str]]:
     """Bolts dealt round-robin into at most ``max_folds`` folds (in their order)."""
     k = min(len(bolts), max_folds)
@@ -268,10 +282,8 @@ def cross_validate(config, data, *, rng, loss: str = "soft_l1", keep_outliers: b
     from .population import calibrate_population
 
     t0 = time.perf_counter()
+    check_bolts(data)
     bolts = list(data.tests)
-    if len(bolts) < 3:
-        raise CalibrationError(f"cross-validation needs at least 3 bolts (column test); the "
-                               f"training data have {len(bolts)}")
     if int(max_folds) < 2 or int(n_bands) < 1:
         raise CalibrationError("max_folds must be >= 2 and n_bands >= 1")
     folds = _folds(bolts, int(max_folds))

@@ -99,6 +99,24 @@ class TestCli:
         assert len(cv["z2_all_modes"]) == len(cv["band_edges_kN"]) - 1 == 5
         assert "leave-bolts-out cross-validation (3 folds" in capsys.readouterr().out
 
+    def test_cross_validate_needs_three_bolts_before_any_output(self, cli_setup, tmp_path,
+                                                                 capsys):
+        import pandas as pd
+
+        from calibration.cli import main
+
+        df = pd.read_csv(cli_setup.with_name("train.csv"), comment="#")
+        two = tmp_path / "two.csv"
+        df[df["test"].astype(str).isin(sorted(df["test"].astype(str).unique())[:2])].to_csv(
+            two, index=False)
+        out = tmp_path / "out.yaml"
+        assert main([str(cli_setup), "--data", str(two), "--out", str(out),
+                     "--cross-validate"]) == 1
+        err = capsys.readouterr().err
+        assert "cross-validation needs at least 3 bolts" in err and str(two) in err
+        assert "Traceback" not in err
+        assert not out.exists() and not out.with_name("out.posterior.npz").exists()
+
     def test_errors(self, cli_setup, tmp_path, capsys):
         from calibration.cli import main
 
