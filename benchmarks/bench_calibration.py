@@ -53,11 +53,9 @@ def cross_validation(name: str) -> dict:
     config = load_config(REPO / "configs" / f"{name}.yaml")
     data = read_training_csv(REPO / "configs" / "training" / f"{name}.csv")
     t0 = time.perf_counter()
-    cv = cross_validate(config, data, rng=np.random.default_rng(0))
-    return {"folds": cv.folds, "seconds": round(time.perf_counter() - t0, 1),
-            "higher_modes_from_kN": cv.to_dict()["higher_modes_from_kN"],
-            "coverage90_all_modes": cv.to_dict()["coverage90_all_modes"],
-            "coverage90_mode1": cv.to_dict()["coverage90_mode1"]}
+    cv = cross_validate(config, data, rng=np.random.default_rng(0)).to_dict()
+    keys = ("folds", "higher_modes_from_kN", "coverage90_all_modes", "coverage90_mode1")
+    return {"seconds": round(time.perf_counter() - t0, 1), **{k: cv[k] for k in keys}}
 
 
 def recovery(seeds) -> dict:

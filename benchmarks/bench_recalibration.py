@@ -98,7 +98,6 @@ def _coverage(bolt, n_modes: int, gated: bool = False) -> dict:
 
 def run(draws=DRAWS, bolts=BOLTS) -> dict:
     """Figures per type and draw (see the module docstring)."""
-    import dataclasses
     import tempfile
 
     import estimator
@@ -123,8 +122,7 @@ def run(draws=DRAWS, bolts=BOLTS) -> dict:
             row[f"modes_{n_modes}"] = {**_score(bolt, n_modes), **_coverage(bolt, n_modes)}
         # calibrate-bolt --cross-validate: the gate, and modes 1-3 through it
         cv = cross_validate(config, data, rng=np.random.default_rng(1))
-        gated = BoltModel(dataclasses.replace(cal.config, population=dataclasses.replace(
-            cal.population, higher_modes_from_kN=cv.higher_modes_from_kN)))
+        gated = BoltModel(cv.apply(cal.config))
         row["higher_modes_from_kN"] = cv.to_dict()["higher_modes_from_kN"]
         row["modes_3_gated"] = {**_score(gated, 3, gated=True), **_coverage(gated, 3, True)}
         out.setdefault(name, {})["shipped" if draw == SHIPPED_DRAW else f"draw_{draw}"] = row

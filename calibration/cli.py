@@ -160,10 +160,8 @@ def _body(argv: list[str] | None) -> int:
                             keep_outliers=args.keep_outliers,
                             progress=_progress_printer(not args.quiet, "cross-validation fold"))
         # Below this tension the signal pipeline uses mode 1 alone (its verdict).
-        population = dataclasses.replace(result.population,
-                                         higher_modes_from_kN=cv.higher_modes_from_kN)
-        result.population = population
-        result.config = dataclasses.replace(result.config, population=population)
+        result.config = cv.apply(result.config)
+        result.population = result.config.population
     _update_section(section, data_path, out, result, seed)
     synthetic = bool(config.synthetic or _is_synthetic(Path(data_path)))
     provenance = _provenance(args, result, data, section, synthetic)

@@ -9,8 +9,8 @@ honest where a new bolt is not. Measured on the shipped M12x260 training set
 
 - new physical bolts at 1 kN hold 7.6x the predicted variance per observable;
 - the training bolts, each against the fit of the other four, only 1.5x;
-- yet the TENSION of those held-out bolts from modes 1-3 is covered 22 % of the time below
-  1.2 kN, against 100 % from mode 1 alone.
+- yet the TENSION of those held-out bolts from modes 1-3 is covered 56 % of the time below
+  1.2 kN, against 94 % from mode 1 alone.
 
 So the tension itself is the sensitive check.
 
@@ -98,8 +98,8 @@ class CrossValidation:
     z2_limit : ndarray, shape (n_bands,)
         The band test's limit: the ``BAND_QUANTILE`` point of chi-square(n) / n.
     higher_modes_from_kN : float or None
-        Tension (kN) from which the all-mode tension passes in every band above; None when
-        every band passes.
+        The low-tension cutoff (kN): the upper edge of the run of failing bands that starts
+        at the lowest band; None when the lowest band passes.
     folds : int
         Number of folds (recalibrations).
     modes : list of int
@@ -172,6 +172,23 @@ class CrossValidation:
                                          else round(float(self.higher_modes_from_kN), 4)),
                 "elapsed_s": round(float(self.elapsed_s), 2)}
 
+    def apply(self, config):
+        """``config`` with this verdict as its population's ``higher_modes_from_kN``.
+
+        Parameters
+        ----------
+        config : BoltConfig
+            A calibrated config (with a ``population`` section).
+
+        Returns
+        -------
+        BoltConfig
+        """
+        import dataclasses
+
+        return dataclasses.replace(config, population=dataclasses.replace(
+            config.population, higher_modes_from_kN=self.higher_modes_from_kN))
+
     def summary(self) -> str:
         """Readable table of the bands and the verdict."""
         lines = [f"  leave-bolts-out cross-validation ({self.folds} folds; each held-out "
@@ -197,6 +214,11 @@ def _gate_kN(edges_kN, passed) -> float | None:
     while run < len(passed) and not passed[run]:
         run += 1
     return float(edges_kN[run]) if run else None
+
+
+def _bands_text(edges_kN, bands) -> str:
+    """``"lo-hi, lo-hi"`` (kN) of the band indices ``bands``."""
+    return ", ".join(f"{edges_kN[b]:.3g}-{edges_kN[b + 1]:.3g}" for b in bands)
 
 
 def _pct(v) -> str:
@@ -317,7 +339,6 @@ def cross_validate(config, data, *, rng, loss: str = "soft_l1", keep_outliers: b
     if not np.any(ok):
         raise CalibrationError("cross-validation: no held-out row could be inverted")
     edges = np.geomspace(tension[ok].min(), tension[ok].max(), int(n_bands) + 1)
-    edges[-1] *= 1 + 1e-9
     band = np.clip(np.searchsorted(edges, tension, side="right") - 1, 0, int(n_bands) - 1)
     count = np.array([int(np.sum(ok & (band == b))) for b in range(int(n_bands))])
 
@@ -346,20 +367,18 @@ def cross_validate(config, data, *, rng, loss: str = "soft_l1", keep_outliers: b
              if result.higher_modes_from_kN is None
              or result.band_edges_kN[b] >= result.higher_modes_from_kN]
     if above:
-        bands = ", ".join(f"{result.band_edges_kN[b]:.3g}-{result.band_edges_kN[b + 1]:.3g}"
-                          for b in above)
         result.notes.append(
             f"modes {', '.join(map(str, modes))} together are also less honest than mode 1 "
-            f"at {bands} kN in cross-validation, above bands that pass: not gated (the gate "
-            "is a low-tension cutoff, and folds of fewer bolts can be pessimistic there: in "
-            "the higher_mode_offsets world such a verdict cost 3.4x the RMSE while the "
-            "full fit covered 99 %); --lowest-mode-only is the conservative choice")
+            f"at {_bands_text(result.band_edges_kN, above)} kN in cross-validation, above "
+            "bands that pass: not gated (the gate is a low-tension cutoff, and folds of "
+            "fewer bolts can be pessimistic there: in the higher_mode_offsets world such a "
+            "verdict cost 3.4x the RMSE while the full fit covered 99 %); "
+            "--lowest-mode-only is the conservative choice")
     weak = np.flatnonzero(result.inconclusive())
     if weak.size:
-        bands = ", ".join(f"{result.band_edges_kN[b]:.3g}-{result.band_edges_kN[b + 1]:.3g}"
-                          for b in weak)
         result.notes.append(
-            f"held-out bolts are overconfident from mode 1 alone too at {bands} kN (mean "
+            f"held-out bolts are overconfident from mode 1 alone too at "
+            f"{_bands_text(result.band_edges_kN, weak)} kN (mean "
             "z^2 beyond the chi-square limit): the fits without a fold are poor there, so "
             "the cross-validation cannot judge the higher modes in those bands; more "
             "training bolts would tell")

@@ -489,13 +489,9 @@ def calibrate_on(world: World, base, bolts: WorldBolts, rng, *, levels_kN=TRAINI
         cal = calibrate_population(base, data, rng=rng)
         config = cal.config
         if cross_validate:
-            import dataclasses
-
             from calibration.cross_validation import cross_validate as run_cv
 
-            cv = run_cv(base, data, rng=np.random.default_rng(1))
-            config = dataclasses.replace(config, population=dataclasses.replace(
-                cal.population, higher_modes_from_kN=cv.higher_modes_from_kN))
+            config = run_cv(base, data, rng=np.random.default_rng(1)).apply(config)
         return BoltModel(config), "calibrate_population", cal
     pop = standin_population(base, t, taps)
     return BoltModel(base, population=pop), "stand-in", None
