@@ -3,7 +3,8 @@
 Usage::
 
     calibrate-bolt configs/M12x260.yaml [--data CSV|DIR] [--out calibrated.yaml] [--bayes]
-                   [--keep-outliers] [--plot DIR] [--in-place] [--seed N] [--debug] [--quiet]
+                   [--keep-outliers] [--plot DIR] [--in-place] [--seed N]
+                   [--cross-validate | --no-cross-validate] [--debug] [--quiet]
 
 The fit is the hierarchical population calibration (:mod:`calibration.population`): the
 type's mean coefficients, the bolt-to-bolt spread across modes and the tap scatter; the
@@ -19,6 +20,11 @@ flagged (file, row, column) and left out unless ``--keep-outliers``.
 - ``--bayes`` instead samples the pooled mode-1 least-squares posterior with emcee (the
   single-curve model of the earlier releases) and also writes ``<output stem>.predictive.npz``
   (its predictive spread, read by ``BoltModel.model_uncertainty``).
+- With 3 or more bolts and higher modes, the fit is cross-validated by default
+  (:mod:`calibration.cross_validation`: up to 5 leave-bolts-out refits). Below the lowest
+  tension at which the held-out bolts' all-mode tension is as honest as mode 1's, the
+  signal pipeline then uses mode 1 alone (``population.higher_modes_from_kN``).
+  ``--no-cross-validate`` skips it; ``--cross-validate`` makes fewer bolts an error.
 - The calibrated config records its provenance: data file and SHA-256, date, method and
   fit statistics. It loads anywhere a config does (``estimator.load_bolt(PATH)``).
 
@@ -68,12 +74,18 @@ def _parser() -> ArgumentParser:
                    "5 robust sigma but keep them in the fit")
     p.add_argument("--plot", metavar="DIR", help="write frequency, damping and residual PNGs")
     p.add_argument("--seed", type=int, help="random seed (default: calibration.seed or 0)")
-    p.add_argument("--cross-validate", action="store_true", help="also recalibrate without "
-                   "each fold of bolts (up to 5 more fits) and report, per tension band, "
-                   "whether the all-mode tension of held-out bolts is as honest as mode 1's "
-                   "(calibration.cross_validation; in the provenance). Below the lowest "
-                   "tension it validates, the signal pipeline then uses mode 1 alone "
-                   "(population.higher_modes_from_kN)")
+    cv = p.add_mutually_exclusive_group()
+    cv.add_argument("--cross-validate", dest="cross_validate", action="store_true",
+                    default=None, help="recalibrate without each fold of bolts (up to 5 "
+                    "more fits) and report, per tension band, whether the all-mode tension "
+                    "of held-out bolts is as honest as mode 1's (calibration."
+                    "cross_validation; in the provenance). Below the lowest tension it "
+                    "validates, the signal pipeline then uses mode 1 alone (population."
+                    "higher_modes_from_kN). The default whenever the data hold 3 or more "
+                    "bolts and higher modes; given explicitly, fewer bolts are an error")
+    cv.add_argument("--no-cross-validate", dest="cross_validate", action="store_false",
+                    help="skip the cross-validation: the higher modes then join at every "
+                    "tension (about 45-60 s faster for 5 bolts)")
     add_common_options(p)
     return p
 
@@ -153,7 +165,7 @@ def _body(argv: list[str] | None) -> int:
                                   progress=_progress_printer(not args.quiet, "stage"))
     posterior = _posterior(args, result, out, inputs, rng)
     cv = None
-    if args.cross_validate:
+    if _cross_validates(args.cross_validate, data, result, quiet=args.quiet):
         from .cross_validation import cross_validate
 
         cv = cross_validate(config, data, rng=rng, loss=section.get("loss", "soft_l1"),
@@ -191,6 +203,21 @@ def _body(argv: list[str] | None) -> int:
     print(f"\nwrote {out} (+ {posterior['samples_file']}"
           + (f", {posterior['predictive_file']}" if args.bayes else "") + ")")
     return 0
+
+
+def _cross_validates(requested, data, result, *, quiet: bool) -> bool:
+    """Whether to cross-validate: as requested (True / False), else (None, the default)
+    whenever the data hold 3 or more bolts and the fit covers a higher mode."""
+    if requested is not None:
+        return bool(requested)
+    n, modes = len(data.tests), list(result.modes)
+    if n >= 3 and len(modes) >= 2:
+        return True
+    if not quiet:
+        why = (f"{n} bolt(s) (a fold's fit needs 2 others)" if n < 3 else
+               "only mode 1 is calibrated (nothing to validate)")
+        print(f"{PROG}: cross-validation skipped: {why}", file=sys.stderr, flush=True)
+    return False
 
 
 def _paths(args, config, section) -> tuple[Path, Path, list]:

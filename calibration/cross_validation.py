@@ -265,7 +265,7 @@ def _row_measurements(data, i: int, modes) -> list:
 
 def cross_validate(config, data, *, rng, loss: str = "soft_l1", keep_outliers: bool = False,
                    max_folds: int = MAX_FOLDS, n_bands: int = N_BANDS,
-                   progress=None) -> CrossValidation:
+                   progress=None, calibrate=None) -> CrossValidation:
     """Leave-bolts-out cross-validation of the all-mode and mode-1 tension.
 
     Parameters
@@ -286,6 +286,13 @@ def cross_validate(config, data, *, rng, loss: str = "soft_l1", keep_outliers: b
         Tension bands.
     progress : callable, optional
         ``progress(done, total, message)`` after each fold.
+    calibrate : callable, optional
+        Fits one fold: ``calibrate(config, data, rng=, loss=, keep_outliers=)`` returning an
+        object with ``config`` (the fitted BoltConfig) and ``modes``; default
+        :func:`calibration.population.calibrate_population`. A config made by an earlier
+        version of the calibration is judged with that version's fits
+        (``scripts/cross_validate_at_commit.py``): the verdict belongs to the method and
+        data that made the config.
 
     Returns
     -------
@@ -301,7 +308,8 @@ def cross_validate(config, data, *, rng, loss: str = "soft_l1", keep_outliers: b
     from estimator.inference.inversion import grid_posterior
     from estimator.model.bolt import BoltModel
 
-    from .population import calibrate_population
+    if calibrate is None:
+        from .population import calibrate_population as calibrate
 
     t0 = time.perf_counter()
     check_bolts(data)
@@ -319,9 +327,9 @@ def cross_validate(config, data, *, rng, loss: str = "soft_l1", keep_outliers: b
     for j, fold in enumerate(folds):
         held = np.isin(data.test, fold)
         fold_of[held] = j
-        cal = calibrate_population(config, data.subset(~held),
-                                   rng=np.random.default_rng(int(rng.integers(2**32))),
-                                   loss=loss, keep_outliers=keep_outliers)
+        cal = calibrate(config, data.subset(~held),
+                        rng=np.random.default_rng(int(rng.integers(2**32))),
+                        loss=loss, keep_outliers=keep_outliers)
         bolt = BoltModel(cal.config)
         modes = sorted(set(modes) | set(cal.modes))
         for i in np.flatnonzero(held & (tension > 0)):

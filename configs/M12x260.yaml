@@ -521,6 +521,7 @@ population:
   - [0.002587258216, -3.440396916e-05, 0.002720705043, -8.994856177e-05, 0.007208222014,
     0.003102943528, 0.008177113339]
   tap_persistent_share: [0.2572910031, 0.632768352, 0.8016006738, 0.0]
+  higher_modes_from_kN: 2.8506352064965577
 provenance:
   tool: calibrate-bolt (bolt-tension 0.1.0)
   date: '2026-12-16T20:46:47+00:00'
@@ -552,4 +553,21 @@ provenance:
   - {row: 45, column: frequency_3_hz, robust_z: 6.0, excluded: true}
   notes: ['1 training cell(s) beyond 5 robust sigma: left out of the fit; listed below',
     'cbar_theta is not identified by the data (log std 1.97, prior 2); its prior spread
-      enters mean_cov']
+      enters mean_cov', 'modes 1, 2, 3 together are less honest than mode 1 alone
+      below 2.85 kN in leave-bolts-out cross-validation; with this verdict in the
+      config (calibrate-bolt --cross-validate: population.higher_modes_from_kN) the
+      signal pipeline uses mode 1 alone there', 'cross-validated with the fold fits
+      of the calibration code at cca92de, which reproduces this config to 0.18 % (scripts/cross_validate_at_commit.py)']
+  cross_validation:
+    folds: 5
+    modes: [1, 2, 3]
+    band_edges_kN: [0.49, 1.1819, 2.8506, 6.8757, 16.5839, 40.0]
+    rows: [16, 14, 15, 18, 17]
+    coverage90_all_modes: [0.375, 0.6429, 1.0, 0.9444, 1.0]
+    coverage90_mode1: [0.8125, 0.7857, 0.8667, 0.9444, 1.0]
+    z2_all_modes: [304.3167, 2.7231, 0.2048, 0.469, 0.2021]
+    z2_mode1: [0.0532, 0.1335, 0.1643, 0.5118, 0.458]
+    z2_limit: [2.0, 2.0815, 2.0385, 1.9336, 1.9652]
+    higher_modes_from_kN: 2.8506
+    elapsed_s: 27.79
+    calibration_code: cca92de

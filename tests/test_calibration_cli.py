@@ -117,6 +117,31 @@ class TestCli:
         assert "Traceback" not in err
         assert not out.exists() and not out.with_name("out.posterior.npz").exists()
 
+    def test_cross_validation_is_the_default_with_three_bolts(self, cli_setup, tmp_path,
+                                                               capsys):
+        import pandas as pd
+
+        from calibration.cli import main
+
+        # 3 bolts, 2 modes: cross-validated without being asked; --no-cross-validate skips.
+        assert main([str(cli_setup), "--quiet", "--out", str(tmp_path / "a.yaml")]) == 0
+        assert load_config(tmp_path / "a.yaml").provenance["cross_validation"]["folds"] == 3
+        assert main([str(cli_setup), "--quiet", "--no-cross-validate",
+                     "--out", str(tmp_path / "b.yaml")]) == 0
+        skipped = load_config(tmp_path / "b.yaml")
+        assert "cross_validation" not in skipped.provenance
+        assert skipped.population.higher_modes_from_kN is None
+        # Two bolts: the default skips it and says why (not an error).
+        df = pd.read_csv(cli_setup.with_name("train.csv"), comment="#")
+        two = tmp_path / "two.csv"
+        df[df["test"].astype(str).isin(sorted(df["test"].astype(str).unique())[:2])].to_csv(
+            two, index=False)
+        capsys.readouterr()
+        assert main([str(cli_setup), "--data", str(two), "--out", str(tmp_path / "c.yaml")]) == 0
+        assert "cross-validation skipped: 2 bolt(s)" in capsys.readouterr().err
+        assert "cross_validation" not in load_config(tmp_path / "c.yaml").provenance
+        assert main([str(cli_setup), "--cross-validate", "--no-cross-validate"]) == 2
+
     def test_errors(self, cli_setup, tmp_path, capsys):
         from calibration.cli import main
 

@@ -113,3 +113,30 @@ class TestCrossValidate:
         assert cv.z2_all[0] > 4.0 > 0.1 > cv.z2_mode1[0]
         assert cv.coverage_mode1[0] >= 0.9 > 0.6 > cv.coverage_all[0]
         assert cv.passed()[1:].all()
+
+
+class TestCalibrateHook:
+    def test_each_fold_is_fitted_by_the_given_calibration(self, config):  # noqa: F811
+        # The folds are fitted by the callable (an earlier version of the calibration, in
+        # scripts/cross_validate_at_commit.py), each without its held-out bolts.
+        from types import SimpleNamespace
+
+        from calibration.population import calibrate_population
+
+        data, _ = common_scale_population(config, np.random.default_rng(4), n_bolts=4)
+        fit = calibrate_population(config, data, rng=np.random.default_rng(0))
+        seen = []
+
+        def calibrate(cfg, subset, *, rng, loss, keep_outliers):
+            assert isinstance(rng, np.random.Generator) and loss == "soft_l1"
+            seen.append(sorted(subset.tests))
+            return SimpleNamespace(config=fit.config, modes=fit.modes)
+
+        cv = cross_validate(config, data, rng=np.random.default_rng(0), n_bands=3,
+                            calibrate=calibrate)
+        order = list(data.tests)  # one bolt per fold, in the data's order
+        assert seen == [sorted(b for b in order if b != held) for held in order]
+        assert cv.folds == 4 and cv.count.sum() == data.n_points
+        # One fit for every fold, so the held-out rows are in-sample: honest in every band.
+        assert cv.higher_modes_from_kN is None, cv.summary()
+        assert np.all(cv.coverage_all >= 0.75) and np.all(cv.z2_all < 2.0), cv.summary()

@@ -435,8 +435,9 @@ class TestRealBolt:
 #: and observable set, seed 20261216, measured 2026-12-21): M12x260 mode 1 98.7 %, modes 1-3
 #: 95.3 %; M12x140 (recalibrated) 89.3 % and 90.7 %. By step of the tightening path (about
 #: 1.3, 5, 10 ... 35 kN) modes 1-3 cover 70 % and 93 % (M12x260), 83 % and 83 % (M12x140) at
-#: the first two steps, where mode 1 alone covers 100 % and 100 %, 97 % and 90 %: OPEN
-#: (README, docs/population.md).
+#: the first two steps, where mode 1 alone covers 100 % and 100 %, 97 % and 90 %; the
+#: signal pipeline's higher-mode gate closes that gap (test_higher_mode_gate_keeps_low_
+#: tension_honest). These figures are without the gate.
 PHYSICAL_COVERAGE90 = (0.85, 0.99)
 
 
@@ -457,20 +458,28 @@ class TestShippedTypesOnPhysicalBolts:
         lo, hi = PHYSICAL_COVERAGE90
         assert lo <= hit.mean() <= hi, (name, n_modes, hit.mean(), hit.mean(axis=0))
 
-    def test_higher_mode_gate_keeps_low_tension_honest(self):
-        # The shipped M12x140 validates its higher modes from 6.88 kN (calibrate-bolt
-        # --cross-validate). Its first two steps (about 1.3 and 5 kN): modes 1-3 cover 83 %
-        # and 83 %; with the pipeline's gate (mode 1 alone below it) 97 % and 90 %, as
-        # mode 1 alone does (97 %, 90 %).
+    #: name: (its gate kN, first-two-step coverage of modes 1-3 without the gate at most,
+    #: with it at least). Measured: M12x140 (gate from calibrate-bolt --cross-validate)
+    #: 83 % -> 93.3 % (mode 1 alone 93.3 %); M12x260 (gate from the fold fits of the code
+    #: that made it, scripts/cross_validate_at_commit.py) 81.7 % -> 98.3 % (mode 1 alone
+    #: 100 %).
+    GATES = {"M12x140": (6.88, 0.85, 0.90), "M12x260": (2.85, 0.85, 0.95)}
+
+    @pytest.mark.parametrize("name", sorted(GATES))
+    def test_higher_mode_gate_keeps_low_tension_honest(self, name):
+        # The first two steps (about 1.3 and 5 kN) of new physical bolts: modes 1-3 are
+        # overconfident there; with the pipeline's gate (mode 1 alone below it) they are as
+        # honest as mode 1 alone.
         import estimator
         from estimator.sim.bolt_sequences import step_coverage90
 
-        bolt = estimator.load_bolt("M12x140")
-        assert bolt.config.population.higher_modes_from_kN == pytest.approx(6.88, abs=0.01)
+        gate_kN, ungated_max, gated_min = self.GATES[name]
+        bolt = estimator.load_bolt(name)
+        assert bolt.config.population.higher_modes_from_kN == pytest.approx(gate_kN, abs=0.01)
         low = {}
         for gate in (False, True):
             hit, truth = step_coverage90(bolt, 30, rng=np.random.default_rng(20261216),
                                          n_modes=3, gate_higher_modes=gate)
             low[gate] = hit[:, :2].mean()
         assert truth[:, 0].mean() < 2e3 and truth[:, 1].mean() < 6e3
-        assert low[False] <= 0.85 < 0.9 <= low[True], low
+        assert low[False] <= ungated_max < gated_min <= low[True], low
