@@ -3,8 +3,9 @@
 Targets (issue 11): calibration of 5 bolts x 16 levels x 3 modes <= 5 min (300 s).
 Recovery: 6 SYNTHETIC bolts that differ by a common frequency scale (std 1 %), fitted over
 several seeds: the recovered std of ``ln_w0_scale`` against the drawn bolts' own std.
-Cross-validation: the extra time of ``calibrate-bolt --cross-validate`` (5 refits) on the
-shipped M12x260 set, and its verdict.
+Cross-validation: the extra time of ``calibrate-bolt``'s cross-validation (5 refits; the
+default with 3 or more bolts) on the shipped M12x260 set, and its verdict. A default
+``calibrate-bolt`` of 5 bolts takes the fit plus this.
 Run: ``python benchmarks/bench_calibration.py [--quick]`` (prints and returns a dict).
 """
 
@@ -44,7 +45,7 @@ def shipped(name: str) -> dict:
 
 
 def cross_validation(name: str) -> dict:
-    """Time ``calibrate-bolt --cross-validate``'s extra work on a shipped training set
+    """Time ``calibrate-bolt``'s cross-validation (its default) on a shipped training set
     (:func:`calibration.cross_validation.cross_validate`: 5 folds) and give its verdict."""
     from calibration.cross_validation import cross_validate
     from calibration.data import read_training_csv

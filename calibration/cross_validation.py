@@ -110,7 +110,8 @@ class CrossValidation:
         Plain-language findings.
     rows : pandas.DataFrame or None
         One line per held-out row: ``tension_kN``, ``fold``, ``z_all_modes``, ``z_mode1``
-        (standardized error of the posterior median; NaN where not inverted).
+        (standardized error of the posterior median; NaN where not inverted) and
+        ``std_all_modes_kN``, ``std_mode1_kN`` (posterior stds, kN).
     """
 
     band_edges_kN: np.ndarray
@@ -322,6 +323,8 @@ def cross_validate(config, data, *, rng, loss: str = "soft_l1", keep_outliers: b
     z_one = np.full(tension.size, np.nan)
     hit_all = np.full(tension.size, np.nan)
     hit_one = np.full(tension.size, np.nan)
+    sd_all = np.full(tension.size, np.nan)
+    sd_one = np.full(tension.size, np.nan)
     modes: list[int] = [1]
     fold_of = np.full(tension.size, -1)
     for j, fold in enumerate(folds):
@@ -336,10 +339,12 @@ def cross_validate(config, data, *, rng, loss: str = "soft_l1", keep_outliers: b
             meas = _row_measurements(data, int(i), cal.modes)
             if not meas or meas[0].mode != 1:
                 continue
-            for sub, z, hit in ((meas, z_all, hit_all), (meas[:1], z_one, hit_one)):
+            for sub, z, hit, sd in ((meas, z_all, hit_all, sd_all),
+                                    (meas[:1], z_one, hit_one, sd_one)):
                 post = grid_posterior(bolt, sub)
                 low, high = post.ci90_N
                 z[i] = (post.median_N - tension[i]) / post.std_N
+                sd[i] = post.std_N
                 hit[i] = float(low <= tension[i] <= high)
         if progress is not None:
             progress(j + 1, len(folds), f"fold {j + 1}/{len(folds)} ({', '.join(fold)})")
@@ -362,7 +367,9 @@ def cross_validate(config, data, *, rng, loss: str = "soft_l1", keep_outliers: b
         higher_modes_from_kN=None, folds=len(folds), modes=modes,
         elapsed_s=time.perf_counter() - t0,
         rows=pd.DataFrame({"tension_kN": tension / N_PER_KN, "fold": fold_of,
-                           "z_all_modes": z_all, "z_mode1": z_one}))
+                           "z_all_modes": z_all, "z_mode1": z_one,
+                           "std_all_modes_kN": sd_all / N_PER_KN,
+                           "std_mode1_kN": sd_one / N_PER_KN}))
     passed = result.passed()
     result.higher_modes_from_kN = _gate_kN(result.band_edges_kN, passed)
     if result.higher_modes_from_kN is not None:

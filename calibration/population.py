@@ -98,6 +98,7 @@ from estimator.constants import LOSS_NAMES, MAD_TO_STD, N_PER_KN
 from estimator.exceptions import CalibrationError
 from estimator.model.bolt import BoltModel, normal_stiffness
 from estimator.model.config import (
+    BOUNDARY_EFFECT_NAMES,
     MISFIT_CORRELATION_LENGTH,
     BoltConfig,
     Discrepancy,
@@ -110,7 +111,7 @@ from .evaluator import ModalTable, modal_quantities
 from .fit import ROBUST_F_SCALE, calibrate
 
 __all__ = ["PopulationCalibration", "Outlier", "calibrate_population", "RANDOM_EFFECTS",
-           "DEFAULT_SIGMA", "OUTLIER_Z", "GRID_POINTS"]
+           "DEFAULT_SIGMA", "OUTLIER_Z", "GRID_POINTS", "boundary_effects"]
 
 logger = logging.getLogger(__name__)
 
@@ -121,8 +122,9 @@ RANDOM_EFFECTS = ("ln_w0_scale", "mode_k", "ln_tension_scale", "ln_kn_scale",
 #: g is nonlinear in these, and the fit linearises each bolt about its own conditional mode.
 COEFFICIENT_EFFECTS = {"ln_kn_scale": "c1", "ln_kn_onset": "c2", "ln_kn_softening": "c3",
                        "ln_kn_recovery": "c4"}
-#: Boundary random effects of the fit (all four coefficients of Eq. 20 by default).
-BOUNDARY_EFFECTS = ("ln_kn_scale", "ln_kn_onset", "ln_kn_softening", "ln_kn_recovery")
+#: Boundary random effects of the fit by default (all four coefficients of Eq. 20); a
+#: config's ``calibration.boundary_effects`` chooses a subset (:func:`boundary_effects`).
+BOUNDARY_EFFECTS = BOUNDARY_EFFECT_NAMES
 #: Linearise each bolt's random effect about its conditional mode (first-order conditional
 #: estimation) instead of about zero (first order): True by default.
 CONDITIONAL_LINEARISATION = True
@@ -942,13 +944,31 @@ def _columns(modes):
     return [frequency_column(k) for k in modes] + [damping_column(1)]
 
 
-def _box(values, log_bounds):
+def boundary_effects(config: BoltConfig) -> tuple[str, ...]:
+    """The boundary random effects of the fit: the config's ``calibration.boundary_effects``
+    (validated on load) in ``RANDOM_EFFECTS`` order, else ``BOUNDARY_EFFECTS``.
+
+    Parameters
+    ----------
+    config : BoltConfig
+
+    Returns
+    -------
+    tuple of str
+    """
+    chosen = (config.calibration or {}).get("boundary_effects")
+    if chosen is None:
+        return tuple(BOUNDARY_EFFECTS)
+    return tuple(e for e in BOUNDARY_EFFECT_NAMES if e in chosen)
+
+
+def _box(values, log_bounds, boundary):
     """Lowest and highest c1..c4 the tables must cover: the config bounds of the fitted ones
     (``log_bounds``: name -> (ln lo, ln hi)), the values of the others, each widened by
-    _DELTA_MAX for the boundary random effects."""
+    _DELTA_MAX for the boundary random effects ``boundary``."""
     lo, hi = {}, {}
     for c in ("c1", "c2", "c3", "c4"):
-        r = _DELTA_MAX if any(COEFFICIENT_EFFECTS[e] == c for e in BOUNDARY_EFFECTS) else 0.0
+        r = _DELTA_MAX if any(COEFFICIENT_EFFECTS[e] == c for e in boundary) else 0.0
         a, b = log_bounds.get(c, (math.log(values[c]), math.log(values[c])))
         lo[c], hi[c] = math.exp(a - r), math.exp(b + r)
     return lo, hi
@@ -1009,12 +1029,13 @@ def _note_one_bolt(bolts, notes: list[str]) -> None:
     notes.append(msg)
 
 
-def _effects(modes: list[int]) -> list[str]:
-    """Random-effect components of the fit, in ``RANDOM_EFFECTS`` order."""
+def _effects(modes: list[int], boundary) -> list[str]:
+    """Random-effect components of the fit (boundary effects ``boundary``), in
+    ``RANDOM_EFFECTS`` order."""
     effects = ["ln_w0_scale"]
     if len(modes) > 1:
         effects += [f"mode_{k}" for k in modes]
-    effects += ["ln_tension_scale", *BOUNDARY_EFFECTS, "ln_damping_scale"]
+    effects += ["ln_tension_scale", *boundary, "ln_damping_scale"]
     return effects
 
 
@@ -1024,7 +1045,8 @@ def _build_problem(config: BoltConfig, data: TrainingData, ls, effects, modes, o
     fixed_sigma = (np.array([DEFAULT_SIGMA["mode_k" if e.startswith("mode_") else e]
                              for e in effects]) if one_bolt else None)
     box = _box(config.replace_parameters(**ls.values).parameters(),
-               {f.name: f.log_bounds for f in ls.free})
+               {f.name: f.log_bounds for f in ls.free},
+               [e for e in effects if e in COEFFICIENT_EFFECTS])
     obs = _Observables(config, data.tension_N, modes, box)
     y = _observation_matrix(data, modes)
     problem = _Problem(obs, y, data.test, names, dict(ls.values), effects, modes, fixed_sigma)
@@ -1242,7 +1264,7 @@ def calibrate_population(config: BoltConfig, data: TrainingData, *, rng, loss="s
     one_bolt = n_bolts < 2
     if one_bolt:
         _note_one_bolt(bolts, notes)
-    effects = _effects(modes)
+    effects = _effects(modes, boundary_effects(config))
     problem, box = _build_problem(config, data, ls, effects, modes, one_bolt)
     columns = _columns(modes)
     fit, outliers, misfits, passes = _fit_passes(

@@ -197,6 +197,25 @@ class TestOneBolt:
         assert np.sqrt(b[0, 0] + m[0, 0]) > 0.02
 
 
+class TestBoundaryEffects:
+    def test_the_config_chooses_the_boundary_random_effects(self, config):
+        # calibration.boundary_effects: a subset of Eq. (20)'s coefficients gets a per-bolt
+        # random effect (the others are the type's only); default all four.
+        from calibration.population import BOUNDARY_EFFECTS, boundary_effects
+
+        assert boundary_effects(config) == BOUNDARY_EFFECTS and len(BOUNDARY_EFFECTS) == 4
+        chosen = dataclasses.replace(config, calibration={
+            **(config.calibration or {}), "boundary_effects": ["ln_kn_onset", "ln_kn_scale"]})
+        assert boundary_effects(chosen) == ("ln_kn_scale", "ln_kn_onset")  # canonical order
+        data, _ = common_scale_population(config, np.random.default_rng(4), n_bolts=3)
+        res = calibrate_population(chosen, data, rng=np.random.default_rng(0))
+        eff = set(res.random_effects)
+        assert {"ln_kn_scale", "ln_kn_onset"} <= eff
+        assert not eff & {"ln_kn_softening", "ln_kn_recovery"}
+        # the second-order pseudo-effects are those of the chosen pair only
+        assert sum("*" in e for e in res.population.random_effects) == 3
+
+
 class TestErrors:
     def test_bad_loss(self, config):
         data, _ = common_scale_population(config, np.random.default_rng(1), n_bolts=2)
@@ -290,7 +309,7 @@ class TestGeometricPair:
 
         _, res = length_fit
         modes = res.modes
-        effects = P._effects(modes)
+        effects = P._effects(modes, P.BOUNDARY_EFFECTS)
         problem, _ = P._build_problem(config, res.data, res.least_squares, effects, modes,
                                       False)
         assert problem.pair is not None and problem.n_spread == len(effects) + 1
@@ -330,7 +349,7 @@ class TestSecondOrderSpread:
         names = ["c1", "c3"]
         t = np.array([1e3, 10e3])
         box = P._box(values, {n: (np.log(values[n]) - 1.0, np.log(values[n]) + 1.0)
-                              for n in names})
+                              for n in names}, P.BOUNDARY_EFFECTS)
         obs = P._Observables(config, t, [1, 2, 3], box)
         hess = obs.hessian(values, names)  # (n, d, 2, 2)
         h = 0.05

@@ -605,7 +605,15 @@ CALIBRATION_KEYS = {
     "joint": "fit frequency and damping jointly (bool)",
     "bayes": "mapping of emcee settings {walkers, steps, seed, ...}",
     "seed": "random seed (int) for multistart and sampling",
+    "boundary_effects": "the Eq. (20) coefficients that get a per-bolt random effect in the "
+                        "population fit: a list from ln_kn_scale, ln_kn_onset, "
+                        "ln_kn_softening, ln_kn_recovery (default: all four)",
 }
+
+#: Per-bolt random effects of the boundary coefficients of Eq. (20) (calibration.population):
+#: ln c1 (``ln_kn_scale``), ln c2 (``ln_kn_onset``), ln c3 (``ln_kn_softening``), ln c4
+#: (``ln_kn_recovery``).
+BOUNDARY_EFFECT_NAMES = ("ln_kn_scale", "ln_kn_onset", "ln_kn_softening", "ln_kn_recovery")
 
 _TOP_KEYS = {"name", "description", "synthetic", "geometry", "material", "boundary",
              "damping", "tension_range_kN", "n_modes", "discrepancy", "calibration",
@@ -854,6 +862,13 @@ def _validate_calibration(raw, source) -> dict | None:
                               f"non-negative integer, got {raw[key]!r}")
     if "training_data" in raw and not isinstance(raw["training_data"], str):
         raise ConfigError(f"{_where(source)}: field 'calibration.training_data' must be a path")
+    if "boundary_effects" in raw:
+        b = raw["boundary_effects"]
+        if (not isinstance(b, (list, tuple)) or len(set(b)) != len(b)
+                or any(e not in BOUNDARY_EFFECT_NAMES for e in b)):
+            raise ConfigError(f"{_where(source)}: field 'calibration.boundary_effects' must "
+                              "be a list of distinct names from "
+                              f"{', '.join(BOUNDARY_EFFECT_NAMES)}; got {b!r}")
     return dict(raw)
 
 
