@@ -144,7 +144,6 @@ def _header(path: Path) -> str:
 
 def main(argv=None) -> int:
     """Run the cross-validation; returns the exit code."""
-    from estimator.atomic import guard_not_input
     from estimator.exceptions import BoltTensionError
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -160,7 +159,7 @@ def main(argv=None) -> int:
     logging.basicConfig(level=logging.DEBUG if args.debug else logging.WARNING,
                         format="%(message)s")
     try:
-        return _run(args, guard_not_input)
+        return _run(args)
     except (BoltTensionError, OSError) as exc:
         if args.debug:
             raise
@@ -168,9 +167,11 @@ def main(argv=None) -> int:
         return 2
 
 
-def _run(args, guard_not_input) -> int:
+def _run(args) -> int:
+    """The work of :func:`main` (errors propagate)."""
     from calibration.cross_validation import cross_validate
     from calibration.data import load_training_data
+    from estimator.atomic import guard_not_input
     from estimator.exceptions import CalibrationError
     from estimator.model.bolt import BoltModel
     from estimator.model.config import dump_config, load_config

@@ -3,12 +3,12 @@ calibration code that made it. SYNTHETIC data only (the shipped, seeded training
 
 from __future__ import annotations
 
-import importlib.util
 import subprocess
 from pathlib import Path
 
 import pytest
 import yaml
+from script_modules import load_script
 
 ROOT = Path(__file__).resolve().parents[1]
 #: The commit whose calibration code made the shipped M12x260 (docs/population.md).
@@ -16,11 +16,7 @@ SHIPPED_M12X260_CODE = "cca92de"
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location(
-        "cross_validate_at_commit", ROOT / "scripts" / "cross_validate_at_commit.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("scripts/cross_validate_at_commit.py")
 
 
 def _has_commit(commit: str) -> bool:

@@ -7,13 +7,12 @@ committed file, so that a change to the model cannot leave the document stale si
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 
 import contact_tables
 import numpy as np
 import pytest
+from script_modules import load_script
 
 from estimator.cli.chains_command import format_table
 from estimator.contact.backbone import small_amplitude_table
@@ -25,12 +24,7 @@ STALE = "docs/section5.md is stale: run python scripts/make_section5_docs.py"
 
 @pytest.fixture(scope="module")
 def script():
-    spec = importlib.util.spec_from_file_location("make_section5_docs",
-                                                  ROOT / "scripts" / "make_section5_docs.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module   # dataclasses look their module up while being built
-    spec.loader.exec_module(module)
-    return module
+    return load_script("scripts/make_section5_docs.py")
 
 
 @pytest.fixture(scope="module")

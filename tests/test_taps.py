@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import hashlib
-import importlib.util
 import math
 from pathlib import Path
 from types import SimpleNamespace
@@ -12,6 +11,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 from scipy.signal import fftconvolve
+from script_modules import load_script as load_script_module
 
 from estimator.exceptions import ArgumentError
 from estimator.signal.recording import read_recording, read_wav, write_wav
@@ -314,11 +314,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def load_script():
-    spec = importlib.util.spec_from_file_location(
-        "make_sample_signals", REPO / "scripts" / "make_sample_signals.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script_module("scripts/make_sample_signals.py")
 
 
 def read_manifest(path):
