@@ -168,12 +168,20 @@ def _body(argv: list[str] | None) -> int:
     if _cross_validates(args.cross_validate, data, result, quiet=args.quiet):
         from .cross_validation import cross_validate
 
-        cv = cross_validate(config, data, rng=rng, loss=section.get("loss", "soft_l1"),
-                            keep_outliers=args.keep_outliers,
-                            progress=_progress_printer(not args.quiet, "cross-validation fold"))
-        # Below this tension the signal pipeline uses mode 1 alone (its verdict).
-        result.config = cv.apply(result.config)
-        result.population = result.config.population
+        try:
+            cv = cross_validate(config, data, rng=rng, loss=section.get("loss", "soft_l1"),
+                                keep_outliers=args.keep_outliers,
+                                progress=_progress_printer(not args.quiet,
+                                                           "cross-validation fold"))
+        except CalibrationError as exc:
+            if args.cross_validate:  # asked for: its failure is the run's
+                raise
+            # By default a failed check must not cost the calibration itself.
+            print(f"{PROG}: cross-validation skipped: {exc}", file=sys.stderr, flush=True)
+        if cv is not None:
+            # Below this tension the signal pipeline uses mode 1 alone (its verdict).
+            result.config = cv.apply(result.config)
+            result.population = result.config.population
     _update_section(section, data_path, out, result, seed)
     synthetic = bool(config.synthetic or _is_synthetic(Path(data_path)))
     provenance = _provenance(args, result, data, section, synthetic)

@@ -142,6 +142,26 @@ class TestCli:
         assert "cross_validation" not in load_config(tmp_path / "c.yaml").provenance
         assert main([str(cli_setup), "--cross-validate", "--no-cross-validate"]) == 2
 
+    def test_a_failed_default_cross_validation_keeps_the_calibration(self, cli_setup,
+                                                                    tmp_path, capsys,
+                                                                    monkeypatch):
+        import calibration.cross_validation as cvmod
+        from calibration.cli import main
+        from estimator.exceptions import CalibrationError
+
+        def fail(*args, **kwargs):
+            raise CalibrationError("cross-validation: no held-out row could be inverted")
+
+        monkeypatch.setattr(cvmod, "cross_validate", fail)
+        out = tmp_path / "a.yaml"
+        assert main([str(cli_setup), "--out", str(out)]) == 0
+        assert "cross-validation skipped: cross-validation: no held-out row" in (
+            capsys.readouterr().err)
+        assert "cross_validation" not in load_config(out).provenance
+        # asked for explicitly, the failure is the run's (one line, exit 1)
+        assert main([str(cli_setup), "--cross-validate", "--out", str(tmp_path / "b.yaml")]) == 1
+        assert "no held-out row" in capsys.readouterr().err
+
     def test_errors(self, cli_setup, tmp_path, capsys):
         from calibration.cli import main
 
