@@ -16,8 +16,9 @@ How the bolt's modes are chosen
    (zeta <= 0.01, SNR >= 20 dB) joins the joint likelihood, and the tension is inverted
    again. This goes beyond the paper, which uses the lowest mode only. Where the
    calibration's leave-bolts-out cross-validation found modes 1..n less honest than mode 1
-   (the population's ``higher_modes_from_kN``, written by ``calibrate-bolt
-   --cross-validate``; :mod:`calibration.cross_validation`), the higher modes are left out
+   (the population's ``higher_modes_from_kN``, written by ``calibrate-bolt``'s
+   cross-validation, its default with 3 or more bolts; :mod:`calibration.cross_validation`),
+   the higher modes are left out
    (flag ``modes_not_validated``) when the mode-1 posterior median lies below it.
 3. Never less honest than mode 1 alone: when the joint posterior's 90 % interval does not
    overlap mode 1's, the modes disagree; the result falls back to mode 1 with a warning.

@@ -34,8 +34,8 @@ Schema (all SI unless the key says otherwise)::
       mean_parameter_cov: [...]           #   C (k, k): mean_cov = J C J^T
       tap_persistent_share: [...]         #   optional, d values in [0, 1]: the share of
                                           #   tap_std^2 that is the bolt's smooth misfit
-      higher_modes_from_kN: 1.18          #   optional: below it the pipeline uses mode 1
-                                          #   (calibrate-bolt --cross-validate)
+      higher_modes_from_kN: 2.85          #   optional: below it the pipeline uses mode 1
+                                          #   (calibrate-bolt's cross-validation)
     provenance: {...}                     # optional, free-form: written by calibrate-bolt
 
 Every coefficient is nondimensional as in Eq. (6) (docs/assumptions.md#eq-20: c1..c4 act on
