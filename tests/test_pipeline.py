@@ -103,3 +103,47 @@ class TestEstimateSignal:
         assert "damping_ratio" in est.model_check["message"]
         assert est.model_check["message"] in est.warnings
         assert est.ok  # a result, with a warning: exit codes unchanged
+
+
+class TestReconcileWithMode1:
+    """The joint posterior against mode 1's (SYNTHETIC measurements of the shipped M12x260)."""
+
+    @staticmethod
+    def _posteriors(joint_kN, mode1_kN):
+        """Grid posteriors of modes 1-3 at ``joint_kN`` and of mode 1 at ``mode1_kN``."""
+        from estimator.inference.inversion import grid_posterior
+        from estimator.inference.likelihood import ModalMeasurement
+
+        bolt = load_bolt("M12x260")
+
+        def meas(t_kN, modes):
+            return [ModalMeasurement(mode=k, frequency_hz=float(bolt.frequency_hz(t_kN * 1e3, k)),
+                                     frequency_std_hz=0.05) for k in modes]
+
+        return grid_posterior(bolt, meas(joint_kN, (1, 2, 3))), grid_posterior(
+            bolt, meas(mode1_kN, (1,)))
+
+    def test_agreeing_modes_keep_the_joint_posterior(self):
+        from estimator.app.pipeline import reconcile_with_mode1
+
+        joint, one = self._posteriors(20.0, 20.0)
+        out, warning = reconcile_with_mode1(joint, one)
+        assert out is joint and warning is None
+
+    def test_disagreeing_modes_widen_to_hold_both(self):
+        # Mode 1 says about 40 kN where modes 1-3 say 10 kN: the intervals do not overlap.
+        # The joint median is kept and the intervals become the union; the std is the
+        # larger one.
+        from estimator.app.pipeline import reconcile_with_mode1
+
+        joint, one = self._posteriors(10.0, 40.0)
+        assert joint.ci90_N[1] < one.ci90_N[0] or joint.ci90_N[0] > one.ci90_N[1]
+        out, warning = reconcile_with_mode1(joint, one)
+        assert out.median_N == joint.median_N
+        assert out.ci90_N == (min(joint.ci90_N[0], one.ci90_N[0]),
+                              max(joint.ci90_N[1], one.ci90_N[1]))
+        assert out.ci68_N[0] <= min(joint.ci68_N[0], one.ci68_N[0]) + 1e-9
+        assert out.std_N == max(joint.std_N, one.std_N)
+        assert "modes_disagree" in out.flags and "modes_disagree" not in joint.flags
+        assert warning.startswith("modes disagree: the joint 90 % interval")
+        assert "widened to hold both" in warning

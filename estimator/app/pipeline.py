@@ -21,7 +21,8 @@ How the bolt's modes are chosen
    the higher modes are left out
    (flag ``modes_not_validated``) when the mode-1 posterior median lies below it.
 3. Never less honest than mode 1 alone: when the joint posterior's 90 % interval does not
-   overlap mode 1's, the modes disagree; the result falls back to mode 1 with a warning.
+   overlap mode 1's, the modes disagree; the intervals are widened to hold mode 1's, with a
+   warning and the flag ``modes_disagree`` (:func:`reconcile_with_mode1`).
 4. A lossy recording (OGG Vorbis/Opus, MP3: the recording's "lossy ..." quality flag) is
    identified by the half-power method when ``method="auto"``: the codec's error is neither
    white nor small in the band, so a parametric fit takes its artefacts for poles (Vorbis:
@@ -49,7 +50,8 @@ import numpy as np
 from estimator.constants import BAND_TOP_FRACTION_OF_FS, N_PER_KN
 from estimator.exceptions import BoltTensionError
 
-__all__ = ["SignalEstimate", "EstimateOptions", "estimate_signal", "estimate_file"]
+__all__ = ["SignalEstimate", "EstimateOptions", "estimate_signal", "estimate_file",
+           "reconcile_with_mode1"]
 
 logger = logging.getLogger(__name__)
 
@@ -199,6 +201,46 @@ def _prior(options: EstimateOptions):
     return (mean * N_PER_KN, std * N_PER_KN)
 
 
+def reconcile_with_mode1(joint, mode1):
+    """The joint posterior, its intervals widened to hold mode 1's when the two disagree.
+
+    The modes disagree when the joint 90 % interval misses mode 1's. Either estimate may then
+    be the wrong one for this bolt; on bolts of a population it is mostly mode 1: a bolt's
+    common frequency offset moves mode 1's tension and cancels in the mode ratios. Falling
+    back to mode 1 there (the rule until 2026-12-21) doubled the per-step RMSE of a 5-bolt
+    M12x260 calibration on physical bolts (0.61 -> 1.21 kN) and lowered its coverage by up to
+    2 points (docs/population.md, "Session 7"). So the joint median is kept and the 68 % and
+    90 % intervals become the union of both (never narrower than mode 1's), the std the
+    larger of the two; the result is flagged ``modes_disagree``.
+
+    Parameters
+    ----------
+    joint, mode1 : TensionPosterior
+        The posterior of every mode used, and of mode 1 alone (N).
+
+    Returns
+    -------
+    (TensionPosterior, str or None)
+        The posterior to report, and the warning when they disagree (None otherwise).
+    """
+    lo1, hi1 = mode1.ci90_N
+    lo, hi = joint.ci90_N
+    if not (hi < lo1 or lo > hi1):
+        return joint, None
+
+    def union(a, b):
+        return (min(a[0], b[0]), max(a[1], b[1]))
+
+    widened = dataclasses.replace(
+        joint, ci90_N=union(joint.ci90_N, mode1.ci90_N),
+        ci68_N=union(joint.ci68_N, mode1.ci68_N), std_N=max(joint.std_N, mode1.std_N),
+        flags=joint.flags + ("modes_disagree",))
+    return widened, (
+        f"modes disagree: the joint 90 % interval {lo / N_PER_KN:.2f}-{hi / N_PER_KN:.2f} kN "
+        f"misses mode 1's {lo1 / N_PER_KN:.2f}-{hi1 / N_PER_KN:.2f} kN; the interval is "
+        "widened to hold both (the joint median is kept)")
+
+
 def estimate_signal(recording, bolt, *, rng, options: EstimateOptions | None = None,
                     file: str | None = None) -> SignalEstimate:
     """Identify and invert one :class:`~estimator.signal.recording.Recording` for ``bolt``.
@@ -288,17 +330,9 @@ def estimate_signal(recording, bolt, *, rng, options: EstimateOptions | None = N
     else:
         posterior = estimate_tension(bolt, meas, rng=rng, method=options.inversion, **kwargs)
     if first is not None and len(posterior.observables) > len(first.observables):
-        lo1, hi1 = first.ci90_N
-        lo, hi = posterior.ci90_N
-        if hi < lo1 or lo > hi1:
-            warnings.append(
-                f"modes disagree: the joint 90 % interval {lo / N_PER_KN:.2f}-"
-                f"{hi / N_PER_KN:.2f} kN misses mode 1's {lo1 / N_PER_KN:.2f}-"
-                f"{hi1 / N_PER_KN:.2f} kN; the result uses mode 1 only")
-            meas = meas[:1]
-            posterior = (first if options.inversion == "grid" else
-                         estimate_tension(bolt, meas, rng=rng, method=options.inversion,
-                                          **kwargs))
+        posterior, disagreement = reconcile_with_mode1(posterior, first)
+        if disagreement:
+            warnings.append(disagreement)
     if gated:
         posterior = dataclasses.replace(posterior,
                                         flags=posterior.flags + ("modes_not_validated",))

@@ -76,6 +76,8 @@ FLAG_CODES = {
                            "modes at this tension (population.higher_modes_from_kN): mode 1 "
                            "alone",
     "damping_model_invalid": "the model's damping ratio is invalid where the posterior lies",
+    "modes_disagree": "the joint 90 % interval missed mode 1's: the intervals were widened to "
+                      "hold both (estimator.app.pipeline.reconcile_with_mode1)",
 }
 
 _UNREACHABLE_SIGMA = 4.0  # measured f this many sigma outside [min f, max f] is unreachable
