@@ -1020,6 +1020,22 @@ def _least_squares_start(config: BoltConfig, data: TrainingData, rng):
                      loss="linear")
 
 
+#: Below this many bolts the report says that a new bolt's spread is likely underestimated.
+FEW_BOLTS = 10
+
+
+def _note_few_bolts(n_bolts: int, modes, notes: list[str]) -> None:
+    """Note that 2..FEW_BOLTS-1 bolts tend to underestimate the spread the higher modes rely
+    on (measured on SYNTHETIC physical populations, docs/population.md "Session 7")."""
+    if 2 <= n_bolts < FEW_BOLTS and len(modes) > 1:
+        notes.append(
+            f"{n_bolts} bolts: a few bolts resemble each other more than the population does, "
+            "so the spread of a new bolt's mode ratios tends to be underestimated (on "
+            "SYNTHETIC populations of the shipped types, 5 training bolts gave modes 1-3 90 % "
+            "intervals that held 83-85 % of new bolts, mode 1 alone 90-93 %, and 20 bolts "
+            "86-91 %); more bolts, or --lowest-mode-only, are the conservative choices")
+
+
 def _note_one_bolt(bolts, notes: list[str]) -> None:
     """Warn and note that one bolt only gets the between-bolt default from tolerances."""
     msg = (f"ONE BOLT ONLY ({bolts[0]!r}): the bolt-to-bolt spread cannot be estimated "
@@ -1264,6 +1280,7 @@ def calibrate_population(config: BoltConfig, data: TrainingData, *, rng, loss="s
     one_bolt = n_bolts < 2
     if one_bolt:
         _note_one_bolt(bolts, notes)
+    _note_few_bolts(n_bolts, modes, notes)
     effects = _effects(modes, boundary_effects(config))
     problem, box = _build_problem(config, data, ls, effects, modes, one_bolt)
     columns = _columns(modes)

@@ -216,6 +216,20 @@ class TestBoundaryEffects:
         assert sum("*" in e for e in res.population.random_effects) == 3
 
 
+class TestFewBolts:
+    def test_the_report_says_few_bolts_underestimate_the_spread(self):
+        from calibration.population import FEW_BOLTS, _note_few_bolts
+
+        notes = []
+        _note_few_bolts(5, [1, 2, 3], notes)
+        assert len(notes) == 1 and notes[0].startswith("5 bolts: a few bolts resemble")
+        assert "--lowest-mode-only" in notes[0]
+        for n, modes in ((1, [1, 2]), (FEW_BOLTS, [1, 2, 3]), (5, [1])):
+            quiet = []
+            _note_few_bolts(n, modes, quiet)
+            assert quiet == [], (n, modes)
+
+
 class TestErrors:
     def test_bad_loss(self, config):
         data, _ = common_scale_population(config, np.random.default_rng(1), n_bolts=2)
