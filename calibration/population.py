@@ -122,9 +122,6 @@ RANDOM_EFFECTS = ("ln_w0_scale", "mode_k", "ln_tension_scale", "ln_kn_scale",
 #: g is nonlinear in these, and the fit linearises each bolt about its own conditional mode.
 COEFFICIENT_EFFECTS = {"ln_kn_scale": "c1", "ln_kn_onset": "c2", "ln_kn_softening": "c3",
                        "ln_kn_recovery": "c4"}
-#: Boundary random effects of the fit by default (all four coefficients of Eq. 20); a
-#: config's ``calibration.boundary_effects`` chooses a subset (:func:`boundary_effects`).
-BOUNDARY_EFFECTS = BOUNDARY_EFFECT_NAMES
 #: Linearise each bolt's random effect about its conditional mode (first-order conditional
 #: estimation) instead of about zero (first order): True by default.
 CONDITIONAL_LINEARISATION = True
@@ -946,7 +943,8 @@ def _columns(modes):
 
 def boundary_effects(config: BoltConfig) -> tuple[str, ...]:
     """The boundary random effects of the fit: the config's ``calibration.boundary_effects``
-    (validated on load) in ``RANDOM_EFFECTS`` order, else ``BOUNDARY_EFFECTS``.
+    (validated on load) in ``RANDOM_EFFECTS`` order, else all four
+    (``estimator.model.config.BOUNDARY_EFFECT_NAMES``).
 
     Parameters
     ----------
@@ -957,9 +955,7 @@ def boundary_effects(config: BoltConfig) -> tuple[str, ...]:
     tuple of str
     """
     chosen = (config.calibration or {}).get("boundary_effects")
-    if chosen is None:
-        return tuple(BOUNDARY_EFFECTS)
-    return tuple(e for e in BOUNDARY_EFFECT_NAMES if e in chosen)
+    return tuple(e for e in BOUNDARY_EFFECT_NAMES if chosen is None or e in chosen)
 
 
 def _box(values, log_bounds, boundary):

@@ -201,9 +201,10 @@ class TestBoundaryEffects:
     def test_the_config_chooses_the_boundary_random_effects(self, config):
         # calibration.boundary_effects: a subset of Eq. (20)'s coefficients gets a per-bolt
         # random effect (the others are the type's only); default all four.
-        from calibration.population import BOUNDARY_EFFECTS, boundary_effects
+        from calibration.population import BOUNDARY_EFFECT_NAMES, boundary_effects
 
-        assert boundary_effects(config) == BOUNDARY_EFFECTS and len(BOUNDARY_EFFECTS) == 4
+        assert boundary_effects(config) == BOUNDARY_EFFECT_NAMES
+        assert len(BOUNDARY_EFFECT_NAMES) == 4
         chosen = dataclasses.replace(config, calibration={
             **(config.calibration or {}), "boundary_effects": ["ln_kn_onset", "ln_kn_scale"]})
         assert boundary_effects(chosen) == ("ln_kn_scale", "ln_kn_onset")  # canonical order
@@ -323,7 +324,7 @@ class TestGeometricPair:
 
         _, res = length_fit
         modes = res.modes
-        effects = P._effects(modes, P.BOUNDARY_EFFECTS)
+        effects = P._effects(modes, P.BOUNDARY_EFFECT_NAMES)
         problem, _ = P._build_problem(config, res.data, res.least_squares, effects, modes,
                                       False)
         assert problem.pair is not None and problem.n_spread == len(effects) + 1
@@ -363,7 +364,7 @@ class TestSecondOrderSpread:
         names = ["c1", "c3"]
         t = np.array([1e3, 10e3])
         box = P._box(values, {n: (np.log(values[n]) - 1.0, np.log(values[n]) + 1.0)
-                              for n in names}, P.BOUNDARY_EFFECTS)
+                              for n in names}, P.BOUNDARY_EFFECT_NAMES)
         obs = P._Observables(config, t, [1, 2, 3], box)
         hess = obs.hessian(values, names)  # (n, d, 2, 2)
         h = 0.05
