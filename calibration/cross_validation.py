@@ -27,7 +27,9 @@ bands of the training range the result gives, for each observable set:
 - the mean z^2 of the posterior median, ``((median - N) / std)^2`` (1 when honest).
 
 A band **fails** when its all-mode z^2 exceeds the larger of two values: mode 1's, and the
-99 % point of a chi-square per degree of freedom for the band's count. The higher modes are
+99 % point of a chi-square per degree of freedom for the band's count; or when its all-mode
+90 % intervals miss more held-out rows than a binomial(rows, 0.1) allows at the 10 % level
+(``BAND_COVERAGE_P``) while mode 1's do not. The higher modes are
 **validated from** the upper edge of the run of failing bands that starts at the lowest band
 (``None`` when the lowest band passes): a low-tension cutoff, where the known mechanism acts
 (the boundary, nonlinear and weakly identified by few bolts). Failing bands above a passing
@@ -43,8 +45,8 @@ The figures are conservative for the full calibration: each fold's fit has fewer
 
 ``calibrate-bolt --cross-validate`` stores the verdict as the population's
 ``higher_modes_from_kN``. The signal pipeline (:func:`estimator.app.pipeline.estimate_signal`)
-then leaves the higher modes out where the mode-1 posterior median lies below it
-(:func:`estimator.inference.likelihood.higher_modes_validated`), and the result carries the
+then leaves the higher modes out unless the mode-1 posterior's 90 % interval lies above it
+(:func:`estimator.inference.likelihood.higher_modes_join`), and the result carries the
 flag ``modes_not_validated``. Forced higher modes (``EstimateOptions(force_higher_modes=True)``)
 still join.
 
@@ -66,7 +68,8 @@ from scipy import stats
 from estimator.constants import N_PER_KN
 from estimator.exceptions import CalibrationError
 
-__all__ = ["CrossValidation", "cross_validate", "check_bolts", "MAX_FOLDS", "N_BANDS"]
+__all__ = ["CrossValidation", "cross_validate", "check_bolts", "MAX_FOLDS", "N_BANDS",
+           "BAND_QUANTILE", "BAND_COVERAGE_P"]
 
 logger = logging.getLogger(__name__)
 
@@ -79,6 +82,9 @@ N_BANDS = 5
 FREQUENCY_STD_HZ, DAMPING_REL_STD = 0.05, 0.05
 #: Upper tail probability of the band test (chi-square per degree of freedom).
 BAND_QUANTILE = 0.99
+#: Level of the band's coverage test: the all-mode 90 % intervals miss more held-out rows
+#: than a binomial(rows, 0.1) gives with this probability, while mode 1's do not.
+BAND_COVERAGE_P = 0.10
 
 
 @dataclass
@@ -134,12 +140,28 @@ class CrossValidation:
         modes."""
         return np.nan_to_num(self.z2_mode1, nan=0.0) > self.z2_limit
 
+    def short_coverage(self, coverage) -> np.ndarray:
+        """Bands where the 90 % intervals of ``coverage`` (fractions per band) miss more rows
+        than binomial(rows, 0.1) gives with probability ``BAND_COVERAGE_P`` (bool array)."""
+        misses = np.rint((1.0 - np.nan_to_num(coverage, nan=1.0)) * self.count)
+        p = stats.binom.sf(misses - 1, np.maximum(self.count, 1), 0.1)
+        return (self.count > 0) & (p < BAND_COVERAGE_P)
+
     def passed(self) -> np.ndarray:
-        """Whether the all-mode tension passes the band test in each band (bool array):
-        False only where its mean z^2 exceeds both the limit and mode 1's, and mode 1
-        passes the limit."""
+        """Whether the all-mode tension passes the band test in each band (bool array).
+
+        A band fails when mode 1 passes the chi-square limit and the all-mode tension is
+        less honest than mode 1's by either measure: its mean z^2 exceeds both the limit
+        and mode 1's, or its 90 % intervals miss too many rows (``short_coverage``) where
+        mode 1's do not. Why the second: z^2 is dominated by a few large errors, coverage
+        counts every miss. With the posterior-mean spread the shipped M12x260 set's lowest
+        band held z^2 1.35 against a limit of 2.0, while the all-mode intervals missed 4 of
+        16 held-out rows (75 %; mode 1 none) and new physical bolts at 1.3 kN were covered
+        63-70 % by modes 1-3 against 87-100 % by mode 1 (docs/population.md, "Session 8")."""
         limit = np.maximum(self.z2_limit, np.nan_to_num(self.z2_mode1, nan=0.0))
-        return ~(self.z2_all > limit) | self.inconclusive()  # NaN bands (no rows) pass
+        worse = (self.z2_all > limit) | (self.short_coverage(self.coverage_all)
+                                         & ~self.short_coverage(self.coverage_mode1))
+        return ~worse | self.inconclusive()  # NaN bands (no rows) pass
 
     def to_pandas(self):
         """One row per band.

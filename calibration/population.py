@@ -66,7 +66,10 @@ the loss's weight rho'(z) at z = (r / (3 s))^2). Up to ``MAX_PASSES`` fits, unti
 flags stop changing.
 
 Prediction for a NEW bolt, tabulated on a tension grid (the config's ``population``):
-``between_bolt_cov(N) = Z(N) Sigma Z(N)^T``, where Z and Sigma also hold the second-order
+``between_bolt_cov(N) = Z(N) Sigma Z(N)^T`` with Sigma the posterior mean ``E[Sigma | bolts]``
+(:mod:`calibration.spread_posterior`; :func:`_spread_posterior`), not the most likely Sigma:
+from a few bolts that one is biased low, and stds of effects the bolts share collapse to
+zero. Z and Sigma also hold the second-order
 term of the boundary effects as pseudo-effects (:func:`_second_order`: at low tension the
 spread leaves the linear span); ``mean_cov(N) = J(N) C J(N)^T`` with J the
 Jacobian of the observables in the log-coefficients and C the covariance of theta (inverse
@@ -109,6 +112,7 @@ from estimator.model.config import (
 from .data import TrainingData, damping_column, frequency_column
 from .evaluator import ModalTable, modal_quantities
 from .fit import ROBUST_F_SCALE, calibrate
+from .spread_posterior import SpreadPosterior, sample_spread
 
 __all__ = ["PopulationCalibration", "Outlier", "calibrate_population", "RANDOM_EFFECTS",
            "DEFAULT_SIGMA", "OUTLIER_Z", "GRID_POINTS", "boundary_effects"]
@@ -566,6 +570,21 @@ class _Problem:
             out.append((rows, m, r, zb, cho_factor(v, lower=True)))
         return out
 
+    def spread_statistics(self, fit) -> tuple[np.ndarray, np.ndarray]:
+        """Each bolt's sufficient statistics of the spread at the fit (theta, tap stds,
+        weights and linearisation held): ``A_b = Z_b^T D_b^-1 Z_b`` (n_bolts, q, q) and
+        ``b_b = Z_b^T D_b^-1 r_b`` (n_bolts, q), D the cells' tap variances (log units)."""
+        mean = self.mean(fit.values)
+        a, b = [], []
+        for bolt in range(len(self.groups)):
+            rows, m = self._cells(bolt)
+            r = (self.y[rows] - mean[rows])[m]
+            zb = fit.z[rows][m]
+            var = (fit.tap[None, :] ** 2 / self.weight[rows])[m]
+            a.append(zb.T @ (zb / var[:, None]))
+            b.append(zb.T @ (r / var))
+        return np.array(a), np.array(b)
+
     def nll(self, x, z, grad: bool = False):
         """Negative log marginal likelihood (delta_b integrated out) and, with ``grad``, its
         gradient in ``x`` (Z held fixed: the linearisation point of this round)."""
@@ -827,7 +846,7 @@ class PopulationCalibration:
     not_identified : list of str
         Coefficients fixed at their initial values (their prior spread enters mean_cov).
     random_effects : dict of float
-        Fitted std of each random-effect component (log units).
+        Most likely std of each random-effect component (log units).
     tap_std : dict of float
         Fitted tap-to-tap std of each observable (log units).
     bolt_effects : ndarray, shape (n_bolts, q)
@@ -841,6 +860,10 @@ class PopulationCalibration:
     loss : str
     keep_outliers : bool
     elapsed_s : float
+    passes : int
+        Marginal-likelihood passes (until the outlier flags settle).
+    spread : calibration.spread_posterior.SpreadPosterior or None
+        The posterior of Sigma; its mean is the config's (None with one bolt).
     """
 
     config: BoltConfig
@@ -862,6 +885,7 @@ class PopulationCalibration:
     keep_outliers: bool
     elapsed_s: float
     passes: int = 1
+    spread: SpreadPosterior | None = None
     extras: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -1021,15 +1045,18 @@ FEW_BOLTS = 10
 
 
 def _note_few_bolts(n_bolts: int, modes, notes: list[str]) -> None:
-    """Note that 2..FEW_BOLTS-1 bolts tend to underestimate the spread the higher modes rely
-    on (measured on SYNTHETIC physical populations, docs/population.md "Session 7")."""
+    """Note that 2..FEW_BOLTS-1 bolts can still be overconfident where the higher modes rely
+    on the spread (measured on SYNTHETIC physical populations, docs/population.md "Session
+    8")."""
     if 2 <= n_bolts < FEW_BOLTS and len(modes) > 1:
         notes.append(
-            f"{n_bolts} bolts: a few bolts resemble each other more than the population does, "
-            "so the spread of a new bolt's mode ratios tends to be underestimated (on "
-            "SYNTHETIC populations of the shipped types, 5 training bolts gave modes 1-3 90 % "
-            "intervals that held 83-85 % of new bolts, mode 1 alone 90-93 %, and 20 bolts "
-            "86-91 %); more bolts, or --lowest-mode-only, are the conservative choices")
+            f"{n_bolts} bolts: a few bolts resemble each other more than the population does. "
+            "The spread of a new bolt uses the posterior mean of the between-bolt covariance "
+            "for that reason, but on SYNTHETIC populations of the shipped types, 5-bolt "
+            "calibrations still gave modes 1-3 90 % intervals (with the cross-validated gate) "
+            "that held 84-97 % of new bolts over a tightening sequence and 57-100 % at its "
+            "first step (about 1.3 kN), where mode 1 alone held 87-100 %; more bolts, or "
+            "--lowest-mode-only, are the conservative choices")
 
 
 def _note_one_bolt(bolts, notes: list[str]) -> None:
@@ -1149,6 +1176,39 @@ def _mean_uncertainty(problem, fit, all_names, notes: list[str]):
     return cov, log_std, not_identified
 
 
+def _spread_posterior(problem, fit, rng) -> SpreadPosterior | None:
+    """The posterior of Sigma given the training bolts (:mod:`calibration.spread_posterior`),
+    or None with one bolt (its Sigma is the documented default, not fitted).
+
+    Priors: half-normal on each std with the one-bolt default's scale (``DEFAULT_SIGMA``), and
+    uniform on the geometric pair's correlation when the fit freed it (held at 0 when the
+    held structure won, :func:`_fit_structures`).
+
+    The per-mode offsets ``mode_k`` are held at their most likely stds. They are the model's
+    catch-all for a bolt's misfit of one mode, and with theta and the bolts' linearisation held
+    their posterior takes up that misfit of the training bolts: in the ``parameters_large``
+    world the chain moved them from 1e-5 to 1-3e-3 (the conditional objective 200 nats
+    better), the boundary stds with them from 0.70 to 1.78, and the tension RMSE of new bolts
+    went from 1.00x to 3.27x the world-optimal one, whose Monte Carlo of 400 bolts holds no
+    such spread (docs/population.md, "Session 8").
+    """
+    if problem.fixed_sigma is not None or len(problem.groups) < 2:
+        return None
+    effects = problem.effects
+    a, b = problem.spread_statistics(fit)
+    pair, rho = problem.pair, 0.0
+    if pair is not None:
+        i, j = pair
+        den = math.sqrt(fit.cov[i, i] * fit.cov[j, j])
+        rho = fit.cov[i, j] / den if den > 0 else 0.0
+        if rho == 0.0:  # the held structure won: keep it
+            pair = None
+    scale = [DEFAULT_SIGMA["mode_k" if e.startswith("mode_") else e] for e in effects]
+    return sample_spread(a, b, sigma_map=fit.sigma, prior_scale=scale, rng=rng,
+                         effects=tuple(effects), pair=pair, rho_map=rho,
+                         fixed=[e.startswith("mode_") for e in effects])
+
+
 def _second_order(gobs, values, effects, cov):
     """The second-order part of a new bolt's spread as extra factors (columns, cov, names).
 
@@ -1181,9 +1241,10 @@ def _second_order(gobs, values, effects, cov):
 
 
 def _population_section(config: BoltConfig, problem, fit, box, cov, resid, data, *, loss,
-                        n_bolts):
+                        n_bolts, posterior: bool = False):
     """The ``population`` section: a new bolt's spread tabulated on the tension grid, and
-    the between-bolt covariance (n_grid, d, d; log units) before rounding."""
+    the between-bolt covariance (n_grid, d, d; log units) before rounding. ``fit.cov`` is the
+    Sigma of the tables (``posterior``: the posterior mean of :func:`_spread_posterior`)."""
     effects, modes, all_names = problem.effects, problem.modes, problem.names
     one_bolt = n_bolts < 2
     grid = _grid(config)
@@ -1205,6 +1266,9 @@ def _population_section(config: BoltConfig, problem, fit, box, cov, resid, data,
               + f" linearised in delta; {loss} loss; {n_bolts} bolt(s))")
     if one_bolt:
         method += "; between-bolt spread = one-bolt default from tolerances"
+    if posterior:
+        method += ("; Sigma = its posterior mean (emcee; half-normal priors at the one-bolt "
+                   "default scales; per-mode offsets at their most likely stds)")
     population = Population(
         n_bolts=n_bolts, modes=tuple(modes),
         observables=population_observables(modes, True),
@@ -1268,7 +1332,7 @@ def calibrate_population(config: BoltConfig, data: TrainingData, *, rng, loss="s
     n_bolts = len(bolts)
     notes: list[str] = []
     modes = _population_modes(config, data, notes)
-    total = MAX_PASSES + 3
+    total = MAX_PASSES + 4
     _progress(progress, 0, total, f"least-squares start on mode 1 ({data.n_points} rows)")
     ls = _least_squares_start(config, data, rng)
     free_map = {f.name: f for f in ls.free}
@@ -1287,10 +1351,16 @@ def calibrate_population(config: BoltConfig, data: TrainingData, *, rng, loss="s
     resid, blups = _conditional_residuals(problem, fit)
     cov, log_std, not_identified = _mean_uncertainty(problem, fit, all_names, notes)
     est = [n for n in all_names if n not in not_identified]
+    _progress(progress, total - 2, total, "sampling the posterior of the bolt-to-bolt spread")
+    spread = _spread_posterior(problem, fit, np.random.default_rng(int(rng.integers(2**32))))
+    # A new bolt's spread is E[Sigma | bolts], not the most likely Sigma (see
+    # calibration.spread_posterior); the fit itself (theta, taps, outliers) is unchanged.
+    tables = fit if spread is None else dataclasses.replace(fit, cov=spread.cov_mean)
     _progress(progress, total - 1, total, "tabulating the spread of a new bolt")
-    population, between = _population_section(config, problem, fit, box, cov, resid, data,
-                                               loss=loss, n_bolts=n_bolts)
-    calibrated = _calibrated_config(config, fit, free_map, population, between)
+    population, between = _population_section(config, problem, tables, box, cov, resid, data,
+                                               loss=loss, n_bolts=n_bolts,
+                                               posterior=spread is not None)
+    calibrated = _calibrated_config(config, tables, free_map, population, between)
     result = PopulationCalibration(
         config=calibrated, population=population, outliers=outliers, data=data,
         least_squares=ls, names=est, log_std=log_std, not_identified=not_identified,
@@ -1298,8 +1368,9 @@ def calibrate_population(config: BoltConfig, data: TrainingData, *, rng, loss="s
         tap_std=dict(zip(list(population.observables), fit.tap.tolist(), strict=True)),
         bolt_effects=blups, bolts=bolts, modes=modes, nll=fit.nll, notes=notes, loss=loss,
         keep_outliers=keep_outliers, elapsed_s=time.perf_counter() - t0, passes=passes,
+        spread=spread,
         extras={"conditional_residuals": resid, "effects": effects, "cov_log": cov,
-                "random_effects_cov": fit.cov,
+                "random_effects_cov": fit.cov, "random_effects_cov_tables": tables.cov,
                 "all_names": all_names, "observations": problem.y, "columns": columns})
     _progress(progress, total, total, f"done in {result.elapsed_s:.1f} s")
     return result

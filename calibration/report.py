@@ -202,7 +202,8 @@ def population_dict(result) -> dict:
     -------
     dict
         Points, bolts, modes, loss, passes, type parameters (value, ``log_std``,
-        identified), ``random_effects_std`` and ``tap_std`` (log units), outliers, notes,
+        identified), ``random_effects_std`` (most likely) and ``tap_std`` (log units),
+        ``spread_posterior`` (:meth:`SpreadPosterior.to_dict`, None with one bolt), outliers, notes,
         ``nll`` and ``elapsed_s`` (s).
     """
     params = result.config.parameters()
@@ -216,6 +217,7 @@ def population_dict(result) -> dict:
                            "identified": n in result.names}
                        for n in result.names + result.not_identified},
         "random_effects_std": {k: float(v) for k, v in result.random_effects.items()},
+        "spread_posterior": None if result.spread is None else result.spread.to_dict(),
         "geometric_correlation": _f(geometric_correlation(result)),
         "tap_std": {k: float(v) for k, v in result.tap_std.items()},
         "outliers": [o.to_dict() for o in result.outliers],
@@ -277,8 +279,14 @@ def population_summary(result) -> str:
         se = f"{ls:.1%}" if math.isfinite(ls) else "-"
         status = "estimated" if n in result.names else "NOT IDENTIFIED (prior spread)"
         lines.append(f"  {n:<17}{params[n]:>13.6g}{se:>11}  {status}")
-    lines += ["", "  between-bolt random effects (std, log units):  " + ", ".join(
+    lines += ["", "  between-bolt random effects (std, log units), most likely:  " + ", ".join(
         f"{k} {v:.3g}" for k, v in result.random_effects.items())]
+    if result.spread is not None:
+        sp = result.spread
+        lines.append("  ... and their posterior mean, which a new bolt's spread uses "
+                     f"({sp.draws} draws, autocorrelation {sp.autocorr_steps:.0f} steps):  "
+                     + ", ".join(f"{k} {v:.3g}" for k, v in
+                                 zip(sp.effects, sp.sigma_mean, strict=True)))
     rho = geometric_correlation(result)
     if rho is not None:
         lines.append(f"  correlation of ln_w0_scale and ln_tension_scale (E, l, d move both): "

@@ -102,7 +102,9 @@ class TestCrossValidate:
 
     def test_shipped_training_set_flags_the_low_band(self):
         # The shipped M12x260 set (SYNTHETIC, 5 bolts): held-out bolts below 1.2 kN are
-        # covered 56 % by modes 1-3 (mean z^2 5.8) and 94 % by mode 1 (docs/population.md).
+        # covered 75 % by modes 1-3 and 100 % by mode 1 (with the most likely spread: 56 %,
+        # mean z^2 5.8). The z^2 test passes there (1.35 < 2.0); the coverage test fails it
+        # (4 misses of 16: binomial p = 0.07; docs/population.md, "Session 8").
         import estimator
 
         data = read_training_csv(ROOT / "configs" / "training" / "M12x260.csv")
@@ -110,9 +112,36 @@ class TestCrossValidate:
                             rng=np.random.default_rng(0))
         assert cv.folds == 5 and cv.count.sum() == data.n_points
         assert cv.higher_modes_from_kN == pytest.approx(1.18, abs=0.01)
-        assert cv.z2_all[0] > 4.0 > 0.1 > cv.z2_mode1[0]
-        assert cv.coverage_mode1[0] >= 0.9 > 0.6 > cv.coverage_all[0]
+        assert cv.z2_limit[0] > cv.z2_all[0] > 0.5 > 0.1 > cv.z2_mode1[0]
+        assert cv.coverage_mode1[0] >= 0.9 > 0.8 >= cv.coverage_all[0]
+        assert cv.short_coverage(cv.coverage_all)[0]
         assert cv.passed()[1:].all()
+
+
+class TestShortCoverage:
+    def _cv(self, coverage_all, coverage_mode1, count=16):
+        n = len(coverage_all)
+        return CrossValidation(
+            band_edges_kN=np.geomspace(1, 40, n + 1), count=np.full(n, count),
+            coverage_all=np.array(coverage_all, float),
+            coverage_mode1=np.array(coverage_mode1, float), z2_all=np.ones(n),
+            z2_mode1=np.ones(n), z2_limit=np.full(n, 2.0), higher_modes_from_kN=None,
+            folds=5, modes=[1, 2, 3], elapsed_s=0.0)
+
+    def test_binomial_limit(self):
+        # 16 rows at 90 %: P(>= 4 misses) = 0.068 < 0.10 fails; P(>= 3 misses) = 0.21
+        cv = self._cv([12 / 16, 13 / 16, 1.0], [1.0, 1.0, 1.0])
+        np.testing.assert_array_equal(cv.short_coverage(cv.coverage_all), [True, False, False])
+        np.testing.assert_array_equal(cv.passed(), [False, True, True])
+
+    def test_mode1_short_too_passes(self):
+        # both observable sets miss alike: not less honest than mode 1
+        cv = self._cv([0.75], [0.75])
+        assert cv.short_coverage(cv.coverage_mode1)[0] and cv.passed()[0]
+
+    def test_empty_band_passes(self):
+        cv = self._cv([np.nan], [np.nan], count=0)
+        assert not cv.short_coverage(cv.coverage_all)[0] and cv.passed()[0]
 
 
 class TestCalibrateHook:

@@ -459,11 +459,12 @@ class TestShippedTypesOnPhysicalBolts:
         assert lo <= hit.mean() <= hi, (name, n_modes, hit.mean(), hit.mean(axis=0))
 
     #: name: (its gate kN, first-two-step coverage of modes 1-3 without the gate at most,
-    #: with it at least). Measured: M12x140 (gate from calibrate-bolt --cross-validate)
-    #: 83 % -> 93.3 % (mode 1 alone 93.3 %); M12x260 (gate from the fold fits of the code
-    #: that made it, scripts/cross_validate_at_commit.py) 81.7 % -> 98.3 % (mode 1 alone
-    #: 100 %).
-    GATES = {"M12x140": (6.88, 0.85, 0.90), "M12x260": (2.85, 0.85, 0.95)}
+    #: with it at least), the gate applied to the mode-1 posterior's lower 90 % bound
+    #: (higher_modes_join). Measured: M12x140 (gate from calibrate-bolt --cross-validate)
+    #: 83.3 % -> 95.0 % (93.3 % with the gate on the mode-1 median; mode 1 alone 93.3 %);
+    #: M12x260 (gate from the fold fits of the code that made it,
+    #: scripts/cross_validate_at_commit.py) 81.7 % -> 98.3 % (mode 1 alone 100 %).
+    GATES = {"M12x140": (6.88, 0.85, 0.93), "M12x260": (2.85, 0.85, 0.95)}
 
     @pytest.mark.parametrize("name", sorted(GATES))
     def test_higher_mode_gate_keeps_low_tension_honest(self, name):

@@ -108,8 +108,13 @@ class TestRecovery:
         sd = np.sqrt(np.einsum("nii->ni", b))
         corr = b / (sd[:, :, None] * sd[:, None, :])
         assert np.all(corr[:, 0, 1] > CORR_MIN) and np.all(corr[:, 0, 2] > CORR_MIN)
-        # the common scale is the bolt-to-bolt std of ln f1 at high tension
-        assert sd[-1, 0] == pytest.approx(np.std(a), rel=STD_RTOL)
+        # the common scale is the bolt-to-bolt std of ln f1 at high tension: the posterior
+        # mean of its variance (calibration.spread_posterior), which a new bolt's spread
+        # uses, lies above the most likely one of 6 bolts (their sample std) and below the
+        # flat-prior posterior mean S / (n - 4), 1.73x the sample std
+        w0 = res.spread.effects.index("ln_w0_scale")
+        assert sd[-1, 0] == pytest.approx(res.spread.sigma_mean[w0], rel=0.1)
+        assert np.std(a) < sd[-1, 0] < np.sqrt(N_BOLTS / (N_BOLTS - 4)) * np.std(a)
 
     def test_section_and_discrepancy(self, population):
         _, _, res = population
@@ -314,10 +319,16 @@ class TestGeometricPair:
         assert rho < RHO_MAX, (rho, res.random_effects)
         # the w0 part: 2 x the rms of the drawn ln l offsets
         assert np.sqrt(cov[i, i]) == pytest.approx(2 * np.sqrt(np.mean(a**2)), rel=STD_RTOL)
-        # the stored Sigma is the fitted one, and Z Sigma Z^T reproduces the table
+        # the stored Sigma is the posterior mean of the fitted one (the tables' Sigma), and
+        # Z Sigma Z^T reproduces the table
         pop = res.population
         q = cov.shape[0]
-        np.testing.assert_allclose(pop.random_effects_cov[:q, :q], cov, rtol=1e-6, atol=1e-15)
+        tables = res.extras["random_effects_cov_tables"]
+        np.testing.assert_allclose(tables, res.spread.cov_mean, rtol=1e-12)
+        np.testing.assert_allclose(pop.random_effects_cov[:q, :q], tables, rtol=1e-6,
+                                   atol=1e-15)
+        post = tables[i, j] / np.sqrt(tables[i, i] * tables[j, j])
+        assert post < RHO_MAX, post
 
     def test_nll_gradient_in_the_spread_matches_finite_differences(self, config, length_fit):
         from calibration import population as P
@@ -394,6 +405,6 @@ class TestSecondOrderSpread:
         q = len(res.extras["effects"])
         a = res.extras["effects"].index(coef[0])
         k = pop.random_effects.index(f"{coef[0]}*{coef[0]}")
-        assert sig[k, k] == pytest.approx(2 * res.extras["random_effects_cov"][a, a] ** 2,
-                                          rel=1e-6, abs=1e-30)
+        assert sig[k, k] == pytest.approx(
+            2 * res.extras["random_effects_cov_tables"][a, a] ** 2, rel=1e-6, abs=1e-30)
         assert np.all(sig[:q, q:] == 0)

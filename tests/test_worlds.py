@@ -174,10 +174,11 @@ class TestEstimatorInWorlds:
         res = evaluate_world(world, cfg, rng=np.random.default_rng(1), n_test=8,
                              taps_per_bolt=4, optimum=optimum)
         s = res.summary()
-        pop = res.calibration.population
-        i, j = (pop.random_effects.index(k) for k in ("ln_w0_scale", "ln_tension_scale"))
-        c = pop.random_effects_cov
-        assert c[i, j] / np.sqrt(c[i, i] * c[j, j]) < -0.5, res.calibration.random_effects
+        cal = res.calibration
+        # the fit's (most likely) Sigma; the config holds its posterior mean
+        i, j = (cal.extras["effects"].index(k) for k in ("ln_w0_scale", "ln_tension_scale"))
+        c = cal.extras["random_effects_cov"]
+        assert c[i, j] / np.sqrt(c[i, i] * c[j, j]) < -0.5, cal.random_effects
         assert s["ratio_opt_all"] <= 1.3, s
         assert 0.8 <= s["coverage90"] <= 1.0, s
         assert s["false_alarms"] <= 0.05, s

@@ -19,7 +19,7 @@ How the bolt's modes are chosen
    (the population's ``higher_modes_from_kN``, written by ``calibrate-bolt``'s
    cross-validation, its default with 3 or more bolts; :mod:`calibration.cross_validation`),
    the higher modes are left out
-   (flag ``modes_not_validated``) when the mode-1 posterior median lies below it.
+   (flag ``modes_not_validated``) unless the mode-1 posterior's 90 % interval lies above it.
 3. Never less honest than mode 1 alone: when the joint posterior's 90 % interval does not
    overlap mode 1's, the modes disagree; the intervals are widened to hold mode 1's, with a
    warning and the flag ``modes_disagree`` (:func:`reconcile_with_mode1`).
@@ -270,7 +270,7 @@ def estimate_signal(recording, bolt, *, rng, options: EstimateOptions | None = N
         When no tension can be estimated (no mode in the band, bad signal...).
     """
     from estimator.inference.inversion import estimate_tension, grid_posterior
-    from estimator.inference.likelihood import higher_modes_validated, population_of
+    from estimator.inference.likelihood import higher_modes_join, population_of
     from estimator.signal.modal import identify, select_bolt_mode
 
     options = options or EstimateOptions()
@@ -314,7 +314,7 @@ def estimate_signal(recording, bolt, *, rng, options: EstimateOptions | None = N
         # Locate the tension from mode 1 on the (fast, deterministic) grid, then look for
         # the higher modes where that posterior says they must be.
         first = grid_posterior(bolt, meas, **kwargs)
-        if options.force_higher_modes or higher_modes_validated(bolt, first.median_N):
+        if options.force_higher_modes or higher_modes_join(bolt, first):
             meas.extend(_higher_modes(bolt, ident, mode1, first, top_mode,
                                       damping=use_damping or codec is None))
         else:

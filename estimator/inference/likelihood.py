@@ -78,6 +78,7 @@ __all__ = [
     "surrogate_of",
     "population_of",
     "higher_modes_validated",
+    "higher_modes_join",
     "t_scale2",
     "population_predictive",
     "PopulationPredictive",
@@ -278,7 +279,8 @@ def higher_modes_validated(bolt, tension_N: float) -> bool:
     bolt : BoltModel or object
         The bolt type (see :func:`population_of`).
     tension_N : float
-        Tension, N (typically the mode-1 posterior median).
+        Tension, N (the signal pipeline passes the lower end of the mode-1 posterior's 90 %
+        interval: :func:`higher_modes_join`).
 
     Returns
     -------
@@ -287,6 +289,32 @@ def higher_modes_validated(bolt, tension_N: float) -> bool:
     pop = population_of(bolt)
     gate = getattr(pop, "higher_modes_from_kN", None)
     return gate is None or float(tension_N) >= gate * N_PER_KN
+
+
+def higher_modes_join(bolt, mode1_posterior) -> bool:
+    """Whether the higher modes join a tap's inversion by default: when the mode-1
+    posterior's 90 % interval lies at or above the calibration's ``higher_modes_from_kN``
+    (:func:`higher_modes_validated` at its lower end), so that the tension is in the
+    validated range with at least 95 % mode-1 probability.
+
+    Why the lower end and not the median: at the shipped M12x260's first tightening step
+    (about 1.3 kN, just above its 1.18 kN gate) half the taps' mode-1 medians passed the gate
+    and their modes 1-3 intervals held 63 % of the truths; with the lower end the step is
+    covered 90-100 % (mode 1 alone: 90-100 %), at the same RMSE over all steps
+    (docs/population.md, "Session 8").
+
+    Parameters
+    ----------
+    bolt : BoltModel or object
+        The bolt type (see :func:`population_of`).
+    mode1_posterior : object
+        The tap's mode-1 posterior, with ``ci90_N`` (N).
+
+    Returns
+    -------
+    bool
+    """
+    return higher_modes_validated(bolt, float(mode1_posterior.ci90_N[0]))
 
 
 @functools.lru_cache(maxsize=8)

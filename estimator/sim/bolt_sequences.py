@@ -165,9 +165,9 @@ def physical_sequence(bolt, truth_N, rng, *, n_modes: int = 1, frequency_std_hz=
 
 def gated_measurements(bolt, measurements) -> list:
     """One step's measurements with the calibration's higher-mode gate, as the signal
-    pipeline applies it: mode 1 alone when its grid posterior median lies below the
-    population's ``higher_modes_from_kN``
-    (:func:`estimator.inference.likelihood.higher_modes_validated`).
+    pipeline applies it: mode 1 alone unless its grid posterior's 90 % interval lies at or
+    above the population's ``higher_modes_from_kN``
+    (:func:`estimator.inference.likelihood.higher_modes_join`).
 
     Parameters
     ----------
@@ -181,13 +181,13 @@ def gated_measurements(bolt, measurements) -> list:
     list of ModalMeasurement
     """
     from estimator.inference.inversion import grid_posterior
-    from estimator.inference.likelihood import higher_modes_validated
+    from estimator.inference.likelihood import higher_modes_join
 
     meas = list(measurements)
     if len(meas) < 2:
         return meas
     first = grid_posterior(bolt, meas[:1])
-    return meas if higher_modes_validated(bolt, first.median_N) else meas[:1]
+    return meas if higher_modes_join(bolt, first) else meas[:1]
 
 
 def gated_sequence(bolt, truth_N, rng, *, inner=physical_sequence, **kwargs):
@@ -296,8 +296,8 @@ def step_coverage90(bolt, n_sequences: int, *, rng, sequence=physical_sequence,
         Steps per sequence.
     gate_higher_modes : bool
         Apply the calibration's higher-mode gate as the signal pipeline does: mode 1 alone
-        where its posterior median lies below the population's ``higher_modes_from_kN``
-        (:func:`gated_measurements`).
+        unless its posterior's 90 % interval lies above the population's
+        ``higher_modes_from_kN`` (:func:`gated_measurements`).
     **kwargs
         Passed to ``sequence`` (``n_modes``, ``frequency_std_hz`` in Hz, ...).
 
