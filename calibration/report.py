@@ -227,7 +227,8 @@ def population_dict(result) -> dict:
 
 
 def geometric_correlation(result):
-    """Fitted correlation of the ``ln_w0_scale`` and ``ln_tension_scale`` random effects.
+    """Correlation of the ``ln_w0_scale`` and ``ln_tension_scale`` random effects in the
+    stored Sigma (the posterior mean a new bolt's spread uses).
 
     Parameters
     ----------
