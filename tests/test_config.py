@@ -311,6 +311,28 @@ class TestPopulation:
         assert plain.population.higher_modes_from_kN is None
         assert higher_modes_validated(BoltModel(plain), 0.0)
 
+    def test_higher_modes_join_on_the_lower_end_of_mode_1(self, tmp_path):
+        # The higher modes join only when mode 1's whole 90 % interval lies at or above the
+        # gate: a median above it is not enough (docs/population.md, "Session 8").
+        from types import SimpleNamespace
+
+        from estimator.inference.likelihood import higher_modes_join
+        from estimator.model.bolt import BoltModel
+
+        cfg = load_config(write(tmp_path, dict(VALID, population=dict(
+            population_section(), higher_modes_from_kN=2.0))))
+        bolt = BoltModel(cfg)
+
+        def post(low_kN, median_kN, high_kN):
+            return SimpleNamespace(ci90_N=(low_kN * 1e3, high_kN * 1e3),
+                                   median_N=median_kN * 1e3)
+
+        assert not higher_modes_join(bolt, post(1.5, 2.5, 3.5))
+        assert higher_modes_join(bolt, post(2.0, 2.5, 3.5))
+        assert not higher_modes_join(bolt, post(0.5, 1.0, 1.5))
+        plain = load_config(write(tmp_path, dict(VALID, population=population_section())))
+        assert higher_modes_join(BoltModel(plain), post(0.0, 0.1, 0.2))
+
     @pytest.mark.parametrize("value", [-1.0, "x", True, float("inf")])
     def test_bad_higher_mode_gate(self, tmp_path, value):
         sec = dict(population_section(), higher_modes_from_kN=value)

@@ -319,12 +319,14 @@ def estimate_signal(recording, bolt, *, rng, options: EstimateOptions | None = N
                                       damping=use_damping or codec is None))
         else:
             # The calibration's cross-validation found modes 1..n less honest than mode 1
-            # below this tension (calibration.cross_validation): mode 1 alone here. A flag,
-            # not a warning: nothing is wrong with the tap.
+            # below this tension (calibration.cross_validation), and mode 1 cannot place the
+            # tap above it: mode 1 alone here. A flag, not a warning: nothing is wrong with
+            # the tap.
             gated = True
             logger.info("%s: higher modes left out below %.3g kN (not validated by the "
-                        "calibration); mode 1 gives %.2f kN", name,
-                        population_of(bolt).higher_modes_from_kN, first.median_N / N_PER_KN)
+                        "calibration); mode 1 gives %.2f kN, its 90 %% interval from %.2f kN",
+                        name, population_of(bolt).higher_modes_from_kN,
+                        first.median_N / N_PER_KN, first.ci90_N[0] / N_PER_KN)
     if first is not None and len(meas) == 1 and options.inversion == "grid":
         posterior = first  # no higher mode joined: the mode-1 grid posterior is the result
     else:
