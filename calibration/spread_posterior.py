@@ -13,7 +13,7 @@ the uncertainty of the spread itself, not only of the type's mean curves.
 
 Measured on physical-population bolts (300 taps, three test sets, docs/population.md,
 "Session 8"): the 5-bolt M12x260 fit, gated, covered the all-mode tension 84 / 84 / 83 %
-with the most likely Sigma and 92 / 90 / 92 % with its posterior mean, at a lower RMSE.
+with the most likely Sigma and 91 / 90 / 91 % with its posterior mean, at a lower RMSE.
 
 Model
 -----
@@ -225,7 +225,7 @@ def sample_spread(a, b, *, sigma_map, prior_scale, rng, effects=(), pair=None,
     ValueError
         Inconsistent shapes, a non-positive prior scale or too few walkers or steps.
     """
-    import emcee
+    from estimator.inference.inversion import ensemble_sampler_class
 
     t0 = time.perf_counter()
     a, b = _as_stats(a, b)
@@ -284,7 +284,9 @@ def sample_spread(a, b, *, sigma_map, prior_scale, rng, effects=(), pair=None,
     centre = start_u if pair is None else np.append(
         start_u, math.atanh(float(np.clip(rho_map, -0.9, 0.9))))
     p0 = centre + 0.1 * rng.normal(size=(int(walkers), ndim))
-    sampler = emcee.EnsembleSampler(int(walkers), ndim, log_prob, vectorize=True)
+    # The tension sampler's emcee class: the same chain, without copying the generator's
+    # state at every step.
+    sampler = ensemble_sampler_class()(int(walkers), ndim, log_prob, vectorize=True)
     # emcee draws from a legacy RandomState of its own; seed it from our Generator.
     legacy = np.random.RandomState(int(rng.integers(2**31)))  # noqa: NPY002
     sampler.random_state = legacy.get_state()

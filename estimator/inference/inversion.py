@@ -55,6 +55,7 @@ __all__ = [
     "estimate_tension",
     "grid_posterior",
     "integrated_time",
+    "ensemble_sampler_class",
     "log_posterior_function",
 ]
 
@@ -359,7 +360,7 @@ def integrated_time(chain: np.ndarray, c: float = 5.0) -> float:
 
 
 @functools.cache
-def _sampler_class():
+def ensemble_sampler_class():
     """:class:`emcee.EnsembleSampler` without the copy of its generator state at every step.
 
     emcee stores ``RandomState.get_state()`` in the State after each step (about 0.3 ms, 40 %
@@ -756,8 +757,8 @@ def estimate_tension(bolt, measurements, *, rng=None, prior=None, method="emcee"
     start = _walker_start(problem, grid, rng, n_walkers)
     if moves is None:
         moves = emcee.moves.DEMove(gamma0=2.0)
-    sampler = _sampler_class()(n_walkers, 1, _tabulated_log_prob(problem, grid),
-                               vectorize=True, moves=moves)
+    sampler = ensemble_sampler_class()(n_walkers, 1, _tabulated_log_prob(problem, grid),
+                                       vectorize=True, moves=moves)
     state = emcee.State(start[:, None],
                         random_state=np.random.RandomState(
                             int(rng.integers(2**32 - 1))).get_state())
